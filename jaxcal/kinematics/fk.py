@@ -1,0 +1,106 @@
+"""Forward kinematics of one frame, with a choice of implementation ('chain' or 'mjx').
+
+``ForwardKinematics`` is the public entry: batched over leading axes, jit/vmap/grad-compatible,
+validating shapes always and values (NaN) when the input is concrete.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.errors import InvalidValueError, ShapeError, UnsupportedModelError, check_choice
+from jaxcal.kinematics.chain import Chain
+from jaxcal.kinematics.params import KinematicParams
+from jaxcal.robot.model import RobotModel
+
+METHODS = ("auto", "chain", "mjx")
+
+
+def check_joint_array(q, n: int, what: str = "q") -> jax.Array:
+    """``q`` as an array of shape (..., n); clear errors for wrong shapes and NaN (when concrete)."""
+    q = jnp.asarray(q)
+    if q.ndim == 0 or q.shape[-1] != n:
+        raise ShapeError(f"{what} must have shape (..., {n}) (one value per joint), got {q.shape}")
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(jnp.zeros(()).dtype)
+    if not isinstance(q, jax.core.Tracer) and not bool(np.all(np.isfinite(np.asarray(q)))):
+        raise InvalidValueError(f"{what} contains NaN or inf: {np.asarray(q)}")
+    return q
+
+
+class ForwardKinematics:
+    """World position (and orientation) of one site or body as a function of joint angles.
+
+    Args:
+        robot: the model and its commanded joints.
+        frame: a site or body name (default: the NICO ``fingertip`` site).
+        method: ``'chain'`` (fast, hinge/slide chains), ``'mjx'`` (``mjx.kinematics``, any model),
+            or ``'auto'``: the chain where the model allows it (measured faster on CPU: see
+            BENCHMARKS.md), else MJX.
+    """
+
+    def __init__(self, robot: RobotModel, frame: str = "fingertip", method: str = "auto"):
+        check_choice("FK method", method, METHODS)
+        self.robot = robot
+        self.frame = frame
+        self.frame_kind, self.frame_id = robot.frame_id(frame)
+        self.chain: Chain | None = None
+        if method in ("auto", "chain"):
+            try:
+                self.chain = Chain.build(robot, frame)
+            except UnsupportedModelError:
+                if method == "chain":
+                    raise
+        self.method = "chain" if self.chain is not None else "mjx"
+        self._mjx = None
+
+    @property
+    def n_joints(self) -> int:
+        return self.robot.n_joints
+
+    def nominal_params(self, dtype=None) -> KinematicParams:
+        m = self.robot.mj_model
+        return KinematicParams.nominal(self.n_joints, m.nbody, m.nsite, dtype)
+
+    def _mjx_fk(self):
+        if self._mjx is None:
+            from jaxcal.kinematics.mjx_fk import MjxKinematics
+
+            self._mjx = MjxKinematics(self.robot)
+        return self._mjx
+
+    def _pose1(self, q, params):
+        if self.method == "chain":
+            return self.chain.pose(q, params)
+        mk = self._mjx_fk()
+        if self.frame_kind == "site":
+            return mk.site_pose(q, self.frame_id, params)
+        return mk.body_pose(q, self.frame_id, params)
+
+    def pose(self, q, params: KinematicParams | None = None):
+        """``(p_world [m] (..., 3), R_world (..., 3, 3))`` for joint angles ``q`` (..., n) [rad]."""
+        q = check_joint_array(q, self.n_joints)
+        flat = q.reshape(-1, self.n_joints)
+        p, R = jax.vmap(lambda qi: self._pose1(qi, params))(flat)
+        return p.reshape(q.shape[:-1] + (3,)), R.reshape(q.shape[:-1] + (3, 3))
+
+    def position(self, q, params: KinematicParams | None = None):
+        """World position of the frame [m], shape (..., 3)."""
+        return self.pose(q, params)[0]
+
+    def position_and_jacobian(self, q, params: KinematicParams | None = None):
+        """Position (..., 3) [m] and Jacobian d p / d q (..., 3, n) [m/rad]."""
+        q = check_joint_array(q, self.n_joints)
+        flat = q.reshape(-1, self.n_joints)
+        if self.method == "chain":
+            p, J = jax.vmap(lambda qi: self.chain.position_and_jacobian(qi, params))(flat)
+        else:
+            def one(qi):
+                f = lambda x: self._pose1(x, params)[0]  # noqa: E731
+                return f(qi), jax.jacfwd(f)(qi)
+
+            p, J = jax.vmap(one)(flat)
+        lead = q.shape[:-1]
+        return p.reshape(lead + (3,)), J.reshape(lead + (3, self.n_joints))

@@ -1,0 +1,254 @@
+"""Batched position IK: projected Levenberg-Marquardt (damped least squares) with joint limits.
+
+For each target the solver starts from the nearest configurations of a fixed table of in-limit
+samples (deterministic: the table comes from a seeded draw) or from a given ``q_init``; each step
+solves ``(J_f J_f^T + mu I) y = r``, ``dq = -J_f^T y`` with the columns of joints that sit on a limit
+and would be pushed through it removed (``J_f``), clips to the limits, and accepts the step only if
+the residual falls (mu adapts as in Levenberg-Marquardt). A rest pose, when given, pulls the
+redundant degrees of freedom toward it through the null space of ``J_f``, so it never costs
+position accuracy. A start that stalls is replaced by the next one; the best solution is kept.
+An unreachable target is a result (``converged=False`` with its residual), not an exception.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.kinematics.fk import ForwardKinematics, check_joint_array
+from jaxcal.kinematics.params import KinematicParams
+
+
+@dataclasses.dataclass(frozen=True)
+class IKOptions:
+    """Settings of :class:`IKSolver`.
+
+    Attributes:
+        tol: converged when the position residual is below this [m].
+        max_iters: iterations per target, over all starts together.
+        n_starts: how many starts (table samples nearest to the target's grid cell) it may use.
+        iters_per_start: a start that has not converged after this many iterations is replaced.
+        damping: initial Levenberg-Marquardt damping mu [m^2].
+        rest_gain: null-space gain toward ``rest_q`` per iteration [-], 0 disables it.
+        table_size: number of in-limit samples the starts are chosen from.
+        cell_m: edge of the grid cells over the workspace that index the starts [m].
+        seed: seed of that table (the solver is deterministic for a given seed).
+    """
+
+    tol: float = 1e-5
+    max_iters: int = 48
+    n_starts: int = 6
+    iters_per_start: int = 6
+    damping: float = 1e-4
+    rest_gain: float = 0.0
+    table_size: int = 8192
+    cell_m: float = 0.02
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("tol", "damping", "max_iters", "n_starts", "iters_per_start", "table_size",
+                     "cell_m"):
+            if not getattr(self, name) > 0:
+                raise InvalidValueError(f"IKOptions.{name} must be > 0, got {getattr(self, name)}")
+        if self.rest_gain < 0 or self.rest_gain > 1:
+            raise InvalidValueError(f"IKOptions.rest_gain must be in [0, 1], got {self.rest_gain}")
+
+
+class IKResult(NamedTuple):
+    """Result of a batched solve (leading shape of the targets).
+
+    Attributes:
+        q: joint angles [rad], (..., n), always inside the joint limits.
+        residual: |fk(q) - target| [m], (...,).
+        converged: residual < tol, (...,).
+        iterations: iterations used, (...,).
+    """
+
+    q: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+
+
+def _inv3_spd(A):
+    """Inverse of a 3x3 symmetric positive definite matrix by its adjugate (no LAPACK call,
+    which costs far more than the arithmetic for batches of tiny systems on the CPU)."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 1], A[1, 2], A[2, 2]
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    adj = jnp.stack([jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]),
+                     jnp.stack([c02, c12, c22])])
+    return adj / det
+
+
+class IKSolver:
+    """Position IK for one frame of a robot. ``solve`` is jitted and batched over targets."""
+
+    def __init__(
+        self,
+        fk: ForwardKinematics,
+        options: IKOptions | None = None,
+        rest_q=None,
+        params: KinematicParams | None = None,
+    ):
+        self.fk = fk
+        self.options = options or IKOptions()
+        robot = fk.robot
+        n = robot.n_joints
+        self.lower = np.where(np.isfinite(robot.lower), robot.lower, -1e9)
+        self.upper = np.where(np.isfinite(robot.upper), robot.upper, 1e9)
+        if rest_q is not None:
+            rest_q = np.asarray(check_joint_array(rest_q, n, "rest_q"), dtype=float)
+            if rest_q.shape != (n,):
+                raise ShapeError(f"rest_q must have shape ({n},), got {rest_q.shape}")
+            if np.any(rest_q < self.lower) or np.any(rest_q > self.upper):
+                raise InvalidValueError(f"rest_q {rest_q} is outside the joint limits")
+        self.rest_q = rest_q
+        self.params = params
+        table_q = robot.sample_configurations(self.options.table_size, seed=self.options.seed)
+        if rest_q is not None:
+            table_q[0] = rest_q
+        table_p = np.asarray(fk.position(jnp.asarray(table_q), params), dtype=float)
+        self._build_start_grid(table_q, table_p)
+        self._solve = jax.jit(self._solve_batch)
+        self._device: dict = {}  # dtype -> device copies of the start grid
+
+    def _build_start_grid(self, table_q: np.ndarray, table_p: np.ndarray) -> None:
+        """Index the starts by a regular grid over the sampled workspace: each cell keeps the
+        ``n_starts`` table samples nearest to its centre, so a target's starts are one gather
+        (a nearest-neighbour search per call costs more than the whole solve on the CPU)."""
+        from scipy.spatial import cKDTree
+
+        cell = self.options.cell_m
+        lo = table_p.min(axis=0) - cell
+        dims = np.minimum(np.ceil((table_p.max(axis=0) + cell - lo) / cell).astype(int), 64)
+        axes = [lo[i] + (np.arange(dims[i]) + 0.5) * cell for i in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        k = min(self.options.n_starts, len(table_q))
+        _, idx = cKDTree(table_p).query(centres, k=k)
+        idx = idx.reshape(len(centres), k)
+        self.grid_origin, self.grid_dims = lo, dims
+        self.grid_starts = table_q[idx]  # (cells, k, n)
+
+    def _grid(self, dtype):
+        if dtype not in self._device:
+            self._device[dtype] = (jnp.asarray(self.grid_starts, dtype),
+                                   jnp.asarray(self.grid_origin, dtype))
+        return self._device[dtype]
+
+    # -- pure core ------------------------------------------------------------------------------
+    def _pj(self, q, params):
+        if self.fk.method == "chain":
+            return self.fk.chain.position_and_jacobian(q, params)
+        f = lambda x: self.fk._pose1(x, params)[0]  # noqa: E731
+        return f(q), jax.jacfwd(f)(q)
+
+    def _solve_one(self, target, starts, params):
+        opt = self.options
+        dtype = target.dtype
+        lo = jnp.asarray(self.lower, dtype)
+        hi = jnp.asarray(self.upper, dtype)
+        tol2 = jnp.asarray(opt.tol**2, dtype)
+        mu0 = jnp.asarray(opt.damping, dtype)
+        rest = None if self.rest_q is None or opt.rest_gain == 0 else jnp.asarray(self.rest_q, dtype)
+        n_starts = starts.shape[0]
+        n = starts.shape[1]
+        inf = jnp.asarray(jnp.inf, dtype)
+        # One FK + Jacobian per iteration, at the candidate ``qc``: either an LM step from the
+        # accepted point or (``fresh``) a new start, which is taken unconditionally.
+        state = dict(q=jnp.zeros(n, dtype), p=jnp.zeros(3, dtype), J=jnp.zeros((3, n), dtype),
+                     err=inf, mu=mu0, k=jnp.asarray(0), it=jnp.asarray(0),
+                     it_start=jnp.asarray(0), best_q=jnp.clip(starts[0], lo, hi), best_err=inf,
+                     qc=jnp.clip(starts[0], lo, hi), fresh=jnp.asarray(True))
+
+        def cond(s):
+            return (s["best_err"] >= tol2) & (s["it"] < opt.max_iters)
+
+        def body(s):
+            qc = s["qc"]
+            pc, Jc = self._pj(qc, params)
+            errc = jnp.sum((pc - target) ** 2)
+            accept = s["fresh"] | (errc < s["err"])
+            if rest is not None:
+                accept = accept | (errc < tol2)
+            sel = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+            q, p, J, err = sel(qc, s["q"]), sel(pc, s["p"]), sel(Jc, s["J"]), sel(errc, s["err"])
+            mu = jnp.where(s["fresh"], mu0,
+                           jnp.where(accept, jnp.maximum(s["mu"] / 3, 1e-12), s["mu"] * 4))
+            better = err < s["best_err"]
+            best_q = jnp.where(better, q, s["best_q"])
+            best_err = jnp.where(better, err, s["best_err"])
+            it_start = jnp.where(s["fresh"], 1, s["it_start"] + 1)
+            # A start that stalls (damping blew up) or used its budget gives way to the next one.
+            stalled = (mu > 1e2) | (it_start >= opt.iters_per_start)
+            restart = stalled & (best_err >= tol2) & (s["k"] + 1 < n_starts)
+            k = jnp.where(restart, s["k"] + 1, s["k"])
+            # Levenberg-Marquardt step on the free joints (limits that would be crossed are frozen).
+            r = p - target
+            g = J.T @ r
+            free = ~(((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0)))
+            Jf = J * free
+            A = Jf @ Jf.T + mu * jnp.eye(3, dtype=dtype)
+            Ainv = _inv3_spd(A)
+            dq = -Jf.T @ (Ainv @ r)
+            if rest is not None:
+                z = opt.rest_gain * (rest - q) * free
+                dq = dq + z - Jf.T @ (Ainv @ (Jf @ z))
+            q_step = jnp.clip(q + dq, lo, hi)
+            q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), q_step)
+            return dict(q=q, p=p, J=J, err=err, mu=mu, k=k, it=s["it"] + 1, it_start=it_start,
+                        best_q=best_q, best_err=best_err, qc=q_next, fresh=restart)
+
+        s = jax.lax.while_loop(cond, body, state)
+        res = jnp.sqrt(s["best_err"])
+        return IKResult(s["best_q"], res, res < opt.tol, s["it"])
+
+    def _solve_batch(self, targets, q_init, grid_starts, grid_origin, params):
+        dims = self.grid_dims
+        cell = jnp.clip(((targets - grid_origin) / self.options.cell_m).astype(jnp.int32), 0,
+                        jnp.asarray(dims - 1))
+        flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        starts = grid_starts[flat]  # (b, k, n)
+        if q_init is not None:
+            starts = jnp.concatenate([q_init[:, None, :], starts[:, :-1]], axis=1)
+        return jax.vmap(lambda t, s: self._solve_one(t, s, params))(targets, starts)
+
+    # -- public ---------------------------------------------------------------------------------
+    def solve(self, targets, q_init=None, params: KinematicParams | None = None) -> IKResult:
+        """Solve for targets of shape (..., 3) [m, world frame]; ``q_init`` (..., n) optional.
+
+        ``params`` overrides the solver's geometric parameters (e.g. a calibrated model)."""
+        if isinstance(targets, np.ndarray | list | tuple):
+            targets = np.asarray(targets, dtype=jnp.zeros(()).dtype)
+            if not np.all(np.isfinite(targets)):
+                raise InvalidValueError("targets contain NaN or inf")
+        elif not isinstance(targets, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(targets))):
+            raise InvalidValueError("targets contain NaN or inf")
+        targets = jnp.asarray(targets)
+        if targets.ndim == 0 or targets.shape[-1] != 3:
+            raise ShapeError(f"targets must have shape (..., 3) [m], got {targets.shape}")
+        if not jnp.issubdtype(targets.dtype, jnp.floating):
+            targets = targets.astype(jnp.zeros(()).dtype)
+        lead = targets.shape[:-1]
+        flat = targets.reshape(-1, 3)
+        n = self.fk.n_joints
+        qi = None
+        if q_init is not None:
+            qi = check_joint_array(q_init, n, "q_init")
+            qi = jnp.broadcast_to(qi, lead + (n,)).reshape(-1, n).astype(flat.dtype)
+        params = self.params if params is None else params
+        res = self._solve(flat, qi, *self._grid(flat.dtype), params)
+        return IKResult(
+            res.q.reshape(lead + (n,)), res.residual.reshape(lead), res.converged.reshape(lead),
+            res.iterations.reshape(lead))
