@@ -1,0 +1,48 @@
+"""jaxcal: touchscreen calibration of robot arms with differentiable kinematics in JAX.
+
+Importing jaxcal first applies the jaxlib<0.11 CPU workaround (see ``jaxcal._xla``) before JAX
+starts its backend.
+"""
+
+from jaxcal import _xla
+
+_xla.configure()
+
+from jaxcal.errors import (  # noqa: E402
+    InvalidValueError as InvalidValueError,
+)
+from jaxcal.errors import (  # noqa: E402
+    JaxcalError as JaxcalError,
+)
+from jaxcal.errors import (  # noqa: E402
+    ModelError as ModelError,
+)
+from jaxcal.errors import (  # noqa: E402
+    NameNotFoundError as NameNotFoundError,
+)
+from jaxcal.errors import (  # noqa: E402
+    ShapeError as ShapeError,
+)
+from jaxcal.kinematics import (  # noqa: E402
+    ForwardKinematics as ForwardKinematics,
+)
+from jaxcal.kinematics import (  # noqa: E402
+    IKOptions as IKOptions,
+)
+from jaxcal.kinematics import (  # noqa: E402
+    IKResult as IKResult,
+)
+from jaxcal.kinematics import (  # noqa: E402
+    IKSolver as IKSolver,
+)
+from jaxcal.kinematics import (  # noqa: E402
+    KinematicParams as KinematicParams,
+)
+from jaxcal.robot import (  # noqa: E402
+    RobotModel as RobotModel,
+)
+from jaxcal.robot import (  # noqa: E402
+    load_nico as load_nico,
+)
+
+__version__ = "0.1.0"

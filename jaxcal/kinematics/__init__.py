@@ -1,0 +1,7 @@
+"""Pure-JAX kinematics: forward kinematics (chain and MJX), Jacobians, batched IK."""
+
+from jaxcal.kinematics.fk import ForwardKinematics as ForwardKinematics
+from jaxcal.kinematics.ik import IKOptions as IKOptions
+from jaxcal.kinematics.ik import IKResult as IKResult
+from jaxcal.kinematics.ik import IKSolver as IKSolver
+from jaxcal.kinematics.params import KinematicParams as KinematicParams

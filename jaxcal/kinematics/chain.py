@@ -126,14 +126,24 @@ class Chain:
                         K2=_skew(axis) @ _skew(axis),
                     )
                 )
-            steps.append(_BodyStep(b, m.body_pos[b].astype(float), quat_to_mat(m.body_quat[b]),
-                                   tuple(joints)))
+            steps.append(
+                _BodyStep(
+                    b, m.body_pos[b].astype(float), quat_to_mat(m.body_quat[b]), tuple(joints)
+                )
+            )
         if kind == "site":
             site_pos, site_R = m.site_pos[idx].astype(float), quat_to_mat(m.site_quat[idx])
         else:
             site_pos, site_R = np.zeros(3), np.eye(3)
-        return cls(frame, kind, tuple(steps), idx if kind == "site" else -1, site_pos, site_R,
-                   robot.n_joints)
+        return cls(
+            frame,
+            kind,
+            tuple(steps),
+            idx if kind == "site" else -1,
+            site_pos,
+            site_R,
+            robot.n_joints,
+        )
 
     @property
     def joint_indices(self) -> tuple[int, ...]:
@@ -180,7 +190,7 @@ class Chain:
 
     def pose(
         self, q: Float[Array, " n"], params: KinematicParams | None = None
-    ) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+    ) -> tuple[Float[Array, 3], Float[Array, "3 3"]]:
         """World pose of the frame for one joint vector.
 
         Args:

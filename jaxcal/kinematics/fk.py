@@ -19,7 +19,7 @@ METHODS = ("auto", "chain", "mjx")
 
 
 def check_joint_array(q, n: int, what: str = "q") -> jax.Array:
-    """``q`` as an array of shape (..., n); clear errors for wrong shapes and NaN (when concrete)."""
+    """``q`` as an array of shape (..., n); clear errors for wrong shapes and (if concrete) NaN."""
     q = jnp.asarray(q)
     if q.ndim == 0 or q.shape[-1] != n:
         raise ShapeError(f"{what} must have shape (..., {n}) (one value per joint), got {q.shape}")
@@ -55,6 +55,8 @@ class ForwardKinematics:
                     raise
         self.method = "chain" if self.chain is not None else "mjx"
         self._mjx = None
+        if self.method == "mjx":
+            self._mjx_fk()  # built now, never inside a trace (its arrays must be concrete)
 
     @property
     def n_joints(self) -> int:
@@ -97,6 +99,7 @@ class ForwardKinematics:
         if self.method == "chain":
             p, J = jax.vmap(lambda qi: self.chain.position_and_jacobian(qi, params))(flat)
         else:
+
             def one(qi):
                 f = lambda x: self._pose1(x, params)[0]  # noqa: E731
                 return f(qi), jax.jacfwd(f)(qi)

@@ -2,7 +2,7 @@
 
 For each target the solver starts from the nearest configurations of a fixed table of in-limit
 samples (deterministic: the table comes from a seeded draw) or from a given ``q_init``; each step
-solves ``(J_f J_f^T + mu I) y = r``, ``dq = -J_f^T y`` with the columns of joints that sit on a limit
+solves ``(J_f J_f^T + mu I) y = r``, ``dq = -J_f^T y`` with the columns of joints that sit on a
 and would be pushed through it removed (``J_f``), clips to the limits, and accepts the step only if
 the residual falls (mu adapts as in Levenberg-Marquardt). A rest pose, when given, pulls the
 redundant degrees of freedom toward it through the null space of ``J_f``, so it never costs
@@ -32,7 +32,8 @@ class IKOptions:
         tol: converged when the position residual is below this [m].
         max_iters: iterations per target, over all starts together.
         n_starts: how many starts (table samples nearest to the target's grid cell) it may use.
-        iters_per_start: a start that has not converged after this many iterations is replaced.
+        iters_per_start: a start that has not converged after this many iterations is replaced;
+            ``None``: 6 without a rest pose, 24 with one (the null-space pull slows convergence).
         damping: initial Levenberg-Marquardt damping mu [m^2].
         rest_gain: null-space gain toward ``rest_q`` per iteration [-], 0 disables it.
         table_size: number of in-limit samples the starts are chosen from.
@@ -43,7 +44,7 @@ class IKOptions:
     tol: float = 1e-5
     max_iters: int = 48
     n_starts: int = 6
-    iters_per_start: int = 6
+    iters_per_start: int | None = None
     damping: float = 1e-4
     rest_gain: float = 0.0
     table_size: int = 8192
@@ -51,10 +52,13 @@ class IKOptions:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("tol", "damping", "max_iters", "n_starts", "iters_per_start", "table_size",
-                     "cell_m"):
+        for name in ("tol", "damping", "max_iters", "n_starts", "table_size", "cell_m"):
             if not getattr(self, name) > 0:
                 raise InvalidValueError(f"IKOptions.{name} must be > 0, got {getattr(self, name)}")
+        if self.iters_per_start is not None and self.iters_per_start <= 0:
+            raise InvalidValueError(
+                f"IKOptions.iters_per_start must be > 0, got {self.iters_per_start}"
+            )
         if self.rest_gain < 0 or self.rest_gain > 1:
             raise InvalidValueError(f"IKOptions.rest_gain must be in [0, 1], got {self.rest_gain}")
 
@@ -87,8 +91,9 @@ def _inv3_spd(A):
     c12 = b * c - a * e
     c22 = a * d - b * b
     det = a * c00 + b * c01 + c * c02
-    adj = jnp.stack([jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]),
-                     jnp.stack([c02, c12, c22])])
+    adj = jnp.stack(
+        [jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]), jnp.stack([c02, c12, c22])]
+    )
     return adj / det
 
 
@@ -143,8 +148,10 @@ class IKSolver:
 
     def _grid(self, dtype):
         if dtype not in self._device:
-            self._device[dtype] = (jnp.asarray(self.grid_starts, dtype),
-                                   jnp.asarray(self.grid_origin, dtype))
+            self._device[dtype] = (
+                jnp.asarray(self.grid_starts, dtype),
+                jnp.asarray(self.grid_origin, dtype),
+            )
         return self._device[dtype]
 
     # -- pure core ------------------------------------------------------------------------------
@@ -161,16 +168,29 @@ class IKSolver:
         hi = jnp.asarray(self.upper, dtype)
         tol2 = jnp.asarray(opt.tol**2, dtype)
         mu0 = jnp.asarray(opt.damping, dtype)
-        rest = None if self.rest_q is None or opt.rest_gain == 0 else jnp.asarray(self.rest_q, dtype)
+        rest = (
+            None if self.rest_q is None or opt.rest_gain == 0 else jnp.asarray(self.rest_q, dtype)
+        )
         n_starts = starts.shape[0]
         n = starts.shape[1]
+        per_start = opt.iters_per_start or (6 if rest is None else 24)
         inf = jnp.asarray(jnp.inf, dtype)
         # One FK + Jacobian per iteration, at the candidate ``qc``: either an LM step from the
         # accepted point or (``fresh``) a new start, which is taken unconditionally.
-        state = dict(q=jnp.zeros(n, dtype), p=jnp.zeros(3, dtype), J=jnp.zeros((3, n), dtype),
-                     err=inf, mu=mu0, k=jnp.asarray(0), it=jnp.asarray(0),
-                     it_start=jnp.asarray(0), best_q=jnp.clip(starts[0], lo, hi), best_err=inf,
-                     qc=jnp.clip(starts[0], lo, hi), fresh=jnp.asarray(True))
+        state = dict(
+            q=jnp.zeros(n, dtype),
+            p=jnp.zeros(3, dtype),
+            J=jnp.zeros((3, n), dtype),
+            err=inf,
+            mu=mu0,
+            k=jnp.asarray(0),
+            it=jnp.asarray(0),
+            it_start=jnp.asarray(0),
+            best_q=jnp.clip(starts[0], lo, hi),
+            best_err=inf,
+            qc=jnp.clip(starts[0], lo, hi),
+            fresh=jnp.asarray(True),
+        )
 
         def cond(s):
             return (s["best_err"] >= tol2) & (s["it"] < opt.max_iters)
@@ -184,14 +204,15 @@ class IKSolver:
                 accept = accept | (errc < tol2)
             sel = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
             q, p, J, err = sel(qc, s["q"]), sel(pc, s["p"]), sel(Jc, s["J"]), sel(errc, s["err"])
-            mu = jnp.where(s["fresh"], mu0,
-                           jnp.where(accept, jnp.maximum(s["mu"] / 3, 1e-12), s["mu"] * 4))
+            mu = jnp.where(
+                s["fresh"], mu0, jnp.where(accept, jnp.maximum(s["mu"] / 3, 1e-12), s["mu"] * 4)
+            )
             better = err < s["best_err"]
             best_q = jnp.where(better, q, s["best_q"])
             best_err = jnp.where(better, err, s["best_err"])
             it_start = jnp.where(s["fresh"], 1, s["it_start"] + 1)
             # A start that stalls (damping blew up) or used its budget gives way to the next one.
-            stalled = (mu > 1e2) | (it_start >= opt.iters_per_start)
+            stalled = (mu > 1e2) | (it_start >= per_start)
             restart = stalled & (best_err >= tol2) & (s["k"] + 1 < n_starts)
             k = jnp.where(restart, s["k"] + 1, s["k"])
             # Levenberg-Marquardt step on the free joints (limits that would be crossed are frozen).
@@ -203,12 +224,27 @@ class IKSolver:
             Ainv = _inv3_spd(A)
             dq = -Jf.T @ (Ainv @ r)
             if rest is not None:
+                # Null-space projection with an (almost) undamped pseudo-inverse: the damped one
+                # would leak the rest-pose pull into the task space.
                 z = opt.rest_gain * (rest - q) * free
-                dq = dq + z - Jf.T @ (Ainv @ (Jf @ z))
+                A0inv = _inv3_spd(Jf @ Jf.T + 1e-9 * jnp.eye(3, dtype=dtype))
+                dq = dq + z - Jf.T @ (A0inv @ (Jf @ z))
             q_step = jnp.clip(q + dq, lo, hi)
             q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), q_step)
-            return dict(q=q, p=p, J=J, err=err, mu=mu, k=k, it=s["it"] + 1, it_start=it_start,
-                        best_q=best_q, best_err=best_err, qc=q_next, fresh=restart)
+            return dict(
+                q=q,
+                p=p,
+                J=J,
+                err=err,
+                mu=mu,
+                k=k,
+                it=s["it"] + 1,
+                it_start=it_start,
+                best_q=best_q,
+                best_err=best_err,
+                qc=q_next,
+                fresh=restart,
+            )
 
         s = jax.lax.while_loop(cond, body, state)
         res = jnp.sqrt(s["best_err"])
@@ -216,8 +252,11 @@ class IKSolver:
 
     def _solve_batch(self, targets, q_init, grid_starts, grid_origin, params):
         dims = self.grid_dims
-        cell = jnp.clip(((targets - grid_origin) / self.options.cell_m).astype(jnp.int32), 0,
-                        jnp.asarray(dims - 1))
+        cell = jnp.clip(
+            ((targets - grid_origin) / self.options.cell_m).astype(jnp.int32),
+            0,
+            jnp.asarray(dims - 1),
+        )
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
         starts = grid_starts[flat]  # (b, k, n)
         if q_init is not None:
@@ -250,5 +289,8 @@ class IKSolver:
         params = self.params if params is None else params
         res = self._solve(flat, qi, *self._grid(flat.dtype), params)
         return IKResult(
-            res.q.reshape(lead + (n,)), res.residual.reshape(lead), res.converged.reshape(lead),
-            res.iterations.reshape(lead))
+            res.q.reshape(lead + (n,)),
+            res.residual.reshape(lead),
+            res.converged.reshape(lead),
+            res.iterations.reshape(lead),
+        )

@@ -1,0 +1,5 @@
+"""Robot descriptions: NICO constants and MuJoCo model loading."""
+
+from jaxcal.robot import constants as constants
+from jaxcal.robot.model import RobotModel as RobotModel
+from jaxcal.robot.model import load_nico as load_nico

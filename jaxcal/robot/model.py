@@ -25,8 +25,14 @@ _OBJ = {
     "geom": mujoco.mjtObj.mjOBJ_GEOM,
     "keyframe": mujoco.mjtObj.mjOBJ_KEY,
 }
-_COUNT = {"joint": "njnt", "body": "nbody", "site": "nsite", "actuator": "nu", "geom": "ngeom",
-          "keyframe": "nkey"}
+_COUNT = {
+    "joint": "njnt",
+    "body": "nbody",
+    "site": "nsite",
+    "actuator": "nu",
+    "geom": "ngeom",
+    "keyframe": "nkey",
+}
 
 
 def names_of(model: mujoco.MjModel, kind: str) -> list[str]:
@@ -93,7 +99,9 @@ class RobotModel:
         ids = np.array([name_to_id(model, "joint", n) for n in joint_names], dtype=int)
         for n, j in zip(joint_names, ids):
             if int(model.jnt_type[j]) not in movable:
-                raise ModelError(f"joint {n!r} is not a hinge or slide joint; only those are commanded")
+                raise ModelError(
+                    f"joint {n!r} is not a hinge or slide joint; only those are commanded"
+                )
         if len(set(joint_names)) != len(joint_names):
             raise ModelError(f"joint names repeat: {list(joint_names)}")
         limited = model.jnt_limited[ids].astype(bool)

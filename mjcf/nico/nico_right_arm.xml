@@ -21,10 +21,10 @@
             rgba="0.75 0.75 0.75 1"/>
       <site size="0.004" rgba="1 0.2 0.2 1"/>
       <default class="mx64">
-        <position kp="12" forcerange="-6 6"/>
+        <position kp="100" dampratio="1" forcerange="-6 6"/>
       </default>
       <default class="mx28">
-        <position kp="4" forcerange="-2.5 2.5"/>
+        <position kp="30" dampratio="1" forcerange="-2.5 2.5"/>
       </default>
     </default>
   </default>
@@ -86,7 +86,8 @@
   </actuator>
 
   <keyframe>
-    <!-- Arm raised above the middle of the touchscreen, finger pointing down. -->
-    <key name="home" qpos="0 0.35 0.45 1.75 1.0 0.7" ctrl="0 0.35 0.45 1.75 1.0 0.7"/>
+    <!-- Fingertip about 9 cm above the middle of the touchscreen (0.37, -0.03, 0.15) m, in the
+         posture family of the recorded NICO touches (found with our IK, rest pose = their mean). -->
+    <key name="home" qpos="0.46 0.55 0.45 1.68 1.05 0.58" ctrl="0.46 0.55 0.45 1.68 1.05 0.58"/>
   </keyframe>
 </mujoco>

@@ -1,0 +1,80 @@
+"""Reader of the real NICO touchscreen measurements (nico-2d-calibration, 2-second runs).
+
+Format (dataset README): plain text, one row per touch, rows aligned across the files of one
+experiment; ``*_cartesian_targets.txt`` x y z [m], ``*_joint_targets.txt`` / ``*_joint_results.txt``
+six NICO degrees, ``*_cartesian_results.txt`` px_x px_y. This module returns arrays in jaxcal's
+units (joint angles in radians, JOINT_NAMES order). The calibration dataset type (a later layer)
+wraps it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.errors import InvalidValueError
+from jaxcal.paths import nico_dataset
+from jaxcal.robot.constants import nico_deg_to_rad
+
+
+@dataclasses.dataclass(frozen=True)
+class Nico2sRuns:
+    """The 2-second runs, all sessions stacked (shape (n, ...) each).
+
+    Attributes:
+        session: session name per row ('grid', 'line_diagonal_1', ..., 'random_ne', ...).
+        target_m: commanded simulator targets C_S [m], (n, 3).
+        q_goal: joint goals J_S sent to the motors [rad], (n, 6).
+        q_read: joint positions read back after the move J_R [rad], (n, 6).
+        touch_px: real touch C_R [px], (n, 2).
+    """
+
+    session: np.ndarray
+    target_m: np.ndarray
+    q_goal: np.ndarray
+    q_read: np.ndarray
+    touch_px: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.session)
+
+    def select(self, mask: np.ndarray) -> Nico2sRuns:
+        return Nico2sRuns(*(getattr(self, f.name)[mask] for f in dataclasses.fields(self)))
+
+
+def load_2s_runs(root: Path | None = None) -> Nico2sRuns:
+    """Read every 2-s session under ``root`` (default: the shared dataset's ``model1/2seconds``)."""
+    root = Path(root) if root is not None else nico_dataset() / "model1" / "2seconds"
+    prefixes = sorted(
+        p.with_name(p.name[: -len("_cartesian_targets.txt")])
+        for p in root.rglob("*_cartesian_targets.txt")
+    )
+    if not prefixes:
+        raise InvalidValueError(
+            f"no '*_cartesian_targets.txt' files under {root}: not a 2-s run folder"
+        )
+    cols: dict[str, list] = {k: [] for k in ("session", "target", "goal", "read", "px")}
+    for prefix in prefixes:
+        target = np.loadtxt(f"{prefix}_cartesian_targets.txt", ndmin=2)
+        goal = np.loadtxt(f"{prefix}_joint_targets.txt", ndmin=2)
+        read = np.loadtxt(f"{prefix}_joint_results.txt", ndmin=2)
+        px = np.loadtxt(f"{prefix}_cartesian_results.txt", ndmin=2)
+        if not len(target) == len(goal) == len(read) == len(px):
+            raise InvalidValueError(f"files of session {prefix} have different row counts")
+        name = prefix.name
+        if name == "random":
+            name = f"random_{prefix.parent.name}"
+        cols["session"] += [name] * len(target)
+        cols["target"].append(target)
+        cols["goal"].append(goal)
+        cols["read"].append(read)
+        cols["px"].append(px)
+    return Nico2sRuns(
+        session=np.asarray(cols["session"]),
+        target_m=np.vstack(cols["target"]),
+        q_goal=nico_deg_to_rad(np.vstack(cols["goal"])),
+        q_read=nico_deg_to_rad(np.vstack(cols["read"])),
+        touch_px=np.vstack(cols["px"]),
+    )
