@@ -1,13 +1,14 @@
 """Batched position IK: projected Levenberg-Marquardt (damped least squares) with joint limits.
 
-For each target the solver starts from the nearest configurations of a fixed table of in-limit
-samples (deterministic: the table comes from a seeded draw) or from a given ``q_init``; each step
-solves ``(J_f J_f^T + mu I) y = r``, ``dq = -J_f^T y`` with the columns of joints that sit on a
-and would be pushed through it removed (``J_f``), clips to the limits, and accepts the step only if
-the residual falls (mu adapts as in Levenberg-Marquardt). A rest pose, when given, pulls the
-redundant degrees of freedom toward it through the null space of ``J_f``, so it never costs
-position accuracy. A start that stalls is replaced by the next one; the best solution is kept.
-An unreachable target is a result (``converged=False`` with its residual), not an exception.
+Starts: a seeded table of in-limit configurations is indexed by a grid over the workspace, so a
+target's starts (the table samples nearest to its grid cell) are one gather; a given ``q_init``
+goes first. Each iteration solves ``(J_f J_f^T + mu I) y = r``, ``dq = -J_f^T y``, where ``J_f``
+drops the columns of joints that sit on a limit and would be pushed through it, clips to the
+limits and keeps the step only if the residual falls (mu adapts as in Levenberg-Marquardt).
+A rest pose, when given, pulls the redundant degrees of freedom toward it through the null space
+of ``J_f``, so it does not cost position accuracy. A start that stalls gives way to the next one;
+the best point is kept. An unreachable target is a result (``converged=False`` with its
+residual), not an exception. Deterministic: the same options give the same answers.
 """
 
 from __future__ import annotations
@@ -39,6 +40,12 @@ class IKOptions:
         table_size: number of in-limit samples the starts are chosen from.
         cell_m: edge of the grid cells over the workspace that index the starts [m].
         seed: seed of that table (the solver is deterministic for a given seed).
+        compaction: after ``iters_per_start`` iterations only the unconverged targets (at most
+            1/16 of the batch) go on, to 4 times as many; then at most 1/128 of the batch, to
+            ``max_iters``. A batched
+            loop costs as much as its slowest target, so this is several times faster; a target
+            beyond those shares keeps its best point so far (``converged`` says so). ``False``:
+            every target gets ``max_iters``, and no result depends on the rest of the batch.
     """
 
     tol: float = 1e-5
@@ -50,6 +57,7 @@ class IKOptions:
     table_size: int = 8192
     cell_m: float = 0.02
     seed: int = 0
+    compaction: bool = True
 
     def __post_init__(self):
         for name in ("tol", "damping", "max_iters", "n_starts", "table_size", "cell_m"):
@@ -161,40 +169,47 @@ class IKSolver:
         f = lambda x: self.fk._pose1(x, params)[0]  # noqa: E731
         return f(q), jax.jacfwd(f)(q)
 
-    def _solve_one(self, target, starts, params):
+    def _limits(self, dtype):
+        """Joint limits in ``dtype``, rounded inward so that a clipped value never lies outside
+        the float64 limits (float32 rounding of e.g. -0.4363 would)."""
+        lo = np.asarray(self.lower, dtype=dtype)
+        hi = np.asarray(self.upper, dtype=dtype)
+        up, down = np.asarray(np.inf, dtype), np.asarray(-np.inf, dtype)
+        lo = np.where(lo.astype(float) < self.lower, np.nextafter(lo, up), lo)
+        hi = np.where(hi.astype(float) > self.upper, np.nextafter(hi, down), hi)
+        return jnp.asarray(lo), jnp.asarray(hi)
+
+    def _init(self, starts, dtype):
+        """Per-target solver state before the first iteration (its candidate is start 0)."""
+        lo, hi = self._limits(dtype)
+        n = starts.shape[-1]
+        inf = jnp.asarray(jnp.inf, dtype)
+        q0 = jnp.clip(starts[0], lo, hi)
+        return dict(
+            q=jnp.zeros(n, dtype), p=jnp.zeros(3, dtype), J=jnp.zeros((3, n), dtype), err=inf,
+            mu=jnp.asarray(self.options.damping, dtype), k=jnp.asarray(0, jnp.int32),
+            it=jnp.asarray(0, jnp.int32), it_start=jnp.asarray(0, jnp.int32), best_q=q0,
+            best_err=inf, qc=q0, fresh=jnp.asarray(True),
+        )
+
+    def _run(self, state, target, starts, params, limit: int):
+        """Iterate one target's state until it converges or has used ``limit`` iterations."""
         opt = self.options
         dtype = target.dtype
-        lo = jnp.asarray(self.lower, dtype)
-        hi = jnp.asarray(self.upper, dtype)
+        lo, hi = self._limits(dtype)
         tol2 = jnp.asarray(opt.tol**2, dtype)
         mu0 = jnp.asarray(opt.damping, dtype)
-        rest = (
-            None if self.rest_q is None or opt.rest_gain == 0 else jnp.asarray(self.rest_q, dtype)
-        )
+        rest = None
+        if self.rest_q is not None and opt.rest_gain > 0:
+            rest = jnp.asarray(self.rest_q, dtype)
         n_starts = starts.shape[0]
-        n = starts.shape[1]
-        per_start = opt.iters_per_start or (6 if rest is None else 24)
-        inf = jnp.asarray(jnp.inf, dtype)
-        # One FK + Jacobian per iteration, at the candidate ``qc``: either an LM step from the
-        # accepted point or (``fresh``) a new start, which is taken unconditionally.
-        state = dict(
-            q=jnp.zeros(n, dtype),
-            p=jnp.zeros(3, dtype),
-            J=jnp.zeros((3, n), dtype),
-            err=inf,
-            mu=mu0,
-            k=jnp.asarray(0),
-            it=jnp.asarray(0),
-            it_start=jnp.asarray(0),
-            best_q=jnp.clip(starts[0], lo, hi),
-            best_err=inf,
-            qc=jnp.clip(starts[0], lo, hi),
-            fresh=jnp.asarray(True),
-        )
+        per_start = self._per_start()
 
         def cond(s):
-            return (s["best_err"] >= tol2) & (s["it"] < opt.max_iters)
+            return (s["best_err"] >= tol2) & (s["it"] < limit)
 
+        # One FK + Jacobian per iteration, at the candidate ``qc``: either an LM step from the
+        # accepted point or (``fresh``) a new start, which is taken unconditionally.
         def body(s):
             qc = s["qc"]
             pc, Jc = self._pj(qc, params)
@@ -202,7 +217,10 @@ class IKSolver:
             accept = s["fresh"] | (errc < s["err"])
             if rest is not None:
                 accept = accept | (errc < tol2)
-            sel = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+
+            def sel(a, b):
+                return jnp.where(accept, a, b)
+
             q, p, J, err = sel(qc, s["q"]), sel(pc, s["p"]), sel(Jc, s["J"]), sel(errc, s["err"])
             mu = jnp.where(
                 s["fresh"], mu0, jnp.where(accept, jnp.maximum(s["mu"] / 3, 1e-12), s["mu"] * 4)
@@ -220,8 +238,7 @@ class IKSolver:
             g = J.T @ r
             free = ~(((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0)))
             Jf = J * free
-            A = Jf @ Jf.T + mu * jnp.eye(3, dtype=dtype)
-            Ainv = _inv3_spd(A)
+            Ainv = _inv3_spd(Jf @ Jf.T + mu * jnp.eye(3, dtype=dtype))
             dq = -Jf.T @ (Ainv @ r)
             if rest is not None:
                 # Null-space projection with an (almost) undamped pseudo-inverse: the damped one
@@ -229,26 +246,32 @@ class IKSolver:
                 z = opt.rest_gain * (rest - q) * free
                 A0inv = _inv3_spd(Jf @ Jf.T + 1e-9 * jnp.eye(3, dtype=dtype))
                 dq = dq + z - Jf.T @ (A0inv @ (Jf @ z))
-            q_step = jnp.clip(q + dq, lo, hi)
-            q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), q_step)
-            return dict(
-                q=q,
-                p=p,
-                J=J,
-                err=err,
-                mu=mu,
-                k=k,
-                it=s["it"] + 1,
-                it_start=it_start,
-                best_q=best_q,
-                best_err=best_err,
-                qc=q_next,
-                fresh=restart,
-            )
+            q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), jnp.clip(q + dq, lo, hi))
+            return dict(q=q, p=p, J=J, err=err, mu=mu, k=k, it=s["it"] + 1, it_start=it_start,
+                        best_q=best_q, best_err=best_err, qc=q_next, fresh=restart)
 
-        s = jax.lax.while_loop(cond, body, state)
-        res = jnp.sqrt(s["best_err"])
-        return IKResult(s["best_q"], res, res < opt.tol, s["it"])
+        return jax.lax.while_loop(cond, body, state)
+
+    def _per_start(self) -> int:
+        if self.options.iters_per_start:
+            return self.options.iters_per_start
+        return 6 if self.rest_q is None or self.options.rest_gain == 0 else 24
+
+    def _phases(self, batch: int) -> list[tuple[int, int]]:
+        """(how many targets, iteration limit) per phase. Most targets converge in a few
+        iterations and a batched loop runs as long as its slowest member, so later phases
+        continue only the targets still unconverged, compacted into smaller batches."""
+        opt = self.options
+        if not opt.compaction:
+            return [(batch, opt.max_iters)]
+        per_start = self._per_start()
+        phases, size = [], batch
+        for limit, share in ((per_start, 1), (4 * per_start, 16), (opt.max_iters, 128)):
+            size = max(1, min(size, -(-batch // share)))
+            limit = min(limit, opt.max_iters)
+            if not phases or limit > phases[-1][1]:
+                phases.append((size, limit))
+        return phases
 
     def _solve_batch(self, targets, q_init, grid_starts, grid_origin, params):
         dims = self.grid_dims
@@ -261,7 +284,23 @@ class IKSolver:
         starts = grid_starts[flat]  # (b, k, n)
         if q_init is not None:
             starts = jnp.concatenate([q_init[:, None, :], starts[:, :-1]], axis=1)
-        return jax.vmap(lambda t, s: self._solve_one(t, s, params))(targets, starts)
+        dtype = targets.dtype
+        state = jax.vmap(lambda st: self._init(st, dtype))(starts)
+        for size, limit in self._phases(targets.shape[0]):
+            def run(s, t, st, limit=limit):
+                return self._run(s, t, st, params, limit)
+
+            if size == targets.shape[0]:
+                state = jax.vmap(run)(state, targets, starts)
+                continue
+            # The ``size`` worst targets (unconverged first) go on; the others are done.
+            _, idx = jax.lax.top_k(state["best_err"], size)
+            part = jax.tree_util.tree_map(lambda x, i=idx: x[i], state)
+            part = jax.vmap(run)(part, targets[idx], starts[idx])
+            state = jax.tree_util.tree_map(
+                lambda full, sub, i=idx: full.at[i].set(sub), state, part)
+        res = jnp.sqrt(state["best_err"])
+        return IKResult(state["best_q"], res, res < self.options.tol, state["it"])
 
     # -- public ---------------------------------------------------------------------------------
     def solve(self, targets, q_init=None, params: KinematicParams | None = None) -> IKResult:

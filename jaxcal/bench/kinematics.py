@@ -1,0 +1,206 @@
+"""``python -m jaxcal.bench kinematics``: FK (chain vs MJX) and IK (jaxcal vs PyBullet) timings.
+
+Measured in one run, on whatever JAX backend is default (CPU here, GPU on a lent machine):
+- FK per configuration for MJX and the chain at batch 1, 100, 10,000; Jacobians at 10,000;
+- IK on N reachable targets over the touchscreen area (FK of random in-limit configurations whose
+  fingertip lies over the screen): success (< 0.1 mm), residual mean/p95/max, solves per second
+  at batch 1 and 1,000;
+- the same targets through PyBullet's ``calculateInverseKinematics`` on the shared NICO URDF with
+  the paper's settings (300 iterations, residual threshold 1e-4, link ``endeffector``, no limits),
+  its solutions scored with our FK (equal to the URDF's to 1e-15 m), and the speed ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+import jaxcal
+from jaxcal.bench._common import emit, timeit
+from jaxcal.robot.constants import NICO_SCENE_XML
+
+SUCCESS_M = 1e-4
+
+
+def screen_box(z_margin: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box over the touchscreen's active area in the nominal scene [m]: its footprint,
+    and z within ``z_margin`` of the touch surface."""
+    m = mujoco.MjModel.from_xml_path(str(NICO_SCENE_XML))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen_active")
+    centre, half = d.geom_xpos[g], m.geom_size[g]  # the screen lies flat: axes are aligned
+    lo = centre - np.array([half[0], half[1], z_margin])
+    hi = centre + np.array([half[0], half[1], z_margin])
+    return lo, hi
+
+
+def screen_targets(fk: jaxcal.ForwardKinematics, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` reachable targets over the screen: FK of random in-limit configurations (rejection
+    sampling), shape (n, 3) [m]."""
+    lo, hi = screen_box()
+    pos = jax.jit(fk.position)
+    out, draws = [], 0
+    while sum(len(o) for o in out) < n:
+        qs = fk.robot.sample_configurations(200_000, seed=seed + draws)
+        p = np.asarray(pos(qs))
+        out.append(p[np.all((p >= lo) & (p <= hi), axis=1)])
+        draws += 1
+        if draws > 50:
+            raise RuntimeError("the screen box is not reachable by this arm")
+    return np.concatenate(out)[:n]
+
+
+def bench_fk(robot, batches=(1, 100, 10_000)) -> dict:
+    out: dict = {}
+    for method in ("chain", "mjx"):
+        fk = jaxcal.ForwardKinematics(robot, method=method)
+        pos = jax.jit(fk.position)
+        pj = jax.jit(fk.position_and_jacobian)
+        row = {}
+        for b in batches:
+            q = jnp.asarray(robot.sample_configurations(b, seed=b), jnp.float32)
+            t0 = time.perf_counter()
+            pos(q).block_until_ready()
+            compile_s = time.perf_counter() - t0
+            sec = timeit(lambda q=q: pos(q).block_until_ready())
+            row[f"fk_batch{b}_us_per_config"] = sec / b * 1e6
+            row[f"fk_batch{b}_compile_s"] = compile_s
+        q = jnp.asarray(robot.sample_configurations(batches[-1], seed=1), jnp.float32)
+        pj(q)[1].block_until_ready()
+        sec = timeit(lambda: pj(q)[1].block_until_ready())
+        row[f"fk_jac_batch{batches[-1]}_us_per_config"] = sec / batches[-1] * 1e6
+        out[method] = row
+    big = f"fk_batch{batches[-1]}_us_per_config"
+    out["chain_speedup_vs_mjx_batch_large"] = out["mjx"][big] / out["chain"][big]
+    out["chain_speedup_vs_mjx_batch1"] = (
+        out["mjx"]["fk_batch1_us_per_config"] / out["chain"]["fk_batch1_us_per_config"])
+    out["default_method"] = jaxcal.ForwardKinematics(robot).method
+    return out
+
+
+def residual_stats(res: np.ndarray) -> dict:
+    return {
+        "success_rate": float(np.mean(res < SUCCESS_M)),
+        "residual_mean_mm": float(res.mean() * 1e3),
+        "residual_p95_mm": float(np.percentile(res, 95) * 1e3),
+        "residual_max_mm": float(res.max() * 1e3),
+    }
+
+
+def bench_ik(fk, targets: np.ndarray, batch: int = 1000, n_single: int = 200) -> dict:
+    solver = jaxcal.IKSolver(fk)
+    t32 = jnp.asarray(targets, jnp.float32)
+    chunks = [t32[i:i + batch] for i in range(0, len(t32) - batch + 1, batch)]
+    residuals, iters = [], []
+    for c in chunks:
+        r = solver.solve(c)
+        residuals.append(np.asarray(r.residual))
+        iters.append(np.asarray(r.iterations))
+    residuals = np.concatenate(residuals)
+    # Score with an independent float64-free recomputation: FK of the returned joints.
+    q_all = np.concatenate([np.asarray(solver.solve(c).q) for c in chunks])
+    check = np.linalg.norm(np.asarray(fk.position(q_all)) - targets[: len(q_all)], axis=1)
+
+    def run_all():
+        for c in chunks:
+            solver.solve(c).q.block_until_ready()
+
+    sec_all = timeit(run_all, repeats=3, min_time=0.0)
+    singles = [t32[i:i + 1] for i in range(n_single)]
+
+    def run_singles():
+        for s in singles:
+            solver.solve(s).q.block_until_ready()
+
+    sec_single = timeit(run_singles, repeats=3, min_time=0.0)
+    lower, upper = fk.robot.lower, fk.robot.upper
+    return {
+        "n_targets": int(len(q_all)),
+        **residual_stats(check),
+        "reported_vs_recomputed_max_mm": float(np.abs(check - residuals).max() * 1e3),
+        "iterations_mean": float(np.concatenate(iters).mean()),
+        "iterations_max": int(np.concatenate(iters).max()),
+        "limit_violations": float(np.mean(np.any((q_all < lower) | (q_all > upper), axis=1))),
+        f"solves_per_s_batch{batch}": len(q_all) / sec_all,
+        "solves_per_s_batch1": n_single / sec_single,
+    }
+
+
+def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
+    try:
+        import pybullet as pb
+    except ImportError as exc:
+        return {"available": False, "reason": f"pybullet not installed ({exc}); "
+                "pip install -e '.[bench]'"}
+    cid = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(str(urdf_path), useFixedBase=True, physicsClientId=cid)
+        names = [pb.getJointInfo(body, j, physicsClientId=cid)[1].decode()
+                 for j in range(pb.getNumJoints(body, physicsClientId=cid))]
+        links = [pb.getJointInfo(body, j, physicsClientId=cid)[12].decode()
+                 for j in range(len(names))]
+        ee = links.index("endeffector")
+        movable = [j for j in range(len(names))
+                   if pb.getJointInfo(body, j, physicsClientId=cid)[2] != pb.JOINT_FIXED]
+        order = [names[j] for j in movable]
+        home = fk.robot.keyframe("home")
+        start = {n: float(home[fk.robot.joint_names.index(n)]) for n in fk.robot.joint_names}
+        sol = np.empty((len(targets), len(movable)))
+        elapsed = 0.0
+        for i, t in enumerate(targets):
+            for j in movable:  # every solve from the same start (deterministic)
+                pb.resetJointState(body, j, start.get(names[j], 0.0), physicsClientId=cid)
+            t0 = time.perf_counter()
+            sol[i] = pb.calculateInverseKinematics(body, ee, t.tolist(), maxNumIterations=300,
+                                                   residualThreshold=1e-4, physicsClientId=cid)
+            elapsed += time.perf_counter() - t0
+    finally:
+        pb.disconnect(cid)
+    q = sol[:, [order.index(n) for n in fk.robot.joint_names]]
+    res = np.linalg.norm(np.asarray(fk.position(q)) - targets, axis=1)
+    lower, upper = fk.robot.lower, fk.robot.upper
+    return {
+        "available": True,
+        "n_targets": len(targets),
+        "settings": "maxNumIterations=300, residualThreshold=1e-4, link endeffector, no limits",
+        **residual_stats(res),
+        "limit_violations": float(np.mean(np.any((q < lower) | (q > upper), axis=1))),
+        "solves_per_s": len(targets) / elapsed,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench kinematics")
+    ap.add_argument("--targets", type=int, default=10_000, help="IK targets (default 10,000)")
+    ap.add_argument("--pybullet-targets", type=int, default=None,
+                    help="how many of them PyBullet solves (default: all)")
+    ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
+    args = ap.parse_args(argv)
+    n = 1000 if args.quick else args.targets
+    robot = jaxcal.load_nico()
+    fk = jaxcal.ForwardKinematics(robot)
+    figures: dict = {"fk": bench_fk(robot, (1, 100, 1000) if args.quick else (1, 100, 10_000))}
+    targets = screen_targets(fk, n, seed=11)
+    figures["ik"] = bench_ik(fk, targets, batch=min(1000, n), n_single=20 if args.quick else 200)
+    from jaxcal.paths import SharedDataMissing, nico_urdf
+
+    n_pb = min(n, args.pybullet_targets or n)
+    try:
+        figures["pybullet"] = bench_pybullet(fk, targets[:n_pb], nico_urdf())
+    except SharedDataMissing as exc:
+        figures["pybullet"] = {"available": False, "reason": str(exc)}
+    pb = figures["pybullet"]
+    if pb.get("available"):
+        figures["ratio_jaxcal_over_pybullet_batch1000"] = (
+            figures["ik"]["solves_per_s_batch1000"] / pb["solves_per_s"]
+            if "solves_per_s_batch1000" in figures["ik"] else None)
+        figures["ratio_jaxcal_over_pybullet_batch1"] = (
+            figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"])
+    emit("kinematics", figures, extra_versions=("pybullet",))
+    return 0

@@ -1,0 +1,88 @@
+"""The ``jaxcal`` command line. Subcommands are thin: parse, call the library, print.
+
+    jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
+    jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from jaxcal.errors import JaxcalError
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from jaxcal.modelio import convert_urdf
+
+    out = Path(args.output) if args.output else Path(args.model).with_suffix(".xml")
+    if out.resolve() == Path(args.model).resolve():
+        raise JaxcalError(f"output {out} would overwrite the input; give -o OUT.xml")
+    report = convert_urdf(
+        args.model,
+        out,
+        mesh_dir=args.mesh_dir,
+        min_mass=args.min_mass,
+        min_inertia=args.min_inertia,
+        keep_frames=not args.no_sites,
+    )
+    print(f"wrote {report.out_path}")
+    if report.sites:
+        print(f"frames kept as sites: {', '.join(report.sites)}")
+    for link, what, old, new in report.bounded:
+        print(f"bounded {what} of {link}: {old:g} -> {new:g}")
+    for mesh in report.unresolved_meshes:
+        print(f"unresolved mesh (skipped): {mesh}")
+    for warning in report.warnings:
+        print(f"warning: {warning}")
+    return 0
+
+
+def _lint(args: argparse.Namespace) -> int:
+    from jaxcal.modelio import lint_model
+
+    findings = lint_model(args.model)
+    for f in findings:
+        print(f"{f.severity}: [{f.code}] {f.message}")
+    errors = sum(f.severity == "error" for f in findings)
+    warnings = sum(f.severity == "warning" for f in findings)
+    print(f"{args.model}: {errors} error(s), {warnings} warning(s), {len(findings)} finding(s)")
+    return 1 if errors or (args.strict and warnings) else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    conv = sub.add_parser("convert", help="convert a URDF to MJCF (fixed frames kept as sites)")
+    conv.add_argument("model", help="input .urdf")
+    conv.add_argument("-o", "--output", help="output .xml (default: beside the input)")
+    conv.add_argument("--mesh-dir", help="extra folder to resolve mesh files in")
+    conv.add_argument("--min-mass", type=float, default=1e-6, help="mass floor [kg]")
+    conv.add_argument("--min-inertia", type=float, default=1e-10, help="inertia floor [kg m^2]")
+    conv.add_argument("--no-sites", action="store_true", help="keep frame links as bodies only")
+    conv.set_defaults(func=_convert)
+
+    lint = sub.add_parser("lint", help="check a URDF or MJCF model")
+    lint.add_argument("model", help=".urdf or .xml file")
+    lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
+    lint.set_defaults(func=_lint)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except JaxcalError as exc:
+        print(f"jaxcal {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+"""The jaxcal command line: convert and lint end to end (in process and as a console script)."""
+
+import shutil
+import subprocess
+import sys
+
+import mujoco
+import pytest
+
+from jaxcal.cli import main
+
+
+def test_convert_then_lint_round_trip(tmp_path, nico_urdf_path, capsys):
+    out = tmp_path / "nico.xml"
+    assert main(["convert", str(nico_urdf_path), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "frames kept as sites: " in text and "endeffector" in text
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "endeffector") >= 0
+    assert main(["lint", str(out)]) == 0
+    assert "0 error(s)" in capsys.readouterr().out
+
+
+def test_lint_reports_fused_frame_of_the_raw_urdf(nico_urdf_path, capsys):
+    assert main(["lint", str(nico_urdf_path)]) == 0  # warnings only
+    assert "[fused-frame]" in capsys.readouterr().out
+    assert main(["lint", "--strict", str(nico_urdf_path)]) == 1
+
+
+def test_errors_are_clear_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "arm.txt"
+    bad.write_text("x")
+    assert main(["lint", str(bad)]) == 2
+    assert "valid extensions" in capsys.readouterr().err
+    assert main(["convert", str(tmp_path / "missing.urdf"), "-o", str(tmp_path / "o.xml")]) == 2
+    assert "error" in capsys.readouterr().err
+    assert main([]) == 2
+    with pytest.raises(SystemExit):
+        main(["calibrate-everything"])
+
+
+def test_console_script_is_installed():
+    exe = shutil.which("jaxcal") or str(
+        __import__("pathlib").Path(sys.executable).with_name("jaxcal"))
+    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "convert" in proc.stdout and "lint" in proc.stdout
