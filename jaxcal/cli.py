@@ -1,7 +1,7 @@
 """The ``jaxcal`` command line. Subcommands are thin: parse, call the library, print.
 
-    jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
-    jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
+jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
+jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
 """
 
 from __future__ import annotations

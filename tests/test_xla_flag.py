@@ -12,8 +12,9 @@ from jaxcal import _xla
 def run(code: str, env_extra: dict | None = None) -> str:
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env.update(env_extra or {})
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stdout.strip()
 
@@ -27,20 +28,25 @@ def test_flag_set_on_import_for_old_jaxlib():
 
 
 def test_existing_flags_are_kept():
-    out = run("import jaxcal, os; print(os.environ['XLA_FLAGS'])",
-              {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"})
+    out = run(
+        "import jaxcal, os; print(os.environ['XLA_FLAGS'])",
+        {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"},
+    )
     assert out.startswith("--xla_cpu_multi_thread_eigen=false")
     assert (_xla.FLAG in out) == _xla.needs_flag()
 
 
 @pytest.mark.skipif(not _xla.needs_flag(), reason="only jaxlib < 0.11 has the slowdown")
 def test_warns_when_jax_backend_started_first():
-    code = ("import warnings, jax, jax.numpy as jnp; jnp.zeros(1).block_until_ready();"
-            "warnings.simplefilter('always');"
-            "import jaxcal")
+    code = (
+        "import warnings, jax, jax.numpy as jnp; jnp.zeros(1).block_until_ready();"
+        "warnings.simplefilter('always');"
+        "import jaxcal"
+    )
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert "cannot take effect" in proc.stderr
 
 

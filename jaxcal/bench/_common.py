@@ -66,6 +66,10 @@ def timeit(fn: Callable[[], object], *, repeats: int = 7, min_time: float = 0.05
 
 def emit(name: str, figures: dict, extra_versions: tuple[str, ...] = ()) -> None:
     """Print the benchmark's JSON line (the last line of stdout)."""
-    record = {"benchmark": name, "machine": machine(), "versions": versions(*extra_versions),
-              **figures}
+    record = {
+        "benchmark": name,
+        "machine": machine(),
+        "versions": versions(*extra_versions),
+        **figures,
+    }
     print(json.dumps(record, default=float))

@@ -68,18 +68,19 @@ def bench_fk(robot, batches=(1, 100, 10_000)) -> dict:
             t0 = time.perf_counter()
             pos(q).block_until_ready()
             compile_s = time.perf_counter() - t0
-            sec = timeit(lambda q=q: pos(q).block_until_ready())
+            sec = timeit(lambda q=q, pos=pos: pos(q).block_until_ready())
             row[f"fk_batch{b}_us_per_config"] = sec / b * 1e6
             row[f"fk_batch{b}_compile_s"] = compile_s
         q = jnp.asarray(robot.sample_configurations(batches[-1], seed=1), jnp.float32)
         pj(q)[1].block_until_ready()
-        sec = timeit(lambda: pj(q)[1].block_until_ready())
+        sec = timeit(lambda q=q, pj=pj: pj(q)[1].block_until_ready())
         row[f"fk_jac_batch{batches[-1]}_us_per_config"] = sec / batches[-1] * 1e6
         out[method] = row
     big = f"fk_batch{batches[-1]}_us_per_config"
     out["chain_speedup_vs_mjx_batch_large"] = out["mjx"][big] / out["chain"][big]
     out["chain_speedup_vs_mjx_batch1"] = (
-        out["mjx"]["fk_batch1_us_per_config"] / out["chain"]["fk_batch1_us_per_config"])
+        out["mjx"]["fk_batch1_us_per_config"] / out["chain"]["fk_batch1_us_per_config"]
+    )
     out["default_method"] = jaxcal.ForwardKinematics(robot).method
     return out
 
@@ -93,61 +94,72 @@ def residual_stats(res: np.ndarray) -> dict:
     }
 
 
-def bench_ik(fk, targets: np.ndarray, batch: int = 1000, n_single: int = 200) -> dict:
+def bench_ik(fk, targets: np.ndarray, batches=(1000,), n_single: int = 200) -> dict:
+    """Accuracy over all targets (solved in chunks of the first batch size) and throughput at
+    batch 1 and at each batch size in ``batches`` (whole passes over the targets)."""
     solver = jaxcal.IKSolver(fk)
     t32 = jnp.asarray(targets, jnp.float32)
-    chunks = [t32[i:i + batch] for i in range(0, len(t32) - batch + 1, batch)]
-    residuals, iters = [], []
-    for c in chunks:
-        r = solver.solve(c)
-        residuals.append(np.asarray(r.residual))
-        iters.append(np.asarray(r.iterations))
-    residuals = np.concatenate(residuals)
-    # Score with an independent float64-free recomputation: FK of the returned joints.
-    q_all = np.concatenate([np.asarray(solver.solve(c).q) for c in chunks])
+
+    def chunks(b):
+        return [t32[i : i + b] for i in range(0, len(t32) - b + 1, b)]
+
+    results = [solver.solve(c) for c in chunks(batches[0])]
+    residuals = np.concatenate([np.asarray(r.residual) for r in results])
+    iters = np.concatenate([np.asarray(r.iterations) for r in results])
+    q_all = np.concatenate([np.asarray(r.q) for r in results])
+    # Score independently of what the solver reports: FK of the returned joints.
     check = np.linalg.norm(np.asarray(fk.position(q_all)) - targets[: len(q_all)], axis=1)
+    lower, upper = fk.robot.lower, fk.robot.upper
+    out = {
+        "n_targets": int(len(q_all)),
+        **residual_stats(check),
+        "reported_vs_recomputed_max_mm": float(np.abs(check - residuals).max() * 1e3),
+        "iterations_mean": float(iters.mean()),
+        "iterations_max": int(iters.max()),
+        "limit_violations": float(np.mean(np.any((q_all < lower) | (q_all > upper), axis=1))),
+    }
+    for b in batches:
+        parts = chunks(b)
 
-    def run_all():
-        for c in chunks:
-            solver.solve(c).q.block_until_ready()
+        def run_all(parts=parts):
+            for c in parts:
+                solver.solve(c).q.block_until_ready()
 
-    sec_all = timeit(run_all, repeats=3, min_time=0.0)
-    singles = [t32[i:i + 1] for i in range(n_single)]
+        out[f"solves_per_s_batch{b}"] = len(parts) * b / timeit(run_all, repeats=3, min_time=0.0)
+    singles = [t32[i : i + 1] for i in range(n_single)]
 
     def run_singles():
         for s in singles:
             solver.solve(s).q.block_until_ready()
 
-    sec_single = timeit(run_singles, repeats=3, min_time=0.0)
-    lower, upper = fk.robot.lower, fk.robot.upper
-    return {
-        "n_targets": int(len(q_all)),
-        **residual_stats(check),
-        "reported_vs_recomputed_max_mm": float(np.abs(check - residuals).max() * 1e3),
-        "iterations_mean": float(np.concatenate(iters).mean()),
-        "iterations_max": int(np.concatenate(iters).max()),
-        "limit_violations": float(np.mean(np.any((q_all < lower) | (q_all > upper), axis=1))),
-        f"solves_per_s_batch{batch}": len(q_all) / sec_all,
-        "solves_per_s_batch1": n_single / sec_single,
-    }
+    out["solves_per_s_batch1"] = n_single / timeit(run_singles, repeats=3, min_time=0.0)
+    return out
 
 
 def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
     try:
         import pybullet as pb
     except ImportError as exc:
-        return {"available": False, "reason": f"pybullet not installed ({exc}); "
-                "pip install -e '.[bench]'"}
+        return {
+            "available": False,
+            "reason": f"pybullet not installed ({exc}); pip install -e '.[bench]'",
+        }
     cid = pb.connect(pb.DIRECT)
     try:
         body = pb.loadURDF(str(urdf_path), useFixedBase=True, physicsClientId=cid)
-        names = [pb.getJointInfo(body, j, physicsClientId=cid)[1].decode()
-                 for j in range(pb.getNumJoints(body, physicsClientId=cid))]
-        links = [pb.getJointInfo(body, j, physicsClientId=cid)[12].decode()
-                 for j in range(len(names))]
+        names = [
+            pb.getJointInfo(body, j, physicsClientId=cid)[1].decode()
+            for j in range(pb.getNumJoints(body, physicsClientId=cid))
+        ]
+        links = [
+            pb.getJointInfo(body, j, physicsClientId=cid)[12].decode() for j in range(len(names))
+        ]
         ee = links.index("endeffector")
-        movable = [j for j in range(len(names))
-                   if pb.getJointInfo(body, j, physicsClientId=cid)[2] != pb.JOINT_FIXED]
+        movable = [
+            j
+            for j in range(len(names))
+            if pb.getJointInfo(body, j, physicsClientId=cid)[2] != pb.JOINT_FIXED
+        ]
         order = [names[j] for j in movable]
         home = fk.robot.keyframe("home")
         start = {n: float(home[fk.robot.joint_names.index(n)]) for n in fk.robot.joint_names}
@@ -157,8 +169,14 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
             for j in movable:  # every solve from the same start (deterministic)
                 pb.resetJointState(body, j, start.get(names[j], 0.0), physicsClientId=cid)
             t0 = time.perf_counter()
-            sol[i] = pb.calculateInverseKinematics(body, ee, t.tolist(), maxNumIterations=300,
-                                                   residualThreshold=1e-4, physicsClientId=cid)
+            sol[i] = pb.calculateInverseKinematics(
+                body,
+                ee,
+                t.tolist(),
+                maxNumIterations=300,
+                residualThreshold=1e-4,
+                physicsClientId=cid,
+            )
             elapsed += time.perf_counter() - t0
     finally:
         pb.disconnect(cid)
@@ -178,8 +196,18 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench kinematics")
     ap.add_argument("--targets", type=int, default=10_000, help="IK targets (default 10,000)")
-    ap.add_argument("--pybullet-targets", type=int, default=None,
-                    help="how many of them PyBullet solves (default: all)")
+    ap.add_argument(
+        "--pybullet-targets",
+        type=int,
+        default=None,
+        help="how many of them PyBullet solves (default: all)",
+    )
+    ap.add_argument(
+        "--ik-batches",
+        default="1000",
+        help="comma-separated IK batch sizes to time besides 1 (default 1000)",
+    )
+    ap.add_argument("--skip-pybullet", action="store_true", help="leave the baseline out")
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     args = ap.parse_args(argv)
     n = 1000 if args.quick else args.targets
@@ -187,20 +215,27 @@ def main(argv: list[str] | None = None) -> int:
     fk = jaxcal.ForwardKinematics(robot)
     figures: dict = {"fk": bench_fk(robot, (1, 100, 1000) if args.quick else (1, 100, 10_000))}
     targets = screen_targets(fk, n, seed=11)
-    figures["ik"] = bench_ik(fk, targets, batch=min(1000, n), n_single=20 if args.quick else 200)
+    batches = tuple(min(int(b), n) for b in args.ik_batches.split(","))
+    figures["ik"] = bench_ik(fk, targets, batches, n_single=20 if args.quick else 200)
     from jaxcal.paths import SharedDataMissing, nico_urdf
 
     n_pb = min(n, args.pybullet_targets or n)
     try:
-        figures["pybullet"] = bench_pybullet(fk, targets[:n_pb], nico_urdf())
+        if args.skip_pybullet:
+            figures["pybullet"] = {"available": False, "reason": "--skip-pybullet"}
+        else:
+            figures["pybullet"] = bench_pybullet(fk, targets[:n_pb], nico_urdf())
     except SharedDataMissing as exc:
         figures["pybullet"] = {"available": False, "reason": str(exc)}
     pb = figures["pybullet"]
     if pb.get("available"):
         figures["ratio_jaxcal_over_pybullet_batch1000"] = (
             figures["ik"]["solves_per_s_batch1000"] / pb["solves_per_s"]
-            if "solves_per_s_batch1000" in figures["ik"] else None)
+            if "solves_per_s_batch1000" in figures["ik"]
+            else None
+        )
         figures["ratio_jaxcal_over_pybullet_batch1"] = (
-            figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"])
+            figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"]
+        )
     emit("kinematics", figures, extra_versions=("pybullet",))
     return 0

@@ -186,10 +186,18 @@ class IKSolver:
         inf = jnp.asarray(jnp.inf, dtype)
         q0 = jnp.clip(starts[0], lo, hi)
         return dict(
-            q=jnp.zeros(n, dtype), p=jnp.zeros(3, dtype), J=jnp.zeros((3, n), dtype), err=inf,
-            mu=jnp.asarray(self.options.damping, dtype), k=jnp.asarray(0, jnp.int32),
-            it=jnp.asarray(0, jnp.int32), it_start=jnp.asarray(0, jnp.int32), best_q=q0,
-            best_err=inf, qc=q0, fresh=jnp.asarray(True),
+            q=jnp.zeros(n, dtype),
+            p=jnp.zeros(3, dtype),
+            J=jnp.zeros((3, n), dtype),
+            err=inf,
+            mu=jnp.asarray(self.options.damping, dtype),
+            k=jnp.asarray(0, jnp.int32),
+            it=jnp.asarray(0, jnp.int32),
+            it_start=jnp.asarray(0, jnp.int32),
+            best_q=q0,
+            best_err=inf,
+            qc=q0,
+            fresh=jnp.asarray(True),
         )
 
     def _run(self, state, target, starts, params, limit: int):
@@ -247,8 +255,20 @@ class IKSolver:
                 A0inv = _inv3_spd(Jf @ Jf.T + 1e-9 * jnp.eye(3, dtype=dtype))
                 dq = dq + z - Jf.T @ (A0inv @ (Jf @ z))
             q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), jnp.clip(q + dq, lo, hi))
-            return dict(q=q, p=p, J=J, err=err, mu=mu, k=k, it=s["it"] + 1, it_start=it_start,
-                        best_q=best_q, best_err=best_err, qc=q_next, fresh=restart)
+            return dict(
+                q=q,
+                p=p,
+                J=J,
+                err=err,
+                mu=mu,
+                k=k,
+                it=s["it"] + 1,
+                it_start=it_start,
+                best_q=best_q,
+                best_err=best_err,
+                qc=q_next,
+                fresh=restart,
+            )
 
         return jax.lax.while_loop(cond, body, state)
 
@@ -287,6 +307,7 @@ class IKSolver:
         dtype = targets.dtype
         state = jax.vmap(lambda st: self._init(st, dtype))(starts)
         for size, limit in self._phases(targets.shape[0]):
+
             def run(s, t, st, limit=limit):
                 return self._run(s, t, st, params, limit)
 
@@ -298,7 +319,8 @@ class IKSolver:
             part = jax.tree_util.tree_map(lambda x, i=idx: x[i], state)
             part = jax.vmap(run)(part, targets[idx], starts[idx])
             state = jax.tree_util.tree_map(
-                lambda full, sub, i=idx: full.at[i].set(sub), state, part)
+                lambda full, sub, i=idx: full.at[i].set(sub), state, part
+            )
         res = jnp.sqrt(state["best_err"])
         return IKResult(state["best_q"], res, res < self.options.tol, state["it"])
 

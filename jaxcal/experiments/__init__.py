@@ -1,0 +1,1 @@
+"""Experiments: ``python -m jaxcal.experiments.NAME`` (configurations under ``experiments/``)."""
