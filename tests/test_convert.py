@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from jaxcal.errors import ModelError, UnsupportedModelError
 from jaxcal.modelio import ConversionReport, convert_urdf
-from jaxcal.modelio.urdf_to_mjcf import DEFAULT_MIN_INERTIA, DEFAULT_MIN_MASS
+from jaxcal.modelio.urdf_tree import DEFAULT_MIN_INERTIA, DEFAULT_MIN_MASS
 from jaxcal.robot.model import name_to_id, names_of
 
 FK_TOL_M = 1e-6  # site / body positions, converted MJCF vs the URDF [m]

@@ -84,6 +84,14 @@ def test_rest_pose_pulls_redundancy_without_costing_accuracy():
     assert np.median(d_pulled) < np.median(d_free)
 
 
+def test_compaction_off_gives_the_same_answers_on_easy_targets(solver):
+    targets = screen_targets(solver.fk, 50, seed=6)
+    plain = IKSolver(solver.fk, IKOptions(compaction=False)).solve(targets)
+    fast = solver.solve(targets)
+    assert bool(np.all(plain.converged)) and bool(np.all(fast.converged))
+    np.testing.assert_allclose(np.asarray(fast.q), np.asarray(plain.q), atol=1e-12)
+
+
 def test_q_init_is_used_first(solver):
     targets = screen_targets(solver.fk, 10, seed=3)
     first = solver.solve(targets)
@@ -107,7 +115,8 @@ def test_other_arm_and_mjx_path():
         fk = jaxcal.ForwardKinematics(robot, "tip", method=method)
         qs = robot.sample_configurations(20, seed=9)
         targets = np.asarray(fk.position(qs))
-        res = IKSolver(fk, IKOptions(table_size=1024)).solve(targets)
+        # one compiled loop (no compaction phases): MJX loops compile slowly on the CPU
+        res = IKSolver(fk, IKOptions(table_size=1024, compaction=False)).solve(targets)
         assert np.mean(np.asarray(res.residual) < IK_SUCCESS_M) >= 0.95, method
 
 

@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, ModelError
-from jaxcal.modelio.urdf_to_mjcf import (
+from jaxcal.modelio.urdf_tree import (
     DEFAULT_MIN_INERTIA,
     DEFAULT_MIN_MASS,
     MESH_FORMATS,
