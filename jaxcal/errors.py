@@ -44,3 +44,12 @@ def check_choice(kind: str, value: str, choices: Iterable[str]) -> str:
     if value not in choices:
         raise InvalidValueError(f"invalid {kind} {value!r}; valid choices: {choices}")
     return value
+
+
+class LimitError(InvalidValueError):
+    """A command outside the joint limits or speed limits; nothing was sent to the hardware."""
+
+
+class HardwareError(JaxcalError):
+    """A device did not answer, answered garbage, or reported an error (overload, overheating,
+    angle limit, ...). The message names the device, the servo id or path, and what happened."""
