@@ -1,0 +1,226 @@
+"""Fit the twin's default profile to the real NICO measurements (nico-2d-calibration, 2-s runs).
+
+Two stages, both reproducible with ``python -m jaxcal.backends.twin.fit -o PROFILE.toml``:
+
+1. **Geometry** (kinematic least squares, JAX Jacobians + scipy): the real touch pixel of each
+   row is predicted as the fingertip ``FK(gain * q_read + offset)`` of the *read-back* joints,
+   expressed in the screen's pixel frame (pose and isotropic pixel pitch); residuals are the touch
+   error [m] in the screen plane, the fingertip's height above the surface (weight 0.2: the finger
+   touches the surface), and Gaussian priors (joint offsets 0.05 rad, gains 0.03, fingertip and
+   link origins 5 / 3 mm, screen position 5 cm / rotation 0.1 rad, pixel pitch 0.2 %) scaled so
+   that one prior standard deviation weighs as much as 1 mm of error on every row.
+2. **Servos**: stiffness per joint scaled until the twin's per-joint median |goal - read-back|
+   over the 245 two-second goals matches the real one (deadband and noise stay as set).
+
+Only the grid and line sessions (125 rows) are used; the random-quadrant sessions (120 rows) are
+held out for ``python -m jaxcal.bench twin_fidelity``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
+
+#: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
+R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FIT_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
+_PRIOR_SD = np.r_[
+    np.full(6, 0.05),
+    np.full(6, 0.03),
+    np.full(3, 0.005),
+    np.full(3, 0.05),
+    np.full(3, 0.1),
+    0.002,
+    np.full(3 * len(FIT_BODIES), 0.003),
+]
+
+
+def train_mask(runs: Nico2sRuns) -> np.ndarray:
+    """Grid and line sessions: the rows the profile is fitted on."""
+    return np.array([not s.startswith("random") for s in runs.session])
+
+
+class _GeometryModel:
+    def __init__(self, base: TwinProfile):
+        import jax
+        import jax.numpy as jnp
+
+        import jaxcal
+
+        jax.config.update("jax_enable_x64", True)
+        self.jnp = jnp
+        robot = jaxcal.load_nico()
+        self.fk = jaxcal.ForwardKinematics(robot)
+        self.p0 = self.fk.nominal_params(jnp.float64)
+        self.tip_id = robot.frame_id("fingertip")[1]
+        self.body_ids = jnp.array([robot.mj_model.body(b).id for b in FIT_BODIES])
+        w, h = base.get("screen", "resolution_px")
+        self.pitch0 = float(base.get("screen", "pixel_pitch_mm")[0]) * 1e-3
+        c0 = base.get("screen", "center_m")
+        self.origin0 = c0 - R_PX_NOMINAL @ np.array([w / 2, h / 2, 0.0]) * self.pitch0
+        self.resolution = (w, h)
+        self._resid = jax.jit(self._residuals)
+        self._jac = jax.jit(jax.jacfwd(self._residuals))
+
+    def unpack(self, th):
+        return dict(
+            offset=th[0:6],
+            gain=1 + th[6:12],
+            tip=th[12:15],
+            origin=self.origin0 + th[15:18],
+            rotvec=th[18:21],
+            pitch=self.pitch0 * (1 + th[21]),
+            bodies=th[22:].reshape(-1, 3),
+        )
+
+    def predict(self, th, q):
+        jnp = self.jnp
+        u = self.unpack(th)
+        p0 = self.p0
+        params = p0.__class__(
+            q_offset=u["offset"],
+            q_gain=u["gain"],
+            body_pos_delta=p0.body_pos_delta.at[self.body_ids].set(u["bodies"]),
+            site_pos_delta=p0.site_pos_delta.at[self.tip_id].set(u["tip"]),
+        )
+        p = self.fk.position(q, params)
+        w = u["rotvec"]
+        angle = jnp.sqrt(jnp.sum(w**2) + 1e-30)
+        k = w / angle
+        K = jnp.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R = R_PX_NOMINAL @ (jnp.eye(3) + jnp.sin(angle) * K + (1 - jnp.cos(angle)) * K @ K)
+        local = (p - u["origin"]) @ R
+        return local[:, :2] / u["pitch"], local[:, 2], u["pitch"]
+
+    def _residuals(self, th, q, px):
+        jnp = self.jnp
+        pred, height, pitch = self.predict(th, q)
+        prior = th / _PRIOR_SD * 1e-3 * np.sqrt(q.shape[0]) * 0.3
+        return jnp.concatenate([((pred - px) * pitch).ravel(), 0.2 * height, prior])
+
+    def fit(self, q, px) -> np.ndarray:
+        q, px = self.jnp.asarray(q), self.jnp.asarray(px)
+        sol = least_squares(
+            lambda t: np.asarray(self._resid(self.jnp.asarray(t), q, px)),
+            np.zeros(len(_PRIOR_SD)),
+            jac=lambda t: np.asarray(self._jac(self.jnp.asarray(t), q, px)),
+            method="lm",
+        )
+        return sol.x
+
+    def errors_mm(self, th, q, px) -> np.ndarray:
+        pred, _, pitch = self.predict(self.jnp.asarray(th), self.jnp.asarray(q))
+        return np.linalg.norm((np.asarray(pred) - px) * float(pitch), axis=1) * 1e3
+
+    def to_profile(self, th, base: TwinProfile) -> TwinProfile:
+        u = {k: np.array(v) for k, v in self.unpack(self.jnp.asarray(th)).items()}
+        w_px, h_px = self.resolution
+        angle = np.linalg.norm(u["rotvec"])
+        R_px = (
+            R_PX_NOMINAL @ Rotation.from_rotvec(u["rotvec"]).as_matrix() if angle else R_PX_NOMINAL
+        )
+        R_body = R_px @ R_PX_NOMINAL.T  # the pixel site sits in the body with R_PX_NOMINAL
+        roll, pitch_angle, yaw = Rotation.from_matrix(R_body).as_euler("xyz")
+        pitch = float(u["pitch"])
+        centre = u["origin"] + R_px @ np.array([w_px / 2, h_px / 2, 0.0]) * pitch
+        bodies = dict(base.values["geometry"]["body_offset_m"])
+        bodies.update({b: [float(x) for x in v] for b, v in zip(FIT_BODIES, u["bodies"])})
+        return base.replace(
+            joints={
+                "offset_rad": [float(x) for x in u["offset"]],
+                "gain": [float(x) for x in u["gain"]],
+            },
+            geometry={"body_offset_m": bodies, "fingertip_offset_m": [float(x) for x in u["tip"]]},
+            screen={
+                "center_m": [float(x) for x in centre],
+                "roll_rad": float(roll),
+                "pitch_rad": float(pitch_angle),
+                "yaw_rad": float(yaw),
+                "pixel_pitch_mm": [pitch * 1e3, pitch * 1e3],
+            },
+        )
+
+
+def fit_geometry(runs: Nico2sRuns, base: TwinProfile) -> tuple[TwinProfile, dict]:
+    """Stage 1. Returns the profile and the fit's own figures (kinematic, not the twin's)."""
+    model = _GeometryModel(base)
+    train = train_mask(runs)
+    th = model.fit(runs.q_read[train], runs.touch_px[train])
+    report = {
+        "kinematic_train_mean_mm": float(
+            model.errors_mm(th, runs.q_read[train], runs.touch_px[train]).mean()
+        ),
+        "kinematic_test_mean_mm": float(
+            model.errors_mm(th, runs.q_read[~train], runs.touch_px[~train]).mean()
+        ),
+    }
+    return model.to_profile(th, base), report
+
+
+def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0):
+    """Replay the recorded joint goals through the twin, each move from ``home``.
+
+    Returns ``(touch_px (n, 2) with NaN for misses, q_read (n, 6) [rad])``."""
+    from jaxcal.backends.twin.reality import TwinReality
+
+    reality = TwinReality(profile, seed=seed)
+    home = reality.model.key_qpos[0][reality.qadr]
+    touches = np.full((len(runs), 2), np.nan)
+    q_read = np.empty((len(runs), 6))
+    for i, q in enumerate(runs.q_goal):
+        reality.move(home, np.abs(home - reality.setpoint) / duration, duration)
+        report = reality.move(q, np.abs(q - home) / duration, duration)
+        q_read[i] = reality.read_encoder()
+        if report.touches:
+            touches[i] = (report.touches[0].px, report.touches[0].py)
+    return touches, q_read
+
+
+def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 3) -> TwinProfile:
+    """Stage 2: scale each joint's stiffness so the twin's median |goal - read-back| matches."""
+    from jaxcal.robot.constants import rad_to_nico_deg
+
+    real = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(runs.q_read)), axis=0)
+    for _ in range(rounds):
+        _, q_read = replay(profile, runs)
+        twin = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), axis=0)
+        # stiffer where the twin sags more; the floor keeps sub-tick medians from blowing up
+        ratio = np.clip(np.maximum(twin, 0.02) / np.maximum(real, 0.02), 0.5, 2.0)
+        kp = np.clip(profile.get("servo", "kp") * ratio, 1.0, 2000.0)
+        profile = profile.replace(servo={"kp": [float(x) for x in kp]})
+    return profile
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.backends.twin.fit")
+    ap.add_argument("-o", "--output", required=True, help="profile TOML to write")
+    ap.add_argument("--base", help="profile to start from (default: nominal)")
+    args = ap.parse_args(argv)
+    runs = load_2s_runs()
+    base = TwinProfile.load(args.base) if args.base else TwinProfile.nominal()
+    base = base.replace(
+        profile={
+            "name": "nico-default",
+            "seed": 0,
+            "description": (
+                "Fitted to nico-2d-calibration 2-s grid+line sessions by jaxcal.backends.twin.fit"
+            ),
+        }
+    )
+    profile, report = fit_geometry(runs, base)
+    print("geometry fit:", report)
+    profile = tune_servos(profile, runs)
+    profile.save(args.output)
+    print(f"wrote {Path(args.output)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

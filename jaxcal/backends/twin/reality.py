@@ -1,0 +1,212 @@
+"""The twin's physics: our NICO MJCF and the touchscreen, deformed by a hidden profile, simulated
+with MuJoCo (not MJX) in simulated time.
+
+A move: the servo set-points run from where they are to the goal at the commanded speeds (as
+Dynamixel servos do with a moving speed), overshooting by ``overshoot_s * speed`` at the end;
+each servo is a PD (``kp``, damping ratio) in the true joint space (``gain * q + offset``) with a
+deadband, driving the links under gravity; contacts with the table and the screen stop the arm.
+The screen reports a touch at the first contact of the finger with its surface, converted to
+pixels through the screen's true pose and pixel pitch (noise, rounding, clamped to the panel;
+contacts on the bezel report nothing). Encoders read ``(q_true - offset) / gain`` quantised to
+4096 ticks per motor turn, plus noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from jaxcal.backends.base import Touch
+from jaxcal.backends.twin.profile import BODIES, TwinProfile
+from jaxcal.robot.constants import JOINT_NAMES, NICO_SCENE_XML, TICK_RAD
+
+_SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml)
+
+
+@dataclasses.dataclass(frozen=True)
+class MoveReport:
+    """What happened during one move (twin internals, for tests and benchmarks)."""
+
+    touches: tuple[Touch, ...]
+    contact: bool  # the finger touched the screen at some point
+    t_end: float
+
+
+class TwinReality:
+    """MuJoCo model + data of one NICO with its profile. Not part of any public interface: the
+    twin's ``Arm`` and ``Touchscreen`` wrap it."""
+
+    def __init__(
+        self, profile: TwinProfile, q_start: np.ndarray | None = None, seed: int | None = None
+    ):
+        self.profile = profile
+        self.model = self._build(profile)
+        self.data = mujoco.MjData(self.model)
+        p = profile.get
+        self.offset = p("joints", "offset_rad")
+        self.gain = p("joints", "gain")
+        self.noise = p("joints", "readback_noise_rad")
+        self.deadband = p("servo", "deadband_rad")
+        self.overshoot = p("servo", "overshoot_s")
+        self.settle_s = float(p("servo", "settle_s"))
+        self.touch_noise = float(p("screen", "touch_noise_px"))
+        self.resolution = p("screen", "resolution_px").astype(int)
+        self.pitch_m = p("screen", "pixel_pitch_mm") * 1e-3
+        self.rng = np.random.default_rng(p("profile", "seed") if seed is None else seed)
+        m = self.model
+        self.jnt = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+        )
+        self.qadr = m.jnt_qposadr[self.jnt]
+        self.dadr = m.jnt_dofadr[self.jnt]
+        self.finger = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index")
+        self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
+        self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")
+        self.kp = m.actuator_gainprm[:, 0].copy()
+        self.bias = m.actuator_biasprm[:, :3].copy()
+        self.torque_on = True
+        self.in_contact = False
+        self.touches: list[Touch] = []
+        home = m.key_qpos[0][self.qadr] if q_start is None else np.asarray(q_start, float)
+        self.setpoint = home.copy()  # commanded space
+        self.data.qpos[self.qadr] = self.to_true(home)
+        self.data.ctrl[:] = self.to_true(home)
+        mujoco.mj_forward(m, self.data)
+        self._run_until(self.data.time + self.settle_s, lambda t: self.to_true(home))
+
+    # -- model ----------------------------------------------------------------------------------
+    @staticmethod
+    def _build(profile: TwinProfile) -> mujoco.MjModel:
+        spec = mujoco.MjSpec.from_file(str(NICO_SCENE_XML))
+        p = profile.get
+        for body in BODIES:
+            spec.body(body).pos = spec.body(body).pos + p("geometry", "body_offset_m")[body]
+        spec.site("fingertip").pos = spec.site("fingertip").pos + p(
+            "geometry", "fingertip_offset_m"
+        )
+        R = Rotation.from_euler(
+            "xyz", [p("screen", "roll_rad"), p("screen", "pitch_rad"), p("screen", "yaw_rad")]
+        )
+        centre = p("screen", "center_m")
+        screen = spec.body("touchscreen")
+        screen.pos = centre - R.apply([0.0, 0.0, _SURFACE_Z])
+        screen.quat = R.as_quat(scalar_first=True)
+        w_px, h_px = p("screen", "resolution_px")
+        pitch = p("screen", "pixel_pitch_mm") * 1e-3
+        half_x, half_y = h_px * pitch[1] / 2, w_px * pitch[0] / 2  # body x = -px_y, y = -px_x
+        spec.geom("screen_active").size = [half_x, half_y, 0.0002]
+        spec.site("screen_px_origin").pos = [half_x, half_y, _SURFACE_Z]
+        kp = p("servo", "kp")
+        zeta = p("servo", "damping_ratio")
+        for i, name in enumerate(JOINT_NAMES):
+            act = spec.actuator(name)
+            act.gainprm[0] = kp[i]
+            act.biasprm[1] = -kp[i]
+            act.biasprm[2] = zeta[i]  # positive: damping ratio (MuJoCo's dampratio convention)
+            act.forcerange = act.forcerange  # unchanged: motor torque limits
+        return spec.compile()
+
+    # -- joint spaces ---------------------------------------------------------------------------
+    def to_true(self, q_cmd: np.ndarray) -> np.ndarray:
+        return self.gain * q_cmd + self.offset
+
+    def read_encoder(self) -> np.ndarray:
+        """Joint read-back in the commanded space [rad]: quantised to encoder ticks, plus noise."""
+        q_motor = (self.data.qpos[self.qadr] - self.offset) / self.gain
+        q = q_motor + self.rng.normal(0.0, 1.0, 6) * self.noise
+        tick = np.asarray(TICK_RAD)
+        return np.round(q / tick) * tick
+
+    # -- simulation -----------------------------------------------------------------------------
+    def set_torque(self, on: bool) -> None:
+        m = self.model
+        if on and not self.torque_on:
+            # hold where it is: the set-point becomes the present position
+            self.setpoint = (self.data.qpos[self.qadr] - self.offset) / self.gain
+        m.actuator_gainprm[:, 0] = self.kp if on else 0.0
+        m.actuator_biasprm[:, 1] = self.bias[:, 1] if on else 0.0
+        self.torque_on = on
+
+    def move(self, q_goal: np.ndarray, speeds: np.ndarray, duration: float) -> MoveReport:
+        """Run a move in simulated time until the set-points have arrived and ``settle_s`` has
+        passed. Returns the touches it produced (also queued in ``self.touches``)."""
+        start = self.setpoint.copy()
+        delta = q_goal - start
+        speeds = np.where(speeds > 0, speeds, np.abs(delta) / max(duration, 1e-9))
+        t_arrive = np.where(speeds > 0, np.abs(delta) / np.maximum(speeds, 1e-12), 0.0)
+        over = self.overshoot * speeds * np.sign(delta)
+        t0 = self.data.time
+        t_ramp = float(np.max(t_arrive, initial=0.0))
+
+        def setpoint(t):
+            tau = t - t0
+            frac = np.clip(tau / np.maximum(t_arrive, 1e-12), 0.0, 1.0)
+            s = start + frac * (delta + over)
+            # after its ramp each servo goes back from the overshoot to the goal
+            return self.to_true(
+                np.where(tau >= t_arrive, q_goal, s)
+                if t_ramp == 0
+                else np.where(tau >= t_arrive + 0.1, q_goal, s)
+            )
+
+        n_before = len(self.touches)
+        contact = self._run_until(t0 + t_ramp + 0.1 + self.settle_s, setpoint)
+        self.setpoint = q_goal.copy()
+        return MoveReport(tuple(self.touches[n_before:]), contact, self.data.time)
+
+    def hold(self, seconds: float) -> None:
+        """Let simulated time pass with the set-points where they are."""
+        target = self.to_true(self.setpoint)
+        self._run_until(self.data.time + seconds, lambda t: target)
+
+    def _run_until(self, t_end: float, setpoint) -> bool:
+        m, d = self.model, self.data
+        touched = False
+        while d.time < t_end:
+            if self.torque_on:
+                target = setpoint(d.time)
+                q = d.qpos[self.qadr]
+                err = target - q
+                # deadband: no proportional torque inside it, shifted outside (continuous)
+                d.ctrl[:] = np.where(
+                    np.abs(err) <= self.deadband, q, target - np.sign(err) * self.deadband
+                )
+            mujoco.mj_step(m, d)
+            contact = self._finger_contact()
+            if contact is not None:
+                touched = True
+                if not self.in_contact:
+                    self._register(contact)
+                self.in_contact = True
+            else:
+                self.in_contact = False
+        return touched
+
+    def _finger_contact(self):
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if {int(c.geom1), int(c.geom2)} == {self.finger, self.screen} and c.dist <= 0:
+                return c.pos.copy()
+        return None
+
+    def _register(self, p_world: np.ndarray) -> None:
+        """A touch-down at world point ``p_world`` [m] -> pixels, or nothing on the bezel."""
+        d = self.data
+        origin = d.site_xpos[self.px_site]
+        R = d.site_xmat[self.px_site].reshape(3, 3)
+        local = R.T @ (p_world - origin)
+        px = local[:2] / self.pitch_m
+        w, h = self.resolution
+        if not (0 <= px[0] <= w and 0 <= px[1] <= h):
+            return  # on the bezel: the panel does not see it
+        px = px + self.rng.normal(0.0, self.touch_noise, 2)
+        px = np.clip(np.round(px), 0, [w - 1, h - 1])
+        self.touches.append(Touch(float(px[0]), float(px[1]), float(d.time)))
+
+    # -- truth, for tests and the fidelity benchmark only ---------------------------------------
+    def fingertip(self) -> np.ndarray:
+        return self.data.site("fingertip").xpos.copy()
