@@ -51,6 +51,17 @@ def _lint(args: argparse.Namespace) -> int:
     return 1 if errors or (args.strict and warnings) else 0
 
 
+def _twin_profile(args: argparse.Namespace) -> int:
+    from jaxcal.backends.twin import default_profile, random_profile
+    from jaxcal.backends.twin.profile import TwinProfile
+
+    base = TwinProfile.nominal() if args.around == "nominal" else default_profile()
+    profile = random_profile(args.seed, args.severity, base=base)
+    path = profile.save(args.output)
+    print(f"wrote {path} (profile id {profile.id})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -68,6 +79,16 @@ def build_parser() -> argparse.ArgumentParser:
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
     lint.set_defaults(func=_lint)
+
+    twin = sub.add_parser("twin", help="the NICO digital twin")
+    twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
+    prof = twin_sub.add_parser("profile", help="write a random plausible twin profile (TOML)")
+    prof.add_argument("--seed", type=int, default=0)
+    prof.add_argument("--severity", type=float, default=1.0, help="0 = base, 1 = typical, <= 3")
+    prof.add_argument("--around", choices=("default", "nominal"), default="default",
+                      help="draw around the default (fitted) profile or the nominal MJCF")
+    prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
+    prof.set_defaults(func=_twin_profile)
     return parser
 
 

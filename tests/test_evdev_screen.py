@@ -18,9 +18,11 @@ from evdev.eventio import EventIO
 from jaxcal.backends.base import Touch
 from jaxcal.backends.evdev_screen import EvdevTouchscreen
 from jaxcal.backends.touch_events import (
+    RECORD,
     EvemuRecording,
     TouchEventWriter,
     axis,
+    encode_touch,
     event,
     format_evemu,
     pack_events,
@@ -108,6 +110,33 @@ def test_scripted_taps_one_touch_each_at_right_pixel_and_time(pipe, screen):
         assert abs(touch.px - x) <= min(UNIT_PX, 0.5) + 1e-9 and abs(touch.py - y) <= 0.5
         assert touch.t == pytest.approx(100.0 + 0.5 * k, abs=1e-6)
     assert screen.stats.clamped == 0 and screen.stats.bounces == 0
+
+
+def test_encode_touch_is_a_protocol_b_tap(pipe, screen):
+    data = encode_touch(959.5, 539.5, 7.25, 42, ABS, RES, moves=2, jitter_px=0.0)
+    assert len(data) % RECORD.size == 0
+    recs = [RECORD.unpack_from(data, i) for i in range(0, len(data), RECORD.size)]
+    codes = [(typ, code, value) for _, _, typ, code, value in recs]
+    abs_, key, syn = e.EV_ABS, e.EV_KEY, (e.EV_SYN, e.SYN_REPORT, 0)
+    assert codes == [
+        (abs_, SLOT, 0),
+        (abs_, TID, 42),
+        (abs_, X, 6880),
+        (abs_, Y, 3870),
+        (key, e.BTN_TOUCH, 1),
+        (abs_, e.ABS_X, 6880),
+        (abs_, e.ABS_Y, 3870),
+        syn,
+        (abs_, TID, -1),
+        (key, e.BTN_TOUCH, 0),
+        syn,
+    ]  # no jitter: the move frames change nothing, so none is sent
+    assert recs[0][:2] == (7, 250000) and recs[-1][:2] == (7, 330000)  # hold_s = 0.08 s
+    write_records(pipe[1], data)
+    assert drain(screen) == [Touch(959.5, 539.5, 7.25)]
+    # a tracking id replaced in one frame is a lift and a new contact: a bounce (debounce 0.05 s)
+    send(pipe, down(8.0, 1, 100, 100), frame(8.01, (TID, 2), (X, 200)), up(8.1))
+    assert drain(screen) == [Touch(*px(100, 100), 8.0)] and screen.stats.bounces == 1
 
 
 def test_move_frames_do_not_create_touches(pipe, screen):

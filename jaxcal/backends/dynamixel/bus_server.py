@@ -23,12 +23,37 @@ from jaxcal.backends.dynamixel.servos import ServoModel
 from jaxcal.robot.constants import TICKS_PER_REV
 
 #: Power-on values that are not zero, per protocol: (register or (address, size), value).
-_P1_DEFAULTS = ((2, 1, 39), (4, 1, 1), (5, 1, 250), (8, 2, MAX_TICK), (11, 1, 80), (12, 1, 60),
-                (13, 1, 160), (14, 2, 1023), (16, 1, 2), (17, 1, 36), (18, 1, 36), (34, 2, 1023),
-                (42, 1, 120), (43, 1, 35))
-_P2_DEFAULTS = ((6, 1, 45), (8, 1, 3), (9, 1, 250), (11, 1, 3), (31, 1, 80), (32, 2, 160),
-                (34, 2, 95), (44, 4, 1023), (48, 4, MAX_TICK), (63, 1, 52), (68, 1, 2),
-                (144, 2, 120), (146, 1, 35))
+_P1_DEFAULTS = (
+    (2, 1, 39),
+    (4, 1, 1),
+    (5, 1, 250),
+    (8, 2, MAX_TICK),
+    (11, 1, 80),
+    (12, 1, 60),
+    (13, 1, 160),
+    (14, 2, 1023),
+    (16, 1, 2),
+    (17, 1, 36),
+    (18, 1, 36),
+    (34, 2, 1023),
+    (42, 1, 120),
+    (43, 1, 35),
+)
+_P2_DEFAULTS = (
+    (6, 1, 45),
+    (8, 1, 3),
+    (9, 1, 250),
+    (11, 1, 3),
+    (31, 1, 80),
+    (32, 2, 160),
+    (34, 2, 95),
+    (44, 4, 1023),
+    (48, 4, MAX_TICK),
+    (63, 1, 52),
+    (68, 1, 2),
+    (144, 2, 120),
+    (146, 1, 35),
+)
 
 
 class Instruction(NamedTuple):
@@ -59,20 +84,28 @@ class Instruction(NamedTuple):
         w = 1 if self.protocol == 1.0 else 2
         start, size = ct.from_bytes(self.params[:w]), ct.from_bytes(self.params[w : 2 * w])
         body = self.params[2 * w :]
-        return start, size, {
-            body[i]: bytes(body[i + 1 : i + 1 + size]) for i in range(0, len(body), size + 1)
-        }
+        return (
+            start,
+            size,
+            {body[i]: bytes(body[i + 1 : i + 1 + size]) for i in range(0, len(body), size + 1)},
+        )
 
 
 class BusServer:
     """Control tables + instruction handling for the servos of one :class:`ServoModel`."""
 
-    def __init__(self, servos: ServoModel, protocol: float = 1.0, time_scale: float = 1.0,
-                 dt_per_packet: float | None = None):
+    def __init__(
+        self,
+        servos: ServoModel,
+        protocol: float = 1.0,
+        time_scale: float = 1.0,
+        dt_per_packet: float | None = None,
+    ):
         self.reset(servos, protocol, time_scale, dt_per_packet)
 
-    def reset(self, servos: ServoModel, protocol: float, time_scale: float,
-              dt_per_packet: float | None) -> None:
+    def reset(
+        self, servos: ServoModel, protocol: float, time_scale: float, dt_per_packet: float | None
+    ) -> None:
         """Power-on state: fresh tables (torque off, goal = present), empty log, no faults."""
         self.servos, self.protocol = servos, float(protocol)
         self.table = ct.table_for(protocol)
@@ -205,8 +238,9 @@ class BusServer:
     def handle(self, f: pk.Frame) -> bytes:
         """Answer one instruction packet: the bytes to send back (maybe none)."""
         self.tick(packet=True)
-        self.log.append(Instruction(self.protocol, f.id, f.instruction, f.params, f.ok,
-                                    time.perf_counter()))
+        self.log.append(
+            Instruction(self.protocol, f.id, f.instruction, f.params, f.ok, time.perf_counter())
+        )
         mine = f.id in self.mem
         if not f.ok:
             if not mine:
@@ -257,13 +291,17 @@ class BusServer:
         if f.instruction == pk.BULK_READ and p1 and p:
             requests = [(p[k + 1], p[k + 2], p[k]) for k in range(1, len(p) - 2, 3)]
         elif f.instruction == pk.BULK_READ and not p1:
-            requests = [(p[k], p[k + 1] | p[k + 2] << 8, p[k + 3] | p[k + 4] << 8)
-                        for k in range(0, len(p) - 4, 5)]
+            requests = [
+                (p[k], p[k + 1] | p[k + 2] << 8, p[k + 3] | p[k + 4] << 8)
+                for k in range(0, len(p) - 4, 5)
+            ]
         elif f.instruction == pk.SYNC_READ and not p1 and len(p) >= 4:
             addr, size = p[0] | p[1] << 8, p[2] | p[3] << 8
             requests = [(i, addr, size) for i in p[4:]]
         elif f.instruction == pk.PING and not p1:
-            return b"".join(self._unicast(pk.Frame(i, pk.PING, b"", True)) for i in sorted(self.mem))
+            return b"".join(
+                self._unicast(pk.Frame(i, pk.PING, b"", True)) for i in sorted(self.mem)
+            )
         out = []
         for i, addr, size in requests:
             if i not in self.mem:

@@ -85,8 +85,14 @@ class DxlClient:
         names: id -> joint name, used in error messages.
     """
 
-    def __init__(self, port: str, protocol: float, baudrate: int, retries: int = 3,
-                 names: Mapping[int, str] | None = None):
+    def __init__(
+        self,
+        port: str,
+        protocol: float,
+        baudrate: int,
+        retries: int = 3,
+        names: Mapping[int, str] | None = None,
+    ):
         self.port_name = str(port)
         self.table = ct.table_for(protocol)
         self.protocol = float(protocol)
@@ -147,7 +153,8 @@ class DxlClient:
                 conditions += self._hardware_error(dxl_id)
         raise ServoError(
             f"{self.who(dxl_id)} reports {', '.join(conditions)} (during {what})",
-            dxl_id, conditions,
+            dxl_id,
+            conditions,
         )
 
     def _hardware_error(self, dxl_id: int) -> list[str]:

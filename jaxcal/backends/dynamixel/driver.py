@@ -120,7 +120,9 @@ class DynamixelArm(Arm):
             ct.expected_model_number(m.type, protocol)
         lo = _default(JOINT_LOWER_RAD, joints, "lower") if lower is None else lower
         hi = _default(JOINT_UPPER_RAD, joints, "upper") if upper is None else upper
-        speed = _default(MAX_JOINT_SPEED_RAD_S, joints, "max_speed") if max_speed is None else max_speed
+        speed = (
+            _default(MAX_JOINT_SPEED_RAD_S, joints, "max_speed") if max_speed is None else max_speed
+        )
         cfg_lo, cfg_hi = self.config.joint_limits_rad()
         lo = np.maximum(np.asarray(lo, dtype=float), cfg_lo)
         hi = np.minimum(np.asarray(hi, dtype=float), cfg_hi)
@@ -135,7 +137,9 @@ class DynamixelArm(Arm):
         self.poll_interval_s = float(poll_interval_s)
         self.settle_s = float(settle_s)
         self.timeout_margin_s = float(timeout_margin_s)
-        self.bus = DxlClient(port, protocol, baudrate, retries, {m.id: m.joint for m in self.config.motors})
+        self.bus = DxlClient(
+            port, protocol, baudrate, retries, {m.id: m.joint for m in self.config.motors}
+        )
         self.bus.open()
         try:
             self._setup(return_delay_us)
@@ -170,8 +174,9 @@ class DynamixelArm(Arm):
                 units = min(max(int(return_delay_us) // 2, 0), 254)
                 if bus.read(m.id, t.return_delay) != units:
                     if self.protocol == 2.0 and torque_on:
-                        log.warning("%s: torque on, EEPROM locked: return delay left as is",
-                                    bus.who(m.id))
+                        log.warning(
+                            "%s: torque on, EEPROM locked: return delay left as is", bus.who(m.id)
+                        )
                     else:
                         bus.write(m.id, t.return_delay, units)
         self._torque = all(bool(bus.read(i, t.torque_enable)) for i in self.config.ids)
@@ -203,12 +208,15 @@ class DynamixelArm(Arm):
         rows = []
         for m in self.config.motors:
             data = replies[m.id]
-            pos = ct.from_bytes(data[t.present_position.address - start :][: t.present_position.size],
-                                signed=self.protocol == 2.0)
+            pos = ct.from_bytes(
+                data[t.present_position.address - start :][: t.present_position.size],
+                signed=self.protocol == 2.0,
+            )
             if not 0 <= pos <= MAX_TICK:
                 raise HardwareError(f"{self.bus.who(m.id)}: present position {pos} not in 0..4095")
-            rows.append((pos, data[t.moving.address - start],
-                         data[t.present_temperature.address - start]))
+            rows.append(
+                (pos, data[t.moving.address - start], data[t.present_temperature.address - start])
+            )
         ticks, moving, temp = (np.array(c) for c in zip(*rows))
         return ServoState(ticks.astype(np.int64), moving.astype(bool), temp.astype(float))
 
@@ -221,8 +229,12 @@ class DynamixelArm(Arm):
                 try:
                     self.bus.write(exc.dxl_id, self.table.torque_enable, 0)
                 except HardwareError as inner:
-                    log.error("%s: torque off after %s failed: %s", self.bus.who(exc.dxl_id),
-                              ", ".join(exc.conditions), inner)
+                    log.error(
+                        "%s: torque off after %s failed: %s",
+                        self.bus.who(exc.dxl_id),
+                        ", ".join(exc.conditions),
+                        inner,
+                    )
             raise
 
     # -- Arm hooks ------------------------------------------------------------------------------
@@ -266,8 +278,11 @@ class DynamixelArm(Arm):
                 log.info("move ended short of the goal by %s ticks (stopped)", err.tolist())
                 return
             if now - t0 >= duration + self.timeout_margin_s:
-                log.warning("move timed out %.2f s after its duration, %s ticks from the goal",
-                            self.timeout_margin_s, err.tolist())
+                log.warning(
+                    "move timed out %.2f s after its duration, %s ticks from the goal",
+                    self.timeout_margin_s,
+                    err.tolist(),
+                )
                 return
             time.sleep(self.poll_interval_s)
 

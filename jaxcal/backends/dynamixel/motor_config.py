@@ -147,7 +147,12 @@ class MotorConfig:
         """NICO's right arm from ``jaxcal.robot.constants.MOTORS`` (no file needed)."""
         motors = tuple(
             Motor(
-                m.joint, m.id, m.type, m.offset_deg, m.orientation, tuple(m.angle_limit_deg),
+                m.joint,
+                m.id,
+                m.type,
+                m.offset_deg,
+                m.orientation,
+                tuple(m.angle_limit_deg),
                 default_deg_scale(m.joint),
             )
             for m in MOTORS

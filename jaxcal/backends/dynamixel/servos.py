@@ -126,7 +126,8 @@ class KinematicServos:
             q_rad = (lo + hi) / 2
         ticks = config.joints_to_ticks(np.asarray(q_rad, dtype=float))
         numbers = {
-            m.id: expected_model_number(m.type, protocol) or expected_model_number("MX-28", protocol)
+            m.id: expected_model_number(m.type, protocol)
+            or expected_model_number("MX-28", protocol)
             for m in config.motors
         }
         initial = {m.id: float(t) for m, t in zip(config.motors, ticks)}
@@ -164,7 +165,9 @@ class KinematicServos:
                 continue
             target, pos = self._target(i), self._pos[i]
             step = self._speed[i] * dt_s
-            self._pos[i] = target if abs(target - pos) <= step else pos + math.copysign(step, target - pos)
+            self._pos[i] = (
+                target if abs(target - pos) <= step else pos + math.copysign(step, target - pos)
+            )
 
     # -- test helpers (reach them through VirtualBus.call_model) ---------------------------------
     def set_present(self, dxl_id: int, ticks: float) -> None:

@@ -42,6 +42,16 @@ _PRIOR_SD = np.r_[
 ]
 
 
+#: What the fit does not estimate: noise and gear play (our estimates, see docs/twin_profile.md):
+#: read-back noise 0.03 deg (below one encoder tick), touch noise 1 px, gear play 0.17 deg on the
+#: arm joints and 0.06 deg on the wrists, set-point overshoot 0.02 s x speed.
+NOISE_BASE = TwinProfile.nominal().replace(
+    joints={"readback_noise_rad": [0.0005] * 6},
+    servo={"deadband_rad": [0.003, 0.003, 0.003, 0.003, 0.001, 0.001], "overshoot_s": [0.02] * 6},
+    screen={"touch_noise_px": 1.0},
+)
+
+
 def train_mask(runs: Nico2sRuns) -> np.ndarray:
     """Grid and line sessions: the rows the profile is fitted on."""
     return np.array([not s.startswith("random") for s in runs.session])
@@ -204,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", help="profile to start from (default: nominal)")
     args = ap.parse_args(argv)
     runs = load_2s_runs()
-    base = TwinProfile.load(args.base) if args.base else TwinProfile.nominal()
+    base = TwinProfile.load(args.base) if args.base else NOISE_BASE
     base = base.replace(
         profile={
             "name": "nico-default",

@@ -24,6 +24,7 @@ from jaxcal.backends.twin.profile import BODIES, TwinProfile
 from jaxcal.robot.constants import JOINT_NAMES, NICO_SCENE_XML, TICK_RAD
 
 _SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml)
+DEBOUNCE_S = 0.05  # a new press needs the finger off the glass this long [s]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +69,8 @@ class TwinReality:
         self.kp = m.actuator_gainprm[:, 0].copy()
         self.bias = m.actuator_biasprm[:, :3].copy()
         self.torque_on = True
-        self.in_contact = False
+        self.last_contact_t = -np.inf
+        self.last_target = np.zeros(6)
         self.touches: list[Touch] = []
         home = m.key_qpos[0][self.qadr] if q_start is None else np.asarray(q_start, float)
         self.setpoint = home.copy()  # commanded space
@@ -114,8 +116,15 @@ class TwinReality:
         return self.gain * q_cmd + self.offset
 
     def read_encoder(self) -> np.ndarray:
-        """Joint read-back in the commanded space [rad]: quantised to encoder ticks, plus noise."""
-        q_motor = (self.data.qpos[self.qadr] - self.offset) / self.gain
+        """Joint read-back in the commanded space [rad]: quantised to encoder ticks, plus noise.
+
+        The encoder sits on the motor, on the far side of the gear play (``deadband_rad``): it
+        reads the link angle plus the part of the servo error that the play absorbs, so a link
+        drooping inside the play is not seen (the real NICO's touches land lower than FK of its
+        read-back joints says)."""
+        q_true = self.data.qpos[self.qadr]
+        play = np.clip(self.last_target - q_true, -self.deadband, self.deadband)
+        q_motor = (q_true + play - self.offset) / self.gain
         q = q_motor + self.rng.normal(0.0, 1.0, 6) * self.noise
         tick = np.asarray(TICK_RAD)
         return np.round(q / tick) * tick
@@ -126,6 +135,8 @@ class TwinReality:
         if on and not self.torque_on:
             # hold where it is: the set-point becomes the present position
             self.setpoint = (self.data.qpos[self.qadr] - self.offset) / self.gain
+        if not on:
+            self.last_target = self.data.qpos[self.qadr].copy()  # limp: no play taken up
         m.actuator_gainprm[:, 0] = self.kp if on else 0.0
         m.actuator_biasprm[:, 1] = self.bias[:, 1] if on else 0.0
         self.torque_on = on
@@ -168,6 +179,7 @@ class TwinReality:
         while d.time < t_end:
             if self.torque_on:
                 target = setpoint(d.time)
+                self.last_target = target
                 q = d.qpos[self.qadr]
                 err = target - q
                 # deadband: no proportional torque inside it, shifted outside (continuous)
@@ -178,11 +190,11 @@ class TwinReality:
             contact = self._finger_contact()
             if contact is not None:
                 touched = True
-                if not self.in_contact:
+                # a press ends only after the finger has been off for the debounce time, as a
+                # touch controller does (contacts flicker while the finger rests on the glass)
+                if d.time - self.last_contact_t > DEBOUNCE_S:
                     self._register(contact)
-                self.in_contact = True
-            else:
-                self.in_contact = False
+                self.last_contact_t = d.time
         return touched
 
     def _finger_contact(self):

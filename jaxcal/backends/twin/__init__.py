@@ -1,0 +1,99 @@
+"""The NICO digital twin: MuJoCo physics of our MJCF deformed by a hidden profile, behind the
+same ``Arm`` and ``Touchscreen`` interfaces as the real robot.
+
+    arm, screen = make_twin()                       # the default profile (fitted to real NICO)
+    arm, screen = make_twin("profile.toml", seed=3)
+
+What a profile holds never leaves the twin: the objects expose only the interface (the reality
+is a private attribute), and datasets record the profile's ``id`` hash, not its values.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.backends.base import Arm, Touch, Touchscreen
+from jaxcal.backends.twin.profile import TwinProfile, random_profile
+from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.robot import constants as C
+
+DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
+
+__all__ = [
+    "TwinArm",
+    "TwinTouchscreen",
+    "TwinProfile",
+    "make_twin",
+    "default_profile",
+    "random_profile",
+    "DEFAULT_PROFILE_PATH",
+]
+
+
+def default_profile() -> TwinProfile:
+    """The profile fitted to the real NICO data (``profiles/nico_default.toml``)."""
+    return TwinProfile.load(DEFAULT_PROFILE_PATH)
+
+
+class TwinArm(Arm):
+    """The twin's arm: moves in simulated time (``move_to`` returns at once in wall time)."""
+
+    def __init__(self, reality: TwinReality):
+        super().__init__(
+            C.JOINT_NAMES, C.JOINT_LOWER_RAD, C.JOINT_UPPER_RAD, C.MAX_JOINT_SPEED_RAD_S
+        )
+        self._reality = reality
+
+    def _read(self) -> np.ndarray:
+        return self._reality.read_encoder()
+
+    def _move(self, q_goal, speeds, duration) -> None:
+        self._reality.move(q_goal, speeds, duration)
+
+    def _set_torque(self, enabled: bool) -> None:
+        self._reality.set_torque(enabled)
+
+    def _close(self) -> None:
+        pass
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds since the twin started."""
+        return float(self._reality.data.time)
+
+
+class TwinTouchscreen(Touchscreen):
+    """The twin's touchscreen: touches come from first contacts of the finger during moves."""
+
+    def __init__(self, reality: TwinReality):
+        self._reality = reality
+        w, h = (int(v) for v in reality.resolution)
+        self.resolution_px = (w, h)
+        self.size_mm = None  # like most real panels through evdev: unknown unless reported
+
+    def wait_touch(self, timeout: float) -> Touch | None:
+        if not self._reality.touches and timeout > 0:
+            self._reality.hold(timeout)  # time passes, the arm holds still
+        return self._reality.touches.pop(0) if self._reality.touches else None
+
+    def flush(self) -> None:
+        self._reality.touches.clear()
+
+
+def make_twin(
+    profile: TwinProfile | str | Path | None = None, seed: int | None = None, q_start=None
+) -> tuple[TwinArm, TwinTouchscreen]:
+    """An arm and a touchscreen sharing one simulated reality.
+
+    Args:
+        profile: a profile, a TOML path, or None for the default (fitted) profile.
+        seed: seed of the twin's noise (default: the profile's).
+        q_start: initial joints [rad] (default: the ``home`` keyframe)."""
+    if profile is None:
+        profile = default_profile()
+    elif not isinstance(profile, TwinProfile):
+        profile = TwinProfile.load(profile)
+    reality = TwinReality(profile, q_start=q_start, seed=seed)
+    return TwinArm(reality), TwinTouchscreen(reality)

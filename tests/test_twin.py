@@ -1,0 +1,178 @@
+"""The digital twin: profiles (schema, validation, random), physics (touches, misses, contact,
+encoders), the Arm/Touchscreen interface, and that the calibration side cannot see the truth."""
+
+import numpy as np
+import pytest
+
+import jaxcal
+from jaxcal.backends import Arm, Touchscreen
+from jaxcal.backends.twin import TwinProfile, make_twin, random_profile
+from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.errors import InvalidValueError, LimitError
+from jaxcal.robot.constants import TICK_RAD
+
+
+def test_profile_round_trip_and_id(tmp_path):
+    p = random_profile(5, 1.5)
+    path = p.save(tmp_path / "p.toml")
+    q = TwinProfile.load(path)
+    assert q.values == p.values and q.id == p.id
+    assert TwinProfile.nominal().id != p.id
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"joints": {"offset_deg": [0] * 6}}, r"unknown key joints.offset_deg; valid keys"),
+        ({"joint": {}}, r"unknown section \[joint\]; valid sections"),
+        ({"joints": {"gain": [1.0] * 5}}, r"list of 6 numbers in the order \['r_shoulder_z'"),
+        ({"joints": {"gain": [1.0] * 5 + [1.5]}}, r"1.5 is outside the valid range \[0.8, 1.2\]"),
+        ({"screen": {"yaw_rad": "a"}}, "must be a number"),
+        ({"geometry": {"body_offset_m": {"elbow": [0, 0, 0]}}}, "valid bodies"),
+        ({"servo": {"kp": [100.0] * 5 + [float("nan")]}}, "outside the valid range"),
+    ],
+)
+def test_profile_validation_errors(data, match):
+    with pytest.raises(InvalidValueError, match=match):
+        TwinProfile.from_dict(data)
+
+
+def test_profile_file_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[joints\noffset_rad = 1")
+    with pytest.raises(InvalidValueError, match="not valid TOML"):
+        TwinProfile.load(bad)
+    with pytest.raises(InvalidValueError, match="not found"):
+        TwinProfile.load(tmp_path / "missing.toml")
+    with pytest.raises(InvalidValueError, match="severity"):
+        random_profile(0, 3.5)
+
+
+@pytest.mark.parametrize(("seed", "severity"), [(0, 0.0), (1, 1.0), (7, 2.0), (123, 2.0)])
+def test_random_profiles_load_and_run(seed, severity, tmp_path):
+    path = random_profile(seed, severity).save(tmp_path / "p.toml")
+    arm, screen = make_twin(path, seed=seed)
+    q = arm.read_joints()
+    goal = np.clip(q + 0.05, arm.lower, arm.upper)
+    arm.move_to(goal, 1.0)
+    assert np.all(np.abs(arm.read_joints() - goal) < 0.05)
+    assert screen.wait_touch(0.0) is None  # in the air: no touch
+
+
+@pytest.fixture(scope="module")
+def nominal_twin():
+    return make_twin(TwinProfile.nominal(), seed=0)
+
+
+def _ik_goal(xyz):
+    """IK in the posture family of ``home`` (finger down), as the procedure will do."""
+    robot = jaxcal.load_nico()
+    home = robot.keyframe("home")
+    solver = jaxcal.IKSolver(jaxcal.ForwardKinematics(robot), jaxcal.IKOptions(rest_gain=0.2),
+                             rest_q=home)
+    res = solver.solve(np.asarray(xyz, float), q_init=home)
+    assert bool(res.converged)
+    return np.asarray(res.q, float)
+
+
+def test_touch_at_first_contact_in_pixels(nominal_twin):
+    arm, screen = nominal_twin
+    screen.flush()
+    home = jaxcal.load_nico().keyframe("home")
+    # screen centre is (0.40, -0.02) at z = 0.065 in the nominal scene; press 3 mm into it
+    goal = _ik_goal([0.40, -0.02, 0.062])
+    arm.move_to(home, 2.0)
+    arm.move_to(goal, 2.0)
+    touch = screen.wait_touch(0.1)
+    assert touch is not None
+    # the centre pixel (960, 540) within the finger's size (7 mm radius -> about 30 px)
+    assert abs(touch.px - 960) < 40 and abs(touch.py - 540) < 40
+    assert screen.wait_touch(0.0) is None  # one touch per press
+    # the screen stopped the finger: it did not reach the goal below the surface
+    assert arm._reality.fingertip()[2] > 0.062
+
+
+def test_no_touch_when_the_finger_stays_above(nominal_twin):
+    arm, screen = nominal_twin
+    home = jaxcal.load_nico().keyframe("home")
+    arm.move_to(home, 2.0)
+    screen.flush()
+    arm.move_to(_ik_goal([0.40, -0.02, 0.080]), 2.0)  # 1.5 cm above the surface
+    assert screen.wait_touch(0.5) is None
+
+
+def test_encoder_is_quantised_to_ticks(nominal_twin):
+    arm, _ = nominal_twin
+    q = arm.read_joints()
+    ticks = q / np.asarray(TICK_RAD)
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-9)
+
+
+def test_limits_are_refused_before_anything_moves(nominal_twin):
+    arm, _ = nominal_twin
+    before = arm._reality.data.time
+    q = arm.read_joints()
+    with pytest.raises(LimitError, match="r_elbow_y"):
+        arm.move_to(np.r_[q[:3], 0.1, q[4:]], 2.0)
+    with pytest.raises(LimitError, match="too fast"):
+        arm.move_to(np.clip(q + 0.5, arm.lower, arm.upper), 0.05)
+    assert arm._reality.data.time == before
+
+
+def test_teach_mode_goes_limp_and_holds_after(nominal_twin):
+    arm, _ = nominal_twin
+    arm.move_to(jaxcal.load_nico().keyframe("home"), 2.0)
+    with arm.teach():
+        arm._reality.hold(1.0)  # nobody holds the arm: gravity pulls it down
+        sagged = arm.read_joints()
+    arm._reality.hold(0.5)
+    np.testing.assert_allclose(arm.read_joints(), sagged, atol=0.02)  # holds where it was left
+
+
+def test_twin_is_deterministic_per_seed():
+    def run(seed):
+        arm, screen = make_twin(random_profile(3, 1.0), seed=seed)
+        arm.move_to(_ik_goal([0.38, -0.05, 0.05]), 2.0)
+        t = screen.wait_touch(0.1)
+        return arm.read_joints(), (t.px, t.py) if t else None
+
+    a, b = run(1), run(1)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1]
+
+
+def test_the_interface_hides_the_profile():
+    """What calibration code receives exposes no public path to the hidden profile."""
+    arm, screen = make_twin(random_profile(2, 1.0))
+    assert isinstance(arm, Arm) and isinstance(screen, Touchscreen)
+
+    def public_values(obj, depth=0, seen=None):
+        seen = seen if seen is not None else set()
+        if id(obj) in seen or depth > 3:
+            return
+        seen.add(id(obj))
+        yield obj
+        for name in dir(obj):
+            if name.startswith("_"):
+                continue
+            try:
+                value = getattr(obj, name)
+            except Exception:  # noqa: BLE001 - properties may refuse
+                continue
+            if callable(value):
+                continue
+            yield from public_values(value, depth + 1, seen)
+
+    for root in (arm, screen):
+        for value in public_values(root):
+            assert not isinstance(value, TwinProfile | TwinReality), type(value)
+
+
+def test_cli_writes_a_random_profile(tmp_path, capsys):
+    from jaxcal.cli import main
+
+    out = tmp_path / "p.toml"
+    assert main(["twin", "profile", "--seed", "4", "--severity", "2", "--around", "nominal",
+                 "-o", str(out)]) == 0
+    assert "profile id" in capsys.readouterr().out
+    make_twin(out)  # loads and builds
