@@ -29,4 +29,4 @@ def test_unknown_benchmark_lists_choices():
     proc = subprocess.run(
         [sys.executable, "-m", "jaxcal.bench", "nope"], capture_output=True, text=True, timeout=120
     )
-    assert proc.returncode == 2 and "valid choices: ['kinematics']" in proc.stderr
+    assert proc.returncode == 2 and "valid choices: ['kinematics', 'twin_fidelity']" in proc.stderr

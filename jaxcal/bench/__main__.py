@@ -8,6 +8,7 @@ import jaxcal  # noqa: F401  (XLA workaround before jax starts)
 
 BENCHMARKS = {
     "kinematics": "jaxcal.bench.kinematics",
+    "twin_fidelity": "jaxcal.bench.twin_fidelity",
 }
 
 

@@ -112,7 +112,7 @@ class BusServer:
         self.time_scale, self.dt_per_packet = float(time_scale), dt_per_packet
         self.parser = pk.FrameParser(protocol)
         self.log: list[Instruction] = []
-        self.corrupt = self.drop = 0
+        self.corrupt = self.drop = self.reject = 0
         self.fault_ids: set[int] | None = None
         self.forced_bits: dict[int, int] = {}
         self.angle_error: set[int] = set()
@@ -208,11 +208,13 @@ class BusServer:
             self.servos.advance(self.dt_per_packet)
         self._last = now
 
-    def _reply(self, i: int, data: bytes = b"", error: int | None = None, read=False) -> bytes:
-        """A status packet from servo ``i``, subject to status return level, return delay and
-        injected faults."""
+    def _reply(
+        self, i: int, data: bytes = b"", error: int | None = None, read=False, ping=False
+    ) -> bytes:
+        """A status packet from servo ``i``, subject to status return level (0: PING only, 1: PING
+        and reads, 2: all), return delay and injected faults."""
         level = self.get(i, self.table.status_return_level)
-        if level == 0 or (level == 1 and not read):
+        if not ping and (level == 0 or (level == 1 and not read)):
             return b""
         err = self.status_error(i) if error is None else error | self.status_error(i)
         if self.protocol == 1.0:
@@ -242,6 +244,9 @@ class BusServer:
             Instruction(self.protocol, f.id, f.instruction, f.params, f.ok, time.perf_counter())
         )
         mine = f.id in self.mem
+        if mine and self.reject > 0 and (self.fault_ids is None or f.id in self.fault_ids):
+            self.reject -= 1  # as if noise had hit the instruction on its way to the servo
+            f = pk.Frame(f.id, f.instruction, f.params, False)
         if not f.ok:
             if not mine:
                 return b""
@@ -258,9 +263,9 @@ class BusServer:
         if f.instruction == pk.PING:
             self.refresh(i)
             if p1:
-                return self._reply(i, read=True)
+                return self._reply(i, ping=True)
             number = self.get(i, self.table.model_number)
-            return self._reply(i, bytes([number & 0xFF, number >> 8, 45]), read=True)
+            return self._reply(i, bytes([number & 0xFF, number >> 8, 45]), ping=True)
         if f.instruction == pk.READ and len(p) == (2 if p1 else 4):
             addr, size = (p[0], p[1]) if p1 else (p[0] | p[1] << 8, p[2] | p[3] << 8)
             return self._reply(i, self._read(i, addr, size), read=True)

@@ -11,6 +11,7 @@ error bit in a status packet raises :class:`ServoError` at once.
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 
@@ -68,6 +69,26 @@ def packet_handler(protocol: float):
     return _Protocol1Handler() if float(protocol) == 1.0 else sdk.Protocol2PacketHandler()
 
 
+def _check_latency_timer(port_name: str) -> None:
+    """USB-serial adapters (FTDI, as in NICO and the U2D2) buffer up to 16 ms per read unless
+    their latency timer is 1 ms: warn with the fix."""
+    name = os.path.basename(os.path.realpath(port_name))
+    path = f"/sys/bus/usb-serial/devices/{name}/latency_timer"
+    try:
+        with open(path) as f:
+            value = int(f.read().strip())
+    except (OSError, ValueError):
+        return
+    if value > 1:
+        log.warning(
+            "%s: USB latency timer is %d ms; each read may take that long. Fix: "
+            "echo 1 | sudo tee %s",
+            port_name,
+            value,
+            path,
+        )
+
+
 class _Retry(Exception):
     def __init__(self, dxl_id: int | None, reason: str):
         super().__init__(reason)
@@ -115,6 +136,7 @@ class DxlClient:
             raise CommError(f"cannot open Dynamixel port {self.port_name}: {exc}") from exc
         if not ok:
             raise CommError(f"cannot open {self.port_name} at {self.baudrate} baud")
+        _check_latency_timer(self.port_name)
 
     def close(self) -> None:
         if self.port.is_open:
@@ -167,8 +189,8 @@ class DxlClient:
             self._recover()
         return ["hardware alert (Hardware Error Status unreadable)"]
 
-    def _recover(self) -> None:
-        time.sleep(0.002)  # let stray replies arrive, then drop them
+    def _recover(self, wait_s: float = 0.002) -> None:
+        time.sleep(wait_s)  # let stray replies arrive, then drop them
         if self.port.is_open:
             self.port.clearPort()
 
@@ -188,15 +210,19 @@ class DxlClient:
         )
 
     # -- calls ----------------------------------------------------------------------------------
-    def ping(self, dxl_id: int) -> int:
-        """Ping; return the model number."""
+    def ping(self, dxl_id: int) -> None:
+        """A bare PING (answered at every status return level; the SDK's P1.0 ``ping`` also
+        reads the model number, which a servo at level 0 does not answer)."""
 
         def once():
-            number, result, error = self.ph.ping(self.port, dxl_id)
+            if self.protocol == 1.0:
+                packet = [0, 0, dxl_id, 2, sdk.INST_PING, 0]
+                _, result, error = self.ph.txRxPacket(self.port, packet)
+            else:
+                _, result, error = self.ph.ping(self.port, dxl_id)
             self._check(dxl_id, result, error, "ping")
-            return int(number)
 
-        return self._attempts("ping", dxl_id, once)
+        self._attempts("ping", dxl_id, once)
 
     def read(self, dxl_id: int, reg: ct.Register, signed: bool = False) -> int:
         """Read one register."""
@@ -223,6 +249,7 @@ class DxlClient:
             else:
                 result = self.ph.writeTxOnly(self.port, dxl_id, reg.address, reg.size, data)
                 self._check(dxl_id, result, 0, what)
+                self._recover(0.005)  # a status reply may still come: drop it, not the next read
 
         self._attempts(what, dxl_id, once)
 

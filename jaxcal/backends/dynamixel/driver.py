@@ -5,9 +5,9 @@ raw goals/positions in ticks (see ``motor_config``), speeds in [rad/s] at the jo
 
 Behaviour worth knowing:
 
-- Opening pings every servo and checks its model number against the config's type (Seed Robotics
-  boards are accepted as they answer), makes every servo answer every instruction (status return
-  level 2) and sets the return delay (default 0 us; an EEPROM write, done only when it differs;
+- Opening pings every servo, makes it answer every instruction (status return level 2), reads
+  its model number and checks it against the config's type (Seed Robotics boards are accepted as
+  they answer), and sets the return delay (default 0 us; an EEPROM write, done only when it differs;
   on Protocol 2.0 skipped while torque is on, since the EEPROM is locked then). The torque state
   is read, not changed.
 - A move is ONE sync-write packet (goal and speed of every joint), then the present positions are
@@ -149,9 +149,11 @@ class DynamixelArm(Arm):
 
     # -- opening --------------------------------------------------------------------------------
     def _setup(self, return_delay_us: int | None) -> None:
-        t, bus = self.table, self.bus
+        t, bus, torque = self.table, self.bus, []
         for m in self.config.motors:
-            number = bus.ping(m.id)
+            bus.ping(m.id)
+            self._ensure_status_return(m.id)
+            number = bus.read(m.id, t.model_number)
             expected = ct.expected_model_number(m.type, self.protocol)
             if expected is None:
                 log.info("%s: %s answers model number %d (accepted)", bus.who(m.id), m.type, number)
@@ -161,8 +163,8 @@ class DynamixelArm(Arm):
                     f"but the config ({self.config.source}) says {m.type}, model number "
                     f"{expected} on Protocol {self.protocol}"
                 )
-            self._ensure_status_return(m.id)
             torque_on = bool(bus.read(m.id, t.torque_enable))
+            torque.append(torque_on)
             if t.operating_mode is not None:
                 mode = bus.read(m.id, t.operating_mode)
                 if mode != ct.P2_POSITION_MODE:
@@ -179,7 +181,7 @@ class DynamixelArm(Arm):
                         )
                     else:
                         bus.write(m.id, t.return_delay, units)
-        self._torque = all(bool(bus.read(i, t.torque_enable)) for i in self.config.ids)
+        self._torque = all(torque)  # one limp servo: the first move_to enables them all
         self._reader = bus.group_reader(self.config.ids, *t.state_block)
 
     def _ensure_status_return(self, dxl_id: int) -> None:

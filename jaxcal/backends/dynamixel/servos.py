@@ -8,8 +8,12 @@ injection). A servo model only holds the physics, in raw servo units:
 - positions in ticks (0..4095, 2048 = centre; fractions allowed, the bus rounds);
 - speeds in ticks per second (``math.inf`` = as fast as the servo can: the bus passes that for a
   goal speed of 0);
-- time in simulated seconds: the bus calls ``advance(dt)`` before it handles each packet, with
-  ``dt`` = elapsed wall time x time scale (or a fixed step per packet);
+- time in simulated seconds: the bus calls ``advance(dt)`` before it handles each packet and each
+  control command, with ``dt`` = elapsed wall time x time scale (or a fixed step per packet).
+  Nothing is called while the bus is idle, so one ``dt`` may cover seconds: integrate in
+  substeps if the physics needs it;
+- on its (re)start the bus calls ``set_torque(id, False)`` and ``set_goal(id, present, inf)`` for
+  every servo (power-on: limp, goal = where it is);
 - physical conditions as :class:`ServoFault` bits.
 
 The models are pickled into the bus process, so keep them plain Python (no open handles).

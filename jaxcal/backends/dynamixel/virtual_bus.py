@@ -3,8 +3,10 @@
 A process owns a pty (slave in raw mode), reads instruction packets from the master and answers
 like NICO's servos (see ``bus_server``); the servos behind it are a pluggable
 :class:`~jaxcal.backends.dynamixel.servos.ServoModel`. ``VirtualBus`` runs it in its own process
-(the SDK busy-waits for replies, so a bus in the same process would starve) and talks to it over a
-pipe: instruction log, fault injection, registers, calls into the model.
+(the SDK busy-waits for replies, so a bus in the same process would starve): a fresh interpreter
+that gets the pickled servo model (so its class must be importable, not defined in ``__main__``)
+over a socket pair, which then carries the control commands: instruction log, fault injection,
+registers, calls into the model.
 
 Usage::
 
@@ -91,9 +93,10 @@ class PtyBus:
             except OSError:  # the client went away mid-reply
                 return
 
-    def serve_forever(self, conn=None) -> None:
-        """Answer packets (and control commands from ``conn``) until told to stop."""
-        while True:
+    def serve_forever(self, conn=None, stop_event=None) -> None:
+        """Answer packets (and control commands from ``conn``) until told to stop (a "stop"
+        command, ``conn`` closing, or ``stop_event.is_set()``)."""
+        while stop_event is None or not stop_event.is_set():
             fds = [conn] if conn is not None else []
             if self.held:
                 fds.append(self.master)
@@ -133,9 +136,9 @@ class PtyBus:
             self.server.log.clear()
         return out
 
-    def rpc_inject(self, corrupt: int = 0, drop: int = 0, ids=None) -> None:
+    def rpc_inject(self, corrupt: int = 0, drop: int = 0, reject: int = 0, ids=None) -> None:
         s = self.server
-        s.corrupt, s.drop = int(corrupt), int(drop)
+        s.corrupt, s.drop, s.reject = int(corrupt), int(drop), int(reject)
         s.fault_ids = None if ids is None else {int(i) for i in ids}
 
     def rpc_set_error_bits(self, dxl_id: int, bits: int) -> None:
@@ -299,10 +302,15 @@ class VirtualBus:
     def clear_log(self) -> None:
         self._call("log", True)
 
-    def inject(self, corrupt: int = 0, drop: int = 0, ids: Iterable[int] | None = None) -> None:
-        """Corrupt (checksum / CRC) or drop the next ``corrupt`` / ``drop`` status replies (of
-        ``ids``, default every servo). Replaces earlier injections."""
-        self._call("inject", corrupt, drop, None if ids is None else list(ids))
+    def inject(
+        self, corrupt: int = 0, drop: int = 0, reject: int = 0, ids: Iterable[int] | None = None
+    ) -> None:
+        """Fault injection, counted per packet of servos ``ids`` (default every servo); replaces
+        earlier injections. ``corrupt``: the next status replies get a wrong checksum / CRC;
+        ``drop``: the next replies are not sent (the SDK times out); ``reject``: the next unicast
+        instructions are treated as corrupted on arrival (the servo answers with the checksum
+        error bit on P1.0, CRC error on P2.0)."""
+        self._call("inject", corrupt, drop, reject, None if ids is None else list(ids))
 
     def set_error_bits(self, dxl_id: int, bits: int) -> None:
         """Force :class:`ServoFault` bits on servo ``dxl_id`` (0 clears), whatever the model
@@ -338,15 +346,16 @@ def serve(
     time_scale: float = 1.0,
     dt_per_packet: float | None = None,
     announce: Callable[[str], None] = print,
+    stop_event=None,
 ) -> None:
-    """Run a virtual bus in this process until Ctrl-C; ``announce`` gets the serial device path
-    (printed by default)."""
+    """Run a virtual bus in this process until Ctrl-C (or ``stop_event.is_set()``, e.g. a
+    ``threading.Event``); ``announce`` gets the serial device path (printed by default)."""
     if servos is None:
         servos = KinematicServos.from_config(config or MotorConfig.default(), protocol)
     bus = PtyBus(BusServer(servos, protocol, time_scale, dt_per_packet))
     try:
         announce(bus.path)
-        bus.serve_forever()
+        bus.serve_forever(stop_event=stop_event)
     except KeyboardInterrupt:
         pass
     finally:

@@ -6,9 +6,11 @@ Two stages, both reproducible with ``python -m jaxcal.backends.twin.fit -o PROFI
    row is predicted as the fingertip ``FK(gain * q_read + offset)`` of the *read-back* joints,
    expressed in the screen's pixel frame (pose and isotropic pixel pitch); residuals are the touch
    error [m] in the screen plane, the fingertip's height above the surface (weight 0.2: the finger
-   touches the surface), and Gaussian priors (joint offsets 0.05 rad, gains 0.03, fingertip and
-   link origins 5 / 3 mm, screen position 5 cm / rotation 0.1 rad, pixel pitch 0.2 %) scaled so
-   that one prior standard deviation weighs as much as 1 mm of error on every row.
+   touches the surface), a one-sided term that keeps the fingertip of every *goal* at or below
+   the surface (every recorded goal produced a touch), and Gaussian priors (joint offsets
+   0.05 rad, gains 0.03, fingertip and link origins 5 / 3 mm, screen position 5 cm / rotation
+   0.1 rad, pixel pitch 0.2 %) scaled so that one prior standard deviation weighs as much as
+   1 mm of error on every row.
 2. **Servos**: stiffness per joint scaled until the twin's per-joint median |goal - read-back|
    over the 245 two-second goals matches the real one (deadband and noise stay as set).
 
@@ -109,18 +111,22 @@ class _GeometryModel:
         local = (p - u["origin"]) @ R
         return local[:, :2] / u["pitch"], local[:, 2], u["pitch"]
 
-    def _residuals(self, th, q, px):
+    def _residuals(self, th, q, px, q_goal):
         jnp = self.jnp
         pred, height, pitch = self.predict(th, q)
+        # every real goal touched: its fingertip must not end above the surface (pixel z points
+        # into the screen, so "above" is a negative local z)
+        _, goal_depth, _ = self.predict(th, q_goal)
+        above = jnp.maximum(0.0, -goal_depth)
         prior = th / _PRIOR_SD * 1e-3 * np.sqrt(q.shape[0]) * 0.3
-        return jnp.concatenate([((pred - px) * pitch).ravel(), 0.2 * height, prior])
+        return jnp.concatenate([((pred - px) * pitch).ravel(), 0.2 * height, above, prior])
 
-    def fit(self, q, px) -> np.ndarray:
-        q, px = self.jnp.asarray(q), self.jnp.asarray(px)
+    def fit(self, q, px, q_goal) -> np.ndarray:
+        q, px, qg = self.jnp.asarray(q), self.jnp.asarray(px), self.jnp.asarray(q_goal)
         sol = least_squares(
-            lambda t: np.asarray(self._resid(self.jnp.asarray(t), q, px)),
+            lambda t: np.asarray(self._resid(self.jnp.asarray(t), q, px, qg)),
             np.zeros(len(_PRIOR_SD)),
-            jac=lambda t: np.asarray(self._jac(self.jnp.asarray(t), q, px)),
+            jac=lambda t: np.asarray(self._jac(self.jnp.asarray(t), q, px, qg)),
             method="lm",
         )
         return sol.x
@@ -162,7 +168,7 @@ def fit_geometry(runs: Nico2sRuns, base: TwinProfile) -> tuple[TwinProfile, dict
     """Stage 1. Returns the profile and the fit's own figures (kinematic, not the twin's)."""
     model = _GeometryModel(base)
     train = train_mask(runs)
-    th = model.fit(runs.q_read[train], runs.touch_px[train])
+    th = model.fit(runs.q_read[train], runs.touch_px[train], runs.q_goal[train])
     report = {
         "kinematic_train_mean_mm": float(
             model.errors_mm(th, runs.q_read[train], runs.touch_px[train]).mean()
@@ -174,19 +180,35 @@ def fit_geometry(runs: Nico2sRuns, base: TwinProfile) -> tuple[TwinProfile, dict
     return model.to_profile(th, base), report
 
 
+def approach_poses(q_goal: np.ndarray, lift_m: float = 0.03) -> np.ndarray:
+    """Joint goals ``lift_m`` above each goal's fingertip (nominal model), near the goal in joint
+    space: the finger comes down from above, as the calibration procedure moves it."""
+    import jaxcal
+
+    robot = jaxcal.load_nico()
+    fk = jaxcal.ForwardKinematics(robot)
+    above = np.asarray(fk.position(q_goal), dtype=float) + np.array([0.0, 0.0, lift_m])
+    res = jaxcal.IKSolver(fk).solve(above, q_init=q_goal)
+    return np.asarray(res.q, dtype=float)
+
+
 def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0):
-    """Replay the recorded joint goals through the twin, each move from ``home``.
+    """Replay the recorded joint goals through the twin: from ``home`` to a pose 3 cm above the
+    goal, then down to the goal in ``duration`` seconds.
 
     Returns ``(touch_px (n, 2) with NaN for misses, q_read (n, 6) [rad])``."""
     from jaxcal.backends.twin.reality import TwinReality
 
     reality = TwinReality(profile, seed=seed)
     home = reality.model.key_qpos[0][reality.qadr]
+    above = approach_poses(runs.q_goal)
     touches = np.full((len(runs), 2), np.nan)
     q_read = np.empty((len(runs), 6))
     for i, q in enumerate(runs.q_goal):
-        reality.move(home, np.abs(home - reality.setpoint) / duration, duration)
-        report = reality.move(q, np.abs(q - home) / duration, duration)
+        for target in (home, above[i]):
+            reality.move(target, np.abs(target - reality.setpoint) / duration, duration)
+        reality.touches.clear()
+        report = reality.move(q, np.abs(q - reality.setpoint) / duration, duration)
         q_read[i] = reality.read_encoder()
         if report.touches:
             touches[i] = (report.touches[0].px, report.touches[0].py)

@@ -1,0 +1,136 @@
+"""``python -m jaxcal.bench twin_fidelity``: how close the default twin is to the real NICO.
+
+Figures, each next to the real data's (nico-2d-calibration):
+- replay of the recorded 2-s joint goals through the twin (each move from ``home``): distance
+  between the twin's touch and the real touch [mm, with the profile's pixel pitch] on the fitted
+  sessions (grid + lines, 125 rows) and the held-out ones (random quadrants, 120 rows); misses;
+- per-joint median |goal - read-back| [NICO degrees] at 2 s (twin on the replayed goals);
+- 1-s and 3-s moves: the twin moves to IK solutions of the recorded targets (z from the shared 4x9
+  height table, interpolated bilinearly) and its goal - read-back per joint is compared with the
+  recorded ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic).
+Bands (issue 3): held-out mean distance <= 4 mm; 2-s medians within +-0.3 NICO degrees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from jaxcal.bench._common import emit
+from jaxcal.data.nico2d import load_2s_runs
+from jaxcal.paths import nico_dataset, shared_path
+from jaxcal.robot.constants import JOINT_NAMES, rad_to_nico_deg
+
+
+def _diffs(duration: str) -> np.ndarray:
+    files = sorted((nico_dataset() / "model1" / duration).rglob("*_joint_diffs.txt"))
+    rows = []
+    for f in files:
+        text = f.read_text().replace(",", " ")
+        rows.append(np.loadtxt(text.splitlines(), ndmin=2))
+    return np.vstack(rows)
+
+
+def _targets(duration: str) -> np.ndarray:
+    files = sorted((nico_dataset() / "model1" / duration).rglob("*_position_target.txt"))
+    xy = np.vstack([np.loadtxt(f, delimiter=",", ndmin=2) for f in files])
+    table = np.loadtxt(shared_path("nico", "z_grid_right_arm.csv"), delimiter=",", skiprows=1)
+    from scipy.interpolate import RegularGridInterpolator
+
+    xs, ys = np.unique(table[:, 0]), np.unique(table[:, 1])
+    z = RegularGridInterpolator(
+        (xs, ys), table[:, 2].reshape(len(xs), len(ys)), bounds_error=False, fill_value=None
+    )
+    clamped = np.c_[np.clip(xy[:, 0], xs[0], xs[-1]), np.clip(xy[:, 1], ys[0], ys[-1])]
+    return np.c_[xy, z(clamped)]
+
+
+def _ik(targets: np.ndarray) -> np.ndarray:
+    import jaxcal
+
+    robot = jaxcal.load_nico()
+    home = robot.keyframe("home")
+    solver = jaxcal.IKSolver(
+        jaxcal.ForwardKinematics(robot), jaxcal.IKOptions(rest_gain=0.2), rest_q=home
+    )
+    return np.asarray(
+        solver.solve(targets, q_init=np.broadcast_to(home, (len(targets), 6))).q, dtype=float
+    )
+
+
+def _move_and_read(profile, goals: np.ndarray, duration: float):
+    from jaxcal.backends.twin.reality import TwinReality
+
+    reality = TwinReality(profile, seed=0)
+    home = reality.model.key_qpos[0][reality.qadr]
+    read = np.empty_like(goals)
+    for i, q in enumerate(goals):
+        reality.move(home, np.abs(home - reality.setpoint) / duration, duration)
+        reality.move(q, np.abs(q - home) / duration, duration)
+        read[i] = reality.read_encoder()
+    return read
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench twin_fidelity")
+    ap.add_argument("--profile", help="profile TOML (default: the twin's default profile)")
+    args = ap.parse_args(argv)
+    from scipy.stats import ks_2samp
+
+    from jaxcal.backends.twin import default_profile
+    from jaxcal.backends.twin.fit import replay, train_mask
+    from jaxcal.backends.twin.profile import TwinProfile
+
+    profile = TwinProfile.load(args.profile) if args.profile else default_profile()
+    runs = load_2s_runs()
+    t0 = time.perf_counter()
+    touches, q_read = replay(profile, runs)
+    pitch = float(profile.get("screen", "pixel_pitch_mm")[0])
+    dist = np.linalg.norm(touches - runs.touch_px, axis=1) * pitch
+    train = train_mask(runs)
+    real_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(runs.q_read)), 0)
+    twin_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), 0)
+    figures = {
+        "profile_id": profile.id,
+        "replay_2s": {
+            "fitted_mean_mm": float(np.nanmean(dist[train])),
+            "heldout_mean_mm": float(np.nanmean(dist[~train])),
+            "heldout_median_mm": float(np.nanmedian(dist[~train])),
+            "misses_fitted": int(np.isnan(dist[train]).sum()),
+            "misses_heldout": int(np.isnan(dist[~train]).sum()),
+            "band_heldout_mean_mm": 4.0,
+        },
+        "joint_median_abs_diff_2s_nico_deg": {
+            "twin": dict(zip(JOINT_NAMES, twin_med.round(3).tolist())),
+            "real": dict(zip(JOINT_NAMES, real_med.round(3).tolist())),
+            "within_0.3": bool(np.all(np.abs(twin_med - real_med) <= 0.3)),
+        },
+    }
+    for name, seconds in (("1second", 1.0), ("3seconds", 3.0)):
+        real = _diffs(name)
+        goals = _ik(_targets(name))
+        read = _move_and_read(profile, goals, seconds)
+        twin = rad_to_nico_deg(goals) - rad_to_nico_deg(read)
+        figures[f"joint_diffs_{name}"] = {
+            "twin_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(twin), 0).round(3).tolist())),
+            "real_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(real), 0).round(3).tolist())),
+            "ks_statistic": dict(
+                zip(
+                    JOINT_NAMES,
+                    [round(float(ks_2samp(twin[:, j], real[:, j]).statistic), 3) for j in range(6)],
+                )
+            ),
+        }
+    figures["wall_s"] = time.perf_counter() - t0
+    r = figures["replay_2s"]
+    print(
+        f"2-s replay: twin vs real touch {r['fitted_mean_mm']:.2f} mm fitted, "
+        f"{r['heldout_mean_mm']:.2f} mm held out (band <= 4), misses "
+        f"{r['misses_fitted']}+{r['misses_heldout']}"
+    )
+    for j, n in enumerate(JOINT_NAMES):
+        print(f"  {n:13s} median |goal-read| 2 s: twin {twin_med[j]:.2f}  real {real_med[j]:.2f}")
+    emit("twin_fidelity", figures)
+    return 0
