@@ -124,12 +124,7 @@ def test_calibrated_params_change_the_solution(solver):
     """IK through a model with a joint offset hits the target in that model."""
     fk = solver.fk
     p0 = fk.nominal_params()
-    params = p0.__class__(
-        q_offset=p0.q_offset.at[1].set(0.05),
-        q_gain=p0.q_gain,
-        body_pos_delta=p0.body_pos_delta,
-        site_pos_delta=p0.site_pos_delta,
-    )
+    params = p0.replace(q_offset=p0.q_offset.at[1].set(0.05))
     targets = screen_targets(fk, 20, seed=5)
     res = solver.solve(targets, params=params)
     err = np.linalg.norm(np.asarray(fk.position(res.q, params)) - targets, axis=1)

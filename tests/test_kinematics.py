@@ -95,7 +95,7 @@ def test_jacobians_match_finite_differences(case, method):
     for field in ("q_offset", "q_gain", "body_pos_delta", "site_pos_delta"):
 
         def f(value, field=field):
-            return pos(q, params.__class__(**{**vars_of(params), field: value}))
+            return pos(q, params.replace(**{field: value}))
 
         np.testing.assert_allclose(
             np.asarray(getattr(grads, field)),
@@ -105,31 +105,15 @@ def test_jacobians_match_finite_differences(case, method):
         )
 
 
-def vars_of(params):
-    return {
-        k: getattr(params, k) for k in ("q_offset", "q_gain", "body_pos_delta", "site_pos_delta")
-    }
-
-
 def test_offsets_gains_and_site_move_the_frame_as_documented(nico):
     fk = jaxcal.ForwardKinematics(nico)
     q = jnp.asarray(nico.keyframe("home"))
     p0 = fk.nominal_params()
-    off = p0.__class__(
-        q_offset=p0.q_offset.at[0].set(0.1),
-        q_gain=p0.q_gain,
-        body_pos_delta=p0.body_pos_delta,
-        site_pos_delta=p0.site_pos_delta,
-    )
+    off = p0.replace(q_offset=p0.q_offset.at[0].set(0.1))
     np.testing.assert_allclose(
         np.asarray(fk.position(q, off)), np.asarray(fk.position(q.at[0].add(0.1))), atol=1e-12
     )
-    gain = p0.__class__(
-        q_offset=p0.q_offset,
-        q_gain=p0.q_gain.at[3].set(1.05),
-        body_pos_delta=p0.body_pos_delta,
-        site_pos_delta=p0.site_pos_delta,
-    )
+    gain = p0.replace(q_gain=p0.q_gain.at[3].set(1.05))
     np.testing.assert_allclose(
         np.asarray(fk.position(q, gain)),
         np.asarray(fk.position(q.at[3].multiply(1.05))),

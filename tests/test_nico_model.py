@@ -12,6 +12,12 @@ import jaxcal
 from jaxcal.robot import constants as C
 
 
+def load_urdf(path):
+    return yourdfpy.URDF.load(
+        str(path), load_meshes=False, build_collision_scene_graph=False, load_collision_meshes=False
+    )
+
+
 def test_joint_order_and_limits_match_constants(nico):
     assert nico.joint_names == C.JOINT_NAMES
     np.testing.assert_allclose(nico.lower, C.JOINT_LOWER_RAD)
@@ -34,12 +40,7 @@ def test_compiler_uses_radians():
 
 def test_fingertip_matches_urdf_endeffector(nico, nico_urdf_path):
     """FK of our `fingertip` site = the URDF `endeffector` frame (yourdfpy), 1,000 configs."""
-    urdf = yourdfpy.URDF.load(
-        str(nico_urdf_path),
-        load_meshes=False,
-        build_collision_scene_graph=False,
-        load_collision_meshes=False,
-    )
+    urdf = load_urdf(nico_urdf_path)
     assert tuple(urdf.actuated_joint_names) == C.JOINT_NAMES
     qs = nico.sample_configurations(1000, seed=1)
     fk = jaxcal.ForwardKinematics(nico, "fingertip")
@@ -87,12 +88,7 @@ def test_motor_table_matches_shared_config(nico_urdf_path):
 
 
 def test_urdf_limits_contain_ours(nico, nico_urdf_path):
-    urdf = yourdfpy.URDF.load(
-        str(nico_urdf_path),
-        load_meshes=False,
-        build_collision_scene_graph=False,
-        load_collision_meshes=False,
-    )
+    urdf = load_urdf(nico_urdf_path)
     for name, lo, hi in zip(C.JOINT_NAMES, nico.lower, nico.upper):
         lim = urdf.joint_map[name].limit
         assert lim.lower <= lo + 1e-9 and hi <= lim.upper + 1e-9

@@ -68,8 +68,9 @@ def _ik_goal(xyz):
     """IK in the posture family of ``home`` (finger down), as the procedure will do."""
     robot = jaxcal.load_nico()
     home = robot.keyframe("home")
-    solver = jaxcal.IKSolver(jaxcal.ForwardKinematics(robot), jaxcal.IKOptions(rest_gain=0.2),
-                             rest_q=home)
+    solver = jaxcal.IKSolver(
+        jaxcal.ForwardKinematics(robot), jaxcal.IKOptions(rest_gain=0.2), rest_q=home
+    )
     res = solver.solve(np.asarray(xyz, float), q_init=home)
     assert bool(res.converged)
     return np.asarray(res.q, float)
@@ -172,7 +173,31 @@ def test_cli_writes_a_random_profile(tmp_path, capsys):
     from jaxcal.cli import main
 
     out = tmp_path / "p.toml"
-    assert main(["twin", "profile", "--seed", "4", "--severity", "2", "--around", "nominal",
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "twin",
+                "profile",
+                "--seed",
+                "4",
+                "--severity",
+                "2",
+                "--around",
+                "nominal",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "profile id" in capsys.readouterr().out
     make_twin(out)  # loads and builds
+
+
+def test_schema_doc_is_current():
+    from pathlib import Path
+
+    from jaxcal.backends.twin.profile import schema_markdown
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "twin_profile.md").read_text()
+    assert schema_markdown() in doc, "regenerate the table in docs/twin_profile.md"

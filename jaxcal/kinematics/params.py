@@ -37,6 +37,12 @@ class KinematicParams(eqx.Module):
             site_pos_delta=jnp.zeros((max(nsite, 1), 3), dtype),
         )
 
+    def replace(self, **fields) -> KinematicParams:
+        """A copy with some fields replaced, e.g. ``params.replace(q_offset=offsets)``."""
+        import dataclasses
+
+        return dataclasses.replace(self, **fields)
+
     def joint_angles(self, q: Float[Array, "... n"]) -> Float[Array, "... n"]:
         """Commanded angles -> the angles the model's joints really take."""
         return self.q_gain * q + self.q_offset

@@ -96,7 +96,7 @@ class _GeometryModel:
         jnp = self.jnp
         u = self.unpack(th)
         p0 = self.p0
-        params = p0.__class__(
+        params = p0.replace(
             q_offset=u["offset"],
             q_gain=u["gain"],
             body_pos_delta=p0.body_pos_delta.at[self.body_ids].set(u["bodies"]),

@@ -297,3 +297,27 @@ def random_profile(
 
 def _clip(v, bound):
     return [float(x) for x in np.clip(v, -bound, bound)]
+
+
+def schema_markdown() -> str:
+    """The profile schema as a Markdown table (``docs/twin_profile.md`` is generated from it)."""
+    lines = [
+        "| key | type | valid range | default | meaning |",
+        "|---|---|---|---|---|",
+    ]
+    types = {
+        "vec": f"list of {N_JOINTS} (joint order)",
+        "f": "number",
+        "int": "integer",
+        "str": "string",
+        "v3": "list of 3",
+        "v2": "list of 2",
+        "bodies": "table body = [x, y, z]",
+    }
+    for (section, key), (kind, _, lo, hi, _, help_) in _SCHEMA.items():
+        default = _default(section, key)
+        if kind == "bodies":
+            default = "all zero"
+        rng = "" if lo is None else f"[{lo}, {hi}]"
+        lines.append(f"| `{section}.{key}` | {types[kind]} | {rng} | `{default}` | {help_} |")
+    return "\n".join(lines) + "\n"
