@@ -1,8 +1,9 @@
 """The twin's physics: our NICO MJCF and the touchscreen, deformed by a hidden profile, simulated
 with MuJoCo (not MJX) in simulated time.
 
-A move: the servo set-points run from where they are to the goal at the commanded speeds (as
-Dynamixel servos do with a moving speed), overshooting by ``overshoot_s * speed`` at the end;
+A move: each servo's set-point runs from where it is to its goal at its commanded speed (as a
+Dynamixel servo does with its moving speed), overshooting by ``overshoot_s * speed`` and coming
+back;
 each servo is a PD (``kp``, damping ratio) in the true joint space (``gain * q + offset``) with a
 deadband, driving the links under gravity; contacts with the table and the screen stop the arm.
 The screen reports a touch at the first contact of the finger with its surface, converted to
@@ -73,11 +74,15 @@ class TwinReality:
         self.last_target = np.zeros(6)
         self.touches: list[Touch] = []
         home = m.key_qpos[0][self.qadr] if q_start is None else np.asarray(q_start, float)
-        self.setpoint = home.copy()  # commanded space
+        # servo set-points in the commanded space: position, goal, speed [rad/s], overshoot
+        self.setpoint = home.copy()
+        self.sp_goal = home.copy()
+        self.sp_speed = np.zeros(6)
+        self.sp_over = np.zeros(6)
         self.data.qpos[self.qadr] = self.to_true(home)
         self.data.ctrl[:] = self.to_true(home)
         mujoco.mj_forward(m, self.data)
-        self._run_until(self.data.time + self.settle_s, lambda t: self.to_true(home))
+        self._run_until(self.data.time + self.settle_s)
 
     # -- model ----------------------------------------------------------------------------------
     @staticmethod
@@ -134,51 +139,78 @@ class TwinReality:
         m = self.model
         if on and not self.torque_on:
             # hold where it is: the set-point becomes the present position
-            self.setpoint = (self.data.qpos[self.qadr] - self.offset) / self.gain
+            q = (self.data.qpos[self.qadr] - self.offset) / self.gain
+            self.setpoint, self.sp_goal = q.copy(), q.copy()
+            self.sp_speed[:] = 0.0
         if not on:
             self.last_target = self.data.qpos[self.qadr].copy()  # limp: no play taken up
         m.actuator_gainprm[:, 0] = self.kp if on else 0.0
         m.actuator_biasprm[:, 1] = self.bias[:, 1] if on else 0.0
         self.torque_on = on
 
+    # -- servo set-points (commanded space), as a Dynamixel's goal + moving speed -----------------
+    def set_goal(self, joint: int, goal: float, speed: float) -> None:
+        """Servo ``joint`` heads for ``goal`` [rad] at ``speed`` [rad/s] (``inf``: at once),
+        overshooting by ``overshoot_s * speed`` before it comes back to the goal."""
+        self.sp_goal[joint] = goal
+        self.sp_speed[joint] = speed
+        direction = np.sign(goal - self.setpoint[joint])
+        over = self.overshoot[joint] * (speed if np.isfinite(speed) else 0.0) * direction
+        self.sp_over[joint] = over
+
+    def ramps_done(self) -> bool:
+        return bool(np.all(self.sp_speed == 0.0))
+
+    def _step_setpoints(self, dt: float) -> None:
+        moving = self.sp_speed > 0
+        if not np.any(moving):
+            return
+        target = self.sp_goal + self.sp_over
+        gap = target - self.setpoint
+        step = self.sp_speed * dt
+        arrived = moving & (np.abs(gap) <= step)
+        self.setpoint = np.where(
+            moving & ~arrived,
+            self.setpoint + np.sign(gap) * step,
+            np.where(arrived, target, self.setpoint),
+        )
+        # at the overshoot point the servo turns back to its goal; at the goal it stops
+        back = arrived & (self.sp_over != 0.0)
+        self.sp_over = np.where(back, 0.0, self.sp_over)
+        self.sp_speed = np.where(arrived & ~back, 0.0, self.sp_speed)
+
+    def advance(self, seconds: float) -> bool:
+        """Let ``seconds`` of simulated time pass; returns whether the finger touched the screen."""
+        return self._run_until(self.data.time + seconds)
+
     def move(self, q_goal: np.ndarray, speeds: np.ndarray, duration: float) -> MoveReport:
-        """Run a move in simulated time until the set-points have arrived and ``settle_s`` has
-        passed. Returns the touches it produced (also queued in ``self.touches``)."""
-        start = self.setpoint.copy()
-        delta = q_goal - start
-        speeds = np.where(speeds > 0, speeds, np.abs(delta) / max(duration, 1e-9))
-        t_arrive = np.where(speeds > 0, np.abs(delta) / np.maximum(speeds, 1e-12), 0.0)
-        over = self.overshoot * speeds * np.sign(delta)
-        t0 = self.data.time
-        t_ramp = float(np.max(t_arrive, initial=0.0))
-
-        def setpoint(t):
-            tau = t - t0
-            frac = np.clip(tau / np.maximum(t_arrive, 1e-12), 0.0, 1.0)
-            s = start + frac * (delta + over)
-            # after its ramp each servo goes back from the overshoot to the goal
-            return self.to_true(
-                np.where(tau >= t_arrive, q_goal, s)
-                if t_ramp == 0
-                else np.where(tau >= t_arrive + 0.1, q_goal, s)
-            )
-
+        """All servos to ``q_goal`` at ``speeds`` [rad/s]; runs until every set-point has arrived
+        and ``settle_s`` has passed. Returns the touches it produced (also queued in
+        ``self.touches``)."""
+        speeds = np.where(speeds > 0, speeds, np.abs(q_goal - self.setpoint) / max(duration, 1e-9))
+        for j in range(6):
+            if q_goal[j] != self.setpoint[j]:
+                self.set_goal(j, float(q_goal[j]), float(speeds[j]) if speeds[j] > 0 else np.inf)
         n_before = len(self.touches)
-        contact = self._run_until(t0 + t_ramp + 0.1 + self.settle_s, setpoint)
-        self.setpoint = q_goal.copy()
+        contact = False
+        t_limit = self.data.time + 10.0 * max(duration, 0.1) + 1.0
+        while not self.ramps_done() and self.data.time < t_limit:
+            contact |= self._run_until(self.data.time + 0.05)
+        contact |= self._run_until(self.data.time + self.settle_s)
         return MoveReport(tuple(self.touches[n_before:]), contact, self.data.time)
 
     def hold(self, seconds: float) -> None:
         """Let simulated time pass with the set-points where they are."""
-        target = self.to_true(self.setpoint)
-        self._run_until(self.data.time + seconds, lambda t: target)
+        self.advance(seconds)
 
-    def _run_until(self, t_end: float, setpoint) -> bool:
+    def _run_until(self, t_end: float) -> bool:
         m, d = self.model, self.data
+        dt = m.opt.timestep
         touched = False
-        while d.time < t_end:
+        while d.time < t_end - 1e-12:
             if self.torque_on:
-                target = setpoint(d.time)
+                self._step_setpoints(dt)
+                target = self.to_true(self.setpoint)
                 self.last_target = target
                 q = d.qpos[self.qadr]
                 err = target - q
