@@ -2,6 +2,7 @@
 
 jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
 jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
+jaxcal twin serve [--protocol 2]           the twin as hardware: a Dynamixel bus + touch events
 """
 
 from __future__ import annotations
@@ -62,6 +63,28 @@ def _twin_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _twin_serve(args: argparse.Namespace) -> int:
+    import signal
+
+    from jaxcal.backends.twin.serve import serve_twin
+
+    def _terminate(signum, frame):
+        raise KeyboardInterrupt  # clean up (FIFO, files) on SIGTERM too
+
+    signal.signal(signal.SIGTERM, _terminate)
+    serve_twin(
+        args.profile,
+        args.seed,
+        float(args.protocol),
+        args.dir,
+        announce=lambda line: print(line, flush=True),
+        time_mode=args.time,
+        time_scale=args.time_scale,
+        dt_per_packet=args.dt_per_packet,
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -89,6 +112,22 @@ def build_parser() -> argparse.ArgumentParser:
                       help="draw around the default (fitted) profile or the nominal MJCF")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
     prof.set_defaults(func=_twin_profile)
+    serve = twin_sub.add_parser(
+        "serve",
+        help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
+    )
+    serve.add_argument("--profile", help="profile TOML (default: the fitted default profile)")
+    serve.add_argument("--seed", type=int, default=None, help="noise seed (default: profile's)")
+    serve.add_argument("--protocol", choices=("1", "2", "1.0", "2.0"), default="1",
+                       help="Dynamixel protocol")
+    serve.add_argument("--dir", help="folder for the touch FIFO and header (default: temporary)")
+    serve.add_argument("--time", choices=("wall", "packet", "move"), default="wall",
+                       help="simulated clock: wall time, per packet, or whole moves per goal")
+    serve.add_argument("--time-scale", type=float, default=1.0,
+                       help="simulated seconds per wall second (--time wall)")
+    serve.add_argument("--dt-per-packet", type=float, default=0.005,
+                       help="simulated seconds per packet (--time packet)")
+    serve.set_defaults(func=_twin_serve)
     return parser
 
 

@@ -52,4 +52,4 @@ def test_main_job_says_what_is_missing():
         [sys.executable, "-m", "jaxcal.experiments.m3"], capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 2
-    assert "cannot run yet" in proc.stderr and "issue 3" in proc.stderr
+    assert "cannot run yet" in proc.stderr and "issue 4" in proc.stderr

@@ -1,7 +1,7 @@
 """``python -m jaxcal.experiments.m3``: the paper's procedure with model M3 on the NICO twin.
 
-Not runnable yet: it needs the digital twin (issue 3), the calibration procedure and dataset
-(issue 4) and the M2/M3 models (issue 5). Until they land this entry point says so and exits 2,
+Not runnable yet: it needs the calibration procedure and dataset (issue 4) and the M2/M3
+models (issue 5); the digital twin it runs on exists (``jaxcal.backends.twin``). Until they land this entry point says so and exits 2,
 so that nobody mistakes it for a result.
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 import sys
 
 MISSING = (
-    ("NICO digital twin and hardware backends", "issue 3", "jaxcal.backends"),
     ("calibration procedure, dataset and M1", "issue 4", "jaxcal.calibration"),
     ("M2/M3 models and the paper's experiments", "issue 5", "jaxcal.models"),
 )

@@ -38,18 +38,32 @@ def default_profile() -> TwinProfile:
 
 
 class TwinArm(Arm):
-    """The twin's arm: moves in simulated time (``move_to`` returns at once in wall time)."""
+    """The twin's arm: moves in simulated time (``move_to`` returns at once in wall time).
 
-    def __init__(self, reality: TwinReality):
+    Goals and speeds are quantised as a Dynamixel bus carries them (integer goal ticks of NICO's
+    motor config, integer speed units of ``protocol``), like the real servos only take them, and
+    the speeds are those a Dynamixel driver computes: from the last read-back rounded to the
+    servos' own tick grid (the elbow's is 0.38 tick off the twin encoder's). So this arm and a
+    ``DynamixelArm`` on ``jaxcal twin serve`` command the physics identically."""
+
+    def __init__(self, reality: TwinReality, protocol: float = 1.0):
         super().__init__(
             C.JOINT_NAMES, C.JOINT_LOWER_RAD, C.JOINT_UPPER_RAD, C.MAX_JOINT_SPEED_RAD_S
         )
         self._reality = reality
+        self._protocol = float(protocol)
+        self._last_read = None
 
     def _read(self) -> np.ndarray:
-        return self._reality.read_encoder()
+        self._last_read = self._reality.read_encoder()
+        return self._last_read.copy()
 
     def _move(self, q_goal, speeds, duration) -> None:
+        from jaxcal.backends.twin.servos import bus_command, servo_grid
+
+        if self._last_read is not None:  # move_to read the joints just before
+            speeds = np.abs(q_goal - servo_grid(self._last_read)) / duration
+        q_goal, speeds = bus_command(q_goal, speeds, protocol=self._protocol)
         self._reality.move(q_goal, speeds, duration)
 
     def _set_torque(self, enabled: bool) -> None:

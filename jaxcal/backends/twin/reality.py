@@ -57,7 +57,9 @@ class TwinReality:
         self.touch_noise = float(p("screen", "touch_noise_px"))
         self.resolution = p("screen", "resolution_px").astype(int)
         self.pitch_m = p("screen", "pixel_pitch_mm") * 1e-3
-        self.rng = np.random.default_rng(p("profile", "seed") if seed is None else seed)
+        seed = np.random.SeedSequence(p("profile", "seed") if seed is None else seed).entropy
+        self.rng = np.random.default_rng(seed)  # touch noise: one draw per touch, in order
+        self._noise_seed = seed  # read-back noise: a function of the simulated instant
         m = self.model
         self.jnt = np.array(
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
@@ -126,11 +128,17 @@ class TwinReality:
         The encoder sits on the motor, on the far side of the gear play (``deadband_rad``): it
         reads the link angle plus the part of the servo error that the play absorbs, so a link
         drooping inside the play is not seen (the real NICO's touches land lower than FK of its
-        read-back joints says)."""
+        read-back joints says).
+
+        The noise is drawn per simulated instant (time step), not per call: reads at the same
+        instant agree, so the values do not depend on how often a client polls (a driver over
+        the virtual bus reads far more often than ``make_twin``'s arm)."""
         q_true = self.data.qpos[self.qadr]
         play = np.clip(self.last_target - q_true, -self.deadband, self.deadband)
         q_motor = (q_true + play - self.offset) / self.gain
-        q = q_motor + self.rng.normal(0.0, 1.0, 6) * self.noise
+        step = int(round(self.data.time / self.model.opt.timestep))
+        noise = np.random.default_rng([self._noise_seed, 1, step]).normal(0.0, 1.0, 6)
+        q = q_motor + noise * self.noise
         tick = np.asarray(TICK_RAD)
         return np.round(q / tick) * tick
 

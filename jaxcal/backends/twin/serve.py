@@ -1,0 +1,377 @@
+"""The twin as hardware: a virtual Dynamixel bus on a pty with the twin's physics behind it
+(:class:`~jaxcal.backends.twin.servos.TwinServos`), and its touchscreen as an evdev event stream.
+
+What a client sees (printed by ``jaxcal twin serve``):
+
+- ``serial port: /dev/pts/N`` -- open it with ``DynamixelArm(port, protocol=...)``;
+- ``touch events: DIR/touch.events`` -- a FIFO of ``struct input_event`` records (multitouch
+  protocol B, written with :class:`~jaxcal.backends.touch_events.TouchEventWriter`);
+- ``touch axes: DIR/touch.evemu`` -- an evemu header (no events) giving the axis ranges; its
+  device name carries the pixel resolution. :func:`open_touchscreen` reads both and returns an
+  :class:`~jaxcal.backends.evdev_screen.EvdevTouchscreen`.
+
+Axes: ``x`` in ``0 .. 16 (width - 1)``, ``y`` in ``0 .. 16 (height - 1)`` (integer pixels map to
+axis values and back exactly), resolution 0 (unknown: the panel's size stays hidden, as with
+``make_twin``'s touchscreen).
+
+Simulated time (``time_mode``):
+
+- ``"wall"`` (default of the command): simulated time follows the wall clock times
+  ``time_scale``, also while nobody talks to the bus (a ticker advances it every 20 ms);
+- ``"packet"``: every instruction packet advances the twin by ``dt_per_packet`` simulated
+  seconds, nothing else does (deterministic: the same packets give the same physics, whatever the
+  machine's speed; a client that waits in wall time waits for nothing);
+- ``"move"``: packets take no time; a goal write runs that move to its end in simulated time
+  (ramps, then the profile's ``settle_s``) before the next packet is answered, exactly as
+  ``make_twin``'s arm does in ``move_to``. The simulated timeline is then the in-process twin's
+  whatever the driver's polling, so both give the same touches and read-backs (what the
+  hardware-in-the-loop test checks). Nothing else advances time.
+
+The twin powers on holding its start pose with torque on (registers say so too) and, on Protocol
+2.0, with return delay 0 (the driver cannot change it while the EEPROM is locked by the torque).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import stat
+import sys
+import tempfile
+import threading
+from collections.abc import Callable
+from multiprocessing import Pipe
+from pathlib import Path
+
+from jaxcal.backends.twin.servos import FifoTouchSink, TwinServos
+from jaxcal.errors import HardwareError, InvalidValueError, check_choice
+
+TIME_MODES = ("wall", "packet", "move")
+TOUCH_EVENTS = "touch.events"
+TOUCH_AXES = "touch.evemu"
+#: Axis units per pixel of the twin's touch stream.
+AXIS_UNITS_PER_PX = 16
+_TICK_S = 0.02  # the wall-mode ticker's period [s]
+
+
+def touch_axes(resolution_px) -> dict:
+    """The absinfo (axis code -> AbsInfo) of the twin's touch stream for ``(width, height)``."""
+    from jaxcal.backends.touch_events import axis, touch_absinfo
+
+    w, h = (int(v) for v in resolution_px)
+    return touch_absinfo(axis(0, AXIS_UNITS_PER_PX * (w - 1)), axis(0, AXIS_UNITS_PER_PX * (h - 1)))
+
+
+def _device_name(resolution_px) -> str:
+    return f"jaxcal twin touchscreen ({int(resolution_px[0])}x{int(resolution_px[1])} px)"
+
+
+def open_touchscreen(touch_path, absinfo_path, resolution_px=None, **kwargs):
+    """An :class:`~jaxcal.backends.evdev_screen.EvdevTouchscreen` on the twin's touch FIFO, with
+    the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
+    from evdev import ecodes as e
+
+    from jaxcal.backends.evdev_screen import EvdevTouchscreen
+    from jaxcal.backends.touch_events import read_evemu
+
+    rec = read_evemu(absinfo_path)
+    if resolution_px is None:
+        m = re.search(r"\((\d+)x(\d+) px\)", rec.name)
+        if m is None:
+            raise InvalidValueError(f"{absinfo_path}: no '(WxH px)' in the device name; give it")
+        resolution_px = (int(m[1]), int(m[2]))
+    ax, ay = rec.absinfo[e.ABS_MT_POSITION_X], rec.absinfo[e.ABS_MT_POSITION_Y]
+    return EvdevTouchscreen.from_path(touch_path, ax, ay, resolution_px, **kwargs)
+
+
+def _load_profile(profile):
+    from jaxcal.backends.twin import TwinProfile, default_profile
+
+    if profile is None:
+        return default_profile()
+    return profile if isinstance(profile, TwinProfile) else TwinProfile.load(profile)
+
+
+class _Files:
+    """The FIFO and the evemu header under a work folder (a temporary one by default)."""
+
+    def __init__(self, workdir, resolution_px):
+        from jaxcal.backends.touch_events import EvemuRecording, write_evemu
+
+        self.temporary = workdir is None
+        self.dir = Path(tempfile.mkdtemp(prefix="jaxcal-twin-") if workdir is None else workdir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.touch_path = self.dir / TOUCH_EVENTS
+        self.absinfo_path = self.dir / TOUCH_AXES
+        if self.touch_path.exists() or self.touch_path.is_symlink():
+            if not stat.S_ISFIFO(self.touch_path.lstat().st_mode):
+                raise HardwareError(f"{self.touch_path} exists and is not a FIFO; remove it")
+            self.touch_path.unlink()  # left over from a server that was killed
+        os.mkfifo(self.touch_path)
+        self.absinfo = touch_axes(resolution_px)
+        header = EvemuRecording(self.absinfo, [], _device_name(resolution_px))
+        write_evemu(self.absinfo_path, header)
+
+    def remove(self) -> None:
+        if self.temporary:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            return
+        for p in (self.touch_path, self.absinfo_path):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _make_servos(profile, seed, protocol, q_start, files, time_mode) -> TwinServos:
+    resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
+    sink = FifoTouchSink(files.touch_path, files.absinfo, resolution)
+    return TwinServos(
+        profile,
+        seed,
+        protocol=protocol,
+        q_start=q_start,
+        touch_sink=sink,
+        run_moves=time_mode == "move",
+    )
+
+
+def _power_on_registers(protocol: float):
+    """(register name, value) the twin's servos are configured with at power-on, in order."""
+    regs = [("return_delay", 0)] if float(protocol) == 2.0 else []
+    return regs + [("torque_enable", 1)]
+
+
+def _clock(time_mode, time_scale, dt_per_packet):
+    """(time_scale, dt_per_packet) of the bus for a time mode."""
+    check_choice("time_mode", time_mode, TIME_MODES)
+    if time_mode == "move":
+        return 1.0, 0.0
+    if time_mode == "packet":
+        if not (dt_per_packet and dt_per_packet > 0):
+            raise InvalidValueError(f"dt_per_packet must be > 0 s, got {dt_per_packet}")
+        return 1.0, float(dt_per_packet)
+    if not time_scale > 0:
+        raise InvalidValueError(f"time_scale must be > 0, got {time_scale}")
+    return float(time_scale), None
+
+
+def _clock_note(time_mode: str, scale: float, dt) -> str:
+    if time_mode == "wall":
+        return f" (x{scale:g})"
+    if time_mode == "packet":
+        return f" ({dt:g} s per packet)"
+    return " (each goal write runs its move)"
+
+
+class TwinServer:
+    """The twin served in a separate bus process (for tests and scripts); a context manager.
+
+    Args:
+        profile: TwinProfile, a TOML path, or None (default profile).
+        seed: the twin's noise seed (default: the profile's).
+        protocol: 1.0 or 2.0.
+        workdir: folder for the FIFO and the evemu header (default: a temporary one, removed
+            by :meth:`stop`).
+        time_mode, time_scale, dt_per_packet: see the module docstring.
+        q_start: initial joints [rad] (default: the ``home`` keyframe).
+
+    Attributes (after :meth:`start`): serial_port, touch_path, absinfo_path, resolution_px, bus
+    (the :class:`~jaxcal.backends.dynamixel.VirtualBus`; prefer the methods here while a wall-mode
+    ticker runs).
+    """
+
+    def __init__(
+        self,
+        profile=None,
+        seed: int | None = None,
+        protocol: float = 1.0,
+        workdir=None,
+        *,
+        time_mode: str = "move",
+        time_scale: float = 1.0,
+        dt_per_packet: float | None = 0.005,
+        q_start=None,
+    ):
+        self.profile = _load_profile(profile)
+        self.seed, self.protocol, self.workdir = seed, float(protocol), workdir
+        self.q_start = q_start
+        self.time_mode = time_mode
+        self._time_scale, self._dt = _clock(time_mode, time_scale, dt_per_packet)
+        self.resolution_px = tuple(int(v) for v in self.profile.get("screen", "resolution_px"))
+        self.bus = self._files = self._ticker = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+
+    def start(self) -> TwinServer:
+        from jaxcal.backends.dynamixel import VirtualBus
+
+        if self.bus is not None:
+            return self
+        self._files = _Files(self.workdir, self.resolution_px)
+        try:
+            servos = _make_servos(
+                self.profile, self.seed, self.protocol, self.q_start, self._files, self.time_mode
+            )
+            bus = VirtualBus(
+                servos, self.protocol, time_scale=self._time_scale, dt_per_packet=self._dt
+            )
+            bus.start()
+            self.bus = bus
+            for name, value in _power_on_registers(self.protocol):
+                for dxl_id in servos.ids():
+                    bus.write_register(dxl_id, name, value)
+        except BaseException:
+            self.stop()
+            raise
+        if self.time_mode == "wall":
+            self._stop.clear()
+            self._ticker = threading.Thread(target=self._tick, name="twin-clock", daemon=True)
+            self._ticker.start()
+        return self
+
+    def _tick(self) -> None:
+        while not self._stop.wait(_TICK_S):
+            try:
+                self.advance(0.0)  # the bus advances the wall time that passed before it
+            except HardwareError:
+                return
+
+    @property
+    def serial_port(self) -> str:
+        return self._bus().port
+
+    @property
+    def touch_path(self) -> str:
+        self._bus()
+        return str(self._files.touch_path)
+
+    @property
+    def absinfo_path(self) -> str:
+        self._bus()
+        return str(self._files.absinfo_path)
+
+    def _bus(self):
+        if self.bus is None:
+            raise HardwareError("TwinServer is not started")
+        return self.bus
+
+    def call_model(self, method: str, *args):
+        """Call a :class:`TwinServos` method in the bus process (``touch_log``, ``sim_time``)."""
+        with self._lock:
+            return self._bus().call_model(method, *args)
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (the arm holds where its servos hold it)."""
+        with self._lock:
+            self._bus().advance(seconds)
+
+    def sim_time(self) -> float:
+        return self.call_model("sim_time")
+
+    def touch_log(self) -> list[tuple[float, float, float]]:
+        """Every touch the twin has sent: (px, py, t [simulated s])."""
+        return self.call_model("touch_log")
+
+    def touchscreen(self, **kwargs):
+        """An EvdevTouchscreen reading this server's touch FIFO (see :func:`open_touchscreen`)."""
+        return open_touchscreen(self.touch_path, self.absinfo_path, self.resolution_px, **kwargs)
+
+    def stop(self) -> None:
+        """Stop the bus process and remove the files (idempotent)."""
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join(5.0)
+            self._ticker = None
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            with self._lock:
+                bus.stop()
+        if self._files is not None:
+            self._files.remove()
+            self._files = None
+
+    def __enter__(self) -> TwinServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> bool:
+        self.stop()
+        return False
+
+
+def serve_twin(
+    profile=None,
+    seed: int | None = None,
+    protocol: float = 1.0,
+    workdir=None,
+    announce: Callable[[str], None] = print,
+    stop_event=None,
+    time_mode: str = "wall",
+    *,
+    time_scale: float = 1.0,
+    dt_per_packet: float | None = 0.005,
+    q_start=None,
+) -> None:
+    """Serve the twin in this process until Ctrl-C (or ``stop_event.is_set()``). ``announce``
+    gets one line each: ``serial port: PATH``, ``touch events: PATH``, ``touch axes: PATH``,
+    ``resolution: WxH px``, ``protocol: P``, ``time: MODE`` (arguments as :class:`TwinServer`;
+    the command's default clock is the wall clock)."""
+    from jaxcal.backends.dynamixel.bus_server import BusServer
+    from jaxcal.backends.dynamixel.control_table import to_bytes
+    from jaxcal.backends.dynamixel.virtual_bus import PtyBus
+
+    profile = _load_profile(profile)
+    scale, dt = _clock(time_mode, time_scale, dt_per_packet)
+    resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
+    files = _Files(workdir, resolution)
+    bus = servos = ticker = None
+    done = threading.Event()
+    try:
+        servos = _make_servos(profile, seed, protocol, q_start, files, time_mode)
+        bus = PtyBus(BusServer(servos, protocol, scale, dt))
+        t = bus.server.table
+        for name, value in _power_on_registers(protocol):
+            reg = getattr(t, name)
+            for dxl_id in servos.ids():
+                bus.server.write(dxl_id, reg.address, bytes(to_bytes(value, reg.size)))
+        for line in (
+            f"serial port: {bus.path}",
+            f"touch events: {files.touch_path}",
+            f"touch axes: {files.absinfo_path}",
+            f"resolution: {resolution[0]}x{resolution[1]} px",
+            f"protocol: {float(protocol)}",
+            f"time: {time_mode}" + _clock_note(time_mode, scale, dt),
+        ):
+            announce(line)
+        sys.stdout.flush()
+        conn = None
+        if dt is None:  # wall clock: a ticker makes the bus advance also while nobody talks
+            conn, theirs = Pipe()
+
+            def tick():
+                try:
+                    while not done.wait(_TICK_S):
+                        if stop_event is not None and stop_event.is_set():
+                            break
+                        theirs.send(("advance", (0.0,), {}))
+                        theirs.recv()
+                except (EOFError, OSError):
+                    pass
+                finally:
+                    theirs.close()  # the bus loop sees the end and returns
+
+            ticker = threading.Thread(target=tick, name="twin-clock", daemon=True)
+            ticker.start()
+        bus.serve_forever(conn, stop_event=stop_event)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        done.set()
+        if ticker is not None:
+            ticker.join(5.0)
+        if bus is not None:
+            bus.close()
+        if servos is not None:
+            servos.close()
+        files.remove()
