@@ -108,8 +108,12 @@ def build_parser() -> argparse.ArgumentParser:
     prof = twin_sub.add_parser("profile", help="write a random plausible twin profile (TOML)")
     prof.add_argument("--seed", type=int, default=0)
     prof.add_argument("--severity", type=float, default=1.0, help="0 = base, 1 = typical, <= 3")
-    prof.add_argument("--around", choices=("default", "nominal"), default="default",
-                      help="draw around the default (fitted) profile or the nominal MJCF")
+    prof.add_argument(
+        "--around",
+        choices=("default", "nominal"),
+        default="default",
+        help="draw around the default (fitted) profile or the nominal MJCF",
+    )
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
     prof.set_defaults(func=_twin_profile)
     serve = twin_sub.add_parser(
@@ -118,15 +122,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     serve.add_argument("--profile", help="profile TOML (default: the fitted default profile)")
     serve.add_argument("--seed", type=int, default=None, help="noise seed (default: profile's)")
-    serve.add_argument("--protocol", choices=("1", "2", "1.0", "2.0"), default="1",
-                       help="Dynamixel protocol")
+    serve.add_argument(
+        "--protocol", choices=("1", "2", "1.0", "2.0"), default="1", help="Dynamixel protocol"
+    )
     serve.add_argument("--dir", help="folder for the touch FIFO and header (default: temporary)")
-    serve.add_argument("--time", choices=("wall", "packet", "move"), default="wall",
-                       help="simulated clock: wall time, per packet, or whole moves per goal")
-    serve.add_argument("--time-scale", type=float, default=1.0,
-                       help="simulated seconds per wall second (--time wall)")
-    serve.add_argument("--dt-per-packet", type=float, default=0.005,
-                       help="simulated seconds per packet (--time packet)")
+    serve.add_argument(
+        "--time",
+        choices=("wall", "packet", "move"),
+        default="wall",
+        help="simulated clock: wall time, per packet, or whole moves per goal",
+    )
+    serve.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second (--time wall)",
+    )
+    serve.add_argument(
+        "--dt-per-packet",
+        type=float,
+        default=0.005,
+        help="simulated seconds per packet (--time packet)",
+    )
     serve.set_defaults(func=_twin_serve)
     return parser
 

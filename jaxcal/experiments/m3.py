@@ -1,8 +1,8 @@
 """``python -m jaxcal.experiments.m3``: the paper's procedure with model M3 on the NICO twin.
 
 Not runnable yet: it needs the calibration procedure and dataset (issue 4) and the M2/M3
-models (issue 5); the digital twin it runs on exists (``jaxcal.backends.twin``). Until they land this entry point says so and exits 2,
-so that nobody mistakes it for a result.
+models (issue 5); the digital twin it runs on exists (``jaxcal.backends.twin``). Until they land
+this entry point says so and exits 2, so that nobody mistakes it for a result.
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ DEFAULT_MIN_INERTIA = 1e-10
 #: Mesh file formats MuJoCo reads.
 MESH_FORMATS = (".stl", ".obj", ".msh")
 
+
 def load_urdf(path: str | Path) -> yourdfpy.URDF:
     """Parse a URDF without loading meshes or building a scene graph; ModelError if unreadable."""
     path = Path(path)
@@ -153,5 +154,3 @@ class KinematicTree:
         """A link without children that hangs from a fixed joint."""
         j = self.parent_joint.get(name)
         return j is not None and j.type == "fixed" and not self.child_joints[name]
-
-
