@@ -215,7 +215,7 @@ def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: 
     return touches, q_read
 
 
-def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 3) -> TwinProfile:
+def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 6) -> TwinProfile:
     """Stage 2: scale each joint's stiffness so the twin's median |goal - read-back| matches."""
     from jaxcal.robot.constants import rad_to_nico_deg
 
@@ -224,7 +224,7 @@ def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 3) -> Twin
         _, q_read = replay(profile, runs)
         twin = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), axis=0)
         # stiffer where the twin sags more; the floor keeps sub-tick medians from blowing up
-        ratio = np.clip(np.maximum(twin, 0.02) / np.maximum(real, 0.02), 0.5, 2.0)
+        ratio = np.clip(np.maximum(twin, 0.02) / np.maximum(real, 0.02), 0.25, 4.0)
         kp = np.clip(profile.get("servo", "kp") * ratio, 1.0, 2000.0)
         profile = profile.replace(servo={"kp": [float(x) for x in kp]})
     return profile
