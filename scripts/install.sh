@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Install jaxcal for development on a fresh Debian/Ubuntu machine (Python >= 3.11):
-# system packages that evdev compiles against, a virtual environment in .venv, the package with
-# its dev extra. Pass --bench to add the benchmark baseline (PyBullet; it may compile for minutes).
+# Install jaxcal for development on a fresh Debian/Ubuntu machine (Python >= 3.11): the system
+# packages evdev compiles against, then the package (editable) with its dev extra into the
+# Python that runs this script's `python3` (or $PYTHON): activate a virtual environment first if
+# you want one. Pass --bench to add the benchmark baseline (PyBullet; it may compile for minutes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,7 +22,6 @@ fi
 
 PY=${PYTHON:-python3}
 "$PY" -c 'import sys; assert sys.version_info >= (3, 11), "jaxcal needs Python >= 3.11"'
-[[ -x .venv/bin/python ]] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[${extras}]"
-.venv/bin/python -c "import jaxcal, mujoco, evdev, dynamixel_sdk, rerun; print('jaxcal', jaxcal.__version__, 'installed in .venv')"
+"$PY" -m pip install -q --upgrade pip
+"$PY" -m pip install -q -e ".[${extras}]"
+"$PY" -c "import jaxcal, mujoco, evdev, dynamixel_sdk, rerun, sys; print('jaxcal', jaxcal.__version__, 'installed for', sys.executable)"
