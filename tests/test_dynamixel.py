@@ -272,7 +272,10 @@ def test_arm_limits_are_constants_within_the_motor_limits(p1):
         cfg_lo, cfg_hi = CFG.joint_limits_rad()
         assert np.all(arm.lower >= cfg_lo) and np.all(arm.upper <= cfg_hi)
         assert np.all(arm.lower >= JOINT_LOWER_RAD) and np.all(arm.upper <= JOINT_UPPER_RAD)
-        assert arm.upper[5] < JOINT_UPPER_RAD[5]  # tick 4096 (+180 motor deg) is not encodable
+        # every limit in the constants is a commandable tick (0..4095; +180 motor deg is not)
+        for limits in (JOINT_LOWER_RAD, JOINT_UPPER_RAD):
+            ticks = CFG.joints_to_ticks(np.asarray(limits))
+            assert np.all((ticks >= 0) & (ticks <= 4095))
         assert arm.joint_names == JOINT_NAMES
 
 

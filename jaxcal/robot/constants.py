@@ -39,10 +39,13 @@ TICKS_PER_REV = 4096
 NICO_DEG_SCALE: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 2.0, 4.0)
 
 # Joint limits [rad] of our MJCF: the URDF's limits intersected with the motor config's angle
-# limits (converted to joint angles). Only r_shoulder_y (URDF -90 deg, motor config -30 deg) and
-# r_arm_x (URDF 0 deg, motor config -5 deg) differ between the two; the tighter value is kept.
-JOINT_LOWER_RAD: tuple[float, ...] = (-0.4363, -0.5236, 0.0, 0.8726, -1.5707, -0.785398163)
-JOINT_UPPER_RAD: tuple[float, ...] = (1.3963, 3.1416, 1.2217, 3.1416, 1.5707, 0.785398163)
+# limits (converted to joint angles) and with what a servo can be commanded (ticks 0..4095, i.e.
+# motor angles -180 .. 180 - 360/4096 deg). r_shoulder_y takes the config's -30 deg (URDF: -90)
+# and stops at 179.9 deg; r_wrist_z's lower limit (-89.956 deg; 'indirect' motor) and r_wrist_x's
+# upper limit (44.978 deg) are the last encodable ticks: the URDF's 180 / -90 / +45 deg would be
+# motor tick 4096, which does not exist.
+JOINT_LOWER_RAD: tuple[float, ...] = (-0.4363, -0.5236, 0.0, 0.8726, -1.57002, -0.785398163)
+JOINT_UPPER_RAD: tuple[float, ...] = (1.3963, 3.14005, 1.2217, 3.1416, 1.5707, 0.78501)
 
 #: Maximum joint speed we ever command [rad/s]. MX-64 no-load speed is 63 rpm at 12 V (6.6 rad/s,
 #: ROBOTIS e-manual); we stay at a third of it, and the wrist's gear reduction lowers it further.

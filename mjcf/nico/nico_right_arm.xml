@@ -40,7 +40,7 @@
         <geom name="right_shoulder" fromto="0 0 0 -0.021 -0.023 0.033" size="0.022" mass="0.16"/>
 
         <body name="right_collarbone" pos="-0.021 -0.023 0.033">
-          <joint name="r_shoulder_y" axis="0 -1 0" range="-0.5236 3.1416"/>
+          <joint name="r_shoulder_y" axis="0 -1 0" range="-0.5236 3.14005"/>
           <geom name="right_collarbone" fromto="0 0 0 0 -0.073 -0.023" size="0.022" mass="0.17"/>
 
           <body name="right_upper_arm" pos="0 -0.073 -0.023">
@@ -52,11 +52,11 @@
               <geom name="right_lower_arm" fromto="0 0 -0.01 0 0 -0.10" size="0.021" mass="0.18"/>
 
               <body name="right_wrist" pos="0 0 -0.105" euler="0 0 1.5707">
-                <joint name="r_wrist_z" axis="0 0 1" range="-1.5707 1.5707"/>
+                <joint name="r_wrist_z" axis="0 0 1" range="-1.57002 1.5707"/>
                 <geom name="right_wrist" fromto="0 0 -0.01 0 0 -0.09" size="0.018" mass="0.08"/>
 
                 <body name="right_palm" pos="0 0 -0.10">
-                  <joint name="r_wrist_x" axis="0 -1 0" range="-0.785398163 0.785398163"/>
+                  <joint name="r_wrist_x" axis="0 -1 0" range="-0.785398163 0.78501"/>
                   <geom name="right_palm" type="box" size="0.012 0.03 0.035" pos="0 0 -0.03" mass="0.10"/>
 
                   <!-- Bent index finger: fixed in NICO's touch experiments (URDF joint
@@ -78,11 +78,11 @@
 
   <actuator>
     <position name="r_shoulder_z" joint="r_shoulder_z" class="mx64" ctrlrange="-0.4363 1.3963"/>
-    <position name="r_shoulder_y" joint="r_shoulder_y" class="mx64" ctrlrange="-0.5236 3.1416"/>
+    <position name="r_shoulder_y" joint="r_shoulder_y" class="mx64" ctrlrange="-0.5236 3.14005"/>
     <position name="r_arm_x" joint="r_arm_x" class="mx64" ctrlrange="0 1.2217"/>
     <position name="r_elbow_y" joint="r_elbow_y" class="mx64" ctrlrange="0.8726 3.1416"/>
-    <position name="r_wrist_z" joint="r_wrist_z" class="mx28" ctrlrange="-1.5707 1.5707"/>
-    <position name="r_wrist_x" joint="r_wrist_x" class="mx28" ctrlrange="-0.785398163 0.785398163"/>
+    <position name="r_wrist_z" joint="r_wrist_z" class="mx28" ctrlrange="-1.57002 1.5707"/>
+    <position name="r_wrist_x" joint="r_wrist_x" class="mx28" ctrlrange="-0.785398163 0.78501"/>
   </actuator>
 
   <keyframe>

@@ -47,9 +47,13 @@ class TwinArm(Arm):
     ``DynamixelArm`` on ``jaxcal twin serve`` command the physics identically."""
 
     def __init__(self, reality: TwinReality, protocol: float = 1.0):
-        super().__init__(
-            C.JOINT_NAMES, C.JOINT_LOWER_RAD, C.JOINT_UPPER_RAD, C.MAX_JOINT_SPEED_RAD_S
-        )
+        from jaxcal.backends.dynamixel import MotorConfig
+
+        # the same limits as a DynamixelArm: the constants within the servos' whole-tick range
+        tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+        lower = np.maximum(C.JOINT_LOWER_RAD, tick_lo)
+        upper = np.minimum(C.JOINT_UPPER_RAD, tick_hi)
+        super().__init__(C.JOINT_NAMES, lower, upper, C.MAX_JOINT_SPEED_RAD_S)
         self._reality = reality
         self._protocol = float(protocol)
         self._last_read = None
