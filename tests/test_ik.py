@@ -144,3 +144,15 @@ def test_validation_errors(solver):
         IKOptions(rest_gain=2.0)
     with pytest.raises(jaxcal.InvalidValueError, match="outside the joint limits"):
         IKSolver(solver.fk, rest_q=np.full(6, 10.0))
+
+
+def test_arm_limits_give_goals_the_arm_accepts():
+    from jaxcal.backends.twin import TwinProfile, make_twin
+
+    arm, _ = make_twin(TwinProfile.nominal())
+    fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
+    solver = IKSolver(fk, limits=(arm.lower, arm.upper))
+    q = np.asarray(solver.solve(screen_targets(fk, 200, seed=8)).q, dtype=float)
+    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+    with pytest.raises(jaxcal.ShapeError, match="limits"):
+        IKSolver(fk, limits=(arm.lower[:5], arm.upper))

@@ -106,7 +106,11 @@ def _inv3_spd(A):
 
 
 class IKSolver:
-    """Position IK for one frame of a robot. ``solve`` is jitted and batched over targets."""
+    """Position IK for one frame of a robot. ``solve`` is jitted and batched over targets.
+
+    ``limits=(lower, upper)`` [rad] replaces the model's joint limits, e.g. with an ``Arm``'s own
+    (``(arm.lower, arm.upper)``: the servos' whole-tick range), so that every solution is a goal the
+    arm accepts."""
 
     def __init__(
         self,
@@ -114,13 +118,21 @@ class IKSolver:
         options: IKOptions | None = None,
         rest_q=None,
         params: KinematicParams | None = None,
+        limits=None,
     ):
         self.fk = fk
         self.options = options or IKOptions()
         robot = fk.robot
         n = robot.n_joints
-        self.lower = np.where(np.isfinite(robot.lower), robot.lower, -1e9)
-        self.upper = np.where(np.isfinite(robot.upper), robot.upper, 1e9)
+        lower, upper = (robot.lower, robot.upper) if limits is None else limits
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        if lower.shape != (n,) or upper.shape != (n,):
+            raise ShapeError(f"limits must be (lower, upper) of shape ({n},) each [rad]")
+        if np.any(lower > upper):
+            raise InvalidValueError(f"limits: lower {lower} above upper {upper}")
+        self.lower = np.where(np.isfinite(lower), lower, -1e9)
+        self.upper = np.where(np.isfinite(upper), upper, 1e9)
         if rest_q is not None:
             rest_q = np.asarray(check_joint_array(rest_q, n, "rest_q"), dtype=float)
             if rest_q.shape != (n,):
