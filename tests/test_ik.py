@@ -9,22 +9,8 @@ from arm_models import generic_arm
 from conftest import IK_SUCCESS_M
 
 import jaxcal
+from jaxcal.bench.kinematics import screen_targets
 from jaxcal.kinematics.ik import IKOptions, IKSolver
-
-
-def screen_targets(fk, n, seed=0):
-    """Reachable targets over the touchscreen area: FK of random in-limit configurations whose
-    fingertip lies in the screen's bounding box (as in the kinematics benchmark)."""
-    qs = fk.robot.sample_configurations(40 * n, seed=seed)
-    p = np.asarray(jax.jit(fk.position)(qs))
-    box = (
-        (p[:, 0] > 0.27)
-        & (p[:, 0] < 0.53)
-        & (np.abs(p[:, 1] + 0.02) < 0.24)
-        & (np.abs(p[:, 2] - 0.065) < 0.04)
-    )
-    assert box.sum() >= n
-    return p[box][:n]
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,8 @@ Figures, each next to the real data's (nico-2d-calibration):
   between the twin's touch and the real touch [mm, with the profile's pixel pitch] on the fitted
   sessions (grid + lines, 125 rows) and the held-out ones (random quadrants, 120 rows); misses;
 - per-joint median |goal - read-back| [NICO degrees] at 2 s (twin on the replayed goals);
-- 1-s and 3-s moves: the twin moves to IK solutions of the recorded targets (z from the shared 4x9
+- 1-s and 3-s moves: the twin moves (as in the replay, from above) to IK solutions of the recorded
+  targets (z from the shared 4x9
   height table, interpolated bilinearly) and its goal - read-back per joint is compared with the
   recorded ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic).
 Bands (issue 3): held-out mean distance <= 4 mm; 2-s medians within +-0.3 NICO degrees.
@@ -60,19 +61,6 @@ def _ik(targets: np.ndarray) -> np.ndarray:
     )
 
 
-def _move_and_read(profile, goals: np.ndarray, duration: float):
-    from jaxcal.backends.twin.reality import TwinReality
-
-    reality = TwinReality(profile, seed=0)
-    home = reality.model.key_qpos[0][reality.qadr]
-    read = np.empty_like(goals)
-    for i, q in enumerate(goals):
-        reality.move(home, np.abs(home - reality.setpoint) / duration, duration)
-        reality.move(q, np.abs(q - home) / duration, duration)
-        read[i] = reality.read_encoder()
-    return read
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench twin_fidelity")
     ap.add_argument("--profile", help="profile TOML (default: the twin's default profile)")
@@ -80,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     from scipy.stats import ks_2samp
 
     from jaxcal.backends.twin import default_profile
-    from jaxcal.backends.twin.fit import replay, train_mask
+    from jaxcal.backends.twin.fit import replay, replay_goals, train_mask
     from jaxcal.backends.twin.profile import TwinProfile
 
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
@@ -111,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, seconds in (("1second", 1.0), ("3seconds", 3.0)):
         real = _diffs(name)
         goals = _ik(_targets(name))
-        read = _move_and_read(profile, goals, seconds)
+        _, read = replay_goals(profile, goals, seconds)
         twin = rad_to_nico_deg(goals) - rad_to_nico_deg(read)
         figures[f"joint_diffs_{name}"] = {
             "twin_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(twin), 0).round(3).tolist())),

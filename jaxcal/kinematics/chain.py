@@ -145,11 +145,6 @@ class Chain:
             robot.n_joints,
         )
 
-    @property
-    def joint_indices(self) -> tuple[int, ...]:
-        """Which commanded joints move this frame."""
-        return tuple(j.index for s in self.steps for j in s.joints if j.index >= 0)
-
     def _forward(self, q, params: KinematicParams | None):
         """Run the chain: returns (p_world_frame, columns of R_world_frame, joint columns), where
         joint columns are (index, type, axis_world, anchor_world) of every commanded joint."""

@@ -92,18 +92,20 @@ class ForwardKinematics:
         """World position of the frame [m], shape (..., 3)."""
         return self.pose(q, params)[0]
 
+    def _position_and_jacobian1(self, q, params):
+        """One configuration: the chain's analytic Jacobian, or jacfwd through MJX."""
+        if self.method == "chain":
+            return self.chain.position_and_jacobian(q, params)
+
+        def f(x):
+            return self._pose1(x, params)[0]
+
+        return f(q), jax.jacfwd(f)(q)
+
     def position_and_jacobian(self, q, params: KinematicParams | None = None):
         """Position (..., 3) [m] and Jacobian d p / d q (..., 3, n) [m/rad]."""
         q = check_joint_array(q, self.n_joints)
         flat = q.reshape(-1, self.n_joints)
-        if self.method == "chain":
-            p, J = jax.vmap(lambda qi: self.chain.position_and_jacobian(qi, params))(flat)
-        else:
-
-            def one(qi):
-                f = lambda x: self._pose1(x, params)[0]  # noqa: E731
-                return f(qi), jax.jacfwd(f)(qi)
-
-            p, J = jax.vmap(one)(flat)
+        p, J = jax.vmap(lambda qi: self._position_and_jacobian1(qi, params))(flat)
         lead = q.shape[:-1]
         return p.reshape(lead + (3,)), J.reshape(lead + (3, self.n_joints))

@@ -175,12 +175,6 @@ class IKSolver:
         return self._device[dtype]
 
     # -- pure core ------------------------------------------------------------------------------
-    def _pj(self, q, params):
-        if self.fk.method == "chain":
-            return self.fk.chain.position_and_jacobian(q, params)
-        f = lambda x: self.fk._pose1(x, params)[0]  # noqa: E731
-        return f(q), jax.jacfwd(f)(q)
-
     def _limits(self, dtype):
         """Joint limits in ``dtype``, rounded inward so that a clipped value never lies outside
         the float64 limits (float32 rounding of e.g. -0.4363 would)."""
@@ -232,7 +226,7 @@ class IKSolver:
         # accepted point or (``fresh``) a new start, which is taken unconditionally.
         def body(s):
             qc = s["qc"]
-            pc, Jc = self._pj(qc, params)
+            pc, Jc = self.fk._position_and_jacobian1(qc, params)
             errc = jnp.sum((pc - target) ** 2)
             accept = s["fresh"] | (errc < s["err"])
             if rest is not None:

@@ -8,7 +8,6 @@ with the list of valid names.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -144,12 +143,6 @@ class RobotModel:
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
         return rng.uniform(lo, hi, size=(n, self.n_joints))
-
-    def fingerprint(self) -> str:
-        """SHA-256 of the source file's bytes (short), for dataset metadata."""
-        if self.source is None:
-            return "unknown"
-        return hashlib.sha256(self.source.read_bytes()).hexdigest()[:16]
 
 
 def load_nico(scene: bool = False) -> RobotModel:

@@ -192,19 +192,19 @@ def approach_poses(q_goal: np.ndarray, lift_m: float = 0.03) -> np.ndarray:
     return np.asarray(res.q, dtype=float)
 
 
-def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0):
-    """Replay the recorded joint goals through the twin: from ``home`` to a pose 3 cm above the
-    goal, then down to the goal in ``duration`` seconds.
+def replay_goals(profile: TwinProfile, q_goal: np.ndarray, duration: float = 2.0, seed: int = 0):
+    """Drive the twin to each joint goal [rad] (n, 6): from ``home`` to a pose 3 cm above the goal,
+    then down to the goal in ``duration`` seconds.
 
     Returns ``(touch_px (n, 2) with NaN for misses, q_read (n, 6) [rad])``."""
     from jaxcal.backends.twin.reality import TwinReality
 
     reality = TwinReality(profile, seed=seed)
     home = reality.model.key_qpos[0][reality.qadr]
-    above = approach_poses(runs.q_goal)
-    touches = np.full((len(runs), 2), np.nan)
-    q_read = np.empty((len(runs), 6))
-    for i, q in enumerate(runs.q_goal):
+    above = approach_poses(q_goal)
+    touches = np.full((len(q_goal), 2), np.nan)
+    q_read = np.empty((len(q_goal), 6))
+    for i, q in enumerate(q_goal):
         for target in (home, above[i]):
             reality.move(target, np.abs(target - reality.setpoint) / duration, duration)
         reality.touches.clear()
@@ -213,6 +213,11 @@ def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: 
         if report.touches:
             touches[i] = (report.touches[0].px, report.touches[0].py)
     return touches, q_read
+
+
+def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0):
+    """:func:`replay_goals` on the recorded goals of ``runs``."""
+    return replay_goals(profile, runs.q_goal, duration, seed)
 
 
 def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 6) -> TwinProfile:
