@@ -38,6 +38,9 @@ from jaxcal.kinematics import (  # noqa: E402
 from jaxcal.kinematics import (  # noqa: E402
     KinematicParams as KinematicParams,
 )
+from jaxcal.models.io import (  # noqa: E402
+    load_predictor as load_predictor,
+)
 from jaxcal.robot import (  # noqa: E402
     RobotModel as RobotModel,
 )

@@ -3,6 +3,8 @@
 jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
 jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
 jaxcal twin serve [--protocol 2]           the twin as hardware: a Dynamixel bus + touch events
+jaxcal calibrate --backend twin --out DIR  the calibration procedure into a run folder
+jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded touches
 """
 
 from __future__ import annotations
@@ -85,6 +87,85 @@ def _twin_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    import json
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the procedure's IK and maps in float64
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from jaxcal.calib.procedure import CalibrationConfig
+    from jaxcal.calib.run import calibrate
+
+    cfg = CalibrationConfig(
+        duration_s=args.duration,
+        seed=args.targets_seed,
+        grid_shape=tuple(args.grid),
+        random_per_quadrant=args.random_per_quadrant,
+        line_counts=tuple(args.lines),
+        n_edge=args.edge,
+    )
+    columns = (
+        TextColumn("{task.description:10}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, transient=False) as bars:
+        tasks: dict[str, int] = {}
+
+        def progress(step: str, done: int, total: int) -> None:
+            if step not in tasks:
+                tasks[step] = bars.add_task(step, total=total)
+            bars.update(tasks[step], completed=done)
+
+        result = calibrate(
+            Path(args.out),
+            args.backend,
+            cfg,
+            profile=args.profile,
+            seed=args.seed,
+            port=args.port,
+            motor_config=args.config,
+            touch=args.touch,
+            resume=args.resume,
+            progress=progress,
+        )
+    summary = json.loads((Path(args.out) / "summary.json").read_text())
+    m1 = summary["m1_error_mm"]
+    print(
+        f"{len(result.dataset)} touches ({summary['misses']} misses, {summary['timeouts']} "
+        f"timeouts); M1 error mean {m1['mean']:.1f} mm, median {m1['median']:.1f} mm; "
+        f"run folder {args.out}"
+    )
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    import json
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxcal.models.fitting import train_model, training_data
+    from jaxcal.models.io import save_model
+
+    data = training_data(args.data)
+    model, report = train_model(args.model, data, seed=args.seed)
+    path = save_model(
+        args.out,
+        model,
+        hyper=report.get("hyper"),
+        data_sha256=data.sha256,
+        extra={"training": report},
+    )
+    print(json.dumps(report))
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -145,6 +226,48 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated seconds per packet (--time packet)",
     )
     serve.set_defaults(func=_twin_serve)
+
+    cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
+    cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
+    cal.add_argument("--out", required=True, help="run folder")
+    cal.add_argument("--profile", help="twin: profile TOML (default: the fitted default profile)")
+    cal.add_argument("--seed", type=int, default=None, help="twin: noise seed (default: profile's)")
+    cal.add_argument("--port", help="dynamixel: serial device, e.g. /dev/ttyUSB0")
+    cal.add_argument("--config", help="dynamixel: NICO motor-config JSON")
+    cal.add_argument("--touch", help="dynamixel: touchscreen event device /dev/input/eventN")
+    cal.add_argument("--resume", action="store_true", help="continue the run in --out")
+    cal.add_argument("--duration", type=float, default=2.0, help="move duration [s] (default 2)")
+    cal.add_argument(
+        "--grid",
+        type=int,
+        nargs=2,
+        default=(4, 9),
+        metavar=("NX", "NY"),
+        help="height grid nodes along x and y (default 4 9)",
+    )
+    cal.add_argument(
+        "--lines",
+        type=int,
+        nargs=7,
+        default=(11, 11, 18, 18, 12, 12, 12),
+        metavar="N",
+        help="points on the 2 diagonals, 2 horizontals, 3 verticals",
+    )
+    cal.add_argument("--random-per-quadrant", type=int, default=30)
+    cal.add_argument("--edge", type=int, default=0, help="edge targets (default 0)")
+    cal.add_argument("--targets-seed", type=int, default=0, help="seed of the random targets")
+    cal.set_defaults(func=_calibrate)
+
+    tr = sub.add_parser("train", help="train M1, M2 or M3 on recorded touches")
+    tr.add_argument("--model", required=True, choices=("m1", "m2", "m3"))
+    tr.add_argument(
+        "--data",
+        required=True,
+        help="a jaxcal dataset (.parquet) or a NICO-format folder (.../2seconds)",
+    )
+    tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.set_defaults(func=_train)
     return parser
 
 

@@ -5,6 +5,8 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+
 
 def test_kinematics_benchmark_quick_runs_and_reports():
     proc = subprocess.run(
@@ -29,4 +31,30 @@ def test_unknown_benchmark_lists_choices():
     proc = subprocess.run(
         [sys.executable, "-m", "jaxcal.bench", "nope"], capture_output=True, text=True, timeout=120
     )
-    assert proc.returncode == 2 and "valid choices: ['kinematics', 'twin_fidelity']" in proc.stderr
+    assert proc.returncode == 2
+    assert (
+        "valid choices: ['calibration', 'kinematics', 'paper', 'predictor', 'training', "
+        "'twin_fidelity']" in proc.stderr
+    )
+
+
+def _run(*args):
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxcal.bench", *args], capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
+    record = _run("training", "--quick")
+    for kind in ("m2", "m3"):
+        r = record[kind]
+        assert r["scan_vmap_cv_s"] > 0 and r["python_loop_cv_s"] > 0
+        assert np.isfinite(r["cv_heldout_err_mm"])  # 10 epochs: a smoke run, not a fit
+
+
+def test_predictor_benchmark_reports_latencies(nico_dataset_path):
+    record = _run("predictor")
+    assert {"m1", "m2", "m3"} <= set(record)
+    assert all(record[k]["jit_batch1000_us"] > 0 for k in ("m1", "m2", "m3"))

@@ -45,11 +45,3 @@ def test_console_script_is_installed():
     )
     proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "convert" in proc.stdout and "lint" in proc.stdout
-
-
-def test_main_job_says_what_is_missing():
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxcal.experiments.m3"], capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 2
-    assert "cannot run yet" in proc.stderr and "issue 4" in proc.stderr

@@ -9,6 +9,10 @@ import jaxcal  # noqa: F401  (XLA workaround before jax starts)
 BENCHMARKS = {
     "kinematics": "jaxcal.bench.kinematics",
     "twin_fidelity": "jaxcal.bench.twin_fidelity",
+    "calibration": "jaxcal.bench.calibration",
+    "training": "jaxcal.bench.training",
+    "predictor": "jaxcal.bench.predictor",
+    "paper": "jaxcal.bench.paper",
 }
 
 

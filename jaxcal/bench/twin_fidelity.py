@@ -9,6 +9,8 @@ Figures, each next to the real data's (nico-2d-calibration):
   targets (z from the shared 4x9
   height table, interpolated bilinearly) and its goal - read-back per joint is compared with the
   recorded ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic).
+- the real NICO's own repeatability: pairs of 2-s rows with the same joint goals and the distance
+  between their real touches.
 Bands (issue 3): held-out mean distance <= 4 mm; 2-s medians within +-0.3 NICO degrees.
 """
 
@@ -20,7 +22,7 @@ import time
 import numpy as np
 
 from jaxcal.bench._common import emit
-from jaxcal.data.nico2d import load_2s_runs
+from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.paths import nico_dataset, shared_path
 from jaxcal.robot.constants import JOINT_NAMES, rad_to_nico_deg
 
@@ -35,17 +37,28 @@ def _diffs(duration: str) -> np.ndarray:
 
 
 def _targets(duration: str) -> np.ndarray:
-    files = sorted((nico_dataset() / "model1" / duration).rglob("*_position_target.txt"))
-    xy = np.vstack([np.loadtxt(f, delimiter=",", ndmin=2) for f in files])
-    table = np.loadtxt(shared_path("nico", "z_grid_right_arm.csv"), delimiter=",", skiprows=1)
-    from scipy.interpolate import RegularGridInterpolator
+    _, xy, _ = load_xy_runs(nico_dataset() / "model1" / duration)
+    from jaxcal.calib.heights import HeightGrid
 
-    xs, ys = np.unique(table[:, 0]), np.unique(table[:, 1])
-    z = RegularGridInterpolator(
-        (xs, ys), table[:, 2].reshape(len(xs), len(ys)), bounds_error=False, fill_value=None
-    )
-    clamped = np.c_[np.clip(xy[:, 0], xs[0], xs[-1]), np.clip(xy[:, 1], ys[0], ys[-1])]
-    return np.c_[xy, z(clamped)]
+    table = np.loadtxt(shared_path("nico", "z_grid_right_arm.csv"), delimiter=",", skiprows=1)
+    grid = HeightGrid.from_points(table)  # bilinear, clamped at the edges
+    return np.c_[xy, np.asarray(grid(xy))]
+
+
+def _repeatability(runs, pitch) -> dict:
+    """The real NICO against itself: pairs of 2-s rows whose joint goals agree within 0.5 deg on
+    every joint, and how far apart their real touches are [mm] (a floor for any twin)."""
+    from scipy.spatial import cKDTree
+
+    pairs = sorted(cKDTree(np.degrees(runs.q_goal)).query_pairs(0.5, p=np.inf))
+    d = np.array([np.linalg.norm((runs.touch_px[i] - runs.touch_px[j]) * pitch) for i, j in pairs])
+    return {
+        "pairs": len(pairs),
+        "mean_mm": float(d.mean()) if len(d) else None,
+        "median_mm": float(np.median(d)) if len(d) else None,
+        "max_mm": float(d.max()) if len(d) else None,
+        "pairs_within_one_session": int(sum(runs.session[i] == runs.session[j] for i, j in pairs)),
+    }
 
 
 def _ik(targets: np.ndarray) -> np.ndarray:
@@ -74,9 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
     runs = load_2s_runs()
     t0 = time.perf_counter()
-    touches, q_read = replay(profile, runs)
-    pitch = float(profile.get("screen", "pixel_pitch_mm")[0])
-    dist = np.linalg.norm(touches - runs.touch_px, axis=1) * pitch
+    touches, q_read, _ = replay(profile, runs)
+    pitch = profile.get("screen", "pixel_pitch_mm")
+    dist = np.linalg.norm((touches - runs.touch_px) * pitch, axis=1)
     train = train_mask(runs)
     real_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(runs.q_read)), 0)
     twin_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), 0)
@@ -90,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             "misses_heldout": int(np.isnan(dist[~train]).sum()),
             "band_heldout_mean_mm": 4.0,
         },
+        "real_repeatability_2s": _repeatability(runs, pitch),
         "joint_median_abs_diff_2s_nico_deg": {
             "twin": dict(zip(JOINT_NAMES, twin_med.round(3).tolist())),
             "real": dict(zip(JOINT_NAMES, real_med.round(3).tolist())),
@@ -99,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, seconds in (("1second", 1.0), ("3seconds", 3.0)):
         real = _diffs(name)
         goals = _ik(_targets(name))
-        _, read = replay_goals(profile, goals, seconds)
+        read = replay_goals(profile, goals, seconds).q_read
         twin = rad_to_nico_deg(goals) - rad_to_nico_deg(read)
         figures[f"joint_diffs_{name}"] = {
             "twin_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(twin), 0).round(3).tolist())),

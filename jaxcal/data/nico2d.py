@@ -78,3 +78,26 @@ def load_2s_runs(root: Path | None = None) -> Nico2sRuns:
         q_read=nico_deg_to_rad(np.vstack(cols["read"])),
         touch_px=np.vstack(cols["px"]),
     )
+
+
+def load_xy_runs(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 1-s or 3-s runs under ``root`` (e.g. ``model1/1second``): (session (n,), target x, y
+    (n, 2) [m], touch (n, 2) [px]); their files are comma separated and keep no z or joints."""
+    root = Path(root)
+    prefixes = sorted(
+        p.with_name(p.name[: -len("_position_target.txt")])
+        for p in root.rglob("*_position_target.txt")
+    )
+    if not prefixes:
+        raise InvalidValueError(f"no '*_position_target.txt' files under {root}: not a 1-s/3-s run")
+    session, xy, px = [], [], []
+    for prefix in prefixes:
+        t = np.loadtxt(f"{prefix}_position_target.txt", delimiter=",", ndmin=2)
+        r = np.loadtxt(f"{prefix}_position_result.txt", delimiter=",", ndmin=2)
+        if len(t) != len(r):
+            raise InvalidValueError(f"files of session {prefix} have different row counts")
+        name = prefix.name if prefix.name != "random" else f"random_{prefix.parent.name}"
+        session += [name] * len(t)
+        xy.append(t)
+        px.append(r)
+    return np.asarray(session), np.vstack(xy), np.vstack(px)

@@ -110,7 +110,8 @@ class IKSolver:
 
     ``limits=(lower, upper)`` [rad] replaces the model's joint limits, e.g. with an ``Arm``'s own
     (``(arm.lower, arm.upper)``: the servos' whole-tick range), so that every solution is a goal the
-    arm accepts."""
+    arm accepts. ``start_table`` (m, n) replaces the random configurations the starts are drawn
+    from (the nearest ones to each target), e.g. with postures of a preferred family."""
 
     def __init__(
         self,
@@ -119,6 +120,7 @@ class IKSolver:
         rest_q=None,
         params: KinematicParams | None = None,
         limits=None,
+        start_table=None,
     ):
         self.fk = fk
         self.options = options or IKOptions()
@@ -141,7 +143,15 @@ class IKSolver:
                 raise InvalidValueError(f"rest_q {rest_q} is outside the joint limits")
         self.rest_q = rest_q
         self.params = params
-        table_q = robot.sample_configurations(self.options.table_size, seed=self.options.seed)
+        if start_table is None:
+            table_q = robot.sample_configurations(self.options.table_size, seed=self.options.seed)
+        else:  # the caller's postures to start from (e.g. only finger-down ones)
+            table_q = np.array(check_joint_array(start_table, n, "start_table"), dtype=float)
+            if table_q.ndim != 2 or len(table_q) < self.options.n_starts:
+                raise ShapeError(
+                    f"start_table must be (m, {n}) with m >= n_starts ({self.options.n_starts})"
+                )
+            table_q = np.clip(table_q, self.lower, self.upper)
         if rest_q is not None:
             table_q[0] = rest_q
         table_p = np.asarray(fk.position(jnp.asarray(table_q), params), dtype=float)

@@ -62,8 +62,14 @@
                   <!-- Bent index finger: fixed in NICO's touch experiments (URDF joint
                        r_indexfinger_x, type fixed, rpy 0 -1 0). -->
                   <body name="right_index" pos="0 -0.02 -0.06" euler="0 -1 0">
-                    <geom name="right_index" fromto="0 0 0 0 0 -0.043" size="0.007" mass="0.01"
+                    <geom name="right_index" fromto="0 0 0 0 0 -0.036" size="0.007" mass="0.009"
                           rgba="0.2 0.4 0.9 1"/>
+                    <!-- Finger pad: the part that meets the screen, a sphere centred on the
+                         fingertip so that a touch lands where FK puts the fingertip (the
+                         screen reports the pad's contact point, which lies on the surface
+                         normal through the centre). Our estimate: radius 4 mm. -->
+                    <geom name="right_index_pad" type="sphere" pos="0 0 -0.05" size="0.004"
+                          mass="0.001" rgba="0.2 0.4 0.9 1"/>
                     <!-- URDF link `endeffector` (joint endeffector_joint, xyz 0 0 -0.05). -->
                     <site name="fingertip" pos="0 0 -0.05"/>
                   </body>

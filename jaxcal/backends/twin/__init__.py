@@ -56,10 +56,18 @@ class TwinArm(Arm):
         super().__init__(C.JOINT_NAMES, lower, upper, C.MAX_JOINT_SPEED_RAD_S)
         self._reality = reality
         self._protocol = float(protocol)
+        from jaxcal.backends.dynamixel.motor_config import MAX_TICK, ticks_to_joint
+
+        config = MotorConfig.default()
+        ends = np.array(
+            [[float(ticks_to_joint(m, t)) for m in config.motors] for t in (0, MAX_TICK)]
+        )
+        self._encoder_range = (ends.min(axis=0), ends.max(axis=0))
         self._last_read = None
 
     def _read(self) -> np.ndarray:
-        self._last_read = self._reality.read_encoder()
+        # the encoder saturates at its last tick, as the bus serves it (a link pushed past it)
+        self._last_read = np.clip(self._reality.read_encoder(), *self._encoder_range)
         return self._last_read.copy()
 
     def _move(self, q_goal, speeds, duration) -> None:

@@ -55,7 +55,15 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
         0.0,
         0.05,
         0.0,
-        "no servo torque within this error [rad] (backlash/deadband)",
+        "gear play [rad]: no servo torque within it, and the encoder does not see it",
+    ),
+    ("servo", "margin_rad"): (
+        "vec",
+        N_JOINTS,
+        0.0,
+        0.05,
+        0.0,
+        "servo margin [rad] beyond the play: no torque either, and the encoder sees it",
     ),
     ("servo", "overshoot_s"): (
         "vec",
@@ -81,6 +89,14 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
         0.02,
         0.0,
         "fingertip offset in the finger frame [m]",
+    ),
+    ("geometry", "finger_stiffness_n_per_m"): (
+        "f",
+        None,
+        0.0,
+        1e5,
+        0.0,
+        "finger compliance along its axis [N/m] when pressed on the glass (0: rigid finger)",
     ),
     ("screen", "center_m"): ("v3", 3, -1.0, 1.0, None, "touch-surface centre, robot frame [m]"),
     ("screen", "yaw_rad"): ("f", None, -0.5, 0.5, 0.0, "rotation about z [rad]"),
@@ -241,8 +257,8 @@ def random_profile(
     with spreads scaled by ``severity`` (0 = base itself, 1 = typical, 2 = bad; at most 3).
 
     Spreads at severity 1 (our estimates of a hand-assembled NICO): joint offsets 1.5 deg, gains
-    2 % (wrists 5 %), link origins 2 mm, fingertip 2 mm, servo stiffness 20 %, deadband up to
-    0.3 deg, overshoot 0-0.04 s, screen 1 cm / 3 deg / 1 deg tilt, pixel pitch 2 %."""
+    2 % (wrists 5 %), link origins 2 mm, fingertip 2 mm, servo stiffness and margin 20 %, gear
+    play up to 0.3 deg, overshoot 0-0.04 s, screen 1 cm / 3 deg / 1 deg tilt, pixel pitch 2 %."""
     if not 0 <= severity <= 3:
         raise InvalidValueError(f"severity must be in [0, 3], got {severity}")
     base = base or TwinProfile.nominal()
@@ -280,6 +296,9 @@ def random_profile(
             ),
             "overshoot_s": list(
                 np.clip(g("servo", "overshoot_s") + rng.uniform(0, 0.04, 6) * s, 0, 0.5)
+            ),
+            "margin_rad": list(
+                np.clip(g("servo", "margin_rad") * np.exp(rng.normal(0, 0.2, 6) * s), 0, 0.05)
             ),
         },
         geometry={

@@ -4,8 +4,9 @@ with MuJoCo (not MJX) in simulated time.
 A move: each servo's set-point runs from where it is to its goal at its commanded speed (as a
 Dynamixel servo does with its moving speed), overshooting by ``overshoot_s * speed`` and coming
 back;
-each servo is a PD (``kp``, damping ratio) in the true joint space (``gain * q + offset``) with a
-deadband, driving the links under gravity; contacts with the table and the screen stop the arm.
+each servo is a PD (``kp``, damping ratio) in the true joint space (``gain * q + offset``) with no
+torque within gear play plus margin (``deadband_rad + margin_rad``: the link rests anywhere in that
+band), driving the links under gravity; contacts with the table and the screen stop the arm.
 The screen reports a touch at the first contact of the finger with its surface, converted to
 pixels through the screen's true pose and pixel pitch (noise, rounding, clamped to the panel;
 contacts on the bezel report nothing). Encoders read ``(q_true - offset) / gain`` quantised to
@@ -25,6 +26,8 @@ from jaxcal.backends.twin.profile import BODIES, TwinProfile
 from jaxcal.robot.constants import JOINT_NAMES, NICO_SCENE_XML, TICK_RAD
 
 _SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml)
+FINGER_GEOMS = ("right_index_pad", "right_index")  # the pad, and the finger's side
+FINGER_PAD_RADIUS_M = 0.004  # mjcf/nico/nico_right_arm.xml, geom right_index_pad
 DEBOUNCE_S = 0.05  # a new press needs the finger off the glass this long [s]
 
 
@@ -35,6 +38,8 @@ class MoveReport:
     touches: tuple[Touch, ...]
     contact: bool  # the finger touched the screen at some point
     t_end: float
+    #: commanded-space joint angles [rad] (noise-free, unquantised) at each touch-down
+    touch_q: tuple[np.ndarray, ...] = ()
 
 
 class TwinReality:
@@ -51,7 +56,8 @@ class TwinReality:
         self.offset = p("joints", "offset_rad")
         self.gain = p("joints", "gain")
         self.noise = p("joints", "readback_noise_rad")
-        self.deadband = p("servo", "deadband_rad")
+        self.deadband = p("servo", "deadband_rad")  # gear play, hidden from the encoder
+        self.band = self.deadband + p("servo", "margin_rad")  # no torque within this error
         self.overshoot = p("servo", "overshoot_s")
         self.settle_s = float(p("servo", "settle_s"))
         self.touch_noise = float(p("screen", "touch_noise_px"))
@@ -66,7 +72,7 @@ class TwinReality:
         )
         self.qadr = m.jnt_qposadr[self.jnt]
         self.dadr = m.jnt_dofadr[self.jnt]
-        self.finger = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index")
+        self.finger = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS}
         self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
         self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")
         self.kp = m.actuator_gainprm[:, 0].copy()
@@ -75,6 +81,7 @@ class TwinReality:
         self.last_contact_t = -np.inf
         self.last_target = np.zeros(6)
         self.touches: list[Touch] = []
+        self._move_log: list[tuple[Touch, np.ndarray]] = []  # touches of the current move
         home = m.key_qpos[0][self.qadr] if q_start is None else np.asarray(q_start, float)
         # servo set-points in the commanded space: position, goal, speed [rad/s], overshoot
         self.setpoint = home.copy()
@@ -93,9 +100,24 @@ class TwinReality:
         p = profile.get
         for body in BODIES:
             spec.body(body).pos = spec.body(body).pos + p("geometry", "body_offset_m")[body]
-        spec.site("fingertip").pos = spec.site("fingertip").pos + p(
-            "geometry", "fingertip_offset_m"
-        )
+        k_finger = float(p("geometry", "finger_stiffness_n_per_m"))
+        if k_finger > 0:  # NICO's printed finger gives way along its axis when it presses
+            finger = spec.body("right_index")
+            finger.add_joint(
+                name="finger_flex",
+                type=mujoco.mjtJoint.mjJNT_SLIDE,
+                axis=[0, 0, 1],
+                stiffness=k_finger,
+                damping=2.0 * np.sqrt(k_finger * 0.01),
+                range=[0.0, 0.02],
+                limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                armature=0.001,
+            )
+            for key in spec.keys:
+                key.qpos = list(key.qpos) + [0.0]
+        tip = p("geometry", "fingertip_offset_m")  # the pad moves with the fingertip
+        spec.site("fingertip").pos = spec.site("fingertip").pos + tip
+        spec.geom("right_index_pad").pos = spec.geom("right_index_pad").pos + tip
         R = Rotation.from_euler(
             "xyz", [p("screen", "roll_rad"), p("screen", "pitch_rad"), p("screen", "yaw_rad")]
         )
@@ -128,7 +150,8 @@ class TwinReality:
         The encoder sits on the motor, on the far side of the gear play (``deadband_rad``): it
         reads the link angle plus the part of the servo error that the play absorbs, so a link
         drooping inside the play is not seen (the real NICO's touches land lower than FK of its
-        read-back joints says).
+        read-back joints says). An error beyond the play (the servo's ``margin_rad``, sag) is
+        seen.
 
         The noise is drawn per simulated instant (time step), not per call: reads at the same
         instant agree, so the values do not depend on how often a client polls (a driver over
@@ -199,13 +222,16 @@ class TwinReality:
         for j in range(6):
             if q_goal[j] != self.setpoint[j]:
                 self.set_goal(j, float(q_goal[j]), float(speeds[j]) if speeds[j] > 0 else np.inf)
-        n_before = len(self.touches)
+        self._move_log.clear()
         contact = False
         t_limit = self.data.time + 10.0 * max(duration, 0.1) + 1.0
         while not self.ramps_done() and self.data.time < t_limit:
             contact |= self._run_until(self.data.time + 0.05)
         contact |= self._run_until(self.data.time + self.settle_s)
-        return MoveReport(tuple(self.touches[n_before:]), contact, self.data.time)
+        log = tuple(self._move_log)
+        return MoveReport(
+            tuple(t for t, _ in log), contact, self.data.time, tuple(q for _, q in log)
+        )
 
     def hold(self, seconds: float) -> None:
         """Let simulated time pass with the set-points where they are."""
@@ -223,9 +249,7 @@ class TwinReality:
                 q = d.qpos[self.qadr]
                 err = target - q
                 # deadband: no proportional torque inside it, shifted outside (continuous)
-                d.ctrl[:] = np.where(
-                    np.abs(err) <= self.deadband, q, target - np.sign(err) * self.deadband
-                )
+                d.ctrl[:] = np.where(np.abs(err) <= self.band, q, target - np.sign(err) * self.band)
             mujoco.mj_step(m, d)
             contact = self._finger_contact()
             if contact is not None:
@@ -241,7 +265,8 @@ class TwinReality:
         d = self.data
         for i in range(d.ncon):
             c = d.contact[i]
-            if {int(c.geom1), int(c.geom2)} == {self.finger, self.screen} and c.dist <= 0:
+            pair = {int(c.geom1), int(c.geom2)}
+            if self.screen in pair and pair & self.finger and c.dist <= 0:
                 return c.pos.copy()
         return None
 
@@ -257,7 +282,9 @@ class TwinReality:
             return  # on the bezel: the panel does not see it
         px = px + self.rng.normal(0.0, self.touch_noise, 2)
         px = np.clip(np.round(px), 0, [w - 1, h - 1])
-        self.touches.append(Touch(float(px[0]), float(px[1]), float(d.time)))
+        touch = Touch(float(px[0]), float(px[1]), float(d.time))
+        self.touches.append(touch)
+        self._move_log.append((touch, (d.qpos[self.qadr] - self.offset) / self.gain))
 
     # -- truth, for tests and the fidelity benchmark only ---------------------------------------
     def fingertip(self) -> np.ndarray:

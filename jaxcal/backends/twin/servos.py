@@ -111,10 +111,13 @@ def bus_command(
 
 
 def servo_grid(q_rad, config=None) -> np.ndarray:
-    """Joint angles [rad] rounded to the servos' tick grid (what a Dynamixel driver reads back)."""
+    """Joint angles [rad] rounded to the servos' tick grid (what a Dynamixel driver reads back),
+    saturated at the encoder's range (a link pushed past its last tick reads that tick)."""
     _, mc = _dxl()
     config = config or mc.MotorConfig.default()
-    return config.ticks_to_joints(config.joints_to_ticks(q_rad))
+    q = np.asarray(q_rad, dtype=float)
+    ticks = np.stack([mc.joint_to_ticks(m, q[..., i]) for i, m in enumerate(config.motors)], -1)
+    return config.ticks_to_joints(np.clip(np.rint(ticks), 0, mc.MAX_TICK).astype(np.int64))
 
 
 class FifoTouchSink:

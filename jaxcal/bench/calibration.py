@@ -1,0 +1,114 @@
+"""``python -m jaxcal.bench calibration``: the whole procedure on the twin and M1's error.
+
+For each movement duration (default 1, 2, 3 s) the procedure runs with the paper's numbers
+(4 x 9 height grid, 130 patterned + 120 random touches) on the default twin (or ``--profile``)
+and the 2-D error of every touch (target pixel -> touch pixel) is reported in mm: in the located
+screen's metric (what the procedure knows) and in the twin's true pixel pitch (what a ruler
+would say), overall, for the grid, for the random targets and per quadrant (mean +- std), next to
+the paper's M1 figures (Gavura et al., Table 1 and Sec. 4.1: 1.15 +- 0.58 cm over the quadrants
+at 2 s, grid 2.16 cm at 1 s and 1.17 cm at 2 s). Also: misses, wall time of each run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.bench._common import emit
+
+PAPER_M1 = {
+    "source": "Gavura et al., Table 1 (2 s, random targets per quadrant) and Sec. 4.1 (grid)",
+    "per_quadrant_2s_cm": {
+        "Q1": [0.78, 0.45],
+        "Q2": [1.00, 0.27],
+        "Q3": [1.46, 0.53],
+        "Q4": [1.34, 0.66],
+    },
+    "mean_2s_cm": [1.15, 0.58],
+    "grid_mean_cm": {"1": 2.16, "2": 1.17},
+}
+
+
+def _stats(err_mm: np.ndarray) -> dict:
+    if len(err_mm) == 0:
+        return {"n": 0}
+    return {
+        "n": int(len(err_mm)),
+        "mean_cm": round(float(err_mm.mean()) / 10, 3),
+        "std_cm": round(float(err_mm.std()) / 10, 3),
+        "median_cm": round(float(np.median(err_mm)) / 10, 3),
+    }
+
+
+def figures_of(result, profile) -> dict:
+    ds, frame = result.dataset, result.screen
+    hit = ds.touched
+    located = np.linalg.norm(frame.to_sim(ds.c_r) - frame.to_sim(ds.target_px), axis=1) * 1e3
+    pitch = profile.get("screen", "pixel_pitch_mm")
+    true = np.linalg.norm((ds.c_r - ds.target_px) * pitch, axis=1)
+    out = {
+        "touches": int(len(ds)),
+        "misses": int((ds.status == "miss").sum()),
+        "height_misses": result.height_misses,
+    }
+    for name, err in (("located_metric", located), ("true_metric", true)):
+        block = {
+            "all": _stats(err[hit]),
+            "grid": _stats(err[hit & (ds.set == "grid")]),
+            "random": _stats(err[hit & np.char.startswith(ds.set.astype(str), "random")]),
+        }
+        block["per_quadrant"] = {
+            q: _stats(err[hit & (ds.set == f"random_{q}")]) for q in ("Q1", "Q2", "Q3", "Q4")
+        }
+        out[name] = block
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench calibration")
+    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
+    ap.add_argument("--durations", default="1,2,3", help="comma-separated move durations [s]")
+    ap.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxcal.backends.twin import default_profile
+    from jaxcal.backends.twin.profile import TwinProfile
+    from jaxcal.calib.procedure import CalibrationConfig
+    from jaxcal.calib.run import calibrate
+
+    profile = TwinProfile.load(args.profile) if args.profile else default_profile()
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(args.out) if args.out else Path(tmp)
+        for d in (float(x) for x in args.durations.split(",")):
+            t0 = time.perf_counter()
+            result = calibrate(
+                base / f"m1-{d:g}s",
+                "twin",
+                CalibrationConfig(duration_s=d),
+                profile=args.profile,
+                record=False,
+            )
+            runs[f"{d:g}s"] = {
+                **figures_of(result, profile),
+                "wall_s": round(time.perf_counter() - t0, 1),
+            }
+    for key, r in runs.items():
+        a, g = r["true_metric"]["all"], r["true_metric"]["grid"]
+        print(
+            f"# {key}: M1 error {a['mean_cm']:.2f} +- {a['std_cm']:.2f} cm "
+            f"(grid {g['mean_cm']:.2f}), misses {r['misses']}, {r['wall_s']} s",
+            flush=True,
+        )
+    emit("calibration", {"profile_id": profile.id, "m1_on_twin": runs, "paper_m1": PAPER_M1})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,51 @@
+"""``python -m jaxcal.bench predictor``: latency of a loaded predictor
+(``jaxcal.load_predictor``), one touch and a batch of 1,000, for M1, M2 and M3 trained on the real
+NICO 2-s rows; float32 (as a controller runs it). Beside it, the same models called without
+``jax.jit`` (Equinox's eager call), in the same run."""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxcal.bench._common import emit, timeit
+
+
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="python -m jaxcal.bench predictor").parse_args(argv)
+    import jaxcal
+    from jaxcal.models.fitting import train_model, training_data
+    from jaxcal.models.io import save_model
+    from jaxcal.paths import nico_dataset
+
+    data = training_data(nico_dataset() / "model1" / "2seconds")
+    one = np.array([960.0, 540.0], np.float32)
+    batch = np.random.default_rng(0).uniform([100, 100], [1800, 1000], (1000, 2)).astype(np.float32)
+    figures = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind in ("m1", "m2", "m3"):
+            model, _ = train_model(kind, data, cv=False)
+            path = save_model(Path(tmp) / f"{kind}.eqx", model)
+            predict = jaxcal.load_predictor(path)
+            eager = predict.model
+            figures[kind] = {
+                "jit_one_us": timeit(lambda p=predict: p(one).block_until_ready()) * 1e6,
+                "jit_batch1000_us": timeit(lambda p=predict: p(batch).block_until_ready()) * 1e6,
+                "eager_one_us": timeit(lambda m=eager: jax.block_until_ready(m(one))) * 1e6,
+            }
+            f = figures[kind]
+            print(
+                f"# {kind}: one touch {f['jit_one_us']:.1f} us, 1,000 touches "
+                f"{f['jit_batch1000_us']:.1f} us (jit); eager one {f['eager_one_us']:.0f} us",
+                flush=True,
+            )
+    emit("predictor", figures)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""``python -m jaxcal.bench training``: a 5-fold cross-validation of M2 and M3 (the paper's
+schedule: 200 epochs, batch 16, Adam) on the real NICO 2-s rows, as jaxcal runs it (one jitted
+``lax.scan`` over steps, ``vmap`` over folds), beside a plain per-step Python loop of the same
+model and optimiser (a jitted step called from Python, fold after fold), in the same run.
+
+Reported: compile time, then the median of repeated runs; the loop is timed on one fold and
+scaled by the number of folds (its steps cost the same in every fold). ``python_loop_train`` is
+also the reference the tests compare the scan's parameters with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxcal.bench._common import emit
+
+
+def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
+    """The same training as ``jaxcal.models.train`` for one task, step by step from Python."""
+    from jaxcal.models.mlp import _mlp
+    from jaxcal.models.train import _assemble, _stats
+
+    X, Y = jnp.asarray(X), jnp.asarray(Y)
+    n = X.shape[0]
+    mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
+    dtype = X.dtype
+    k_init, k_shuffle = jax.random.split(jax.random.PRNGKey(seed))
+    params, static = eqx.partition(_mlp(kind, k_init, dtype), eqx.is_array)
+    st = _stats(X, Y, mask)
+    Xn, Yn = (X - st["in_mean"]) / st["in_std"], (Y - st["out_mean"]) / st["out_std"]
+    opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
+    state = opt.init(params)
+
+    @jax.jit
+    def step(params, state, idx, valid):
+        def loss_fn(p):
+            pred = jax.vmap(eqx.combine(p, static))(Xn[idx])
+            se = jnp.sum((pred - Yn[idx]) ** 2, axis=-1) / Yn.shape[-1]
+            return jnp.sum(se * valid) / jnp.maximum(valid.sum(), 1)
+
+        grads = jax.grad(loss_fn)(params)
+        updates, state = opt.update(grads, state, params)
+        return eqx.apply_updates(params, updates), state
+
+    n_train = int(mask.sum())
+    for ek in jax.random.split(k_shuffle, cfg.epochs):
+        order = jnp.argsort(jnp.where(mask, jax.random.uniform(ek, (n,)), 2.0))
+        for s in range(-(-n_train // cfg.batch)):
+            pos = s * cfg.batch + jnp.arange(cfg.batch)
+            idx = order[jnp.minimum(pos, n - 1)]
+            valid = (pos < n_train).astype(dtype)
+            params, state = step(params, state, idx, valid)
+    stacked = jax.tree.map(lambda a: a[None], params)
+    return _assemble(kind, stacked, {k: v[None] for k, v in st.items()}, grid, 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench training")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--quick", action="store_true", help="10 epochs, 1 repeat (a smoke run)")
+    args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", False)  # float32, as a controller would run it
+    from jaxcal.calib.dataset import from_nico
+    from jaxcal.models.fitting import _nico_grid
+    from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+
+    ds = from_nico()
+    grid = _nico_grid(ds)
+    cfg = TrainConfig(epochs=10) if args.quick else TrainConfig()
+    repeats = 1 if args.quick else args.repeats
+    figures = {"rows": len(ds), "config": cfg.__dict__, "quick": args.quick}
+    for kind in ("m2", "m3"):
+        Y = ds.c_s[:, :2] if kind == "m2" else ds.c_s
+        t = time.perf_counter()
+        res = cross_validate(kind, ds.c_r, Y, cfg, grid=grid)
+        compile_s = time.perf_counter() - t
+        runs = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            cross_validate(kind, ds.c_r, Y, cfg, grid=grid)
+            runs.append(time.perf_counter() - t)
+        folds = fold_of(len(ds), cfg.folds, 0)
+        t = time.perf_counter()
+        python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != 0, grid=grid)
+        loop_one = time.perf_counter() - t
+        t = time.perf_counter()
+        python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != 1, grid=grid)
+        loop_one_warm = time.perf_counter() - t
+        figures[kind] = {
+            "cv_heldout_err_mm": res.mean_err_m * 1e3,
+            "scan_vmap_first_call_s": compile_s,
+            "scan_vmap_cv_s": float(np.median(runs)),
+            "python_loop_cv_s": loop_one_warm * cfg.folds,
+            "python_loop_first_fold_s": loop_one,
+            "speedup": loop_one_warm * cfg.folds / float(np.median(runs)),
+        }
+        print(
+            f"# {kind}: 5-fold CV {np.median(runs):.3f} s (scan+vmap, after a {compile_s:.1f} s "
+            f"first call) vs {loop_one_warm * cfg.folds:.1f} s (per-step Python loop)",
+            flush=True,
+        )
+    emit("training", figures)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""The calibration procedure (the paper's six steps) and its data types."""

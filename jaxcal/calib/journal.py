@@ -1,0 +1,210 @@
+"""The append-only journal of a calibration run, and the I/O layer that makes resuming exact.
+
+Every exchange with the hardware (read joints, move, wait for a touch, flush, torque) and every
+touch record is appended to ``journal.jsonl`` as one JSON line, flushed at once (touch records
+are also fsync'ed). A run killed at any moment leaves a journal whose complete lines are valid;
+a torn last line is dropped when the run resumes.
+
+Resuming re-runs the procedure from the start with the journal's I/O answers in place of the
+hardware's, so the procedure reaches exactly the state it had (the same targets, models and
+records) and then continues live: no touch is lost or repeated. The arm is not commanded while
+the journal is replayed (it is wherever it was left; the next live move starts from there) --
+except on a backend that restarts from scratch, the twin, which is *re-enacted*: every logged
+command is sent to it again and its answers are checked against the journal, so the twin is in
+the state it had when the run was killed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcal.backends.base import Arm, Touch, Touchscreen
+from jaxcal.errors import HardwareError, JaxcalError
+
+JOURNAL_NAME = "journal.jsonl"
+
+
+class JournalError(JaxcalError):
+    """A journal cannot be used to resume this run (another configuration, a backend that does
+    not reproduce it, a corrupt line before the end)."""
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(f"not JSON-serialisable: {type(x)}")
+
+
+def _encode_float(v: float):
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def read_journal(path: Path) -> tuple[list[dict], int]:
+    """The journal's complete records and the byte length they cover (a torn tail is not)."""
+    records, good = [], 0
+    if not path.exists():
+        return records, 0
+    data = path.read_bytes()
+    pos = 0
+    while pos < len(data):
+        end = data.find(b"\n", pos)
+        if end < 0:
+            break  # torn last line: the process died while writing it
+        try:
+            records.append(json.loads(data[pos:end]))
+        except json.JSONDecodeError:
+            if data.find(b"\n", end + 1) >= 0:
+                raise JournalError(f"{path}: corrupt line at byte {pos} before the end") from None
+            break
+        pos = good = end + 1
+    return records, good
+
+
+class Journal:
+    """Append-only JSON-lines file. ``Journal(path)`` opens (creating or continuing) it."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.records, good = read_journal(self.path)
+        if self.path.exists() and self.path.stat().st_size != good:
+            with open(self.path, "r+b") as f:  # drop the torn tail before appending
+                f.truncate(good)
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def append(self, record: dict, durable: bool = False) -> None:
+        self._f.write(json.dumps(record, default=_jsonable, allow_nan=False) + "\n")
+        self._f.flush()
+        if durable:
+            os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        self._f.close()
+
+    def of_kind(self, kind: str) -> list[dict]:
+        return [r for r in self.records if r.get("kind") == kind]
+
+
+class JournaledIO:
+    """The procedure's only path to the hardware: each call is logged, or answered from the
+    journal while a resumed run catches up (see the module docstring)."""
+
+    def __init__(self, arm: Arm, screen: Touchscreen, journal: Journal, reenact: bool):
+        self.arm, self.screen, self.journal, self.reenact = arm, screen, journal, reenact
+        # every record after the run's header is in the sequence: I/O and results alike
+        self._backlog = [r for r in journal.records if r.get("kind") != "start"]
+        self._seq = 0
+
+    @property
+    def replaying(self) -> bool:
+        return self._seq < len(self._backlog)
+
+    def _call(self, op: str, args: dict, live):
+        seq = self._seq
+        self._seq += 1
+        if seq < len(self._backlog):
+            logged = self._backlog[seq]
+            if (
+                logged.get("kind") != "io"
+                or logged["op"] != op
+                or logged["args"] != json.loads(json.dumps(args, default=_jsonable))
+            ):
+                raise JournalError(
+                    f"journal record #{seq} was {logged.get('op', logged.get('kind'))}"
+                    f"({logged.get('args')}), the resumed run asks "
+                    f"for {op}({args}): the run's configuration or code changed"
+                )
+            if self.reenact:
+                try:
+                    again, error = live(), None
+                except HardwareError as exc:
+                    again, error = None, str(exc)
+                same = error == logged.get("error") and (
+                    error is not None
+                    or json.loads(json.dumps(again, default=_jsonable)) == logged["result"]
+                )
+                if not same:
+                    raise JournalError(
+                        f"re-enacting journal I/O #{seq} {op}: the backend answered "
+                        f"{again if error is None else error}, the journal says "
+                        f"{logged.get('error') or logged['result']} (another profile or seed?)"
+                    )
+            if logged.get("error") is not None:
+                raise HardwareError(logged["error"])
+            return logged["result"]
+        try:
+            result = live()
+        except HardwareError as exc:  # logged too: the resumed run meets the same failure
+            self.journal.append(
+                {
+                    "kind": "io",
+                    "seq": seq,
+                    "op": op,
+                    "args": args,
+                    "result": None,
+                    "error": str(exc),
+                }
+            )
+            raise
+        self.journal.append({"kind": "io", "seq": seq, "op": op, "args": args, "result": result})
+        return json.loads(json.dumps(result, default=_jsonable))
+
+    def read_joints(self) -> np.ndarray:
+        return np.asarray(self._call("read", {}, lambda: self.arm.read_joints().tolist()), float)
+
+    def move_to(self, q: np.ndarray, duration: float) -> None:
+        q = np.asarray(q, float)
+        self._call(
+            "move",
+            {"q": q.tolist(), "duration": float(duration)},
+            lambda: self.arm.move_to(q, duration),
+        )
+
+    def wait_touch(self, timeout: float) -> Touch | None:
+        def live():
+            t = self.screen.wait_touch(timeout)
+            return None if t is None else [t.px, t.py, t.t]
+
+        r = self._call("wait", {"timeout": float(timeout)}, live)
+        return None if r is None else Touch(*r)
+
+    def flush(self) -> None:
+        self._call("flush", {}, self.screen.flush)
+
+    def set_torque(self, on: bool) -> None:
+        self._call("torque", {"on": bool(on)}, lambda: self.arm.set_torque(on))
+
+    def confirm(self, prompt: str, ask) -> None:
+        """Ask the user (``ask(prompt)``, e.g. to place the finger); not asked again on resume."""
+        self._call("confirm", {"prompt": prompt}, lambda: ask(prompt))
+
+    @contextlib.contextmanager
+    def teach(self):
+        """The arm's teach mode (torque off) while a live run needs it; a resumed run catching
+        up neither switches torque nor asks (the journal has what the user did)."""
+        self._call("torque", {"on": False}, lambda: self.arm.set_torque(False))
+        try:
+            yield
+        finally:
+            self._call("torque", {"on": True}, lambda: self.arm.set_torque(True))
+
+    def log(self, kind: str, durable: bool = False, **fields: Any) -> None:
+        """A non-I/O record (a step's result, a touch): written once; while a resumed run
+        catches up it is checked against the journal's, not written again."""
+        seq = self._seq
+        self._seq += 1
+        if seq < len(self._backlog):
+            if self._backlog[seq].get("kind") != kind:
+                raise JournalError(
+                    f"journal record #{seq} is a {self._backlog[seq].get('kind')!r}, the resumed "
+                    f"run writes a {kind!r}: the run's configuration or code changed"
+                )
+            return
+        self.journal.append({"kind": kind, "seq": seq, **fields}, durable=durable)

@@ -1,0 +1,288 @@
+"""A calibration run folder: ``jaxcal calibrate`` and its library form :func:`calibrate`.
+
+``DIR/run.json`` (backend and options, procedure settings), ``DIR/journal.jsonl`` (append-only,
+see :mod:`jaxcal.calib.journal`), ``DIR/dataset.parquet`` + ``dataset.json``, ``DIR/recording.rrd``
+and ``DIR/summary.json``. ``resume=True`` continues a killed run from its journal with the
+settings in ``run.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
+from jaxcal.calib.procedure import Calibration, CalibrationConfig, CalibrationResult
+from jaxcal.errors import InvalidValueError, check_choice
+
+BACKENDS = ("twin", "dynamixel")
+
+
+def _open_backend(opts: dict):
+    """(arm, screen, meta, screen_guess, reenact) for the run's backend options."""
+    import jaxcal
+
+    if opts["backend"] == "twin":
+        from jaxcal.backends.twin import default_profile, make_twin
+        from jaxcal.backends.twin.profile import TwinProfile
+        from jaxcal.calib.screen import nominal_screen_frame
+
+        profile = TwinProfile.load(opts["profile"]) if opts.get("profile") else default_profile()
+        arm, screen = make_twin(profile, seed=opts.get("seed"))
+        meta = {"twin_profile_id": profile.id, "twin_seed": opts.get("seed")}
+        return arm, screen, meta, nominal_screen_frame(), True
+    from jaxcal.backends.dynamixel import DynamixelArm
+    from jaxcal.backends.evdev_screen import EvdevTouchscreen
+
+    for key in ("port", "config", "touch"):
+        if not opts.get(key):
+            raise InvalidValueError(f"backend 'dynamixel' needs --{key}")
+    arm = DynamixelArm(opts["port"], opts["config"], protocol=float(opts.get("protocol", 1.0)))
+    screen = EvdevTouchscreen.open(opts["touch"])
+    del jaxcal
+    return arm, screen, {"port": opts["port"], "touch": opts["touch"]}, None, False
+
+
+def _meta(opts: dict, screen, extra: dict) -> dict:
+    import jax
+
+    import jaxcal
+    from jaxcal.calib.dataset import file_sha256
+    from jaxcal.robot.constants import NICO_ARM_XML
+
+    size = getattr(screen, "size_mm", None)
+    res = list(screen.resolution_px)
+    return {
+        "robot": "NICO right arm (jaxcal mjcf/nico/nico_right_arm.xml)",
+        "mjcf_sha256": file_sha256(NICO_ARM_XML),
+        "resolution_px": res,
+        "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
+        "backend": opts["backend"],
+        "software_version": jaxcal.__version__,
+        "twin_profile_id": None,
+        "float64": bool(jax.config.jax_enable_x64),  # IK and models; a resume must match
+        **extra,
+    }
+
+
+def _prepare(
+    out: Path,
+    resume: bool,
+    backend: str,
+    config: CalibrationConfig | None,
+    opts: dict,
+    task: dict | None = None,
+) -> tuple[dict, CalibrationConfig, dict]:
+    """The run folder's settings: read back (resume) or written (new run)."""
+    run_file, journal_path = out / "run.json", out / JOURNAL_NAME
+    if resume:
+        if not run_file.exists():
+            raise InvalidValueError(f"--resume: {out} holds no run (no run.json)")
+        saved = json.loads(run_file.read_text())
+        config = CalibrationConfig.from_dict(saved["procedure"])
+        return saved["backend"], config, saved.get("task") or {}
+    check_choice("backend", backend, BACKENDS)
+    if journal_path.exists() and journal_path.stat().st_size:
+        raise InvalidValueError(
+            f"{out} already holds a run; continue it with --resume or give another --out"
+        )
+    config = config or CalibrationConfig()
+    if backend == "dynamixel" and config.reference == "auto":
+        config = CalibrationConfig.from_dict({**config.to_dict(), "reference": "teach"})
+    opts = {"backend": backend, **opts}
+    out.mkdir(parents=True, exist_ok=True)
+    run_file.write_text(
+        json.dumps({"backend": opts, "procedure": config.to_dict(), "task": task}, indent=2)
+    )
+    return opts, config, task or {}
+
+
+def _session(
+    out: Path,
+    opts: dict,
+    config: CalibrationConfig,
+    record: bool,
+    progress,
+    confirm,
+    work: Callable[[Calibration], object],
+):
+    """Open the backend, the journal and the recording; ``work(calibration)``; close all."""
+    import jaxcal
+
+    journal_path = out / JOURNAL_NAME
+    arm, screen, extra, guess, reenact = _open_backend(opts)
+    journal = Journal(journal_path)
+    try:
+        header = journal.of_kind("start")
+        meta = _meta(opts, screen, extra)
+        if header:
+            if header[0]["meta"] != json.loads(json.dumps(meta)):
+                raise JournalError(
+                    f"{journal_path} was written with other metadata ({header[0]['meta']}), "
+                    f"not {meta}: another profile, robot model or software version"
+                )
+        else:
+            header = {"kind": "start", "meta": meta, "config": config.to_dict()}
+            journal.append(header, durable=True)
+        io = JournaledIO(arm, screen, journal, reenact=reenact)
+        recorder = None
+        if record:
+            from jaxcal.calib.recording import Recorder
+
+            recorder = Recorder(out / "recording.rrd", str(out.resolve()), jaxcal.load_nico())
+        try:
+            cal = Calibration(
+                io,
+                jaxcal.load_nico(),
+                config,
+                meta,
+                screen_guess=guess,
+                confirm=confirm or (lambda msg: input(msg + " [Enter] ")),
+                recorder=recorder,
+                progress=progress,
+            )
+            return work(cal)
+        finally:
+            if recorder:
+                recorder.close()
+    finally:
+        journal.close()
+        arm.close()
+        screen.close()
+
+
+def _backend_opts(profile, seed, port, motor_config, touch) -> dict:
+    return {
+        "profile": str(profile) if profile else None,
+        "seed": seed,
+        "port": port,
+        "config": motor_config,
+        "touch": touch,
+    }
+
+
+def calibrate(
+    out: Path,
+    backend: str = "twin",
+    config: CalibrationConfig | None = None,
+    *,
+    profile: str | None = None,
+    seed: int | None = None,
+    port: str | None = None,
+    motor_config: str | None = None,
+    touch: str | None = None,
+    resume: bool = False,
+    record: bool = True,
+    progress: Callable[[str, int, int], None] | None = None,
+    confirm: Callable[[str], None] | None = None,
+) -> CalibrationResult:
+    """Run (or with ``resume`` continue) the procedure into the run folder ``out``."""
+    out = Path(out)
+    opts, config, _ = _prepare(
+        out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch)
+    )
+    t0 = time.time()
+    result = _session(out, opts, config, record, progress, confirm, lambda cal: cal.run())
+    result.dataset.save(out / "dataset.parquet")
+    (out / "summary.json").write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
+    return result
+
+
+def evaluate(
+    out: Path,
+    model_path: Path | None = None,
+    collection: CalibrationResult | None = None,
+    backend: str = "twin",
+    config: CalibrationConfig | None = None,
+    *,
+    n_random: int = 200,
+    n_edge: int = 50,
+    targets_seed: int = 1,
+    profile: str | None = None,
+    seed: int | None = None,
+    port: str | None = None,
+    motor_config: str | None = None,
+    touch: str | None = None,
+    resume: bool = False,
+    record: bool = True,
+    progress: Callable[[str, int, int], None] | None = None,
+):
+    """Closed-loop evaluation of a saved model (``model_path``) on new targets: ``n_random``
+    random ones (a quarter per quadrant) and ``n_edge`` near the workspace edge, on the screen
+    located by ``collection``. Returns the dataset of the evaluation touches."""
+    from jaxcal.calib import targets as T
+    from jaxcal.calib.dataset import CalibrationDataset
+    from jaxcal.calib.screen import ScreenFrame
+    from jaxcal.models.io import load_model
+
+    out = Path(out)
+    task = None
+    if not resume:
+        if model_path is None or collection is None:
+            raise InvalidValueError("evaluate needs model_path and the collection's result")
+        task = {
+            "kind": "evaluate",
+            "model": str(Path(model_path).resolve()),
+            "screen": collection.screen.to_dict(),
+            "n_random": n_random,
+            "n_edge": n_edge,
+            "targets_seed": targets_seed,
+        }
+    opts, config, task = _prepare(
+        out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch), task
+    )
+    model, header = load_model(task["model"])
+    frame = ScreenFrame.from_dict(task["screen"])
+
+    def work(cal: Calibration):
+        cal._frame = frame
+        ws = cal.workspace(frame, config.hover_m)
+        area = T.testing_area(ws, frame, config.margin_px)
+        rng = np.random.default_rng(task["targets_seed"])
+        sets = T.random_targets(area, task["n_random"] // 4, rng)
+        if task["n_edge"]:
+            sets.append(("edge", T.edge_targets(area, task["n_edge"], rng)))
+        if cal.rec:
+            cal.rec.screen(frame, np.zeros((0, 2)), np.zeros((0, 3)))
+            cal.rec.workspace(ws, frame)
+            cal.rec.targets(sets, frame)
+        records = cal.touch_all(model, sets)
+        meta = dict(
+            cal.meta,
+            screen=frame.to_dict(),
+            model=header,
+            config=config.to_dict(),
+            workspace_polygon_px=ws.polygon_px.tolist(),
+            quadrant_split_xy=area.split_xy.tolist(),
+        )
+        return CalibrationDataset.from_records(meta, records)
+
+    ds = _session(out, opts, config, record, progress, None, work)
+    ds.save(out / "dataset.parquet")
+    return ds
+
+
+def summarize(result: CalibrationResult, wall_s: float) -> dict:
+    """The run's headline figures: touch error of M1 in the located screen's metric."""
+    ds, frame = result.dataset, result.screen
+    hit = ds.touched
+    err = np.linalg.norm(frame.to_sim(ds.c_r[hit]) - frame.to_sim(ds.target_px[hit]), axis=1) * 1e3
+    return {
+        "n_touches": int(len(ds)),
+        "hits": int(hit.sum()),
+        "misses": int((ds.status == "miss").sum()),
+        "timeouts": int((ds.status == "timeout").sum()),
+        "height_misses": result.height_misses,
+        "m1_error_mm": {
+            "mean": float(err.mean()) if len(err) else None,
+            "median": float(np.median(err)) if len(err) else None,
+            "max": float(err.max()) if len(err) else None,
+        },
+        "screen_residual_mm": np.asarray(frame.residual_mm).tolist(),
+        "screen_pitch_mm": frame.pitch_mm.tolist(),
+        "wall_s": wall_s,
+    }

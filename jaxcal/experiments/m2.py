@@ -1,0 +1,12 @@
+"""``python -m jaxcal.experiments.m2``: the paper's procedure with model M2 (on the NICO twin by
+default; ``--replay PATH`` for the real NICO data). See :mod:`jaxcal.experiments.common`."""
+
+from __future__ import annotations
+
+import sys
+
+import jaxcal  # noqa: F401  (XLA workaround before jax starts)
+from jaxcal.experiments.common import main
+
+if __name__ == "__main__":
+    sys.exit(main("m2"))

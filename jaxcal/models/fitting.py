@@ -1,0 +1,110 @@
+"""From recorded touches to a saved model: what ``jaxcal train`` does.
+
+Training data are the touched rows of a jaxcal dataset (``.parquet``) or of a folder in the real
+NICO data format: inputs the real touch pixels C_R, outputs the simulator targets C_S that
+produced them (x, y for M2; x, y, z for M3). M1 comes from the dataset's located screen and
+height grid (or, on the real data, from an affine fit of the commanded targets; its grid is the
+grid session's commanded targets).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.calib.dataset import CalibrationDataset, from_nico
+from jaxcal.calib.heights import HeightGrid
+from jaxcal.calib.screen import ScreenFrame
+from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.models.io import KINDS
+
+
+@dataclasses.dataclass
+class TrainingData:
+    px: np.ndarray  # (n, 2) touch pixels
+    c_s: np.ndarray  # (n, 3) simulator targets [m] (z NaN where not recorded)
+    grid: HeightGrid | None
+    screen: ScreenFrame | None
+    source: str
+    sets: np.ndarray  # (n,) target set / session name
+
+    @property
+    def sha256(self) -> str:
+        h = hashlib.sha256()
+        for a in (self.px, self.c_s):
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
+
+def _nico_grid(ds: CalibrationDataset) -> HeightGrid | None:
+    g = ds.select(ds.set == "grid")
+    if len(g) == 0 or not np.all(np.isfinite(g.c_s)):
+        return None
+    return HeightGrid.from_points(g.c_s)
+
+
+def training_data(path) -> TrainingData:
+    """Read a jaxcal dataset file or a NICO-format folder (2-s runs; 1-s / 3-s folders have no
+    z, so only M1 and M2 with an external grid could use them: refused here)."""
+    path = Path(path)
+    if path.is_dir():
+        if not any(path.rglob("*_cartesian_targets.txt")):
+            raise InvalidValueError(
+                f"{path}: not a NICO 2-s folder (no *_cartesian_targets.txt); give a jaxcal "
+                "dataset (.parquet) or e.g. nico-2d-calibration/model1/2seconds"
+            )
+        ds = from_nico(path)
+        grid, screen = _nico_grid(ds), None
+    elif path.suffix in (".parquet", ".json"):
+        ds = CalibrationDataset.load(path)
+        m = ds.meta
+        grid = HeightGrid.from_dict(m["heights"]) if m.get("heights") else None
+        screen = ScreenFrame.from_dict(m["screen"]) if m.get("screen") else None
+    else:
+        raise InvalidValueError(f"{path}: training data is a .parquet dataset or a NICO folder")
+    hit = ds.touched & np.all(np.isfinite(ds.c_r), axis=1) & np.all(np.isfinite(ds.c_s[:, :2]), 1)
+    if hit.sum() < 10:
+        raise InvalidValueError(f"{path}: {int(hit.sum())} touched rows; training needs >= 10")
+    return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit])
+
+
+def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):
+    """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
+    report, then on every row)."""
+    from jaxcal.models.m1 import M1
+    from jaxcal.models.mlp import HIDDEN
+    from jaxcal.models.train import TrainConfig, cross_validate, fit_final
+
+    check_choice("model", kind, KINDS)
+    report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
+    if kind != "m3" and data.grid is None:
+        raise InvalidValueError(f"{kind} needs a height grid: the data have none (no grid session)")
+    if kind == "m1":
+        if data.screen is not None:
+            model = M1.from_calibration(data.screen, data.grid)
+            report["fit"] = "located screen and measured height grid of the collection"
+        else:
+            model = M1.fit(data.px, data.c_s[:, :2], data.grid)
+            report["fit"] = "affine least squares of the commanded targets (no located screen)"
+        err = np.linalg.norm(np.asarray(model(data.px))[:, :2] - data.c_s[:, :2], axis=1)
+        report["train_err_mm"] = float(err.mean() * 1e3)
+        return model, report
+    if kind == "m3" and not np.all(np.isfinite(data.c_s)):
+        raise InvalidValueError("m3 needs the targets' z: these data did not record it")
+    Y = data.c_s[:, :2] if kind == "m2" else data.c_s
+    cfg = TrainConfig()
+    report["hyper"] = {
+        **dataclasses.asdict(cfg),
+        "hidden": HIDDEN[kind],
+        "activation": "relu",
+        "loss": "mse of standardised outputs",
+    }
+    if cv:
+        res = cross_validate(kind, data.px, Y, cfg, seeds=(seed,), grid=data.grid)
+        report["cv_heldout_err_mm"] = float(res.mean_err_m * 1e3)
+    model, hist = fit_final(kind, data.px, Y, cfg, seed=seed, grid=data.grid)
+    report["final_loss"] = float(hist[-1])
+    return model, report

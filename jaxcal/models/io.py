@@ -1,0 +1,158 @@
+"""Model files: ``NAME.eqx`` = one JSON header line + Equinox-serialised leaves.
+
+The header names the model kind (m1, m2, m3), the jaxcal version and file format, the
+hyperparameters, the normalisation, the array shapes and dtype, and the SHA-256 of the training
+data, so that a file can be checked before its leaves are read: a file of another kind than asked
+for, of another format or jaxcal version, or not a jaxcal model is a clear error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.calib.heights import HeightGrid
+from jaxcal.errors import InvalidValueError, ModelError, check_choice
+
+FORMAT = "jaxcal-model/1"
+KINDS = ("m1", "m2", "m3")
+
+
+class ModelFileError(ModelError):
+    """A model file cannot be loaded as asked (kind, version, format)."""
+
+
+def kind_of(model) -> str:
+    from jaxcal.models.m1 import M1
+    from jaxcal.models.mlp import M2, M3
+
+    for kind, cls in (("m1", M1), ("m2", M2), ("m3", M3)):
+        if isinstance(model, cls):
+            return kind
+    raise InvalidValueError(f"not a jaxcal model: {type(model).__name__}; valid kinds: {KINDS}")
+
+
+def _normalisation(model) -> dict | None:
+    if kind_of(model) == "m1":
+        return None
+    return {
+        k: np.asarray(getattr(model, k)).tolist()
+        for k in ("in_mean", "in_std", "out_mean", "out_std")
+    }
+
+
+def save_model(
+    path,
+    model,
+    *,
+    hyper: dict | None = None,
+    data_sha256: str | None = None,
+    extra: dict | None = None,
+) -> Path:
+    import jaxcal
+
+    path = Path(path)
+    kind = kind_of(model)
+    grid = getattr(model, "z", None)
+    header = {
+        "format": FORMAT,
+        "kind": kind,
+        "jaxcal_version": jaxcal.__version__,
+        "dtype": str(np.asarray(model.z if kind == "m1" else model.in_mean).dtype),
+        "grid_shape": None if grid is None else list(np.asarray(grid).shape),
+        "hyper": hyper or {},
+        "normalisation": _normalisation(model),
+        "data_sha256": data_sha256,
+        **(extra or {}),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        f.write(json.dumps(header).encode() + b"\n")
+        eqx.tree_serialise_leaves(f, model)
+    return path
+
+
+def read_header(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such model file")
+    with open(path, "rb") as f:
+        line = f.readline()
+    try:
+        header = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        header = None
+    if not isinstance(header, dict) or not str(header.get("format", "")).startswith(
+        "jaxcal-model/"
+    ):
+        raise ModelFileError(f"{path}: not a jaxcal model file (no '{FORMAT}' header)")
+    return header
+
+
+def _skeleton(header: dict):
+    from jaxcal.models.m1 import M1
+    from jaxcal.models.mlp import OUT, init_model
+
+    # float64 files load as float32 where JAX runs without x64 (the caller's choice)
+    dtype = jnp.dtype(header["dtype"]) if jax.config.jax_enable_x64 else jnp.dtype(jnp.float32)
+    grid = None
+    if header.get("grid_shape"):
+        nx, ny = header["grid_shape"]
+        grid = HeightGrid(
+            np.arange(nx, dtype=float), np.arange(ny, dtype=float), np.zeros((nx, ny))
+        )
+    kind = header["kind"]
+    if kind == "m1":
+        f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+        return M1(f(np.zeros((3, 2))), f(grid.xs), f(grid.ys), f(grid.z))
+    k = OUT[kind]
+    stats = {
+        "in_mean": np.zeros(2),
+        "in_std": np.ones(2),
+        "out_mean": np.zeros(k),
+        "out_std": np.ones(k),
+    }
+    return init_model(kind, jax.random.PRNGKey(0), stats, grid, dtype=dtype)
+
+
+def load_model(path, kind: str | None = None):
+    """(model, header) from ``path``; ``kind`` (m1 | m2 | m3) if the caller needs that kind."""
+    import jaxcal
+
+    header = read_header(path)
+    if header["format"] != FORMAT:
+        raise ModelFileError(
+            f"{path}: file format {header['format']!r}, this jaxcal reads {FORMAT!r}"
+        )
+    if header.get("jaxcal_version") != jaxcal.__version__:
+        raise ModelFileError(
+            f"{path}: written by jaxcal {header.get('jaxcal_version')}, this is jaxcal "
+            f"{jaxcal.__version__}: retrain it (jaxcal train) with this version"
+        )
+    check_choice("model kind in the file", header.get("kind"), KINDS)
+    if kind is not None:
+        check_choice("model kind", kind, KINDS)
+        if header["kind"] != kind:
+            raise ModelFileError(f"{path} holds a {header['kind']} model, not {kind}")
+    with open(path, "rb") as f:
+        f.readline()
+        model = eqx.tree_deserialise_leaves(f, _skeleton(header))
+    return model, header
+
+
+def load_predictor(path, kind: str | None = None):
+    """A jitted function: touch pixels (..., 2) -> simulator target xyz (..., 3) [m], robot
+    frame. Pure JAX: composable with the caller's ``jax.jit``, ``vmap`` and ``grad``."""
+    model, _ = load_model(path, kind)
+
+    @jax.jit
+    def predict(px):
+        return model(px)
+
+    predict.model = model
+    return predict

@@ -1,0 +1,206 @@
+"""Training M2 / M3 as the paper did: MSE, Adam (lr 1e-3, beta1 0.9, beta2 0.999, eps 1e-7),
+200 epochs, batch 16, 5-fold cross-validation (Gavura et al., Sec. 3).
+
+The whole of a cross-validation -- every fold and every seed -- is one jitted function: a
+``lax.scan`` over the optimisation steps inside a ``vmap`` over (seed, fold) tasks. Each task
+shuffles its own training rows every epoch (the last batch of an epoch may be short; steps past
+a task's epoch end are skipped, so every task makes exactly ``ceil(n_train / 16)`` Adam steps per
+epoch). The loss is the MSE of the standardised outputs (the model's own normalisation, from
+the task's training rows).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxcal.calib.heights import HeightGrid
+from jaxcal.errors import InvalidValueError, ShapeError, check_choice
+from jaxcal.models.mlp import OUT, _mlp, init_model
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 200
+    batch: int = 16
+    lr: float = 1e-3
+    b1: float = 0.9
+    b2: float = 0.999
+    eps: float = 1e-7
+    folds: int = 5
+
+    def __post_init__(self):
+        for k in ("epochs", "batch", "folds"):
+            if int(getattr(self, k)) < 1:
+                raise InvalidValueError(f"TrainConfig.{k} must be >= 1, got {getattr(self, k)}")
+        if self.folds == 1:
+            raise InvalidValueError("TrainConfig.folds must be >= 2 (or use fit_final)")
+
+
+def _stats(X, Y, mask):
+    w = mask[:, None] / jnp.maximum(mask.sum(), 1)
+    xm, ym = (X * w).sum(0), (Y * w).sum(0)
+    xs = jnp.sqrt(((X - xm) ** 2 * w).sum(0))
+    ys = jnp.sqrt(((Y - ym) ** 2 * w).sum(0))
+    return {
+        "in_mean": xm,
+        "in_std": jnp.maximum(xs, 1e-9),
+        "out_mean": ym,
+        "out_std": jnp.maximum(ys, 1e-9),
+    }
+
+
+@functools.partial(jax.jit, static_argnames=("kind", "cfg", "n_steps"))
+def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask):
+    """Train one MLP per task. keys (T, 2); X (n, 2); Y (n, k); train_mask (T, n) bool.
+    Returns (stacked MLP parameters, stacked stats, loss history (T, epochs))."""
+    dtype = X.dtype
+    static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
+    opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
+    n = X.shape[0]
+    steps_per_epoch = n_steps
+
+    def one_task(key, mask):
+        k_init, k_shuffle = jax.random.split(key)
+        params = eqx.partition(_mlp(kind, k_init, dtype), eqx.is_array)[0]
+        st = _stats(X, Y, mask)
+        Xn = (X - st["in_mean"]) / st["in_std"]
+        Yn = (Y - st["out_mean"]) / st["out_std"]
+        n_train = mask.sum()
+        state = opt.init(params)
+
+        def loss_fn(p, idx, valid):
+            net = eqx.combine(p, static)
+            pred = jax.vmap(net)(Xn[idx])
+            se = jnp.sum((pred - Yn[idx]) ** 2, axis=-1) / Yn.shape[-1]
+            return jnp.sum(se * valid) / jnp.maximum(valid.sum(), 1)
+
+        def epoch(carry, ek):
+            params, state = carry
+            # this task's training rows in random order first, the rest after
+            order = jnp.argsort(jnp.where(mask, jax.random.uniform(ek, (n,)), 2.0))
+
+            def step(carry, s):
+                params, state = carry
+                pos = s * cfg.batch + jnp.arange(cfg.batch)
+                idx = order[jnp.minimum(pos, n - 1)]
+                valid = (pos < n_train).astype(dtype)
+                loss, grads = eqx.filter_value_and_grad(loss_fn)(params, idx, valid)
+                updates, new_state = opt.update(grads, state, params)
+                new_params = eqx.apply_updates(params, updates)
+                run = valid.sum() > 0  # past this task's epoch end: no step at all
+                params = jax.tree.map(lambda a, b: jnp.where(run, a, b), new_params, params)
+                state = jax.tree.map(lambda a, b: jnp.where(run, a, b), new_state, state)
+                return (params, state), jnp.where(run, loss, 0.0)
+
+            (params, state), losses = jax.lax.scan(
+                step, (params, state), jnp.arange(steps_per_epoch)
+            )
+            n_run = jnp.ceil(n_train / cfg.batch)
+            return (params, state), losses.sum() / n_run
+
+        (params, _), history = jax.lax.scan(
+            epoch, (params, state), jax.random.split(k_shuffle, cfg.epochs)
+        )
+        return params, st, history
+
+    return jax.vmap(one_task)(keys, train_mask)
+
+
+def _check(kind, X, Y, grid):
+    check_choice("model", kind, ("m2", "m3"))
+    X = jnp.asarray(X)
+    Y = jnp.asarray(Y)
+    if X.ndim != 2 or X.shape[1] != 2 or Y.shape != (X.shape[0], OUT[kind]):
+        raise ShapeError(
+            f"{kind} training needs X (n, 2) px and Y (n, {OUT[kind]}) m; got {X.shape}, {Y.shape}"
+        )
+    if not (bool(jnp.all(jnp.isfinite(X))) and bool(jnp.all(jnp.isfinite(Y)))):
+        raise InvalidValueError("training data contain NaN (drop missed touches first)")
+    if kind == "m2" and grid is None:
+        raise InvalidValueError("m2 needs the height grid (its z comes from it)")
+    return X, Y
+
+
+def fold_of(n: int, folds: int, seed: int) -> np.ndarray:
+    """Fold number of each of ``n`` rows: a seeded shuffle cut into ``folds`` near-equal parts."""
+    perm = np.random.default_rng(seed).permutation(n)
+    out = np.empty(n, int)
+    out[perm] = np.arange(n) % folds
+    return out
+
+
+@dataclasses.dataclass
+class CVResult:
+    """Per (seed, fold): the held-out rows' error |model xy - target xy| [m] and the training loss
+    history; ``models[s][f]`` the fitted modules."""
+
+    seeds: tuple[int, ...]
+    folds: np.ndarray  # (n,) fold of each row
+    heldout_err_m: np.ndarray  # (S, n): error of each row in the fold that held it out
+    history: np.ndarray  # (S, F, epochs)
+    models: list
+
+    @property
+    def mean_err_m(self) -> float:
+        return float(self.heldout_err_m.mean())
+
+
+def _assemble(kind, static_params, st, grid, index):
+    params = jax.tree.map(lambda a: a[index], static_params)
+    stats = {k: v[index] for k, v in st.items()}
+    model = init_model(kind, jax.random.PRNGKey(0), stats, grid, dtype=stats["in_mean"].dtype)
+    return eqx.tree_at(
+        lambda m: m.mlp, model, eqx.combine(params, eqx.partition(model.mlp, eqx.is_array)[1])
+    )
+
+
+def cross_validate(
+    kind: str,
+    X,
+    Y,
+    cfg: TrainConfig = TrainConfig(),
+    seeds=(0,),
+    grid: HeightGrid | None = None,
+    fold_seed: int = 0,
+) -> CVResult:
+    """``cfg.folds``-fold cross-validation of ``kind`` on touch pixels X -> targets Y, for each
+    seed, in one jitted call."""
+    X, Y = _check(kind, X, Y, grid)
+    n = X.shape[0]
+    folds = fold_of(n, cfg.folds, fold_seed)
+    seeds = tuple(int(s) for s in seeds)
+    masks = np.array([[folds != f for f in range(cfg.folds)] for _ in seeds]).reshape(-1, n)
+    keys = jnp.stack(
+        [jax.random.fold_in(jax.random.PRNGKey(s), f) for s in seeds for f in range(cfg.folds)]
+    )
+    n_steps = int(np.ceil(masks.sum(1).max() / cfg.batch))
+    params, st, hist = _train_tasks(kind, cfg, n_steps, keys, X, Y, jnp.asarray(masks))
+    models, err = [], np.zeros((len(seeds), n))
+    for si in range(len(seeds)):
+        row = []
+        for f in range(cfg.folds):
+            m = _assemble(kind, params, st, grid, si * cfg.folds + f)
+            held = folds == f
+            pred = np.asarray(m(X[held]))
+            err[si, held] = np.linalg.norm(pred[:, :2] - np.asarray(Y[held])[:, :2], axis=1)
+            row.append(m)
+        models.append(row)
+    return CVResult(seeds, folds, err, np.asarray(hist).reshape(len(seeds), cfg.folds, -1), models)
+
+
+def fit_final(
+    kind: str, X, Y, cfg: TrainConfig = TrainConfig(), seed: int = 0, grid: HeightGrid | None = None
+):
+    """The deployed model: trained on every row (same schedule as a fold)."""
+    X, Y = _check(kind, X, Y, grid)
+    mask = jnp.ones((1, X.shape[0]), bool)
+    n_steps = int(np.ceil(X.shape[0] / cfg.batch))
+    params, st, hist = _train_tasks(kind, cfg, n_steps, jax.random.PRNGKey(seed)[None], X, Y, mask)
+    return _assemble(kind, params, st, grid, 0), np.asarray(hist[0])

@@ -1,0 +1,327 @@
+"""The calibration procedure on the twin, end to end: run folder, dataset, recording, and the
+kill/resume guarantee (an interrupted run resumed equals an uninterrupted one)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxcal.calib import journal as J
+from jaxcal.calib.dataset import CalibrationDataset
+from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.run import calibrate
+
+SMALL = CalibrationConfig(
+    grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
+)
+N_SMALL = 6 + 3 + 4
+
+
+class _Killed(BaseException):
+    """Stands for the process dying: nothing catches it."""
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference")
+    result = calibrate(out, "twin", SMALL)
+    return out, result
+
+
+def test_run_folder_holds_config_journal_dataset_recording_summary(reference):
+    out, result = reference
+    for name in (
+        "run.json",
+        "journal.jsonl",
+        "dataset.parquet",
+        "dataset.json",
+        "recording.rrd",
+        "summary.json",
+    ):
+        assert (out / name).is_file(), name
+    ds = CalibrationDataset.load(out / "dataset.parquet")
+    assert ds.equals(result.dataset)
+    assert len(ds) == N_SMALL and set(ds.set) == {
+        "grid",
+        "line_diagonal_1",
+        "random_Q1",
+        "random_Q2",
+        "random_Q3",
+        "random_Q4",
+    }
+    # a 2 x 3 height grid extrapolates (clamped) to the random targets outside it: a miss there is
+    # recorded as one (no touch pixel, joints read back), not dropped
+    assert set(ds.status) <= {"touch", "miss"} and ds.touched.mean() >= 0.75
+    miss = ds.status == "miss"
+    assert np.isnan(ds.c_r[miss]).all() and np.isfinite(ds.j_r[miss]).all()
+    m = ds.meta
+    assert m["backend"] == "twin" and len(m["mjcf_sha256"]) == 64 and m["twin_profile_id"]
+    assert m["resolution_px"] == [1920, 1080] and m["software_version"]
+    assert len(m["heights"]["xs_m"]) == 2 and len(m["heights"]["ys_m"]) == 3
+    # the records are what the procedure did: J_S solves C_S, and the touch is near the target
+    import jaxcal
+
+    fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
+    np.testing.assert_allclose(np.asarray(fk.position(ds.j_s)), ds.c_s, atol=1e-4)
+    assert np.all(ds.ik_residual_m < 1e-4)
+    err_px = np.linalg.norm(ds.c_r - ds.target_px, axis=1)[ds.touched]
+    assert np.all(err_px < 150) and np.mean(err_px) > 5  # mm off, like the paper's M1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_touches"] == N_SMALL and summary["misses"] == miss.sum()
+    assert 3 < summary["m1_error_mm"]["mean"] < 30
+
+
+def test_goals_stay_inside_the_arms_limits_and_the_finger_comes_from_above(reference):
+    out, _ = reference
+    from jaxcal.backends.twin import make_twin
+
+    arm, _ = make_twin()
+    records, _ = J.read_journal(out / "journal.jsonl")
+    moves = [r for r in records if r.get("op") == "move"]
+    assert len(moves) > 50
+    q = np.array([m["args"]["q"] for m in moves])
+    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+    import jaxcal
+
+    fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
+    p = np.asarray(fk.position(q))
+    # every touch move (the move before the touch loop's wait) comes from a pose above it
+    seq = [r for r in records if r.get("kind") == "io"]
+    n_touch_moves = 0
+    for k, r in enumerate(seq[:-1]):
+        nxt = seq[k + 1]
+        if (
+            r["op"] == "move"
+            and nxt["op"] == "wait"
+            and nxt["args"]["timeout"] == SMALL.touch_wait_s
+        ):
+            prev = [s for s in seq[:k] if s["op"] == "move"][-1]
+            z_prev = np.asarray(fk.position(np.array(prev["args"]["q"])))[2]
+            assert z_prev > np.asarray(fk.position(np.array(r["args"]["q"])))[2] + 0.01
+            n_touch_moves += 1
+    assert n_touch_moves == N_SMALL
+    assert p[:, 2].min() > 0.05
+
+
+def _killing_append(after: int, torn: bool):
+    real = J.Journal.append
+    count = {"n": 0}
+
+    def append(self, record, durable=False):
+        if count["n"] == after:
+            if torn:
+                self._f.write(json.dumps(record)[:7])
+                self._f.flush()
+            raise _Killed
+        count["n"] += 1
+        return real(self, record, durable)
+
+    return append
+
+
+def test_killed_at_random_points_and_resumed_equals_the_uninterrupted_run(
+    reference, tmp_path, monkeypatch
+):
+    ref_out, ref = reference
+    n_records = len(J.read_journal(ref_out / "journal.jsonl")[0])
+    rng = np.random.default_rng(7)
+    points = sorted(rng.choice(np.arange(1, n_records), size=10, replace=False).tolist())
+    for trial, k in enumerate(points):
+        out = tmp_path / f"trial{trial}"
+        with monkeypatch.context() as mp:
+            mp.setattr(J.Journal, "append", _killing_append(k, torn=trial % 2 == 0))
+            with pytest.raises(_Killed):
+                calibrate(out, "twin", SMALL)
+        touches_before = len(
+            [r for r in J.read_journal(out / "journal.jsonl")[0] if r.get("kind") == "touch"]
+        )
+        resumed = calibrate(out, resume=True)
+        assert resumed.dataset.equals(ref.dataset), f"trial {trial}: killed at record {k}"
+        touches = [r for r in J.read_journal(out / "journal.jsonl")[0] if r.get("kind") == "touch"]
+        assert len(touches) == N_SMALL, "a touch was repeated or lost"
+        assert touches_before <= N_SMALL
+
+
+def test_resume_refuses_a_journal_of_another_twin(reference, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    with monkeypatch.context() as mp:
+        mp.setattr(J.Journal, "append", _killing_append(40, torn=False))
+        with pytest.raises(_Killed):
+            calibrate(out, "twin", SMALL)
+    run = json.loads((out / "run.json").read_text())
+    run["backend"]["seed"] = 12345  # another twin noise seed: the re-enactment must notice
+    (out / "run.json").write_text(json.dumps(run))
+    with pytest.raises(J.JournalError, match="journal"):
+        calibrate(out, resume=True)
+    with pytest.raises(Exception, match="--resume"):
+        calibrate(out, "twin", SMALL)
+
+
+def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):
+    p = tmp_path / "j.jsonl"
+    p.write_text('{"kind": "start"}\n{"kind": "io", "op": "read"}\n{"kind": "to')
+    records, good = J.read_journal(p)
+    assert [r["kind"] for r in records] == ["start", "io"] and good == p.read_bytes().rfind(
+        b"\n"
+    ) + 1
+    j = J.Journal(p)
+    j.append({"kind": "touch"})
+    j.close()
+    assert [r["kind"] for r in J.read_journal(p)[0]] == ["start", "io", "touch"]
+    p.write_text('{"kind": "start"}\n{"kind": \n{"kind": "io"}\n')
+    with pytest.raises(J.JournalError, match="corrupt"):
+        J.read_journal(p)
+
+
+def test_recording_holds_the_steps_and_values(reference):
+    import rerun as rr
+
+    out, result = reference
+    reader = rr.chunk.RrdReader(str(out / "recording.rrd"))
+    found: dict[str, list] = {}
+    for chunk in reader.stream().to_chunks():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name:
+                found.setdefault(f"{chunk.entity_path}|{name}", []).extend(
+                    batch.column(name).to_pylist()
+                )
+    for entity in (
+        "/world/screen/plane",
+        "/world/screen/axes",
+        "/world/reference",
+        "/world/heights",
+        "/px/workspace",
+        "/px/targets",
+        "/world/arm",
+        "/px/touches",
+        "/world/deviation",
+        "/errors/touch_mm",
+    ):
+        assert any(k.startswith(entity + "|") for k in found), entity
+    ds = result.dataset
+    errs = np.array([v[0] for v in found["/errors/touch_mm|Scalars:scalars"]])
+    frame = result.screen
+    hit = ds.touched
+    expect = np.linalg.norm(frame.to_sim(ds.c_r) - frame.to_sim(ds.target_px), axis=1)[hit] * 1e3
+    np.testing.assert_allclose(np.sort(errs), np.sort(expect), rtol=1e-5)
+    touches = np.array([v[0] for v in found["/px/touches|Points2D:positions"]])
+    np.testing.assert_allclose(np.sort(touches[:, 0]), np.sort(ds.c_r[hit, 0]), rtol=1e-6)
+    misses = [v[0] for v in found.get("/px/misses|Points2D:positions", [])]
+    assert len(misses) == (~hit).sum()
+    heights = np.array(found["/world/heights|Mesh3D:vertex_positions"][0])
+    np.testing.assert_allclose(heights[:, 2], result.heights.z.ravel(), rtol=1e-6)
+    caps = found["/world/arm|Capsules3D:lengths"]
+    assert len(caps) == N_SMALL  # one posed arm per touch
+
+
+def test_cli_calibrate_killed_with_sigkill_resumes(reference, tmp_path):
+    _, ref = reference
+    out = tmp_path / "cli"
+    args = [
+        sys.executable,
+        "-m",
+        "jaxcal.cli",
+        "calibrate",
+        "--backend",
+        "twin",
+        "--out",
+        str(out),
+        "--grid",
+        "2",
+        "3",
+        "--lines",
+        "3",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "--random-per-quadrant",
+        "1",
+    ]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    log = tmp_path / "stderr.txt"
+    journal = out / "journal.jsonl"
+    with (
+        open(log, "wb") as err,
+        subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=err) as proc,
+    ):
+        deadline = time.time() + 300
+        while time.time() < deadline and proc.poll() is None:
+            if journal.exists() and journal.read_bytes().count(b'"kind": "touch"') >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, log.read_text()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    done = subprocess.run(args + ["--resume"], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "13 touches" in done.stdout
+    assert CalibrationDataset.load(out / "dataset.parquet").equals(ref.dataset)
+
+
+def test_bad_settings_are_refused_with_the_valid_choices(tmp_path):
+    with pytest.raises(Exception, match="valid choices: \\['auto', 'teach'\\]"):
+        CalibrationConfig(reference="manual")
+    with pytest.raises(Exception, match="duration_s must be > 0"):
+        CalibrationConfig(duration_s=0)
+    with pytest.raises(Exception, match="valid choices: \\['twin', 'dynamixel'\\]"):
+        calibrate(tmp_path / "x", "pybullet")
+    with pytest.raises(Exception, match="unknown calibration settings"):
+        CalibrationConfig.from_dict({"durations": 2})
+    with pytest.raises(Exception, match="holds no run"):
+        calibrate(tmp_path / "empty", resume=True)
+    assert Path(tmp_path / "x").exists() is False
+
+
+def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
+    """On hardware the user guides the finger; here a scripted "hand" puts the twin's finger on
+    three points (test-only access to the twin's physics) and the procedure locates the screen
+    from the touches and read-backs."""
+    import jaxcal
+    from jaxcal.backends.twin import make_twin
+    from jaxcal.calib import targets as T
+    from jaxcal.calib.journal import Journal, JournaledIO
+    from jaxcal.calib.procedure import Calibration
+    from jaxcal.calib.screen import nominal_screen_frame
+
+    arm, screen = make_twin()
+    reality = arm._reality
+    robot = jaxcal.load_nico()
+    cfg = CalibrationConfig(reference="teach", n_reference=3)
+    journal = Journal(tmp_path / "j.jsonl")
+    io = JournaledIO(arm, screen, journal, reenact=True)
+    prompts, lifts = [], []
+    guess = nominal_screen_frame()
+    cal = Calibration(io, robot, cfg, {}, confirm=lambda p: hand(p))
+    # where the user would go: three far-apart points the finger alone can reach
+    spots = guess.to_sim(T.largest_triangle(cal.workspace(guess, 0.03), 150))
+
+    def hand(prompt):
+        prompts.append(prompt)
+        k = len(prompts) - 1
+        up, down = cal._ik(spots[k] + np.array([[0, 0, 0.06], [0, 0, -0.01]]))[0]
+        reality.set_torque(True)  # the hand holds the arm: here the servos stand in for it
+        # lift off the last point, over to this one, down pressing 1 cm past the guessed surface
+        for q in [*lifts, up, down]:
+            reality.move(q, np.abs(q - reality.setpoint) / 2.0, 2.0)
+        lifts[:] = [up]
+
+    frame = cal.locate()
+    assert len(prompts) == 3 and "reference point 1/3" in prompts[0]
+    # the located map has about the twin screen's pixel pitch and lies flat like it
+    # (in the simulator's nominal kinematics: the twin's joint offsets stretch it by up to ~20 %)
+    np.testing.assert_allclose(frame.pitch_mm, reality.pitch_m * 1e3, rtol=0.25)
+    assert abs(frame.normal[2]) > 0.98 and abs(frame.skew_deg) < 5
+    assert np.all(frame.residual_mm < 1e-6)  # three points: an exact fit
+    with pytest.raises(Exception, match="needs a confirm"):
+        Calibration(io, robot, cfg, {})
+    journal.close()

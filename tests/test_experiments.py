@@ -1,0 +1,87 @@
+"""The experiment entry points end to end (twin, small numbers of touches; replay on the real
+data), and the results schema."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxcal.experiments.common import main
+
+SCHEMA = {
+    "model",
+    "backend",
+    "profile",
+    "seed",
+    "duration_s",
+    "n_train",
+    "n_eval",
+    "mean_cm",
+    "std_cm",
+    "median_cm",
+    "p95_cm",
+    "max_cm",
+    "per_quadrant",
+    "misses",
+    "wall_s",
+}
+SMOKE = Path(__file__).resolve().parents[1] / "experiments" / "smoke.toml"
+FIGURES = ("fig4_deviations.png", "fig6_joints.png", "fig7_errors.png", "fig8_contour.png")
+
+
+def _check_results(r: dict, n_eval: int):
+    assert SCHEMA <= set(r), SCHEMA - set(r)
+    assert r["n_eval"] == n_eval
+    assert set(r["per_quadrant"]) == {"Q1", "Q2", "Q3", "Q4"}
+    assert sum(q["n"] for q in r["per_quadrant"].values()) == n_eval - r["misses"]
+    assert 0 < r["median_cm"] <= r["p95_cm"] <= r["max_cm"]
+    for q in r["per_quadrant"].values():
+        assert set(q) == {"mean_cm", "std_cm", "n"}
+
+
+def test_m3_experiment_runs_end_to_end_on_the_twin(tmp_path, capsys):
+    out = tmp_path / "m3"
+    rc = main("m3", ["--out", str(out), "--config", str(SMOKE)])
+    assert rc == 0
+    r = json.loads((out / "results.json").read_text())
+    _check_results(r, 12)
+    from jaxcal.calib.dataset import CalibrationDataset
+
+    collected = CalibrationDataset.load(out / "collection" / "dataset.parquet")
+    assert len(collected) == 6 + 6 + 8
+    assert r["model"] == "m3" and r["backend"] == "twin" and r["n_train"] == collected.touched.sum()
+    assert r["mean_cm"] < 5.0  # a network trained on 20 touches still lands within cm
+    for f in FIGURES:
+        assert (out / f).stat().st_size > 1000, f
+    for f in (
+        "m3.eqx",
+        "collection/dataset.parquet",
+        "collection/recording.rrd",
+        "evaluation/dataset.parquet",
+        "evaluation/recording.rrd",
+    ):
+        assert (out / f).exists(), f
+    text = capsys.readouterr().out
+    assert "Q1" in text and "mean" in text
+
+
+@pytest.mark.parametrize(
+    "kind,band_mm", [("m1", (4.5, 6.5)), ("m2", (4.0, 7.0)), ("m3", (3.5, 6.0))]
+)
+def test_replay_on_the_real_data(tmp_path, kind, band_mm, nico_dataset_path):
+    out = tmp_path / kind
+    rc = main(kind, ["--replay", str(nico_dataset_path / "model1" / "2seconds"), "--out", str(out)])
+    assert rc == 0
+    r = json.loads((out / "results.json").read_text())
+    _check_results(r, 245)
+    assert band_mm[0] < r["mean_cm"] * 10 < band_mm[1]  # issue 5's orientation figures
+    assert r["per_quadrant"]["Q4"]["n"] >= 30
+    assert np.isfinite(r["std_cm"])
+
+
+def test_settings_file_with_an_unknown_key_is_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("grids = [2, 3]\n")
+    with pytest.raises(SystemExit, match="unknown settings \\['grids'\\]"):
+        main("m3", ["--config", str(bad), "--out", str(tmp_path / "x")])

@@ -1,0 +1,127 @@
+"""M1-M3 as models: training (known answers, determinism, the scan against a plain loop),
+the predictor's JAX composability, model files, ``jaxcal train``."""
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcal
+from jaxcal.calib.heights import HeightGrid
+from jaxcal.models.io import ModelFileError, load_model, read_header, save_model
+from jaxcal.models.train import TrainConfig, cross_validate, fit_final
+
+GRID = HeightGrid(
+    np.array([0.28, 0.36, 0.45]),
+    np.array([-0.2, 0.0, 0.2]),
+    np.array([[0.06, 0.062, 0.064], [0.061, 0.063, 0.066], [0.07, 0.071, 0.072]]),
+)
+
+
+def _affine_data(n=240, seed=0):
+    rng = np.random.default_rng(seed)
+    px = rng.uniform([200, 150], [1700, 950], (n, 2))
+    xy = np.c_[0.53 - px[:, 1] * 2.5e-4, 0.22 - px[:, 0] * 2.5e-4]
+    z = np.asarray(GRID(xy))
+    return px, np.c_[xy, z]
+
+
+def test_m3_learns_a_known_map_and_cv_reports_held_out_error():
+    px, y = _affine_data()
+    res = cross_validate("m3", px, y, TrainConfig(), seeds=(0,))
+    assert res.heldout_err_m.shape == (1, len(px))
+    assert res.mean_err_m < 2e-3  # 2 mm on a 40 cm map
+    assert res.history[0, :, -1].max() < res.history[0, :, 0].min()  # the loss went down
+    assert sorted(np.bincount(res.folds)) == [48] * 5
+
+
+def test_training_is_deterministic_per_seed():
+    px, y = _affine_data(80)
+    a, _ = fit_final("m2", px, y[:, :2], TrainConfig(epochs=5), seed=3, grid=GRID)
+    b, _ = fit_final("m2", px, y[:, :2], TrainConfig(epochs=5), seed=3, grid=GRID)
+    c, _ = fit_final("m2", px, y[:, :2], TrainConfig(epochs=5), seed=4, grid=GRID)
+    leaves = lambda m: jax.tree.leaves(eqx.filter(m.mlp, eqx.is_array))  # noqa: E731
+    assert all(np.array_equal(u, v) for u, v in zip(leaves(a), leaves(b)))
+    assert not all(np.array_equal(u, v) for u, v in zip(leaves(a), leaves(c)))
+
+
+def test_scan_training_equals_a_plain_per_step_loop():
+    from jaxcal.bench.training import python_loop_train
+
+    px, y = _affine_data(50)
+    cfg = TrainConfig(epochs=3)
+    scan_model, _ = fit_final("m3", px, y, cfg, seed=1)
+    loop_model = python_loop_train("m3", px, y, cfg, seed=1)
+    arrays = lambda m: jax.tree.leaves(eqx.filter(m.mlp, eqx.is_array))  # noqa: E731
+    assert len(arrays(scan_model)) == 4
+    for u, v in zip(arrays(scan_model), arrays(loop_model)):
+        np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+
+
+def test_predictor_composes_with_jit_vmap_and_grad(tmp_path):
+    px, y = _affine_data(80)
+    for kind, target in (("m2", y[:, :2]), ("m3", y)):
+        model, _ = fit_final(kind, px, target, TrainConfig(epochs=3), grid=GRID)
+        path = save_model(tmp_path / f"{kind}.eqx", model)
+        predict = jaxcal.load_predictor(path)
+        q = jnp.asarray(px[:7])
+        out = predict(q)
+        assert out.shape == (7, 3) and predict(jnp.zeros((2, 3, 2))).shape == (2, 3, 3)
+        np.testing.assert_allclose(jax.jit(jax.vmap(predict))(q), out, atol=1e-12)
+
+        def loss(p, predict=predict):
+            return jnp.sum(predict(p) ** 2)
+
+        g = jax.grad(loss)(q[0])
+        h = 1e-3
+        fd = [(loss(q[0] + h * e) - loss(q[0] - h * e)) / (2 * h) for e in jnp.eye(2)]
+        np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-12)
+
+
+def test_model_files_round_trip_and_refuse_the_wrong_thing(tmp_path):
+    from jaxcal.models import M1
+
+    px, y = _affine_data(60)
+    m3, _ = fit_final("m3", px, y, TrainConfig(epochs=2))
+    m1 = M1.fit(px, y[:, :2], GRID)
+    for kind, model in (("m1", m1), ("m3", m3)):
+        path = save_model(tmp_path / f"{kind}.eqx", model, data_sha256="ab" * 32)
+        back, header = load_model(path, kind)
+        assert header["kind"] == kind and header["data_sha256"] == "ab" * 32
+        np.testing.assert_array_equal(np.asarray(back(px)), np.asarray(model(px)))
+    with pytest.raises(ModelFileError, match="holds a m3 model, not m2"):
+        load_model(tmp_path / "m3.eqx", "m2")
+    header = read_header(tmp_path / "m3.eqx")
+    raw = (tmp_path / "m3.eqx").read_bytes().split(b"\n", 1)[1]
+    (tmp_path / "old.eqx").write_bytes(
+        json.dumps({**header, "jaxcal_version": "0.0.1"}).encode() + b"\n" + raw
+    )
+    with pytest.raises(ModelFileError, match="written by jaxcal 0.0.1"):
+        load_model(tmp_path / "old.eqx")
+    (tmp_path / "junk.eqx").write_bytes(b"\x00\x01 not a model")
+    with pytest.raises(ModelFileError, match="not a jaxcal model"):
+        load_model(tmp_path / "junk.eqx")
+    with pytest.raises(Exception, match="valid choices"):
+        load_model(tmp_path / "m3.eqx", "m4")
+
+
+def test_jaxcal_train_on_the_real_nico_folder(tmp_path, nico_dataset_path):
+    from jaxcal.cli import main
+
+    folder = nico_dataset_path / "model1" / "2seconds"
+    assert (
+        main(["train", "--model", "m2", "--data", str(folder), "--out", str(tmp_path / "m2.eqx")])
+        == 0
+    )
+    header = read_header(tmp_path / "m2.eqx")
+    assert header["kind"] == "m2" and header["training"]["n_train"] == 245
+    assert 3.0 < header["training"]["cv_heldout_err_mm"] < 7.0  # paper-replica range ~5.7 mm
+    p = jaxcal.load_predictor(tmp_path / "m2.eqx")
+    assert np.all(np.isfinite(np.asarray(p(jnp.array([[960.0, 540.0]])))))
+    assert (
+        main(["train", "--model", "m3", "--data", str(tmp_path), "--out", str(tmp_path / "x.eqx")])
+        == 2
+    )
