@@ -157,14 +157,18 @@ def test_targets_fall_in_their_quadrants_and_inside_the_testing_area():
     xy = {n: frame.to_sim(p)[:, :2].mean(0) for n, p in sets}
     assert xy["random_Q1"][0] < xy["random_Q4"][0] and xy["random_Q2"][0] < xy["random_Q3"][0]
     assert xy["random_Q1"][1] > xy["random_Q2"][1] and xy["random_Q4"][1] > xy["random_Q3"][1]
-    xs, ys = T.height_grid_nodes(area, 4, 9)
+    xs, ys, inside = T.height_grid_nodes(area, 4, 9)
     nodes = frame.to_px(T.plane_points(frame, HeightGrid(xs, ys, np.zeros((4, 9))).nodes()))
-    assert area.inside(nodes).all()
+    np.testing.assert_array_equal(area.inside(nodes), inside.ravel())
+    assert inside.all()  # a rectangular workspace: the grid over its box lies inside it
     lines = T.line_targets(area, xs, ys)
     assert sum(len(p) for _, p in lines) == 94 and all(area.inside(p).all() for _, p in lines)
     edge = T.edge_targets(area, 30, rng)
     assert area.inside(edge).all()
-    assert not T.TestingArea(ws, frame, 40 + 40, area.split_xy).inside(edge).any()
+    assert not T._inner(area, 40).inside(edge).any()
+    # the testing rectangle lies in the workspace; its middle splits the quadrants
+    corners = T.plane_points(frame, np.array(np.meshgrid(*area.rect_xy.T)).reshape(2, -1).T)
+    assert area._reachable(frame.to_px(corners)).all()
 
 
 def test_dataset_round_trips_through_parquet(tmp_path, nico_dataset_path):

@@ -45,8 +45,8 @@ class CalibrationConfig:
     max_press_m: float = 0.015  # ... and end this far below it (a miss if still no touch)
     #: a node's height is the contact z minus this: gear play makes the contact height of one
     #: descent reproducible only to about +-2 mm (twin), so a target exactly at it can miss
-    press_m: float = 0.004
-    min_clearance_m: float = 0.01  # palm and wrist at least this far above the finger pad
+    press_m: float = 0.006
+    min_clearance_m: float = 0.004  # palm and wrist at least this far above the finger pad
     step_duration_s: float = 0.2  # one descent step
     step_wait_s: float = 0.1  # wait for a touch after each descent step
     search_m: float = 0.04  # reference points: search this far above and below the guess ...
@@ -334,20 +334,26 @@ class Calibration:
         return frame
 
     # -- step 3 -----------------------------------------------------------------------------------
-    def measure_heights(self, frame: ScreenFrame, xs, ys) -> tuple[HeightGrid, int]:
+    def measure_heights(self, frame: ScreenFrame, xs, ys, inside=None) -> tuple[HeightGrid, int]:
+        """Step 3 at the nodes ``inside`` (default all); the others, and nodes without a touch,
+        take their measured neighbours' heights. Returns (grid, nodes measured without touch)."""
         nodes = HeightGrid(xs, ys, np.zeros((len(xs), len(ys)))).nodes()
+        inside = np.ones(len(nodes), bool) if inside is None else np.asarray(inside).ravel()
         on_plane = T.plane_points(frame, nodes)
         z = np.full(len(nodes), np.nan)
+        c = self.cfg
         for i, p in enumerate(on_plane):
-            c = self.cfg
-            touch, at, _, _ = self._descend(
-                p, np.array([0.0, 0.0, 1.0]), c.start_above_m, c.max_press_m, c.step_m
-            )
-            if touch is not None:
-                z[i] = at[2] - c.press_m
-            self.io.log("height", node=i, xy=nodes[i].tolist(), z=None if touch is None else z[i])
+            if inside[i]:
+                touch, at, _, _ = self._descend(
+                    p, np.array([0.0, 0.0, 1.0]), c.start_above_m, c.max_press_m, c.step_m
+                )
+                if touch is not None:
+                    z[i] = at[2] - c.press_m
+                self.io.log(
+                    "height", node=i, xy=nodes[i].tolist(), z=None if touch is None else z[i]
+                )
             self.progress("heights", i + 1, len(nodes))
-        misses = int(np.isnan(z).sum())
+        misses = int((np.isnan(z) & inside).sum())
         grid = HeightGrid.filled(xs, ys, z.reshape(len(xs), len(ys)))
         if self.rec:
             self.rec.heights(grid, np.isnan(z).reshape(grid.shape))
@@ -356,8 +362,13 @@ class Calibration:
     # -- step 4 -----------------------------------------------------------------------------------
     def make_targets(self, area: T.TestingArea, grid: HeightGrid) -> list[tuple[str, np.ndarray]]:
         rng = np.random.default_rng(self.cfg.seed)
-        sets = [("grid", self.frame_px(grid))]
-        sets += T.line_targets(area, grid.xs, grid.ys, self.cfg.line_counts)
+        nodes_px = self.frame_px(grid)
+        sets = [("grid", nodes_px[area.inside(nodes_px)])]
+        # lines across the grid's rectangle, kept where they cross the testing area
+        sets += [
+            (n, px[area.inside(px)])
+            for n, px in T.line_targets(area, grid.xs, grid.ys, self.cfg.line_counts)
+        ]
         sets += T.random_targets(area, self.cfg.random_per_quadrant, rng)
         if self.cfg.n_edge:
             sets.append(("edge", T.edge_targets(area, self.cfg.n_edge, rng)))
@@ -432,8 +443,8 @@ class Calibration:
         self.io.log("workspace", polygon_px=ws.polygon_px.tolist())
         if self.rec:
             self.rec.workspace(ws, frame)
-        xs, ys = T.height_grid_nodes(area, *self.cfg.grid_shape)
-        grid, misses = self.measure_heights(frame, xs, ys)
+        xs, ys, inside = T.height_grid_nodes(area, *self.cfg.grid_shape)
+        grid, misses = self.measure_heights(frame, xs, ys, inside)
         sets = self.make_targets(area, grid)
         if self.rec:
             self.rec.targets(sets, frame)

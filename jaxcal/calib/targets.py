@@ -43,13 +43,30 @@ class Workspace:
     reachable: np.ndarray
 
     def contains(self, px, margin_px: float = 0.0) -> np.ndarray:
-        """Whether pixels (..., 2) lie inside the polygon, at least ``margin_px`` from its edge."""
+        """Whether pixels (..., 2) lie inside the polygon, at least ``margin_px`` from its edge,
+        and on a reachable grid pixel at least ``margin_px`` from any unreachable one (holes
+        inside the outline count)."""
         px = np.asarray(px, dtype=float)
         flat = px.reshape(-1, 2)
         inside = MplPath(self.polygon_px).contains_points(flat)
         if margin_px > 0:
             inside &= edge_distance(self.polygon_px, flat) >= margin_px
+        inside &= self._clear_of_holes(flat, margin_px)
         return inside.reshape(px.shape[:-1])
+
+    def _clear_of_holes(self, flat: np.ndarray, margin_px: float) -> np.ndarray:
+        from scipy.ndimage import binary_erosion
+
+        xs, ys = np.unique(self.grid_px[:, 0]), np.unique(self.grid_px[:, 1])
+        mask = self.reachable.reshape(len(ys), len(xs))
+        step = float(np.diff(xs).mean()) if len(xs) > 1 else 1.0
+        r = int(np.ceil(margin_px / step))
+        if r > 0:
+            yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+            mask = binary_erosion(mask, structure=(xx**2 + yy**2) <= r * r, border_value=1)
+        i = np.clip(np.rint((flat[:, 1] - ys[0]) / step).astype(int), 0, len(ys) - 1)
+        j = np.clip(np.rint((flat[:, 0] - xs[0]) / step).astype(int), 0, len(xs) - 1)
+        return mask[i, j]
 
     def check(self, px) -> None:
         """Raise :class:`OutsideWorkspaceError` naming the targets outside the workspace."""
@@ -84,11 +101,29 @@ def _signed_area(poly: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
+def _fill_specks(mask: np.ndarray, max_cells: int = 6) -> np.ndarray:
+    """Unreachable patches of at most ``max_cells`` grid pixels surrounded by reachable ones are
+    IK misses of a start, not obstacles: count them reachable (the touch's own IK decides)."""
+    from scipy.ndimage import label
+
+    holes, n = label(~mask)
+    out = mask.copy()
+    for k in range(1, n + 1):
+        cells = holes == k
+        touches_border = (
+            cells[0].any() or cells[-1].any() or cells[:, 0].any() or cells[:, -1].any()
+        )
+        if cells.sum() <= max_cells and not touches_border:
+            out |= cells
+    return out
+
+
 def workspace_from_mask(xs_px: np.ndarray, ys_px: np.ndarray, reachable: np.ndarray) -> Workspace:
     """The polygon around the largest reachable region of a pixel grid (``reachable`` of shape
     (len(ys_px), len(xs_px))), traced halfway between reachable and unreachable pixels."""
     if not np.any(reachable):
         raise InvalidValueError("no pixel of the screen is reachable: is the screen located right?")
+    reachable = _fill_specks(np.asarray(reachable, bool))
     pad = np.pad(reachable.astype(float), 1)
     dx, dy = np.diff(xs_px).mean(), np.diff(ys_px).mean()
     gx = np.r_[xs_px[0] - dx, xs_px, xs_px[-1] + dx]
@@ -132,15 +167,28 @@ def compute_workspace(
 
 @dataclasses.dataclass(frozen=True)
 class TestingArea:
-    """Where targets go: the workspace shrunk by a margin, and its quadrant split (sim x, y)."""
+    """Where targets go: an axis-aligned simulator x-y rectangle inside the workspace (at least
+    ``margin_px`` from its edge and the panel's), the paper's testing area, split into
+    quadrants at its middle."""
 
     workspace: Workspace
     screen: ScreenFrame
     margin_px: float
-    split_xy: np.ndarray  # simulator x, y of the quadrants' common corner [m]
+    rect_xy: np.ndarray  # (2, 2): rows lower and upper corner, simulator x, y [m]
+
+    @property
+    def split_xy(self) -> np.ndarray:
+        """Simulator x, y of the quadrants' common corner [m]."""
+        return self.rect_xy.mean(axis=0)
 
     def inside(self, px) -> np.ndarray:
         px = np.asarray(px, float)
+        xy = self.screen.to_sim(px)[..., :2]
+        tol = 1e-9  # [m]: nodes on the rectangle's edge survive the px <-> m round trip
+        in_rect = np.all((xy >= self.rect_xy[0] - tol) & (xy <= self.rect_xy[1] + tol), axis=-1)
+        return self._reachable(px) & in_rect
+
+    def _reachable(self, px) -> np.ndarray:
         w, h = self.screen.resolution_px
         on_panel = np.all((px >= self.margin_px) & (px <= np.array([w, h]) - self.margin_px), -1)
         return self.workspace.contains(px, self.margin_px) & on_panel
@@ -159,43 +207,55 @@ def quadrant_of(xy, split_xy) -> np.ndarray:
 
 
 def testing_area(ws: Workspace, screen: ScreenFrame, margin_px: float = 60.0) -> TestingArea:
+    """The largest x-y rectangle whose every point lies in the workspace, ``margin_px`` inside
+    its edges (searched over centres on a 5 x 5 grid of the reachable part's box)."""
     probe = ws.grid_px[ws.reachable]
-    probe = probe[ws.contains(probe, margin_px)]
+    base = TestingArea(ws, screen, margin_px, np.array([[-np.inf] * 2, [np.inf] * 2]))
+    probe = probe[base._reachable(probe)]
     if len(probe) == 0:
         raise InvalidValueError(f"the workspace is narrower than twice the margin {margin_px} px")
     xy = screen.to_sim(probe)[:, :2]
-    return TestingArea(ws, screen, margin_px, (xy.min(0) + xy.max(0)) / 2)
+    lo, hi = xy.min(0), xy.max(0)
+    half = (hi - lo) / 2
+    u = np.linspace(-1.0, 1.0, 11)
+    square = np.stack(np.meshgrid(u, u, indexing="ij"), -1).reshape(-1, 2)
+
+    def fits(centre, sx, sy):
+        pts = centre + square * half * np.array([sx, sy])
+        return bool(np.all(base._reachable(screen.to_px(plane_points(screen, pts)))))
+
+    best, best_area = None, 0.0
+    for cx in np.linspace(lo[0], hi[0], 7)[1:-1]:  # centres over the box: the largest fit
+        for cy in np.linspace(lo[1], hi[1], 7)[1:-1]:
+            c = np.array([cx, cy])
+            if not fits(c, 0.0, 0.0):
+                continue
+            for sx in np.linspace(1.0, 0.1, 10):
+                if sx * half[0] * half[1] <= best_area:
+                    break  # even sy = 1 could not beat the best
+                a, b = 0.0, 1.0
+                for _ in range(12):
+                    m = (a + b) / 2
+                    a, b = (m, b) if fits(c, sx, m) else (a, m)
+                if sx * a * half[0] * half[1] > best_area:
+                    best, best_area = (c, np.array([sx, a])), sx * a * half[0] * half[1]
+    if best is None or best[1].min() < 0.05:
+        raise InvalidValueError("no testing rectangle fits in the reachable part of the screen")
+    c, sc = best
+    return TestingArea(ws, screen, margin_px, np.stack([c - half * sc, c + half * sc]))
 
 
-def height_grid_nodes(area: TestingArea, nx: int = 4, ny: int = 9) -> tuple[np.ndarray, np.ndarray]:
-    """The largest axis-aligned simulator x-y grid (``nx`` x ``ny`` nodes) centred in the
-    testing area whose nodes all lie inside it: (xs, ys) [m]."""
+def height_grid_nodes(area: TestingArea, nx: int = 4, ny: int = 9):
+    """The ``nx`` x ``ny`` node grid over the testing rectangle (the paper's 4 x 9 over its
+    testing area): (xs, ys, inside), ``inside`` (nx, ny) the nodes within the area (all of them,
+    by construction of the rectangle; kept for callers that pass their own areas)."""
     if nx < 2 or ny < 2:
         raise InvalidValueError(f"the height grid needs at least 2 x 2 nodes, got {nx} x {ny}")
-    probe = area.workspace.grid_px[area.inside(area.workspace.grid_px)]
-    xy = area.screen.to_sim(probe)[:, :2]
-    lo, hi = xy.min(0), xy.max(0)
-    centre = (lo + hi) / 2
-
-    def nodes(s):
-        xs = np.linspace(centre[0] - s * (hi - lo)[0] / 2, centre[0] + s * (hi - lo)[0] / 2, nx)
-        ys = np.linspace(centre[1] - s * (hi - lo)[1] / 2, centre[1] + s * (hi - lo)[1] / 2, ny)
-        return xs, ys
-
-    def fits(s):
-        xs, ys = nodes(s)
-        grid = HeightGrid(xs, ys, np.zeros((nx, ny))).nodes()
-        return bool(
-            np.all(area.inside(area.screen.to_px(np.c_[grid, _plane_z(area.screen, grid)])))
-        )
-
-    a, b = 0.05, 1.0
-    if not fits(a):
-        raise InvalidValueError("no height grid fits in the testing area")
-    for _ in range(30):
-        m = (a + b) / 2
-        a, b = (m, b) if fits(m) else (a, m)
-    return nodes(a)
+    (x0, y0), (x1, y1) = area.rect_xy
+    xs, ys = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
+    nodes = HeightGrid(xs, ys, np.zeros((nx, ny))).nodes()
+    inside = area._reachable(area.screen.to_px(plane_points(area.screen, nodes))).reshape(nx, ny)
+    return xs, ys, inside
 
 
 def _plane_z(screen: ScreenFrame, xy: np.ndarray) -> np.ndarray:
@@ -254,17 +314,24 @@ def random_targets(
     return out
 
 
+def _inner(area: TestingArea, band_px: float) -> TestingArea:
+    """The testing rectangle shrunk by ``band_px`` (in the screen's mean pitch)."""
+    d = band_px * float(np.mean(area.screen.pitch_mm)) * 1e-3
+    return TestingArea(
+        area.workspace, area.screen, area.margin_px, area.rect_xy + np.array([[d, d], [-d, -d]])
+    )
+
+
 def edge_targets(
     area: TestingArea, n: int, rng: np.random.Generator, band_px: float = 40.0
 ) -> np.ndarray:
-    """``n`` random pixels within ``band_px`` inside the workspace edge (and on the panel): the
-    paper's edge points, which need extrapolation beyond patterned training data."""
+    """``n`` random pixels within ``band_px`` inside the testing area's edge: the paper's edge
+    points, which need extrapolation beyond patterned training data."""
     w, h = area.screen.resolution_px
     picked = np.zeros((0, 2))
     for _ in range(1000):
         cand = rng.uniform([0, 0], [w, h], size=(512, 2))
-        inner = TestingArea(area.workspace, area.screen, area.margin_px + band_px, area.split_xy)
-        cand = cand[area.inside(cand) & ~inner.inside(cand)]
+        cand = cand[area.inside(cand) & ~_inner(area, band_px).inside(cand)]
         picked = np.r_[picked, cand][:n]
         if len(picked) == n:
             return picked

@@ -208,6 +208,33 @@ def joint_diffs_deg(ds) -> np.ndarray:
     return rad_to_nico_deg(ds.j_s) - rad_to_nico_deg(ds.j_r)
 
 
+def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, seed: int):
+    """Train ``kind`` on a collection's touches and save it as ``out/KIND.eqx``; returns
+    (path, training report)."""
+    from jaxcal.models.fitting import TrainingData, train_model
+    from jaxcal.models.io import save_model
+
+    ds = collection.dataset
+    hit = ds.touched
+    data = TrainingData(
+        ds.c_r[hit],
+        ds.c_s[hit],
+        collection.heights,
+        collection.screen,
+        str(Path(collection_dir) / "dataset.parquet"),
+        ds.set[hit],
+    )
+    model, report = train_model(kind, data, seed=seed)
+    path = save_model(
+        Path(out) / f"{kind}.eqx",
+        model,
+        hyper=report.get("hyper"),
+        data_sha256=data.sha256,
+        extra={"training": report},
+    )
+    return path, report
+
+
 def run_twin(
     kind: str,
     out: Path,
@@ -230,8 +257,6 @@ def run_twin(
     from jaxcal.backends.twin.profile import TwinProfile
     from jaxcal.calib.procedure import CalibrationConfig
     from jaxcal.calib.run import calibrate, evaluate
-    from jaxcal.models.fitting import TrainingData, train_model
-    from jaxcal.models.io import save_model
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -245,22 +270,7 @@ def run_twin(
         )
     ds = collection.dataset
     hit = ds.touched
-    data = TrainingData(
-        ds.c_r[hit],
-        ds.c_s[hit],
-        collection.heights,
-        collection.screen,
-        str(out / "collection" / "dataset.parquet"),
-        ds.set[hit],
-    )
-    model, report = train_model(kind, data, seed=seed)
-    model_path = save_model(
-        out / f"{kind}.eqx",
-        model,
-        hyper=report.get("hyper"),
-        data_sha256=data.sha256,
-        extra={"training": report},
-    )
+    model_path, report = train_on_collection(kind, collection, out / "collection", out, seed)
     log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
     ev = evaluate(
         out / "evaluation",

@@ -40,8 +40,6 @@ def run(
     from jaxcal.backends.twin.profile import TwinProfile
     from jaxcal.calib.procedure import CalibrationConfig
     from jaxcal.calib.run import calibrate, evaluate
-    from jaxcal.models.fitting import TrainingData, train_model
-    from jaxcal.models.io import save_model
     from jaxcal.paths import nico_dataset
 
     t0 = time.perf_counter()
@@ -79,27 +77,10 @@ def run(
     _fig_quadrants(out / "fig5_quadrants.png", collections)
 
     col = collections[2.0]
-    ds = col.dataset
-    hit = ds.touched
-    data = TrainingData(
-        ds.c_r[hit],
-        ds.c_s[hit],
-        col.heights,
-        col.screen,
-        str(out / "m1-2s" / "dataset.parquet"),
-        ds.set[hit],
-    )
     table, errs = {}, {}
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
     for kind in ("m1", "m2", "m3"):
-        model, report = train_model(kind, data, seed=seed)
-        path = save_model(
-            out / f"{kind}.eqx",
-            model,
-            hyper=report.get("hyper"),
-            data_sha256=data.sha256,
-            extra={"training": report},
-        )
+        path, report = E.train_on_collection(kind, col, out / "m1-2s", out, seed)
         log(f"evaluating {kind} on 250 new targets ...")
         ev = evaluate(
             out / f"eval-{kind}",
