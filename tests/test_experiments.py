@@ -85,3 +85,29 @@ def test_settings_file_with_an_unknown_key_is_refused(tmp_path):
     bad.write_text("grids = [2, 3]\n")
     with pytest.raises(SystemExit, match="unknown settings \\['grids'\\]"):
         main("m3", ["--config", str(bad), "--out", str(tmp_path / "x")])
+
+
+def test_any_seed_and_generated_profile_runs(tmp_path):
+    from jaxcal.cli import main as cli
+
+    profile = tmp_path / "p.toml"
+    assert cli(["twin", "profile", "--seed", "7", "--severity", "2", "-o", str(profile)]) == 0
+    out = tmp_path / "run"
+    rc = main(
+        "m2",
+        [
+            "--config",
+            str(SMOKE),
+            "--profile",
+            str(profile),
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--no-record",
+        ],
+    )
+    assert rc == 0
+    r = json.loads((out / "results.json").read_text())
+    _check_results(r, 12)
+    assert r["seed"] == 3 and r["profile"] != "4e71c6550c44"

@@ -125,3 +125,18 @@ def test_jaxcal_train_on_the_real_nico_folder(tmp_path, nico_dataset_path):
         main(["train", "--model", "m3", "--data", str(tmp_path), "--out", str(tmp_path / "x.eqx")])
         == 2
     )
+
+
+def test_shipped_predictors_load_and_agree_with_their_header(tmp_path):
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "models"
+    for kind in ("m1", "m2", "m3"):
+        path = folder / f"nico_twin_{kind}.eqx"
+        header = read_header(path)
+        assert header["kind"] == kind
+        predict = jaxcal.load_predictor(path, kind)
+        out = np.asarray(predict(jnp.array([[960.0, 540.0], [700.0, 400.0]])))
+        # the screen's middle maps onto the table in front of the robot, at the screen's height
+        assert np.all((out[:, 0] > 0.2) & (out[:, 0] < 0.6) & (np.abs(out[:, 1]) < 0.3))
+        assert np.all((out[:, 2] > 0.03) & (out[:, 2] < 0.15))
