@@ -38,9 +38,6 @@ from jaxcal.kinematics import (  # noqa: E402
 from jaxcal.kinematics import (  # noqa: E402
     KinematicParams as KinematicParams,
 )
-from jaxcal.models.io import (  # noqa: E402
-    load_predictor as load_predictor,
-)
 from jaxcal.robot import (  # noqa: E402
     RobotModel as RobotModel,
 )
@@ -49,3 +46,12 @@ from jaxcal.robot import (  # noqa: E402
 )
 
 __version__ = "0.1.0"
+
+
+def load_predictor(path, kind: str | None = None):
+    """A jitted touch px (..., 2) -> simulator target xyz (..., 3) [m] function from a model
+    file (:func:`jaxcal.models.io.load_predictor`; imported on first use, so that ``import
+    jaxcal`` does not load the models and calibration modules)."""
+    from jaxcal.models.io import load_predictor as load
+
+    return load(path, kind)

@@ -110,4 +110,8 @@ def test_any_seed_and_generated_profile_runs(tmp_path):
     assert rc == 0
     r = json.loads((out / "results.json").read_text())
     _check_results(r, 12)
-    assert r["seed"] == 3 and r["profile"] != "4e71c6550c44"
+    from jaxcal.backends.twin import default_profile
+    from jaxcal.backends.twin.profile import TwinProfile
+
+    assert r["seed"] == 3 and r["profile"] == TwinProfile.load(profile).id
+    assert r["profile"] != default_profile().id

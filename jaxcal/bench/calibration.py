@@ -33,38 +33,29 @@ PAPER_M1 = {
 }
 
 
-def _stats(err_mm: np.ndarray) -> dict:
-    if len(err_mm) == 0:
-        return {"n": 0}
-    return {
-        "n": int(len(err_mm)),
-        "mean_cm": round(float(err_mm.mean()) / 10, 3),
-        "std_cm": round(float(err_mm.std()) / 10, 3),
-        "median_cm": round(float(np.median(err_mm)) / 10, 3),
-    }
-
-
 def figures_of(result, profile) -> dict:
+    from jaxcal.experiments.common import error_stats, quadrants_of, screen_error_mm
+
     ds, frame = result.dataset, result.screen
     hit = ds.touched
-    located = np.linalg.norm(frame.to_sim(ds.c_r) - frame.to_sim(ds.target_px), axis=1) * 1e3
+    rnd = hit & np.char.startswith(ds.set.astype(str), "random")
+    grid = hit & (ds.set == "grid")
+    quad = quadrants_of(ds, frame)
     pitch = profile.get("screen", "pixel_pitch_mm")
-    true = np.linalg.norm((ds.c_r - ds.target_px) * pitch, axis=1)
     out = {
         "touches": int(len(ds)),
         "misses": int((ds.status == "miss").sum()),
         "height_misses": result.height_misses,
     }
-    for name, err in (("located_metric", located), ("true_metric", true)):
-        block = {
-            "all": _stats(err[hit]),
-            "grid": _stats(err[hit & (ds.set == "grid")]),
-            "random": _stats(err[hit & np.char.startswith(ds.set.astype(str), "random")]),
+    for name, err in (
+        ("located_metric", screen_error_mm(ds, frame)),
+        ("true_metric", np.linalg.norm((ds.c_r - ds.target_px) * pitch, axis=1)),
+    ):
+        out[name] = {
+            "all": error_stats(err[hit], quad[hit]),
+            "random": error_stats(err[rnd], quad[rnd]),  # per quadrant as the paper's Fig. 5
+            "grid": {"mean_cm": float(err[grid].mean() / 10), "n": int(grid.sum())},
         }
-        block["per_quadrant"] = {
-            q: _stats(err[hit & (ds.set == f"random_{q}")]) for q in ("Q1", "Q2", "Q3", "Q4")
-        }
-        out[name] = block
     return out
 
 

@@ -177,39 +177,24 @@ def from_nico(root=None, duration_s: float = 2.0) -> CalibrationDataset:
     }
     if duration_s == 2.0:
         runs = load_2s_runs(root)
-        n = len(runs)
-        recs = dict(
-            set=runs.session,
-            target_px=np.full((n, 2), np.nan),
-            c_s=runs.target_m,
-            j_s=runs.q_goal,
-            j_r=runs.q_read,
-            c_r=runs.touch_px,
+        recorded = dict(
+            set=runs.session, c_s=runs.target_m, j_s=runs.q_goal, j_r=runs.q_read, c_r=runs.touch_px
         )
     elif duration_s in (1.0, 3.0):
         folder = {1.0: "1second", 3.0: "3seconds"}[duration_s]
         base = Path(root) if root is not None else nico_dataset() / "model1" / folder
         session, target_xy, touch = load_xy_runs(base)
-        n = len(session)
-        recs = dict(
-            set=session,
-            target_px=np.full((n, 2), np.nan),
-            c_s=np.c_[target_xy, np.full(n, np.nan)],
-            j_s=np.full((n, 6), np.nan),
-            j_r=np.full((n, 6), np.nan),
-            c_r=touch,
-        )
+        recorded = dict(set=session, c_s=np.c_[target_xy, np.full(len(session), np.nan)], c_r=touch)
     else:
         raise InvalidValueError(f"NICO runs exist for duration_s 1, 2 or 3, not {duration_s}")
-    cols = {k: np.full((n, *s), np.nan) for k, (s, _) in COLUMNS.items() if s or k.endswith("_s")}
-    cols.update(recs)
+    n = len(recorded["set"])
+    # every float column not recorded there is NaN ("not recorded")
+    cols = {
+        k: np.full((n, *shape), np.nan)
+        for k, (shape, dtype) in COLUMNS.items()
+        if dtype == "float64"
+    }
     cols.update(
-        index=np.arange(n),
-        status=np.full(n, "touch"),
-        duration_s=np.full(n, duration_s),
-        ik_residual_m=np.full(n, np.nan),
-        t_touch_s=np.full(n, np.nan),
-        wall_start=np.full(n, np.nan),
-        wall_end=np.full(n, np.nan),
+        recorded, index=np.arange(n), status=np.full(n, "touch"), duration_s=np.full(n, duration_s)
     )
-    return CalibrationDataset(meta, {k: cols[k] for k in COLUMNS})
+    return CalibrationDataset(meta, cols)

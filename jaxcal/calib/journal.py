@@ -43,10 +43,6 @@ def _jsonable(x):
     raise TypeError(f"not JSON-serialisable: {type(x)}")
 
 
-def _encode_float(v: float):
-    return None if v is None or not np.isfinite(v) else float(v)
-
-
 def read_journal(path: Path) -> tuple[list[dict], int]:
     """The journal's complete records and the byte length they cover (a torn tail is not)."""
     records, good = [], 0
@@ -189,11 +185,11 @@ class JournaledIO:
     def teach(self):
         """The arm's teach mode (torque off) while a live run needs it; a resumed run catching
         up neither switches torque nor asks (the journal has what the user did)."""
-        self._call("torque", {"on": False}, lambda: self.arm.set_torque(False))
+        self.set_torque(False)
         try:
             yield
         finally:
-            self._call("torque", {"on": True}, lambda: self.arm.set_torque(True))
+            self.set_torque(True)
 
     def log(self, kind: str, durable: bool = False, **fields: Any) -> None:
         """A non-I/O record (a step's result, a touch): written once; while a resumed run

@@ -241,10 +241,7 @@ class Calibration:
         """Whether only the finger would meet the glass: palm, wrist and lower arm at least
         ``min_clearance_m`` above the finger pad (position-only IK leaves the hand's
         orientation free)."""
-        return self._clearance(q) >= self.cfg.min_clearance_m
-
-    def _clearance(self, q) -> np.ndarray:
-        return hand_clearance(self.robot, q)
+        return hand_clearance(self.robot, q) >= self.cfg.min_clearance_m
 
     def _move(self, q, duration):
         """A move whose duration is stretched to respect the speed limits from where the arm is
@@ -380,7 +377,7 @@ class Calibration:
         return self._frame.to_px(T.plane_points(self._frame, grid.nodes()))
 
     # -- step 5 -----------------------------------------------------------------------------------
-    def touch_all(self, model, sets, first_index: int = 0) -> list[dict]:
+    def touch_all(self, model, sets) -> list[dict]:
         """Touch every target of ``sets`` with ``model`` (pixels -> simulator target)."""
         names = np.concatenate([[name] * len(px) for name, px in sets])
         px = np.concatenate([px for _, px in sets]).astype(float)
@@ -389,10 +386,7 @@ class Calibration:
         q_above, _ = self._ik(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
         records = []
         for i in range(len(px)):
-            rec = self.touch_one(
-                first_index + i, names[i], px[i], c_s[i], j_s[i], q_above[i], res[i]
-            )
-            records.append(rec)
+            records.append(self.touch_one(i, names[i], px[i], c_s[i], j_s[i], q_above[i], res[i]))
             self.progress("touch", i + 1, len(px))
         return records
 
@@ -430,7 +424,7 @@ class Calibration:
         }
         self.io.log("touch", durable=True, record=record)
         if self.rec:
-            self.rec.touch(record, self._frame, self.fk, self.robot)
+            self.rec.touch(record, self._frame)
         return record
 
     # -- all --------------------------------------------------------------------------------------

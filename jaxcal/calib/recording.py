@@ -154,7 +154,7 @@ class Recorder:
         )
 
     # -- per touch --------------------------------------------------------------------------------
-    def touch(self, record: dict, frame, fk, robot) -> None:
+    def touch(self, record: dict, frame) -> None:
         self._frame = frame
         self._buf.append(record)
         if len(self._buf) >= self.batch:

@@ -13,6 +13,7 @@ farthest from the right shoulder, as in the paper's text.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import contourpy
 import numpy as np
@@ -55,18 +56,32 @@ class Workspace:
         return inside.reshape(px.shape[:-1])
 
     def _clear_of_holes(self, flat: np.ndarray, margin_px: float) -> np.ndarray:
-        from scipy.ndimage import binary_erosion
-
-        xs, ys = np.unique(self.grid_px[:, 0]), np.unique(self.grid_px[:, 1])
-        mask = self.reachable.reshape(len(ys), len(xs))
+        xs, ys = self._axes
         step = float(np.diff(xs).mean()) if len(xs) > 1 else 1.0
-        r = int(np.ceil(margin_px / step))
-        if r > 0:
-            yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
-            mask = binary_erosion(mask, structure=(xx**2 + yy**2) <= r * r, border_value=1)
+        mask = self._eroded(int(np.ceil(margin_px / step)))
         i = np.clip(np.rint((flat[:, 1] - ys[0]) / step).astype(int), 0, len(ys) - 1)
         j = np.clip(np.rint((flat[:, 0] - xs[0]) / step).astype(int), 0, len(xs) - 1)
         return mask[i, j]
+
+    @functools.cached_property
+    def _axes(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.unique(self.grid_px[:, 0]), np.unique(self.grid_px[:, 1])
+
+    def _eroded(self, r: int) -> np.ndarray:
+        """The reachable mask shrunk by ``r`` grid pixels (a disk), computed once per ``r``
+        (the testing-area search asks thousands of times)."""
+        from scipy.ndimage import binary_erosion
+
+        cache = self.__dict__.setdefault("_eroded_cache", {})
+        if r not in cache:
+            xs, ys = self._axes
+            mask = self.reachable.reshape(len(ys), len(xs))
+            if r > 0:
+                yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+                disk = (xx**2 + yy**2) <= r * r
+                mask = binary_erosion(mask, structure=disk, border_value=1)
+            cache[r] = mask
+        return cache[r]
 
     def check(self, px) -> None:
         """Raise :class:`OutsideWorkspaceError` naming the targets outside the workspace."""

@@ -81,7 +81,8 @@ class TwinReality:
         self.last_contact_t = -np.inf
         self.last_target = np.zeros(6)
         self.touches: list[Touch] = []
-        self._move_log: list[tuple[Touch, np.ndarray]] = []  # touches of the current move
+        # touches of the move in progress (None outside ``move``: nothing to report them to)
+        self._move_log: list[tuple[Touch, np.ndarray]] | None = None
         home = m.key_qpos[0][self.qadr] if q_start is None else np.asarray(q_start, float)
         # servo set-points in the commanded space: position, goal, speed [rad/s], overshoot
         self.setpoint = home.copy()
@@ -222,13 +223,13 @@ class TwinReality:
         for j in range(6):
             if q_goal[j] != self.setpoint[j]:
                 self.set_goal(j, float(q_goal[j]), float(speeds[j]) if speeds[j] > 0 else np.inf)
-        self._move_log.clear()
+        self._move_log = []
         contact = False
         t_limit = self.data.time + 10.0 * max(duration, 0.1) + 1.0
         while not self.ramps_done() and self.data.time < t_limit:
             contact |= self._run_until(self.data.time + 0.05)
         contact |= self._run_until(self.data.time + self.settle_s)
-        log = tuple(self._move_log)
+        log, self._move_log = tuple(self._move_log), None
         return MoveReport(
             tuple(t for t, _ in log), contact, self.data.time, tuple(q for _, q in log)
         )
@@ -284,7 +285,8 @@ class TwinReality:
         px = np.clip(np.round(px), 0, [w - 1, h - 1])
         touch = Touch(float(px[0]), float(px[1]), float(d.time))
         self.touches.append(touch)
-        self._move_log.append((touch, (d.qpos[self.qadr] - self.offset) / self.gain))
+        if self._move_log is not None:
+            self._move_log.append((touch, (d.qpos[self.qadr] - self.offset) / self.gain))
 
     # -- truth, for tests and the fidelity benchmark only ---------------------------------------
     def fingertip(self) -> np.ndarray:
