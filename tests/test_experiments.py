@@ -115,3 +115,51 @@ def test_any_seed_and_generated_profile_runs(tmp_path):
 
     assert r["seed"] == 3 and r["profile"] == TwinProfile.load(profile).id
     assert r["profile"] != default_profile().id
+
+
+PAPER_SMALL = {
+    "grid_shape": (2, 3),
+    "line_counts": (3, 3, 0, 0, 0, 0, 0),
+    "random_per_quadrant": 2,
+    "eval_random": 8,
+    "eval_edge": 4,
+}
+
+
+def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
+    """The paper experiment's six twin runs in two worker processes (as its command line runs
+    them): every figure and table written, and the 2-s collection a worker made is the one an
+    in-process run of the same task makes."""
+    from jaxcal.calib.dataset import CalibrationDataset
+    from jaxcal.experiments import paper
+
+    r = paper.run(tmp_path / "paper", workers=2, sizes=PAPER_SMALL, log=lambda *a: None)
+    assert r["workers"] == 2
+    assert set(r["m1_by_duration"]) == {"1s", "2s", "3s"}
+    assert set(r["table1_twin_2s"]) == {"M1", "M2", "M3"}
+    for row in r["table1_twin_2s"].values():
+        assert sum(q["n"] for q in row["per_quadrant"].values()) == 12 - row["misses"]
+    for name in (
+        "fig4_grid_1s.png",
+        "fig4_grid_2s.png",
+        "fig5_quadrants.png",
+        "fig6_joints.png",
+        "fig7_models.png",
+        "fig8_m3_contour.png",
+        "results.json",
+    ):
+        assert (tmp_path / "paper" / name).stat().st_size > 0, name
+    paper._worker_setup(None)
+    alone = paper._collect(tmp_path / "alone", 2.0, None, 0, False, paper.PAPER_SIZES | PAPER_SMALL)
+    worker = CalibrationDataset.load(tmp_path / "paper" / "m1-2s" / "dataset.parquet")
+    assert len(worker) == len(alone.dataset) > 0
+    np.testing.assert_array_equal(worker.c_r, alone.dataset.c_r)
+    np.testing.assert_array_equal(worker.j_r, alone.dataset.j_r)
+
+
+def test_paper_experiment_refuses_unknown_sizes(tmp_path):
+    from jaxcal.errors import InvalidValueError
+    from jaxcal.experiments import paper
+
+    with pytest.raises(InvalidValueError, match="unknown sizes.*valid"):
+        paper.run(tmp_path / "x", workers=1, sizes={"grid": (2, 2)})

@@ -1,6 +1,11 @@
 """``python -m jaxcal.bench paper``: wall time of ``python -m jaxcal.experiments.paper`` (the
 paper's results section on the twin + the real-data replay), target <= 120 s on the 2-core CPU,
-and its headline figures."""
+and its headline figures.
+
+The experiment runs as its command line runs it (its six twin runs in one worker process per
+core, default :func:`jaxcal.experiments.paper.default_workers`), from a cold start: a fresh run
+folder and a fresh compilation cache. The baseline, in the same run, is the same experiment in
+one process (``--workers 1``); both must give the same figures (checked)."""
 
 from __future__ import annotations
 
@@ -12,23 +17,41 @@ from pathlib import Path
 from jaxcal.bench._common import emit
 
 
-def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(prog="python -m jaxcal.bench paper").parse_args(argv)
+def _timed(workers: int) -> tuple[float, dict]:
     from jaxcal.experiments.paper import run
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        r = run(Path(tmp) / "paper", log=lambda *a: None)
-        wall = time.perf_counter() - t
+        r = run(Path(tmp) / "paper", log=lambda *a: None, workers=workers)
+        return time.perf_counter() - t, r
+
+
+def _headline(r: dict) -> dict:
     t1 = r["table1_twin_2s"]
-    figures = {
-        "wall_s": wall,
-        "target_s": 120.0,
+    return {
         "twin_mean_cm": {k: v["mean_cm"] for k, v in t1.items()},
         "twin_m1_by_duration_cm": {d: v["all"]["mean_cm"] for d, v in r["m1_by_duration"].items()},
         "replay_mean_cm": {k: v["mean_cm"] for k, v in r["replay_real_2s"].items()},
     }
-    print(f"# paper experiment: {wall:.0f} s (target <= 120 s)", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from jaxcal.experiments.paper import default_workers
+
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench paper")
+    ap.add_argument("--workers", type=int, default=default_workers())
+    ap.add_argument(
+        "--no-baseline", action="store_true", help="skip the one-process run (half the time)"
+    )
+    args = ap.parse_args(argv)
+    wall, r = _timed(args.workers)
+    figures = {"wall_s": wall, "target_s": 120.0, "workers": args.workers, **_headline(r)}
+    print(f"# paper experiment, {args.workers} workers: {wall:.0f} s (target <= 120 s)", flush=True)
+    if not args.no_baseline:
+        wall1, r1 = _timed(1)
+        figures["baseline_one_process_wall_s"] = wall1
+        figures["same_figures_as_baseline"] = _headline(r1) == _headline(r)
+        print(f"# baseline, one process: {wall1:.0f} s", flush=True)
     emit("paper", figures)
     return 0
 

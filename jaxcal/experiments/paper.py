@@ -8,13 +8,17 @@ NICO twin, plus the replay numbers on the real NICO data.
   the same 250 new targets (200 random, 50 near the edge): Table 1, Fig. 7 (boxplots), Fig. 8
   (M3's error over the screen).
 - The real data: 5-fold held-out errors of M1, M2, M3 on the 245 two-second rows.
-Writes ``results.json`` and the figures into the run folder (default ``logs/paper-<time>``).
+The six twin runs are independent simulations (each its own twin and seed): they run in worker
+processes, one per CPU core (``--workers``), sharing one XLA compilation cache, and give the same
+results as one process. Writes ``results.json`` and the figures into the run folder (default
+``logs/paper-<time>``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -22,7 +26,109 @@ from pathlib import Path
 import numpy as np
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
+from jaxcal.errors import InvalidValueError
 from jaxcal.experiments import common as E
+
+
+def _worker_setup(cache_dir: str | None) -> None:
+    """A worker process (or the sequential run): float64 as the procedure needs, and the run's
+    shared XLA compilation cache, so that the workers compile each program once between them."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if cache_dir:
+        jax.config.update("jax_compilation_cache_dir", cache_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+#: the paper's sizes: 36 height-grid nodes, 130 patterned + 120 random touches per M1
+#: collection; 200 random + 50 edge targets per evaluation
+PAPER_SIZES = {
+    "grid_shape": (4, 9),
+    "line_counts": (11, 11, 18, 18, 12, 12, 12),
+    "random_per_quadrant": 30,
+    "eval_random": 200,
+    "eval_edge": 50,
+}
+
+
+def _collect(out: Path, duration: float, profile, seed: int, record: bool, sizes: dict):
+    """One M1 collection (a task for a worker): the run folder and its result."""
+    from jaxcal.calib.procedure import CalibrationConfig
+    from jaxcal.calib.run import calibrate
+
+    cfg = CalibrationConfig(
+        duration_s=duration,
+        seed=seed,
+        grid_shape=tuple(sizes["grid_shape"]),
+        line_counts=tuple(sizes["line_counts"]),
+        random_per_quadrant=sizes["random_per_quadrant"],
+    )
+    return calibrate(out, "twin", cfg, profile=profile, seed=seed, record=record)
+
+
+def _evaluate(
+    out: Path, model_path: Path, collection, profile, seed: int, record: bool, sizes: dict
+):
+    """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
+    from jaxcal.calib.procedure import CalibrationConfig
+    from jaxcal.calib.run import evaluate
+
+    cfg = CalibrationConfig(duration_s=2.0, seed=seed)
+    return evaluate(
+        out,
+        model_path,
+        collection,
+        "twin",
+        cfg,
+        n_random=sizes["eval_random"],
+        n_edge=sizes["eval_edge"],
+        targets_seed=seed + 1000,
+        profile=profile,
+        seed=seed,
+        record=record,
+    )
+
+
+class _Inline:
+    """``concurrent.futures``' executor interface, run in this process (``workers=1``)."""
+
+    def __init__(self, cache_dir):
+        _worker_setup(cache_dir)
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        f = Future()
+        f.set_result(fn(*args))
+        return f
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _executor(workers: int, cache_dir: str):
+    if workers <= 1:
+        return _Inline(cache_dir)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(
+        workers,
+        mp_context=multiprocessing.get_context("spawn"),  # no fork of a process running XLA
+        initializer=_worker_setup,
+        initargs=(cache_dir,),
+    )
+
+
+def default_workers() -> int:
+    """Worker processes for the twin runs: one per CPU core, at most three (three collections
+    and three evaluations, the evaluations waiting on the 2-s collection)."""
+    return max(1, min(3, os.cpu_count() or 1))
 
 
 def run(
@@ -32,30 +138,62 @@ def run(
     record: bool = False,
     replay: Path | None = None,
     log=print,
+    workers: int | None = None,
+    sizes: dict | None = None,
 ) -> dict:
+    """The whole experiment into ``out``. The six twin runs (three collections, three
+    evaluations) are independent simulations, each with its own twin and seed, so ``workers``
+    processes (default :func:`default_workers`) run them side by side; the results do not
+    depend on ``workers``. ``sizes`` overrides :data:`PAPER_SIZES` (smaller runs for tests)."""
+    import tempfile
+
     import jax
 
     jax.config.update("jax_enable_x64", True)
     from jaxcal.backends.twin import default_profile
     from jaxcal.backends.twin.profile import TwinProfile
-    from jaxcal.calib.procedure import CalibrationConfig
-    from jaxcal.calib.run import calibrate, evaluate
     from jaxcal.paths import nico_dataset
 
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     prof = TwinProfile.load(profile) if profile else default_profile()
-    results: dict = {"backend": "twin", "profile": prof.id, "seed": seed, "m1_by_duration": {}}
-    collections, diffs, grid_dev = {}, {}, {}
-    for d in (1.0, 2.0, 3.0):
-        log(f"M1 collection at {d:g} s ...")
-        cfg = CalibrationConfig(duration_s=d, seed=seed)
-        col = calibrate(out / f"m1-{d:g}s", "twin", cfg, profile=profile, seed=seed, record=record)
-        collections[d] = col
-        ds = col.dataset
-        err = E.screen_error_mm(ds, col.screen)
-        quad = E.quadrants_of(ds, col.screen)
+    workers = default_workers() if workers is None else int(workers)
+    unknown = set(sizes or {}) - set(PAPER_SIZES)
+    if unknown:
+        raise InvalidValueError(f"unknown sizes {sorted(unknown)}; valid: {sorted(PAPER_SIZES)}")
+    sizes = {**PAPER_SIZES, **(sizes or {})}
+    results: dict = {
+        "backend": "twin",
+        "profile": prof.id,
+        "seed": seed,
+        "workers": workers,
+        "sizes": {k: list(v) if isinstance(v, tuple) else v for k, v in sizes.items()},
+        "m1_by_duration": {},
+    }
+    durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
+    with tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache, _executor(
+        workers, cache
+    ) as pool:
+        futures = {}
+        for d in durations:
+            log(f"M1 collection at {d:g} s ...")
+            futures[d] = pool.submit(_collect, out / f"m1-{d:g}s", d, profile, seed, record, sizes)
+        col = futures[2.0].result()
+        evals, reports = {}, {}
+        for kind in ("m1", "m2", "m3"):
+            path, reports[kind] = E.train_on_collection(kind, col, out / "m1-2s", out, seed)
+            log(f"evaluating {kind} on 250 new targets ...")
+            evals[kind] = pool.submit(
+                _evaluate, out / f"eval-{kind}", path, col, profile, seed, record, sizes
+            )
+        collections = {d: futures[d].result() for d in sorted(durations)}
+        evals = {kind: f.result() for kind, f in evals.items()}
+    diffs, grid_dev = {}, {}
+    for d, c in collections.items():
+        ds = c.dataset
+        err = E.screen_error_mm(ds, c.screen)
+        quad = E.quadrants_of(ds, c.screen)
         ok = np.isfinite(err)
         rnd = ok & np.char.startswith(ds.set.astype(str), "random")
         results["m1_by_duration"][f"{d:g}s"] = {
@@ -76,30 +214,15 @@ def run(
     E.fig_joints(out / "fig6_joints.png", diffs, title="joint deviation by movement duration (M1)")
     _fig_quadrants(out / "fig5_quadrants.png", collections)
 
-    col = collections[2.0]
     table, errs = {}, {}
-    cfg = CalibrationConfig(duration_s=2.0, seed=seed)
-    for kind in ("m1", "m2", "m3"):
-        path, report = E.train_on_collection(kind, col, out / "m1-2s", out, seed)
-        log(f"evaluating {kind} on 250 new targets ...")
-        ev = evaluate(
-            out / f"eval-{kind}",
-            path,
-            col,
-            "twin",
-            cfg,
-            targets_seed=seed + 1000,
-            profile=profile,
-            seed=seed,
-            record=record,
-        )
+    for kind, ev in evals.items():
         err = E.screen_error_mm(ev, col.screen)
         quad = E.quadrants_of(ev, col.screen)
         ok = np.isfinite(err)
         table[kind.upper()] = {
             **E.error_stats(err[ok], quad[ok]),
             "misses": int((ev.status == "miss").sum()),
-            "training": {k: v for k, v in report.items() if k != "hyper"},
+            "training": {k: v for k, v in reports[kind].items() if k != "hyper"},
         }
         errs[kind.upper()] = err[ok] / 10
         if kind == "m3":
@@ -156,9 +279,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out")
     ap.add_argument("--replay", metavar="PATH", help="real 2-s data (default: ../shared)")
     ap.add_argument("--record", action="store_true", help="also write the Rerun recordings")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=default_workers(),
+        help="processes for the six twin runs (default: %(default)s, one per core, at most 3)",
+    )
     args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error(f"--workers must be at least 1, not {args.workers}")
     out = Path(args.out) if args.out else E.default_out("paper")
-    r = run(out, args.profile, args.seed, args.record, args.replay)
+    r = run(out, args.profile, args.seed, args.record, args.replay, workers=args.workers)
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
         print(

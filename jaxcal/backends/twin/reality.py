@@ -89,6 +89,11 @@ class TwinReality:
         self.sp_goal = home.copy()
         self.sp_speed = np.zeros(6)
         self.sp_over = np.zeros(6)
+        # each ramp is a function of where and at which time step it began (its anchor), so
+        # that the set-points do not depend on how the simulated time is cut into calls
+        self.sp_anchor = home.copy()
+        self.sp_k0 = np.zeros(6)
+        self._k = 0  # time steps simulated
         self.data.qpos[self.qadr] = self.to_true(home)
         self.data.ctrl[:] = self.to_true(home)
         mujoco.mj_forward(m, self.data)
@@ -174,6 +179,7 @@ class TwinReality:
             q = (self.data.qpos[self.qadr] - self.offset) / self.gain
             self.setpoint, self.sp_goal = q.copy(), q.copy()
             self.sp_speed[:] = 0.0
+            self.sp_over[:] = 0.0
         if not on:
             self.last_target = self.data.qpos[self.qadr].copy()  # limp: no play taken up
         m.actuator_gainprm[:, 0] = self.kp if on else 0.0
@@ -186,6 +192,8 @@ class TwinReality:
         overshooting by ``overshoot_s * speed`` before it comes back to the goal."""
         self.sp_goal[joint] = goal
         self.sp_speed[joint] = speed
+        self.sp_anchor[joint] = self.setpoint[joint]
+        self.sp_k0[joint] = self._k
         direction = np.sign(goal - self.setpoint[joint])
         over = self.overshoot[joint] * (speed if np.isfinite(speed) else 0.0) * direction
         self.sp_over[joint] = over
@@ -193,23 +201,26 @@ class TwinReality:
     def ramps_done(self) -> bool:
         return bool(np.all(self.sp_speed == 0.0))
 
-    def _step_setpoints(self, dt: float) -> None:
-        moving = self.sp_speed > 0
-        if not np.any(moving):
-            return
-        target = self.sp_goal + self.sp_over
-        gap = target - self.setpoint
-        step = self.sp_speed * dt
-        arrived = moving & (np.abs(gap) <= step)
-        self.setpoint = np.where(
-            moving & ~arrived,
-            self.setpoint + np.sign(gap) * step,
-            np.where(arrived, target, self.setpoint),
-        )
-        # at the overshoot point the servo turns back to its goal; at the goal it stops
-        back = arrived & (self.sp_over != 0.0)
-        self.sp_over = np.where(back, 0.0, self.sp_over)
-        self.sp_speed = np.where(arrived & ~back, 0.0, self.sp_speed)
+    def _ramp(self, k_abs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The set-points at time steps ``k_abs`` (shape (n, 1), after the ramps' anchors), as
+        the servos' step-by-step rule gives them: from its anchor each moving set-point advances
+        ``speed * dt`` per step toward ``goal + overshoot`` and snaps to it once within one
+        step, then (after an overshoot) heads back to the goal the same way and stops. Returns
+        the (n, 6) set-points and, per row, the speed (0 once stopped)."""
+        h = self.sp_speed * self.model.opt.timestep
+        moving = h > 0
+        k = k_abs - self.sp_k0
+        turn = self.sp_goal + self.sp_over
+        gap1, gap2 = turn - self.sp_anchor, -self.sp_over
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k1 = np.where(moving, np.maximum(1.0, np.ceil(np.abs(gap1) / h)), 0.0)
+            k2 = np.where(moving & (gap2 != 0), np.maximum(1.0, np.ceil(np.abs(gap2) / h)), 0.0)
+            out1 = self.sp_anchor + np.sign(gap1) * np.where(moving, k * h, 0.0)
+            out2 = turn + np.sign(gap2) * np.where(moving, (k - k1) * h, 0.0)
+        sp = np.where(k < k1, out1, np.where(k < k1 + k2, out2, self.sp_goal))
+        sp = np.where(moving, sp, self.setpoint)
+        speed = np.where(k < k1 + k2, self.sp_speed, 0.0)
+        return sp, speed
 
     def advance(self, seconds: float) -> bool:
         """Let ``seconds`` of simulated time pass; returns whether the finger touched the screen."""
@@ -242,25 +253,51 @@ class TwinReality:
         m, d = self.model, self.data
         dt = m.opt.timestep
         touched = False
+        n = max(0, int(np.ceil((t_end - 1e-12 - d.time) / dt)) + 1)
+        if self.torque_on:
+            if self.ramps_done():
+                targets = np.broadcast_to(self.to_true(self.setpoint), (n, 6))
+            else:  # the set-point path of every step ahead, at once (it ignores the physics)
+                steps = self._k + np.arange(1, n + 1, dtype=float)[:, None]
+                targets = self.to_true(self._ramp(steps)[0])
+        qpos, ctrl, lo, hi = d.qpos, d.ctrl, -self.band, self.band
+        qsl = slice(int(self.qadr[0]), int(self.qadr[0]) + 6)
+        assert np.array_equal(self.qadr, np.arange(qsl.start, qsl.stop))
+        k = 0
         while d.time < t_end - 1e-12:
             if self.torque_on:
-                self._step_setpoints(dt)
-                target = self.to_true(self.setpoint)
-                self.last_target = target
-                q = d.qpos[self.qadr]
-                err = target - q
+                target = targets[k]
                 # deadband: no proportional torque inside it, shifted outside (continuous)
-                d.ctrl[:] = np.where(np.abs(err) <= self.band, q, target - np.sign(err) * self.band)
+                err = target - qpos[qsl]
+                ctrl[:] = target - np.minimum(np.maximum(err, lo), hi)
+            k += 1
+            self._k += 1
             mujoco.mj_step(m, d)
-            contact = self._finger_contact()
-            if contact is not None:
-                touched = True
-                # a press ends only after the finger has been off for the debounce time, as a
-                # touch controller does (contacts flicker while the finger rests on the glass)
-                if d.time - self.last_contact_t > DEBOUNCE_S:
-                    self._register(contact)
-                self.last_contact_t = d.time
+            if d.ncon:
+                contact = self._finger_contact()
+                if contact is not None:
+                    touched = True
+                    # a press ends only after the finger has been off for the debounce time,
+                    # as a touch controller does (contacts flicker while the finger rests on
+                    # the glass)
+                    if d.time - self.last_contact_t > DEBOUNCE_S:
+                        self._register(contact)
+                    self.last_contact_t = d.time
+            if k == n and d.time < t_end - 1e-12:  # float drift: one more step than planned
+                self._sync_setpoints(targets[k - 1])
+                return touched | self._run_until(t_end)
+        if k and self.torque_on:
+            self._sync_setpoints(targets[k - 1])
         return touched
+
+    def _sync_setpoints(self, last_target: np.ndarray) -> None:
+        """The servo state after the steps just simulated (``last_target``: the last one's
+        true-space set-point)."""
+        self.last_target = last_target.copy()
+        if not self.ramps_done():
+            sp, speed = self._ramp(np.array([[float(self._k)]]))
+            self.setpoint, self.sp_speed = sp[0], speed[0]
+            self.sp_over = np.where(self.sp_speed == 0.0, 0.0, self.sp_over)
 
     def _finger_contact(self):
         d = self.data
