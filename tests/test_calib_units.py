@@ -195,3 +195,23 @@ def test_dataset_refuses_bad_columns_and_statuses():
     rec.update(index=0, set="grid", status="lost", duration_s=2.0)
     with pytest.raises(InvalidValueError, match="valid: \\['touch', 'miss', 'timeout'\\]"):
         CalibrationDataset.from_records({}, [rec])
+
+
+def test_largest_rectangle_equals_brute_force():
+    from jaxcal.calib.targets import _largest_rectangle
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        mask = rng.random((6, 7)) < 0.8
+        best = max(
+            (i1 - i0) * (j1 - j0)
+            for i0 in range(6)
+            for i1 in range(i0, 6)
+            for j0 in range(7)
+            for j1 in range(j0, 7)
+            if mask[i0 : i1 + 1, j0 : j1 + 1].all()
+        )
+        (i0, i1), (j0, j1) = _largest_rectangle(mask)
+        assert mask[i0 : i1 + 1, j0 : j1 + 1].all()
+        assert (i1 - i0) * (j1 - j0) == best
+    assert _largest_rectangle(np.zeros((3, 3), bool)) == ((0, -1), (0, -1))

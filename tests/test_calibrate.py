@@ -325,3 +325,36 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     with pytest.raises(Exception, match="needs a confirm"):
         Calibration(io, robot, cfg, {})
     journal.close()
+
+
+def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
+    """Where position-only IK puts the palm on the glass before the finger (targets in front of
+    the robot, near it), the procedure's IK solves again from finger-down postures: every
+    solution reaches its target with the palm and wrist above the finger pad, and a solution
+    that was already finger-down is kept as it was."""
+    import jaxcal
+    from jaxcal.backends.twin import make_twin
+    from jaxcal.calib.journal import Journal, JournaledIO
+    from jaxcal.calib.procedure import WORKSPACE_TOL_M, Calibration, hand_clearance
+    from jaxcal.calib.screen import nominal_screen_frame
+
+    arm, screen = make_twin()
+    robot = jaxcal.load_nico()
+    guess = nominal_screen_frame()
+    journal = Journal(tmp_path / "j.jsonl")
+    io = JournaledIO(arm, screen, journal, reenact=True)
+    cal = Calibration(io, robot, CalibrationConfig(), {}, guess)
+    z = guess.to_sim(np.array([[960.0, 540.0]]))[0, 2]
+    points = np.array([[x, y, z] for x in np.arange(0.26, 0.40, 0.02) for y in (-0.05, 0.0)])
+    q_plain, _ = cal._ik(points)
+    q, res = cal._ik_glass(points)
+    low = cal.cfg.min_clearance_m
+    plain_ok = hand_clearance(robot, q_plain) >= low
+    assert not plain_ok.all()  # the case exists here (else this test shows nothing)
+    assert np.all(hand_clearance(robot, q) >= low)
+    assert np.all(res < WORKSPACE_TOL_M)
+    tips = np.asarray(jaxcal.ForwardKinematics(robot).position(q))
+    np.testing.assert_allclose(tips, points, atol=WORKSPACE_TOL_M)
+    np.testing.assert_array_equal(q[plain_ok], q_plain[plain_ok])
+    journal.close()
+    arm.close()

@@ -122,6 +122,8 @@ class CalibrationConfig:
 
 #: a descent (reference points, height grid) starts from this far above its first step [m]
 DESCENT_CLEARANCE_M = 0.01
+#: IK residual [m] below which a point counts as reached (workspace, retries)
+WORKSPACE_TOL_M = 5e-4
 _SOLVERS: dict = {}
 
 
@@ -154,11 +156,26 @@ def hand_clearance(robot, q) -> np.ndarray:
     return out
 
 
-def _solver(robot, lower, upper):
+#: a solution on the glass that leaves the palm too low is solved again from this many
+#: finger-down postures nearest to the target (the nearest acceptable one is kept)
+RETRY_STARTS = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class _ProcedureIK:
+    solver: object  # jaxcal.IKSolver
+    seeds_q: np.ndarray  # (m, 6) finger-down postures
+    seeds_tree: object  # scipy cKDTree of their fingertip positions
+
+
+def _solver(robot, lower, upper) -> _ProcedureIK:
     """The procedure's IK, built and compiled once per robot model and limits in a process:
     position IK within the arm's limits, started from finger-down postures (random
     configurations whose palm and wrist stay 2 cm above the finger pad) and pulled lightly
-    toward ``home``, so that solutions keep the finger, not the palm, lowest."""
+    toward ``home``, so that solutions keep the finger, not the palm, lowest; those postures
+    are also the retry starts of :meth:`Calibration._ik_glass`."""
+    from scipy.spatial import cKDTree
+
     import jaxcal
 
     m = robot.mj_model
@@ -171,13 +188,16 @@ def _solver(robot, lower, upper):
         home = np.clip(robot.keyframe("home"), lower, upper)
         table = np.clip(robot.sample_configurations(65536, seed=1), lower, upper)
         table = table[hand_clearance(robot, table) > 0.02]
-        _SOLVERS[key] = jaxcal.IKSolver(
-            jaxcal.ForwardKinematics(robot),
+        fk = jaxcal.ForwardKinematics(robot)
+        solver = jaxcal.IKSolver(
+            fk,
             jaxcal.IKOptions(rest_gain=0.05),
             rest_q=home,
             limits=(lower, upper),
             start_table=table,
         )
+        tips = np.asarray(fk.position(table), dtype=float)
+        _SOLVERS[key] = _ProcedureIK(solver, table, cKDTree(tips))
     return _SOLVERS[key]
 
 
@@ -216,7 +236,8 @@ class Calibration:
         self.arm: Arm = io.arm
         self.screen_dev: Touchscreen = io.screen
         self.home = robot.keyframe("home")
-        self.solver = _solver(robot, self.arm.lower, self.arm.upper)
+        self._pik = _solver(robot, self.arm.lower, self.arm.upper)
+        self.solver = self._pik.solver
         self.fk = self.solver.fk
         self.guess, self.confirm = screen_guess, confirm
         self.rec = recorder
@@ -231,10 +252,47 @@ class Calibration:
         res = self.solver.solve(np.asarray(points, float), q_init=q_init)
         return np.asarray(res.q, float), np.asarray(res.residual, float)
 
+    def _ik_glass(self, points):
+        """IK for points on (or just above or below) the glass whose solution keeps the finger
+        lowest: where the first solution leaves the palm or wrist too low, the point is solved
+        again from the ``RETRY_STARTS`` finger-down postures whose fingertip lies nearest, and
+        the nearest start that converges with the finger lowest wins (else the first solution
+        stays, and the workspace refuses the point)."""
+        points = np.asarray(points, float).reshape(-1, 3)
+        q, res = map(np.array, self._ik(points))  # writable copies
+        bad = np.flatnonzero(~self._finger_lowest(q))
+        if len(bad):
+            pik = self._pik
+            k = min(RETRY_STARTS, len(pik.seeds_q))
+            _, idx = pik.seeds_tree.query(points[bad], k=k)
+            idx = np.asarray(idx).reshape(len(bad), k)
+            n = len(bad) * k
+            size = 1 << max(0, (n - 1).bit_length())  # padded: few distinct shapes to compile
+            pts = np.repeat(points[bad], k, axis=0)
+            qi = pik.seeds_q[idx.ravel()]
+            pts = np.r_[pts, np.repeat(pts[:1], size - n, axis=0)]
+            qi = np.r_[qi, np.repeat(qi[:1], size - n, axis=0)]
+            q2, r2 = self._ik(pts, q_init=qi)
+            q2, r2 = q2[:n].reshape(len(bad), k, 6), r2[:n].reshape(len(bad), k)
+            good = (r2 < WORKSPACE_TOL_M) & self._finger_lowest(q2.reshape(-1, 6)).reshape(
+                len(bad), k
+            )
+            for row, i in enumerate(bad):
+                ok = np.flatnonzero(good[row])
+                if len(ok):
+                    q[i], res[i] = q2[row, ok[0]], r2[row, ok[0]]
+        return q, res
+
     def workspace(self, frame: ScreenFrame, hover_m: float) -> T.Workspace:
         """Step 1 on ``frame``: reachable, within limits, only the finger meeting the glass."""
         return T.compute_workspace(
-            self.solver, frame, hover_m, self.cfg.workspace_step_px, accept=self._finger_lowest
+            self.solver,
+            frame,
+            hover_m,
+            self.cfg.workspace_step_px,
+            tol_m=WORKSPACE_TOL_M,
+            accept=self._finger_lowest,
+            solve_glass=self._ik_glass,
         )
 
     def _finger_lowest(self, q) -> np.ndarray:
@@ -261,7 +319,9 @@ class Calibration:
         heights = np.arange(above_m, -below_m - 1e-12, -step_m)
         pts = point + heights[:, None] * normal
         above = point + (above_m + DESCENT_CLEARANCE_M) * normal
-        qs, res = self._ik(np.r_[above[None], pts])
+        # every step in the finger-down posture found on the glass (no jumps between postures)
+        q_glass, _ = self._ik_glass(point[None])
+        qs, res = self._ik(np.r_[above[None], pts], q_init=q_glass[0])
         self._move(qs[0], c.duration_s)
         self.io.flush()
         hit = None
@@ -382,7 +442,7 @@ class Calibration:
         names = np.concatenate([[name] * len(px) for name, px in sets])
         px = np.concatenate([px for _, px in sets]).astype(float)
         c_s = np.asarray(model(px), float)
-        j_s, res = self._ik(c_s)
+        j_s, res = self._ik_glass(c_s)
         q_above, _ = self._ik(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
         records = []
         for i in range(len(px)):

@@ -160,11 +160,13 @@ def compute_workspace(
     step_px: float = 40.0,
     tol_m: float = 5e-4,
     accept=None,
+    solve_glass=None,
 ) -> Workspace:
     """Step 1: IK (``solver``, an :class:`jaxcal.IKSolver` with the arm's limits) at every
     ``step_px`` pixel of the panel, on the screen plane and ``hover_m`` above it; ``accept(q)``
     (bool per solution on the plane) can refuse more (e.g. a pose where the palm would meet the
-    glass)."""
+    glass); ``solve_glass(points) -> (q, residual)`` replaces ``solver`` on the plane (e.g. one
+    that looks for a posture ``accept`` takes)."""
     w, h = screen.resolution_px
     xs = np.arange(step_px / 2, w, step_px)
     ys = np.arange(step_px / 2, h, step_px)
@@ -173,10 +175,14 @@ def compute_workspace(
     on = screen.to_sim(px)
     ok = np.ones(len(px), bool)
     for lift in (0.0, hover_m):
-        res = solver.solve(on + lift * screen.normal)
-        ok &= np.asarray(res.residual) < tol_m
+        if lift == 0.0 and solve_glass is not None:
+            q, residual = solve_glass(on)
+        else:
+            res = solver.solve(on + lift * screen.normal)
+            q, residual = res.q, res.residual
+        ok &= np.asarray(residual) < tol_m
         if accept is not None and lift == 0.0:  # on the glass: where it matters
-            ok &= np.asarray(accept(np.asarray(res.q)), bool)
+            ok &= np.asarray(accept(np.asarray(q)), bool)
     return workspace_from_mask(xs, ys, ok.reshape(X.shape))
 
 
@@ -221,43 +227,53 @@ def quadrant_of(xy, split_xy) -> np.ndarray:
     return np.asarray(QUADRANTS)[np.where(far, np.where(left, 3, 2), np.where(left, 0, 1))]
 
 
+#: sampling step of the testing-area search over the simulator x-y plane [m]
+AREA_STEP_M = 0.0025
+
+
 def testing_area(ws: Workspace, screen: ScreenFrame, margin_px: float = 60.0) -> TestingArea:
     """The largest x-y rectangle whose every point lies in the workspace, ``margin_px`` inside
-    its edges (searched over centres on a 5 x 5 grid of the reachable part's box)."""
+    its edges: the reachable part of the screen sampled every ``AREA_STEP_M`` over the simulator
+    x-y plane, and the largest all-reachable rectangle of those samples (exact on the samples,
+    row by row with a stack over column heights)."""
     probe = ws.grid_px[ws.reachable]
     base = TestingArea(ws, screen, margin_px, np.array([[-np.inf] * 2, [np.inf] * 2]))
     probe = probe[base._reachable(probe)]
     if len(probe) == 0:
         raise InvalidValueError(f"the workspace is narrower than twice the margin {margin_px} px")
     xy = screen.to_sim(probe)[:, :2]
-    lo, hi = xy.min(0), xy.max(0)
-    half = (hi - lo) / 2
-    u = np.linspace(-1.0, 1.0, 11)
-    square = np.stack(np.meshgrid(u, u, indexing="ij"), -1).reshape(-1, 2)
-
-    def fits(centre, sx, sy):
-        pts = centre + square * half * np.array([sx, sy])
-        return bool(np.all(base._reachable(screen.to_px(plane_points(screen, pts)))))
-
-    best, best_area = None, 0.0
-    for cx in np.linspace(lo[0], hi[0], 7)[1:-1]:  # centres over the box: the largest fit
-        for cy in np.linspace(lo[1], hi[1], 7)[1:-1]:
-            c = np.array([cx, cy])
-            if not fits(c, 0.0, 0.0):
-                continue
-            for sx in np.linspace(1.0, 0.1, 10):
-                if sx * half[0] * half[1] <= best_area:
-                    break  # even sy = 1 could not beat the best
-                a, b = 0.0, 1.0
-                for _ in range(12):
-                    m = (a + b) / 2
-                    a, b = (m, b) if fits(c, sx, m) else (a, m)
-                if sx * a * half[0] * half[1] > best_area:
-                    best, best_area = (c, np.array([sx, a])), sx * a * half[0] * half[1]
-    if best is None or best[1].min() < 0.05:
+    lo, hi = xy.min(0) - AREA_STEP_M, xy.max(0) + AREA_STEP_M
+    xs = np.arange(lo[0], hi[0] + AREA_STEP_M / 2, AREA_STEP_M)
+    ys = np.arange(lo[1], hi[1] + AREA_STEP_M / 2, AREA_STEP_M)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    pts = plane_points(screen, np.c_[X.ravel(), Y.ravel()])
+    mask = base._reachable(screen.to_px(pts)).reshape(X.shape)
+    (i0, i1), (j0, j1) = _largest_rectangle(mask)
+    if i1 - i0 < 2 or j1 - j0 < 2:
         raise InvalidValueError("no testing rectangle fits in the reachable part of the screen")
-    c, sc = best
-    return TestingArea(ws, screen, margin_px, np.stack([c - half * sc, c + half * sc]))
+    return TestingArea(ws, screen, margin_px, np.array([[xs[i0], ys[j0]], [xs[i1], ys[j1]]]))
+
+
+def _largest_rectangle(mask: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Inclusive index ranges (rows, columns) of the largest-area all-True rectangle of a 2-D
+    boolean array (((0, -1), (0, -1)) when it has no True)."""
+    best, found = -1.0, ((0, -1), (0, -1))
+    heights = np.zeros(mask.shape[1], int)
+    for i, row in enumerate(mask):
+        heights = np.where(row, heights + 1, 0)
+        stack: list[int] = []  # columns with increasing heights
+        for j in range(len(heights) + 1):
+            h = heights[j] if j < len(heights) else 0
+            while stack and heights[stack[-1]] >= h:
+                top = stack.pop()
+                left = stack[-1] + 1 if stack else 0
+                height = heights[top]
+                # areas in sample spacings: (n - 1) intervals between n samples
+                area = max(height - 1, 0) * max(j - 1 - left, 0)
+                if height and area > best:
+                    best, found = area, ((i - height + 1, i), (left, j - 1))
+            stack.append(j)
+    return found
 
 
 def height_grid_nodes(area: TestingArea, nx: int = 4, ny: int = 9):
