@@ -58,3 +58,24 @@ def test_predictor_benchmark_reports_latencies(nico_dataset_path):
     record = _run("predictor")
     assert {"m1", "m2", "m3"} <= set(record)
     assert all(record[k]["jit_batch1000_us"] > 0 for k in ("m1", "m2", "m3"))
+
+
+def test_twin_fidelity_relocates_a_session_by_a_proper_rotation():
+    """The per-session re-location recovers a known in-plane rotation + shift exactly, and never
+    mirrors (a mirror image of the touches would fit better than any rotation)."""
+    from jaxcal.bench.twin_fidelity import _rigid_2d
+
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(20, 2))
+    th = 0.3
+    rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    b = a @ rot.T + [1.0, 2.0]
+    np.testing.assert_allclose(_rigid_2d(a, b), b, atol=1e-12)
+    mirrored = a * [1.0, -1.0]
+    moved = _rigid_2d(a, mirrored)
+    c = moved - moved.mean(0)
+    a0 = a - a.mean(0)
+    # a proper rotation keeps the signed area (orientation) of the point set
+    cross = a0[:, 0] * np.roll(a0[:, 1], 1) - a0[:, 1] * np.roll(a0[:, 0], 1)
+    cross_moved = c[:, 0] * np.roll(c[:, 1], 1) - c[:, 1] * np.roll(c[:, 0], 1)
+    np.testing.assert_allclose(cross.sum(), cross_moved.sum(), rtol=1e-9)

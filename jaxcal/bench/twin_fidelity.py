@@ -10,7 +10,11 @@ Figures, each next to the real data's (nico-2d-calibration):
   height table, interpolated bilinearly) and its goal - read-back per joint is compared with the
   recorded ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic).
 - the real NICO's own repeatability: pairs of 2-s rows with the same joint goals and the distance
-  between their real touches.
+  between their real touches;
+- what the held-out error is made of: the same distances after the twin's touches of each
+  session are moved rigidly in the screen plane onto that session's real touches (least squares:
+  the screen re-located per session), and the correlation per joint between the twin's and the
+  real per-row goal - read-back differences.
 Bands (issue 3): held-out mean distance <= 4 mm; 2-s medians within +-0.3 NICO degrees.
 """
 
@@ -61,6 +65,26 @@ def _repeatability(runs, pitch) -> dict:
     }
 
 
+def _rigid_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a`` (n, 2) moved by the rotation + translation that brings it closest to ``b``."""
+    ca, cb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.sign(np.linalg.det(u @ vt))
+    rot = u @ np.diag([1.0, d]) @ vt  # a @ rot: the proper rotation of the Procrustes fit
+    return (a - ca) @ rot + cb
+
+
+def _per_session_screen(runs, touches, pitch, rows) -> float:
+    """Mean twin-real touch distance [mm] over ``rows`` once each session's twin touches are
+    re-located rigidly in the screen plane onto its real touches."""
+    d = []
+    for s in np.unique(runs.session[rows]):
+        m = rows & (runs.session == s) & np.isfinite(touches[:, 0])
+        moved = _rigid_2d(touches[m] * pitch, runs.touch_px[m] * pitch)
+        d.append(np.linalg.norm(moved - runs.touch_px[m] * pitch, axis=1))
+    return float(np.concatenate(d).mean())
+
+
 def _ik(targets: np.ndarray) -> np.ndarray:
     import jaxcal
 
@@ -91,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     pitch = profile.get("screen", "pixel_pitch_mm")
     dist = np.linalg.norm((touches - runs.touch_px) * pitch, axis=1)
     train = train_mask(runs)
-    real_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(runs.q_read)), 0)
-    twin_med = np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), 0)
+    real_d = rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(runs.q_read)
+    twin_d = rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)
+    real_med, twin_med = np.median(np.abs(real_d), 0), np.median(np.abs(twin_d), 0)
     figures = {
         "profile_id": profile.id,
         "replay_2s": {
@@ -104,6 +129,18 @@ def main(argv: list[str] | None = None) -> int:
             "band_heldout_mean_mm": 4.0,
         },
         "real_repeatability_2s": _repeatability(runs, pitch),
+        "heldout_mean_mm_screen_relocated_per_session": _per_session_screen(
+            runs, touches, pitch, ~train
+        ),
+        "per_row_diff_correlation_2s": dict(
+            zip(
+                JOINT_NAMES,
+                [
+                    round(float(np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1]), 3)
+                    for j in range(6)
+                ],
+            )
+        ),
         "joint_median_abs_diff_2s_nico_deg": {
             "twin": dict(zip(JOINT_NAMES, twin_med.round(3).tolist())),
             "real": dict(zip(JOINT_NAMES, real_med.round(3).tolist())),
