@@ -71,6 +71,10 @@ class TwinReality:
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
         )
         self.qadr = m.jnt_qposadr[self.jnt]
+        # the six arm joints lie side by side in qpos (the MJCF's order): one slice reads them
+        self._qsl = slice(int(self.qadr[0]), int(self.qadr[0]) + 6)
+        if not np.array_equal(self.qadr, np.arange(self._qsl.start, self._qsl.stop)):
+            raise ValueError(f"the arm joints {JOINT_NAMES} must be consecutive in the MJCF")
         self.dadr = m.jnt_dofadr[self.jnt]
         self.finger = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS}
         self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
@@ -205,8 +209,9 @@ class TwinReality:
         """The set-points at time steps ``k_abs`` (shape (n, 1), after the ramps' anchors), as
         the servos' step-by-step rule gives them: from its anchor each moving set-point advances
         ``speed * dt`` per step toward ``goal + overshoot`` and snaps to it once within one
-        step, then (after an overshoot) heads back to the goal the same way and stops. Returns
-        the (n, 6) set-points and, per row, the speed (0 once stopped)."""
+        step, then (after an overshoot) heads back to the goal the same way and stops (the step
+        of arrival is the rule's up to float rounding). Returns the (n, 6) set-points and, per
+        row, the speed (0 once stopped)."""
         h = self.sp_speed * self.model.opt.timestep
         moving = h > 0
         k = k_abs - self.sp_k0
@@ -260,9 +265,7 @@ class TwinReality:
             else:  # the set-point path of every step ahead, at once (it ignores the physics)
                 steps = self._k + np.arange(1, n + 1, dtype=float)[:, None]
                 targets = self.to_true(self._ramp(steps)[0])
-        qpos, ctrl, lo, hi = d.qpos, d.ctrl, -self.band, self.band
-        qsl = slice(int(self.qadr[0]), int(self.qadr[0]) + 6)
-        assert np.array_equal(self.qadr, np.arange(qsl.start, qsl.stop))
+        qpos, ctrl, lo, hi, qsl = d.qpos, d.ctrl, -self.band, self.band, self._qsl
         k = 0
         while d.time < t_end - 1e-12:
             if self.torque_on:
