@@ -6,9 +6,12 @@ Figures, each next to the real data's (nico-2d-calibration):
   sessions (grid + lines, 125 rows) and the held-out ones (random quadrants, 120 rows); misses;
 - per-joint median |goal - read-back| [NICO degrees] at 2 s (twin on the replayed goals);
 - 1-s and 3-s moves: the twin moves (as in the replay, from above) to IK solutions of the recorded
-  targets (z from the shared 4x9
-  height table, interpolated bilinearly) and its goal - read-back per joint is compared with the
-  recorded ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic).
+  targets and its goal - read-back per joint is compared with the recorded
+  ``*_joint_diffs.txt`` as distributions (medians of |d| and the two-sample KS statistic). The
+  data keep only x, y of those targets ("z from the height grid"); z is taken from the plane
+  through the 2-s sessions' commanded targets (the baseline's height compensation of that time,
+  1.9 mm from every 2-s target), and, for comparison, from the shared 4x9 height table (a later
+  table, about 1 cm higher there, interpolated bilinearly).
 - the real NICO's own repeatability: pairs of 2-s rows with the same joint goals and the distance
   between their real touches;
 - what the held-out error is made of: the same distances after the twin's touches of each
@@ -40,8 +43,14 @@ def _diffs(duration: str) -> np.ndarray:
     return np.vstack(rows)
 
 
-def _targets(duration: str) -> np.ndarray:
+def _targets(duration: str, z_from: str, runs_2s) -> np.ndarray:
+    """The recorded x, y of a 1-s / 3-s run's targets and a z: ``"2s"``, the least-squares plane
+    through the 2-s commanded targets; ``"table"``, the shared 4x9 height table."""
     _, xy, _ = load_xy_runs(nico_dataset() / "model1" / duration)
+    if z_from == "2s":
+        t = runs_2s.target_m
+        coef, *_ = np.linalg.lstsq(np.c_[np.ones(len(t)), t[:, :2]], t[:, 2], rcond=None)
+        return np.c_[xy, np.c_[np.ones(len(xy)), xy] @ coef]
     from jaxcal.calib.heights import HeightGrid
 
     table = np.loadtxt(shared_path("nico", "z_grid_right_arm.csv"), delimiter=",", skiprows=1)
@@ -63,6 +72,10 @@ def _repeatability(runs, pitch) -> dict:
         "max_mm": float(d.max()) if len(d) else None,
         "pairs_within_one_session": int(sum(runs.session[i] == runs.session[j] for i, j in pairs)),
     }
+
+
+def _per_joint(values) -> dict:
+    return dict(zip(JOINT_NAMES, [round(float(v), 3) for v in values]))
 
 
 def _rigid_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -135,10 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         "per_row_diff_correlation_2s": dict(
             zip(
                 JOINT_NAMES,
-                [
-                    round(float(np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1]), 3)
-                    for j in range(6)
-                ],
+                [round(float(np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1]), 3) for j in range(6)],
             )
         ),
         "joint_median_abs_diff_2s_nico_deg": {
@@ -149,19 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     }
     for name, seconds in (("1second", 1.0), ("3seconds", 3.0)):
         real = _diffs(name)
-        goals = _ik(_targets(name))
-        read = replay_goals(profile, goals, seconds).q_read
-        twin = rad_to_nico_deg(goals) - rad_to_nico_deg(read)
-        figures[f"joint_diffs_{name}"] = {
-            "twin_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(twin), 0).round(3).tolist())),
-            "real_median_abs": dict(zip(JOINT_NAMES, np.median(np.abs(real), 0).round(3).tolist())),
-            "ks_statistic": dict(
-                zip(
-                    JOINT_NAMES,
-                    [round(float(ks_2samp(twin[:, j], real[:, j]).statistic), 3) for j in range(6)],
-                )
-            ),
-        }
+        out = {"real_median_abs": _per_joint(np.median(np.abs(real), 0))}
+        for z_from in ("2s", "table"):
+            goals = _ik(_targets(name, z_from, runs))
+            read = replay_goals(profile, goals, seconds).q_read
+            twin = rad_to_nico_deg(goals) - rad_to_nico_deg(read)
+            ks = [ks_2samp(twin[:, j], real[:, j]).statistic for j in range(6)]
+            key = "" if z_from == "2s" else "_z_from_table"
+            out[f"twin_median_abs{key}"] = _per_joint(np.median(np.abs(twin), 0))
+            out[f"ks_statistic{key}"] = _per_joint(ks)
+            out[f"ks_mean{key}"] = round(float(np.mean(ks)), 3)
+        figures[f"joint_diffs_{name}"] = out
     figures["wall_s"] = time.perf_counter() - t0
     r = figures["replay_2s"]
     print(

@@ -172,9 +172,10 @@ def run(
         "m1_by_duration": {},
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
-    with tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache, _executor(
-        workers, cache
-    ) as pool:
+    with (
+        tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
+        _executor(workers, cache) as pool,
+    ):
         futures = {}
         for d in durations:
             log(f"M1 collection at {d:g} s ...")
