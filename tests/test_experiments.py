@@ -157,9 +157,11 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     np.testing.assert_array_equal(worker.j_r, alone.dataset.j_r)
 
 
-def test_paper_experiment_refuses_unknown_sizes(tmp_path):
+def test_paper_experiment_refuses_unknown_sizes_and_no_workers(tmp_path):
     from jaxcal.errors import InvalidValueError
     from jaxcal.experiments import paper
 
     with pytest.raises(InvalidValueError, match="unknown sizes.*valid"):
         paper.run(tmp_path / "x", workers=1, sizes={"grid": (2, 2)})
+    with pytest.raises(InvalidValueError, match="workers must be at least 1"):
+        paper.run(tmp_path / "x", workers=0)

@@ -39,7 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     from jaxcal.experiments.paper import default_workers
 
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench paper")
-    ap.add_argument("--workers", type=int, default=default_workers())
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=default_workers(),
+        help="processes for the twin runs (default: %(default)s, one per core, at most 3)",
+    )
     ap.add_argument(
         "--no-baseline", action="store_true", help="skip the one-process run (half the time)"
     )

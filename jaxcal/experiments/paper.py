@@ -159,6 +159,8 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     prof = TwinProfile.load(profile) if profile else default_profile()
     workers = default_workers() if workers is None else int(workers)
+    if workers < 1:
+        raise InvalidValueError(f"workers must be at least 1 (1: one process), not {workers}")
     unknown = set(sizes or {}) - set(PAPER_SIZES)
     if unknown:
         raise InvalidValueError(f"unknown sizes {sorted(unknown)}; valid: {sorted(PAPER_SIZES)}")
