@@ -3,14 +3,15 @@ schedule: 200 epochs, batch 16, Adam) on the real NICO 2-s rows, as jaxcal runs 
 ``lax.scan`` over steps, ``vmap`` over folds), beside a plain per-step Python loop of the same
 model and optimiser (a jitted step called from Python, fold after fold), in the same run.
 
-Reported: compile time, then the median of repeated runs; the loop is timed on one fold and
-scaled by the number of folds (its steps cost the same in every fold). ``python_loop_train`` is
-also the reference the tests compare the scan's parameters with.
+Reported: compile time, then the median of repeated runs; the loop's jitted step is compiled
+once per model (a first fold, timed apart) and then all folds are timed, one after another.
+``python_loop_train`` is also the reference the tests compare the scan's parameters with.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import equinox as eqx
@@ -20,6 +21,29 @@ import numpy as np
 import optax
 
 from jaxcal.bench._common import emit
+
+
+@functools.cache
+def _loop_step(kind: str, dtype, lr: float, b1: float, b2: float, eps: float):
+    """The loop's optimiser and its one jitted training step (data passed in, so that it is
+    compiled once per model and shape, not once per fold)."""
+    from jaxcal.models.mlp import _mlp
+
+    _, static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)
+    opt = optax.adam(lr, b1=b1, b2=b2, eps=eps)
+
+    @jax.jit
+    def step(params, state, Xn, Yn, idx, valid):
+        def loss_fn(p):
+            pred = jax.vmap(eqx.combine(p, static))(Xn[idx])
+            se = jnp.sum((pred - Yn[idx]) ** 2, axis=-1) / Yn.shape[-1]
+            return jnp.sum(se * valid) / jnp.maximum(valid.sum(), 1)
+
+        grads = jax.grad(loss_fn)(params)
+        updates, state = opt.update(grads, state, params)
+        return eqx.apply_updates(params, updates), state
+
+    return opt, step
 
 
 def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
@@ -32,22 +56,11 @@ def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
     mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
     dtype = X.dtype
     k_init, k_shuffle = jax.random.split(jax.random.PRNGKey(seed))
-    params, static = eqx.partition(_mlp(kind, k_init, dtype), eqx.is_array)
+    params = eqx.filter(_mlp(kind, k_init, dtype), eqx.is_array)
     st = _stats(X, Y, mask)
     Xn, Yn = (X - st["in_mean"]) / st["in_std"], (Y - st["out_mean"]) / st["out_std"]
-    opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
+    opt, step = _loop_step(kind, dtype, cfg.lr, cfg.b1, cfg.b2, cfg.eps)
     state = opt.init(params)
-
-    @jax.jit
-    def step(params, state, idx, valid):
-        def loss_fn(p):
-            pred = jax.vmap(eqx.combine(p, static))(Xn[idx])
-            se = jnp.sum((pred - Yn[idx]) ** 2, axis=-1) / Yn.shape[-1]
-            return jnp.sum(se * valid) / jnp.maximum(valid.sum(), 1)
-
-        grads = jax.grad(loss_fn)(params)
-        updates, state = opt.update(grads, state, params)
-        return eqx.apply_updates(params, updates), state
 
     n_train = int(mask.sum())
     for ek in jax.random.split(k_shuffle, cfg.epochs):
@@ -56,7 +69,7 @@ def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
             pos = s * cfg.batch + jnp.arange(cfg.batch)
             idx = order[jnp.minimum(pos, n - 1)]
             valid = (pos < n_train).astype(dtype)
-            params, state = step(params, state, idx, valid)
+            params, state = step(params, state, Xn, Yn, idx, valid)
     stacked = jax.tree.map(lambda a: a[None], params)
     return _assemble(kind, stacked, {k: v[None] for k, v in st.items()}, grid, 0)
 
@@ -88,22 +101,23 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(time.perf_counter() - t)
         folds = fold_of(len(ds), cfg.folds, 0)
         t = time.perf_counter()
-        python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != 0, grid=grid)
-        loop_one = time.perf_counter() - t
+        python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != 0, grid=grid)  # compiles the step
+        loop_first = time.perf_counter() - t
         t = time.perf_counter()
-        python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != 1, grid=grid)
-        loop_one_warm = time.perf_counter() - t
+        for k in range(cfg.folds):
+            python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != k, grid=grid)
+        loop_cv = time.perf_counter() - t
         figures[kind] = {
             "cv_heldout_err_mm": res.mean_err_m * 1e3,
             "scan_vmap_first_call_s": compile_s,
             "scan_vmap_cv_s": float(np.median(runs)),
-            "python_loop_cv_s": loop_one_warm * cfg.folds,
-            "python_loop_first_fold_s": loop_one,
-            "speedup": loop_one_warm * cfg.folds / float(np.median(runs)),
+            "python_loop_cv_s": loop_cv,
+            "python_loop_first_fold_s": loop_first,
+            "speedup": loop_cv / float(np.median(runs)),
         }
         print(
             f"# {kind}: 5-fold CV {np.median(runs):.3f} s (scan+vmap, after a {compile_s:.1f} s "
-            f"first call) vs {loop_one_warm * cfg.folds:.1f} s (per-step Python loop)",
+            f"first call) vs {loop_cv:.1f} s (per-step Python loop)",
             flush=True,
         )
     emit("training", figures)

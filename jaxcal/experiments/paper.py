@@ -92,10 +92,9 @@ def _evaluate(
 
 
 class _Inline:
-    """``concurrent.futures``' executor interface, run in this process (``workers=1``)."""
-
-    def __init__(self, cache_dir):
-        _worker_setup(cache_dir)
+    """``concurrent.futures``' executor interface, run in this process (``workers=1``): no
+    compilation cache on disk (the process keeps its compiled programs; a cache directory set
+    here would outlive the run's temporary folder)."""
 
     def submit(self, fn, *args):
         from concurrent.futures import Future
@@ -113,7 +112,7 @@ class _Inline:
 
 def _executor(workers: int, cache_dir: str):
     if workers <= 1:
-        return _Inline(cache_dir)
+        return _Inline()
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
