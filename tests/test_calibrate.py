@@ -320,7 +320,12 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     # the located map has about the twin screen's pixel pitch and lies flat like it
     # (in the simulator's nominal kinematics: the twin's joint offsets stretch it by up to ~20 %)
     np.testing.assert_allclose(frame.pitch_mm, reality.pitch_m * 1e3, rtol=0.25)
-    assert abs(frame.normal[2]) > 0.98 and abs(frame.skew_deg) < 5
+    # the joints are read with the finger pressed 1 cm past the surface (the glass holds the arm
+    # up), the pixels at first contact: the three-point map is skewed by a few degrees (5.3 on
+    # the default twin; an automatic location, read at first contact: 1-2)
+    assert abs(frame.normal[2]) > 0.98 and abs(frame.skew_deg) < 10
+    # touches paired with the wrong points' joints mirror an axis (or skew it by 15-30 degrees)
+    assert np.dot(frame.u, guess.u) > 0 and np.dot(frame.v, guess.v) > 0
     assert np.all(frame.residual_mm < 1e-6)  # three points: an exact fit
     with pytest.raises(Exception, match="needs a confirm"):
         Calibration(io, robot, cfg, {})

@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
+from jaxcal.errors import InvalidValueError
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
 R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -59,12 +60,16 @@ _PRIOR_SD = np.r_[
 
 
 #: What the fit does not estimate (our estimates, see docs/twin_profile.md): read-back noise
-#: 0.03 deg (below one encoder tick), touch noise 1 px, gear play 0.17 deg on the arm joints and
-#: 0.06 deg on the wrists, set-point overshoot 0.02 s x speed, a finger that gives way 1 mm per
-#: newton along its axis (NICO's printed, tendon-driven finger; without it the arm cannot come
-#: as close to its goals as the real read-backs show while the finger presses on the glass).
+#: 0.03 deg (below one encoder tick; shoulder_z below), touch noise 1 px, gear play 0.17 deg on
+#: the arm joints and 0.06 deg on the wrists, set-point overshoot 0.02 s x speed, a finger that
+#: gives way 1 mm per newton along its axis (NICO's printed, tendon-driven finger; without it the
+#: arm cannot come as close to its goals as the real read-backs show while the finger presses on
+#: the glass). shoulder_z: the real touches follow its *goal* better than its read-back (a
+#: kinematic fit with the goal in its place: 3.8 mm held out against 4.4 mm), so its 0.21 NICO
+#: deg median |goal - read-back| is put on the encoder as noise (std 0.31 deg, whose median
+#: magnitude is 0.21), not on the link as a servo margin.
 NOISE_BASE = TwinProfile.nominal().replace(
-    joints={"readback_noise_rad": [0.0005] * 6},
+    joints={"readback_noise_rad": [0.0054] + [0.0005] * 5},
     geometry={"finger_stiffness_n_per_m": 1000.0},
     servo={"deadband_rad": [0.003, 0.003, 0.003, 0.003, 0.001, 0.001], "overshoot_s": [0.02] * 6},
     screen={"touch_noise_px": 1.0},
@@ -148,6 +153,37 @@ class _GeometryModel:
             method="lm",
         )
         return sol.x
+
+    def theta_of(self, profile: TwinProfile) -> np.ndarray:
+        """The parameter vector of ``profile`` (the inverse of :meth:`to_profile` for the fitted
+        keys; other bodies' offsets must be zero)."""
+        bodies = profile.values["geometry"]["body_offset_m"]
+        others = [b for b, v in bodies.items() if b not in FIT_BODIES and np.any(np.asarray(v))]
+        if others:
+            raise InvalidValueError(
+                f"body offsets of {others} are not parameters of the geometry fit "
+                f"(it fits {list(FIT_BODIES)})"
+            )
+        w_px, h_px = self.resolution
+        pitch = np.asarray(profile.get("screen", "pixel_pitch_mm"), float) * 1e-3
+        R_body = Rotation.from_euler(
+            "xyz",
+            [profile.get("screen", k) for k in ("roll_rad", "pitch_rad", "yaw_rad")],
+        ).as_matrix()
+        R_px = R_body @ R_PX_NOMINAL
+        origin = profile.get("screen", "center_m") - R_px @ np.array(
+            [w_px / 2 * pitch[0], h_px / 2 * pitch[1], 0.0]
+        )
+        rotvec = Rotation.from_matrix(R_PX_NOMINAL.T @ R_px).as_rotvec()
+        return np.r_[
+            profile.get("joints", "offset_rad"),
+            np.asarray(profile.get("joints", "gain"), float) - 1,
+            profile.get("geometry", "fingertip_offset_m"),
+            origin - self.origin0,
+            rotvec,
+            pitch / self.pitch0 - 1,
+            np.concatenate([np.asarray(bodies.get(b, [0.0] * 3), float) for b in FIT_BODIES]),
+        ]
 
     def errors_mm(self, th, q, px) -> np.ndarray:
         pred, _, pitch = self.predict(self.jnp.asarray(th), self.jnp.asarray(q))
