@@ -320,9 +320,11 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     # the located map has about the twin screen's pixel pitch and lies flat like it
     # (in the simulator's nominal kinematics: the twin's joint offsets stretch it by up to ~20 %)
     np.testing.assert_allclose(frame.pitch_mm, reality.pitch_m * 1e3, rtol=0.25)
-    # the joints are read with the finger pressed 1 cm past the surface (the glass holds the arm
-    # up), the pixels at first contact: the three-point map is skewed by a few degrees (5.3 on
-    # the default twin; an automatic location, read at first contact: 1-2)
+    # the joints are read with the finger pressed on the glass (the hand aims 1 cm below the
+    # guessed surface, which lies below the default twin's: the glass holds the arm up), the
+    # pixels at first contact, with shoulder_z's read-back noise on three points: the map is
+    # skewed by a few degrees (seed 0: 5.3; seeds 1, 2: 3.6, 4.6; without that noise 4.4;
+    # an automatic location, read at first contact: 1-2)
     assert abs(frame.normal[2]) > 0.98 and abs(frame.skew_deg) < 10
     # touches paired with the wrong points' joints mirror an axis (or skew it by 15-30 degrees)
     assert np.dot(frame.u, guess.u) > 0 and np.dot(frame.v, guess.v) > 0

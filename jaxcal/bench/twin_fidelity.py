@@ -16,8 +16,10 @@ Figures, each next to the real data's (nico-2d-calibration):
   between their real touches;
 - what the held-out error is made of: the same distances after the twin's touches of each
   session are moved rigidly in the screen plane onto that session's real touches (least squares:
-  the screen re-located per session), and the correlation per joint between the twin's and the
-  real per-row goal - read-back differences.
+  the screen re-located per session), the correlation per joint between the twin's and the
+  real per-row goal - read-back differences, and the profile's own kinematics (FK and pixel
+  frame, no physics) at the real read-backs and at the twin's touch-down joints: the profile is
+  fitted to the latter, the real read-backs are taken after the arm has pushed on.
 Bands (issue 3): held-out mean distance <= 4 mm; 2-s medians within +-0.3 NICO degrees.
 """
 
@@ -98,6 +100,26 @@ def _per_session_screen(runs, touches, pitch, rows) -> float:
     return float(np.concatenate(d).mean())
 
 
+def _profile_kinematics(profile, runs, train, contact) -> dict:
+    """Mean distance [mm] between the real touches and the profile's kinematic prediction (FK
+    and pixel frame of the profile, no physics) at the real read-backs, and at the joints where
+    the twin's finger met the glass in the replay (rows it touched)."""
+    from jaxcal.backends.twin.fit import _GeometryModel
+
+    model = _GeometryModel(profile)
+    th = model.theta_of(profile)
+    hit = np.isfinite(contact[:, 0])
+    out = {}
+    for name, rows in (("fitted", train), ("heldout", ~train)):
+        out[f"real_readbacks_{name}"] = float(
+            model.errors_mm(th, runs.q_read[rows], runs.touch_px[rows]).mean()
+        )
+        out[f"twin_contacts_{name}"] = float(
+            model.errors_mm(th, contact[rows & hit], runs.touch_px[rows & hit]).mean()
+        )
+    return out
+
+
 def _ik(targets: np.ndarray) -> np.ndarray:
     import jaxcal
 
@@ -124,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
     runs = load_2s_runs()
     t0 = time.perf_counter()
-    touches, q_read, _ = replay(profile, runs)
+    touches, q_read, contact = replay(profile, runs)
     pitch = profile.get("screen", "pixel_pitch_mm")
     dist = np.linalg.norm((touches - runs.touch_px) * pitch, axis=1)
     train = train_mask(runs)
@@ -170,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
             out[f"ks_statistic{key}"] = _per_joint(ks)
             out[f"ks_mean{key}"] = round(float(np.mean(ks)), 3)
         figures[f"joint_diffs_{name}"] = out
+    # last: the geometry model switches JAX to float64, which the IK above does not use
+    figures["profile_kinematics_mm"] = _profile_kinematics(profile, runs, train, contact)
     figures["wall_s"] = time.perf_counter() - t0
     r = figures["replay_2s"]
     print(

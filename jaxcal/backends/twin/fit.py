@@ -14,10 +14,12 @@ Three stages, reproducible with ``python -m jaxcal.backends.twin.fit -o PROFILE.
    deviation weighs as much as 0.3 mm of error on every row.
 2. **Servos**: each servo's margin (error band beyond the gear play, seen by the encoder) set
    until the twin's per-joint median |goal - read-back| over the 245 two-second goals matches
-   the real one; stiffness (the MJCF's), gear play and noise stay as set.
+   the real one; a joint that errs more than the real one even without margin gets stiffer
+   (never softer than the MJCF's stiffness); gear play and noise stay as set.
 3. **Contacts** (:func:`refine_on_contacts`): the geometry fitted again on the joints at which
    the twin's finger meets the glass during the replayed descents, alternated with stage 2
-   (three rounds): the real touch is the first contact, not the pushed-on read-back.
+   (after stage 2's four rounds: 3 contact rounds, then 3 servo and 2 contact rounds, then 2
+   and 1): the real touch is the first contact, not the pushed-on read-back.
 
 Only the grid and line sessions (125 rows) are used; the random-quadrant sessions (120 rows) are
 held out for ``python -m jaxcal.bench twin_fidelity``.
@@ -60,14 +62,15 @@ _PRIOR_SD = np.r_[
 
 
 #: What the fit does not estimate (our estimates, see docs/twin_profile.md): read-back noise
-#: 0.03 deg (below one encoder tick; shoulder_z below), touch noise 1 px, gear play 0.17 deg on
+#: 0.03 deg (below one encoder tick; shoulder_z: see below), touch noise 1 px, gear play 0.17 deg on
 #: the arm joints and 0.06 deg on the wrists, set-point overshoot 0.02 s x speed, a finger that
 #: gives way 1 mm per newton along its axis (NICO's printed, tendon-driven finger; without it the
 #: arm cannot come as close to its goals as the real read-backs show while the finger presses on
 #: the glass). shoulder_z: the real touches follow its *goal* better than its read-back (a
-#: kinematic fit with the goal in its place: 3.8 mm held out against 4.4 mm), so its 0.21 NICO
-#: deg median |goal - read-back| is put on the encoder as noise (std 0.31 deg, whose median
-#: magnitude is 0.21), not on the link as a servo margin.
+#: kinematic fit with the goal in its place: 3.8 mm held out against 4.4 mm), so most of its
+#: 0.21 NICO deg median |goal - read-back| goes on the encoder as noise (std 0.31 deg, whose
+#: median magnitude is 0.21; stage 2 leaves a 0.12-deg margin on the link). A stand-in: the real
+#: deviation is 0.7-3 deg where the finger presses hard and about 0 elsewhere.
 NOISE_BASE = TwinProfile.nominal().replace(
     joints={"readback_noise_rad": [0.0054] + [0.0005] * 5},
     geometry={"finger_stiffness_n_per_m": 1000.0},
@@ -157,6 +160,11 @@ class _GeometryModel:
     def theta_of(self, profile: TwinProfile) -> np.ndarray:
         """The parameter vector of ``profile`` (the inverse of :meth:`to_profile` for the fitted
         keys; other bodies' offsets must be zero)."""
+        if tuple(profile.get("screen", "resolution_px")) != tuple(self.resolution):
+            raise InvalidValueError(
+                f"profile's screen.resolution_px {list(profile.get('screen', 'resolution_px'))} "
+                f"differs from this model's {list(self.resolution)}: build the model from it"
+            )
         bodies = profile.values["geometry"]["body_offset_m"]
         others = [b for b, v in bodies.items() if b not in FIT_BODIES and np.any(np.asarray(v))]
         if others:
