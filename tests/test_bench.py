@@ -79,3 +79,18 @@ def test_twin_fidelity_relocates_a_session_by_a_proper_rotation():
     cross = a0[:, 0] * np.roll(a0[:, 1], 1) - a0[:, 1] * np.roll(a0[:, 0], 1)
     cross_moved = c[:, 0] * np.roll(c[:, 1], 1) - c[:, 1] * np.roll(c[:, 0], 1)
     np.testing.assert_allclose(cross.sum(), cross_moved.sum(), rtol=1e-9)
+
+
+def test_paper_style_m1_of_an_arm_that_goes_where_commanded_is_exact():
+    """Rows whose arm reached its commanded targets exactly (IK on a flat screen at z = 6 cm) and
+    whose touches are an affine image of those targets: the rebuilt M1 maps every touch back onto
+    its target (0 mm); targets moved by (3, 4) mm after the fact are 5 mm off."""
+    from jaxcal.bench.twin_fidelity import _ik, _paper_m1_mm
+
+    rng = np.random.default_rng(0)
+    xy = np.c_[rng.uniform(0.30, 0.42, 30), rng.uniform(-0.15, 0.05, 30)]
+    q = _ik(np.c_[xy, np.full(len(xy), 0.06)])
+    A = np.array([[-2.0, -3900.0], [-3950.0, 30.0]])  # px per m: rotated, scaled, skewed a bit
+    px = (xy - [0.4, 0.0]) @ A.T + [960.0, 540.0]
+    assert _paper_m1_mm(px, q, xy) < 0.01
+    assert abs(_paper_m1_mm(px, q, xy + [0.003, 0.004]) - 5.0) < 0.01

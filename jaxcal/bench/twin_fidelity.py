@@ -14,6 +14,9 @@ Figures, each next to the real data's (nico-2d-calibration):
   table, about 1 cm higher there, interpolated bilinearly).
 - the real NICO's own repeatability: pairs of 2-s rows with the same joint goals and the distance
   between their real touches;
+- the paper's M1 rebuilt from the 2-s rows (screen located from three edge rows by FK of their
+  read-backs) and its mean distance from the commanded targets, on the real rows and on the
+  twin's replay of them, beside the paper's M1 (11.5 mm at 2 s);
 - what the held-out error is made of: the same distances after the twin's touches of each
   session are moved rigidly in the screen plane onto that session's real touches (least squares:
   the screen re-located per session), the correlation per joint between the twin's and the
@@ -120,6 +123,32 @@ def _profile_kinematics(profile, runs, train, contact) -> dict:
     return out
 
 
+def _paper_m1_mm(touch_px: np.ndarray, q_read: np.ndarray, target_xy: np.ndarray) -> float:
+    """The paper's M1 rebuilt from a set of 2-s rows: the screen located from the three rows whose
+    touches span the largest triangle (the paper's "three reachable edge points"; nominal FK of
+    their read-backs), each touch mapped through it to simulator x, y, and the mean distance
+    [mm] from the row's commanded target x, y: how far M1's map is from where the arm went."""
+    from itertools import combinations
+
+    from scipy.spatial import ConvexHull
+
+    import jaxcal
+    from jaxcal.calib.screen import locate_screen
+
+    rows = np.flatnonzero(np.isfinite(touch_px[:, 0]))
+    hull = rows[ConvexHull(touch_px[rows]).vertices]
+
+    def area(t):
+        (ax, ay), (bx, by), (cx, cy) = touch_px[list(t)]
+        return abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
+
+    ref = list(max(combinations(hull, 3), key=area))
+    fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
+    frame = locate_screen(touch_px[ref], np.asarray(fk.position(q_read[ref])), (1920, 1080))
+    xy = frame.to_sim(touch_px[rows])[:, :2]
+    return float(np.linalg.norm(xy - target_xy[rows], axis=1).mean() * 1e3)
+
+
 def _ik(targets: np.ndarray) -> np.ndarray:
     import jaxcal
 
@@ -167,6 +196,11 @@ def main(argv: list[str] | None = None) -> int:
         "heldout_mean_mm_screen_relocated_per_session": _per_session_screen(
             runs, touches, pitch, ~train
         ),
+        "m1_paper_style_mm": {
+            "real": _paper_m1_mm(runs.touch_px, runs.q_read, runs.target_m[:, :2]),
+            "twin_replay": _paper_m1_mm(touches, q_read, runs.target_m[:, :2]),
+            "paper_m1_mm": 11.5,
+        },
         "per_row_diff_correlation_2s": dict(
             zip(
                 JOINT_NAMES,
