@@ -215,3 +215,20 @@ def test_largest_rectangle_equals_brute_force():
         assert mask[i0 : i1 + 1, j0 : j1 + 1].all()
         assert (i1 - i0) * (j1 - j0) == best
     assert _largest_rectangle(np.zeros((3, 3), bool)) == ((0, -1), (0, -1))
+
+
+def test_largest_triangle_of_points_equals_brute_force():
+    from itertools import combinations
+
+    from jaxcal.calib.targets import largest_triangle_of
+
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(0, 100, (40, 2))
+
+    def area(t):
+        (ax, ay), (bx, by), (cx, cy) = pts[list(t)]
+        return abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
+
+    best = max(combinations(range(len(pts)), 3), key=area)
+    got = largest_triangle_of(pts)
+    assert len(set(got)) == 3 and area(got) == pytest.approx(area(best), rel=1e-12)

@@ -128,21 +128,12 @@ def _paper_m1_mm(touch_px: np.ndarray, q_read: np.ndarray, target_xy: np.ndarray
     touches span the largest triangle (the paper's "three reachable edge points"; nominal FK of
     their read-backs), each touch mapped through it to simulator x, y, and the mean distance
     [mm] from the row's commanded target x, y: how far M1's map is from where the arm went."""
-    from itertools import combinations
-
-    from scipy.spatial import ConvexHull
-
     import jaxcal
     from jaxcal.calib.screen import locate_screen
+    from jaxcal.calib.targets import largest_triangle_of
 
     rows = np.flatnonzero(np.isfinite(touch_px[:, 0]))
-    hull = rows[ConvexHull(touch_px[rows]).vertices]
-
-    def area(t):
-        (ax, ay), (bx, by), (cx, cy) = touch_px[list(t)]
-        return abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
-
-    ref = list(max(combinations(hull, 3), key=area))
+    ref = rows[largest_triangle_of(touch_px[rows])]
     fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
     frame = locate_screen(touch_px[ref], np.asarray(fk.position(q_read[ref])), (1920, 1080))
     xy = frame.to_sim(touch_px[rows])[:, :2]
@@ -201,15 +192,12 @@ def main(argv: list[str] | None = None) -> int:
             "twin_replay": _paper_m1_mm(touches, q_read, runs.target_m[:, :2]),
             "paper_m1_mm": 11.5,
         },
-        "per_row_diff_correlation_2s": dict(
-            zip(
-                JOINT_NAMES,
-                [round(float(np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1]), 3) for j in range(6)],
-            )
+        "per_row_diff_correlation_2s": _per_joint(
+            [np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1] for j in range(6)]
         ),
         "joint_median_abs_diff_2s_nico_deg": {
-            "twin": dict(zip(JOINT_NAMES, twin_med.round(3).tolist())),
-            "real": dict(zip(JOINT_NAMES, real_med.round(3).tolist())),
+            "twin": _per_joint(twin_med),
+            "real": _per_joint(real_med),
             "within_0.3": bool(np.all(np.abs(twin_med - real_med) <= 0.3)),
         },
     }

@@ -369,18 +369,14 @@ def edge_targets(
     raise InvalidValueError("the workspace edge band is empty")
 
 
-def largest_triangle(ws: Workspace, margin_px: float) -> np.ndarray:
-    """Three pixels ``margin_px`` inside the workspace edge spanning the largest triangle: the
-    reference points of the paper's screen location ("three reachable edge points")."""
-    pts = ws.grid_px[ws.reachable]
-    inner = pts[ws.contains(pts, margin_px)]
-    if len(inner) < 3:
-        raise InvalidValueError(
-            f"the reachable area is too small for reference points {margin_px} px inside its edge"
-        )
+def largest_triangle_of(points: np.ndarray) -> np.ndarray:
+    """Indices of the three of ``points`` (n, 2) that span the largest triangle (its corners lie
+    on the convex hull)."""
     from scipy.spatial import ConvexHull
 
-    hull = inner[ConvexHull(inner).vertices]
+    points = np.asarray(points, dtype=float)
+    hull_idx = ConvexHull(points).vertices
+    hull = points[hull_idx]
     best, out = -1.0, None
     for a in range(len(hull)):
         for b in range(a + 1, len(hull)):
@@ -391,5 +387,17 @@ def largest_triangle(ws: Workspace, margin_px: float) -> np.ndarray:
             area = np.abs(u[0] * v[:, 1] - u[1] * v[:, 0])
             m = int(np.argmax(area))
             if area[m] > best:
-                best, out = float(area[m]), np.array([hull[a], hull[b], hull[c[m]]])
+                best, out = float(area[m]), hull_idx[[a, b, c[m]]]
     return out
+
+
+def largest_triangle(ws: Workspace, margin_px: float) -> np.ndarray:
+    """Three pixels ``margin_px`` inside the workspace edge spanning the largest triangle: the
+    reference points of the paper's screen location ("three reachable edge points")."""
+    pts = ws.grid_px[ws.reachable]
+    inner = pts[ws.contains(pts, margin_px)]
+    if len(inner) < 3:
+        raise InvalidValueError(
+            f"the reachable area is too small for reference points {margin_px} px inside its edge"
+        )
+    return inner[largest_triangle_of(inner)]
