@@ -14,6 +14,7 @@ residual), not an exception. Deterministic: the same options give the same answe
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -87,6 +88,22 @@ class IKResult(NamedTuple):
     iterations: jax.Array
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _implicit_solution(solver, q, targets, params):
+    """``q`` (b, n), the solver's solutions for ``targets`` (b, 3) through ``params``; its
+    derivative is the implicit one of ``fk(q, params) = targets`` (:meth:`IKSolver._tangent1`),
+    not that of the iterations that found it."""
+    return q
+
+
+@_implicit_solution.defjvp
+def _implicit_solution_jvp(solver, primals, tangents):
+    q, targets, params = primals
+    _, dt, dparams = tangents
+    tangent = jax.vmap(solver._tangent1, in_axes=(0, 0, None, None))
+    return q, tangent(q, dt.astype(q.dtype), params, dparams)
+
+
 def _inv3_spd(A):
     """Inverse of a 3x3 symmetric positive definite matrix by its adjugate (no LAPACK call,
     which costs far more than the arithmetic for batches of tiny systems on the CPU)."""
@@ -156,8 +173,9 @@ class IKSolver:
             table_q[0] = rest_q
         table_p = np.asarray(fk.position(jnp.asarray(table_q), params), dtype=float)
         self._build_start_grid(table_q, table_p)
-        self._solve = jax.jit(self._solve_batch)
+        self._solve = jax.jit(self._solve_differentiable)
         self._device: dict = {}  # dtype -> device copies of the start grid
+        self._grid(jnp.zeros(()).dtype)  # eagerly, for the default float type
 
     def _build_start_grid(self, table_q: np.ndarray, table_p: np.ndarray) -> None:
         """Index the starts by a regular grid over the sampled workspace: each cell keeps the
@@ -177,11 +195,16 @@ class IKSolver:
         self.grid_starts = table_q[idx]  # (cells, k, n)
 
     def _grid(self, dtype):
+        """Device copies of the start grid in ``dtype``, made once per dtype. Always concrete,
+        even when the first ``solve`` runs inside the caller's ``jax.jit``: a traced value kept on
+        the object would leak into the next trace."""
+        dtype = jnp.dtype(dtype)
         if dtype not in self._device:
-            self._device[dtype] = (
-                jnp.asarray(self.grid_starts, dtype),
-                jnp.asarray(self.grid_origin, dtype),
-            )
+            with jax.ensure_compile_time_eval():
+                self._device[dtype] = (
+                    jax.device_put(np.asarray(self.grid_starts, dtype)),
+                    jax.device_put(np.asarray(self.grid_origin, dtype)),
+                )
         return self._device[dtype]
 
     # -- pure core ------------------------------------------------------------------------------
@@ -340,11 +363,52 @@ class IKSolver:
         res = jnp.sqrt(state["best_err"])
         return IKResult(state["best_q"], res, res < self.options.tol, state["it"])
 
+    def _solve_differentiable(self, targets, q_init, grid_starts, grid_origin, params):
+        """The iterative solve (no derivative flows through its loop), with the solution's
+        implicit derivative attached to ``q`` (see :meth:`solve`)."""
+        sg = jax.lax.stop_gradient
+        q_init = None if q_init is None else sg(q_init)
+        res = self._solve_batch(sg(targets), q_init, grid_starts, grid_origin, sg(params))
+        return res._replace(q=self._implicit(res.q, targets, params))
+
+    def _implicit(self, q, targets, params):
+        return _implicit_solution(self, q, targets, params)
+
+    def _tangent1(self, q, dt, params, dparams):
+        """d q for one solution: the minimum-norm motion of the free joints (those not on a
+        limit) that moves the frame by ``dt`` minus what the parameter change moves it by,
+        i.e. ``J_f^T (J_f J_f^T)^-1 (dt - dFK/dparams dparams)`` (exact where the solution is
+        locally unique)."""
+        dtype = q.dtype
+        lo, hi = self._limits(dtype)
+        _, J = self.fk._position_and_jacobian1(q, params)
+        rhs = dt
+        if params is not None:
+            _, dp = jax.jvp(lambda th: self.fk._pose1(q, th)[0], (params,), (dparams,))
+            rhs = dt - dp
+        Jf = J * ((q > lo) & (q < hi))
+        A = Jf @ Jf.T
+        # a relative 1e-12 regularisation keeps a singular posture finite and costs nothing else
+        A = A + (1e-12 * jnp.trace(A) / 3 + jnp.finfo(dtype).tiny) * jnp.eye(3, dtype=dtype)
+        return Jf.T @ (_inv3_spd(A) @ rhs)
+
     # -- public ---------------------------------------------------------------------------------
     def solve(self, targets, q_init=None, params: KinematicParams | None = None) -> IKResult:
         """Solve for targets of shape (..., 3) [m, world frame]; ``q_init`` (..., n) optional.
 
-        ``params`` overrides the solver's geometric parameters (e.g. a calibrated model)."""
+        ``params`` overrides the solver's geometric parameters (e.g. a calibrated model).
+
+        Composes with the caller's ``jax.jit``, ``vmap``, ``jacfwd``, ``jacrev`` and ``grad``
+        (values are checked for NaN only when they are concrete). Derivatives: ``q`` is
+        differentiable with respect to ``targets`` and ``params`` by implicit differentiation of
+        ``fk(q, params) = target`` at the solution, not through the iterations: ``dq`` is the
+        minimum-norm motion of the joints not on a limit that moves the frame by ``d target``
+        (less what ``d params`` moves it by). Where the solution is locally unique (as many free
+        joints as task dimensions) that is the exact derivative of the solution; for a redundant
+        arm, which solution on the self-motion manifold the solver returns is not a
+        differentiable choice, and this is the tangent that moves along it least. For an
+        unconverged target (``converged`` False) the same formula is a first-order estimate.
+        ``residual``, ``converged`` and ``iterations`` carry no derivative."""
         if isinstance(targets, np.ndarray | list | tuple):
             targets = np.asarray(targets, dtype=jnp.zeros(()).dtype)
             if not np.all(np.isfinite(targets)):
