@@ -48,10 +48,11 @@ from jaxcal.robot import (  # noqa: E402
 __version__ = "0.1.0"
 
 
-def load_predictor(path, kind: str | None = None):
+def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):
     """A jitted touch px (..., 2) -> simulator target xyz (..., 3) [m] function from a model
-    file (:func:`jaxcal.models.io.load_predictor`; imported on first use, so that ``import
-    jaxcal`` does not load the models and calibration modules)."""
+    file; ``checked=True``: a host function that first checks every pixel (finite, on the
+    screen, inside the calibrated area). See :func:`jaxcal.models.io.load_predictor`; imported
+    on first use, so that ``import jaxcal`` does not load the models and calibration modules."""
     from jaxcal.models.io import load_predictor as load
 
-    return load(path, kind)
+    return load(path, kind, checked=checked, margin_px=margin_px)

@@ -159,6 +159,7 @@ def _train(args: argparse.Namespace) -> int:
         model,
         hyper=report.get("hyper"),
         data_sha256=data.sha256,
+        domain=data.domain,
         extra={"training": report},
     )
     print(json.dumps(report))

@@ -58,6 +58,7 @@ def test_predictor_benchmark_reports_latencies(nico_dataset_path):
     record = _run("predictor")
     assert {"m1", "m2", "m3"} <= set(record)
     assert all(record[k]["jit_batch1000_us"] > 0 for k in ("m1", "m2", "m3"))
+    assert all(record[k]["checked_batch_n"] > 100 for k in ("m1", "m2", "m3"))
 
 
 def test_twin_fidelity_relocates_a_session_by_a_proper_rotation():

@@ -121,6 +121,12 @@ def test_jaxcal_train_on_the_real_nico_folder(tmp_path, nico_dataset_path):
     assert 3.0 < header["training"]["cv_heldout_err_mm"] < 7.0  # paper-replica range ~5.7 mm
     p = jaxcal.load_predictor(tmp_path / "m2.eqx")
     assert np.all(np.isfinite(np.asarray(p(jnp.array([[960.0, 540.0]])))))
+    # the file records where its inputs are valid: the screen and the hull of the 245 touches
+    assert header["input_domain"]["resolution_px"] == [1920, 1080]
+    checked = jaxcal.load_predictor(tmp_path / "m2.eqx", checked=True)
+    np.testing.assert_allclose(checked(np.array([960.0, 540.0])), p(jnp.array([960.0, 540.0])))
+    with pytest.raises(jaxcal.InvalidValueError, match="off the 1920 x 1080 screen"):
+        checked(np.array([5000.0, -300.0]))
     assert (
         main(["train", "--model", "m3", "--data", str(tmp_path), "--out", str(tmp_path / "x.eqx")])
         == 2

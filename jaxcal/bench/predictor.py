@@ -1,7 +1,8 @@
 """``python -m jaxcal.bench predictor``: latency of a loaded predictor
 (``jaxcal.load_predictor``), one touch and a batch of 1,000, for M1, M2 and M3 trained on the real
 NICO 2-s rows; float32 (as a controller runs it). Beside it, the same models called without
-``jax.jit`` (Equinox's eager call), in the same run."""
+``jax.jit`` (Equinox's eager call) and the host-checked predictor (``checked=True``), in the
+same run."""
 
 from __future__ import annotations
 
@@ -29,18 +30,28 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for kind in ("m1", "m2", "m3"):
             model, _ = train_model(kind, data, cv=False)
-            path = save_model(Path(tmp) / f"{kind}.eqx", model)
+            path = save_model(Path(tmp) / f"{kind}.eqx", model, domain=data.domain)
             predict = jaxcal.load_predictor(path)
+            checked = jaxcal.load_predictor(path, checked=True)
+            inside = batch[np.asarray(predict.domain.contains(batch))]
             eager = predict.model
             figures[kind] = {
                 "jit_one_us": timeit(lambda p=predict: p(one).block_until_ready()) * 1e6,
                 "jit_batch1000_us": timeit(lambda p=predict: p(batch).block_until_ready()) * 1e6,
                 "eager_one_us": timeit(lambda m=eager: jax.block_until_ready(m(one))) * 1e6,
+                # the host-checked predictor (finite, on screen, in the calibrated area) on the
+                # batch's pixels that lie inside the area (it raises on the others)
+                "checked_one_us": timeit(lambda p=checked: p(one).block_until_ready()) * 1e6,
+                "checked_batch_n": int(len(inside)),
+                "checked_batch_us": timeit(lambda p=checked, x=inside: p(x).block_until_ready())
+                * 1e6,
             }
             f = figures[kind]
             print(
                 f"# {kind}: one touch {f['jit_one_us']:.1f} us, 1,000 touches "
-                f"{f['jit_batch1000_us']:.1f} us (jit); eager one {f['eager_one_us']:.0f} us",
+                f"{f['jit_batch1000_us']:.1f} us (jit); eager one {f['eager_one_us']:.0f} us; "
+                f"checked one {f['checked_one_us']:.0f} us, {f['checked_batch_n']} touches "
+                f"{f['checked_batch_us']:.0f} us",
                 flush=True,
             )
     emit("predictor", figures)

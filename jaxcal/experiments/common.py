@@ -223,6 +223,7 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
         collection.screen,
         str(Path(collection_dir) / "dataset.parquet"),
         ds.set[hit],
+        collection.screen.resolution_px,
     )
     model, report = train_model(kind, data, seed=seed)
     path = save_model(
@@ -230,6 +231,7 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
         model,
         hyper=report.get("hyper"),
         data_sha256=data.sha256,
+        domain=data.domain,
         extra={"training": report},
     )
     return path, report

@@ -19,6 +19,7 @@ from jaxcal.calib.dataset import CalibrationDataset, from_nico
 from jaxcal.calib.heights import HeightGrid
 from jaxcal.calib.screen import ScreenFrame
 from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import KINDS
 
 
@@ -30,6 +31,12 @@ class TrainingData:
     screen: ScreenFrame | None
     source: str
     sets: np.ndarray  # (n,) target set / session name
+    resolution_px: tuple[int, int]  # the screen's (width, height)
+
+    @property
+    def domain(self) -> InputDomain:
+        """Where a model trained on these data is valid: the screen and the hull of the touches."""
+        return InputDomain.from_touches(self.px, self.resolution_px)
 
     @property
     def sha256(self) -> str:
@@ -68,7 +75,10 @@ def training_data(path) -> TrainingData:
     hit = ds.touched & np.all(np.isfinite(ds.c_r), axis=1) & np.all(np.isfinite(ds.c_s[:, :2]), 1)
     if hit.sum() < 10:
         raise InvalidValueError(f"{path}: {int(hit.sum())} touched rows; training needs >= 10")
-    return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit])
+    res = tuple(ds.meta.get("resolution_px") or (screen.resolution_px if screen else ()))
+    if len(res) != 2:
+        raise InvalidValueError(f"{path}: the data do not record the screen's resolution")
+    return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit], res)
 
 
 def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):

@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxcal.calib.heights import HeightGrid
 from jaxcal.errors import InvalidValueError, ModelError, check_choice
+from jaxcal.models.inputs import InputDomain, check_px_shape
 
 FORMAT = "jaxcal-model/1"
 KINDS = ("m1", "m2", "m3")
@@ -52,8 +53,12 @@ def save_model(
     *,
     hyper: dict | None = None,
     data_sha256: str | None = None,
+    domain: InputDomain | None = None,
     extra: dict | None = None,
 ) -> Path:
+    """Write ``model`` to ``path``; ``domain`` (the screen and the calibrated area, e.g.
+    ``InputDomain.from_touches(training_px, resolution)``) lets the loaded predictor check its
+    inputs (``load_predictor(path, checked=True)``)."""
     import jaxcal
 
     path = Path(path)
@@ -68,6 +73,7 @@ def save_model(
         "hyper": hyper or {},
         "normalisation": _normalisation(model),
         "data_sha256": data_sha256,
+        "input_domain": None if domain is None else domain.to_dict(),
         **(extra or {}),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -145,14 +151,45 @@ def load_model(path, kind: str | None = None):
     return model, header
 
 
-def load_predictor(path, kind: str | None = None):
+def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):
     """A jitted function: touch pixels (..., 2) -> simulator target xyz (..., 3) [m], robot
-    frame. Pure JAX: composable with the caller's ``jax.jit``, ``vmap`` and ``grad``."""
-    model, _ = load_model(path, kind)
+    frame. Pure JAX: composable with the caller's ``jax.jit``, ``vmap`` and ``grad``.
+
+    Input: a last dimension other than 2 is a :class:`~jaxcal.errors.ShapeError` when the
+    function is traced. Values are not checked there (a jitted function cannot raise on them):
+    NaN or inf pixels give NaN (or inf) targets, and pixels off the screen or outside the
+    calibrated area give extrapolated targets, M1 and the networks continuing linearly and the
+    height grid clamped at its edge (a pixel far off the screen can give a target a metre
+    away). ``predict.domain.contains(px)`` is a jittable mask of the valid inputs (finite, on
+    the screen, inside the calibrated area), where the file records its domain
+    (``predict.domain`` is None for files saved without one).
+
+    ``checked=True`` returns a host function instead that checks every value first and raises
+    :class:`~jaxcal.errors.InvalidValueError` on NaN/inf, on pixels off the screen and on pixels
+    further than ``margin_px`` outside the calibrated area (the convex hull of the training
+    touches), then calls the jitted one; it cannot run inside ``jax.jit``.
+
+    Attributes of the returned function: ``model``, ``header`` and ``domain``."""
+    model, header = load_model(path, kind)
+    d = header.get("input_domain")
+    domain = None if d is None else InputDomain.from_dict(d).with_margin(margin_px)
 
     @jax.jit
     def predict(px):
-        return model(px)
+        return model(check_px_shape(px))
 
-    predict.model = model
-    return predict
+    predict.model, predict.header, predict.domain = model, header, domain
+    if not checked:
+        return predict
+    if domain is None:
+        raise ModelFileError(
+            f"{path} records no input domain (screen resolution, calibrated area), so its "
+            "inputs cannot be checked: retrain it with this jaxcal (jaxcal train), or load it "
+            "with checked=False"
+        )
+
+    def checked_predict(px):
+        return predict(domain.check(px))
+
+    checked_predict.model, checked_predict.header, checked_predict.domain = model, header, domain
+    return checked_predict

@@ -11,6 +11,7 @@ from jaxtyping import Array, Float
 from jaxcal.calib.heights import HeightGrid, bilinear
 from jaxcal.calib.screen import ScreenFrame
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.models.inputs import check_px_shape
 
 
 class M1(eqx.Module):
@@ -28,7 +29,7 @@ class M1(eqx.Module):
 
     @eqx.filter_jit
     def __call__(self, px: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
-        px = jnp.asarray(px)
+        px = check_px_shape(px)
         xy = self.affine[0] + px[..., :1] * self.affine[1] + px[..., 1:2] * self.affine[2]
         z = bilinear(self.xs, self.ys, self.z, xy)
         return jnp.concatenate([xy, z[..., None]], axis=-1)

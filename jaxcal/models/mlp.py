@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxcal.calib.heights import HeightGrid, bilinear
+from jaxcal.models.inputs import check_px_shape
 
 HIDDEN = {"m2": 16, "m3": 64}
 OUT = {"m2": 2, "m3": 3}
@@ -30,7 +31,7 @@ class _Net(eqx.Module):
 
     def raw(self, px):
         """The network on (..., 2) pixels -> de-standardised outputs (..., k)."""
-        px = jnp.asarray(px)
+        px = check_px_shape(px)
         flat = px.reshape(-1, 2)
         y = jax.vmap(self.mlp)((flat - self.in_mean) / self.in_std)
         y = y * self.out_std + self.out_mean
