@@ -14,7 +14,6 @@ residual), not an exception. Deterministic: the same options give the same answe
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
@@ -23,6 +22,7 @@ import numpy as np
 
 from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.kinematics.fk import ForwardKinematics, check_joint_array
+from jaxcal.kinematics.ik_implicit import implicit_solution, inv3_spd, min_norm_tangent
 from jaxcal.kinematics.params import KinematicParams
 
 
@@ -86,40 +86,6 @@ class IKResult(NamedTuple):
     residual: jax.Array
     converged: jax.Array
     iterations: jax.Array
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _implicit_solution(solver, q, targets, params):
-    """``q`` (b, n), the solver's solutions for ``targets`` (b, 3) through ``params``; its
-    derivative is the implicit one of ``fk(q, params) = targets`` (:meth:`IKSolver._tangent1`),
-    not that of the iterations that found it."""
-    return q
-
-
-@_implicit_solution.defjvp
-def _implicit_solution_jvp(solver, primals, tangents):
-    q, targets, params = primals
-    _, dt, dparams = tangents
-    tangent = jax.vmap(solver._tangent1, in_axes=(0, 0, None, None))
-    return q, tangent(q, dt.astype(q.dtype), params, dparams)
-
-
-def _inv3_spd(A):
-    """Inverse of a 3x3 symmetric positive definite matrix by its adjugate (no LAPACK call,
-    which costs far more than the arithmetic for batches of tiny systems on the CPU)."""
-    a, b, c = A[0, 0], A[0, 1], A[0, 2]
-    d, e, f = A[1, 1], A[1, 2], A[2, 2]
-    c00 = d * f - e * e
-    c01 = c * e - b * f
-    c02 = b * e - c * d
-    c11 = a * f - c * c
-    c12 = b * c - a * e
-    c22 = a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    adj = jnp.stack(
-        [jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]), jnp.stack([c02, c12, c22])]
-    )
-    return adj / det
 
 
 class IKSolver:
@@ -285,13 +251,13 @@ class IKSolver:
             g = J.T @ r
             free = ~(((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0)))
             Jf = J * free
-            Ainv = _inv3_spd(Jf @ Jf.T + mu * jnp.eye(3, dtype=dtype))
+            Ainv = inv3_spd(Jf @ Jf.T + mu * jnp.eye(3, dtype=dtype))
             dq = -Jf.T @ (Ainv @ r)
             if rest is not None:
                 # Null-space projection with an (almost) undamped pseudo-inverse: the damped one
                 # would leak the rest-pose pull into the task space.
                 z = opt.rest_gain * (rest - q) * free
-                A0inv = _inv3_spd(Jf @ Jf.T + 1e-9 * jnp.eye(3, dtype=dtype))
+                A0inv = inv3_spd(Jf @ Jf.T + 1e-9 * jnp.eye(3, dtype=dtype))
                 dq = dq + z - Jf.T @ (A0inv @ (Jf @ z))
             q_next = jnp.where(restart, jnp.clip(starts[k], lo, hi), jnp.clip(q + dq, lo, hi))
             return dict(
@@ -369,28 +335,11 @@ class IKSolver:
         sg = jax.lax.stop_gradient
         q_init = None if q_init is None else sg(q_init)
         res = self._solve_batch(sg(targets), q_init, grid_starts, grid_origin, sg(params))
-        return res._replace(q=self._implicit(res.q, targets, params))
-
-    def _implicit(self, q, targets, params):
-        return _implicit_solution(self, q, targets, params)
+        return res._replace(q=implicit_solution(self._tangent1, res.q, targets, params))
 
     def _tangent1(self, q, dt, params, dparams):
-        """d q for one solution: the minimum-norm motion of the free joints (those not on a
-        limit) that moves the frame by ``dt`` minus what the parameter change moves it by,
-        i.e. ``J_f^T (J_f J_f^T)^-1 (dt - dFK/dparams dparams)`` (exact where the solution is
-        locally unique)."""
-        dtype = q.dtype
-        lo, hi = self._limits(dtype)
-        _, J = self.fk._position_and_jacobian1(q, params)
-        rhs = dt
-        if params is not None:
-            _, dp = jax.jvp(lambda th: self.fk._pose1(q, th)[0], (params,), (dparams,))
-            rhs = dt - dp
-        Jf = J * ((q > lo) & (q < hi))
-        A = Jf @ Jf.T
-        # a relative 1e-12 regularisation keeps a singular posture finite and costs nothing else
-        A = A + (1e-12 * jnp.trace(A) / 3 + jnp.finfo(dtype).tiny) * jnp.eye(3, dtype=dtype)
-        return Jf.T @ (_inv3_spd(A) @ rhs)
+        lo, hi = self._limits(q.dtype)
+        return min_norm_tangent(self.fk, lo, hi, q, dt, params, dparams)
 
     # -- public ---------------------------------------------------------------------------------
     def solve(self, targets, q_init=None, params: KinematicParams | None = None) -> IKResult:
