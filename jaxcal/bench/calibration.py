@@ -34,7 +34,7 @@ PAPER_M1 = {
 
 
 def figures_of(result, profile) -> dict:
-    from jaxcal.experiments.common import error_stats, quadrants_of, screen_error_mm
+    from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm
 
     ds, frame = result.dataset, result.screen
     hit = ds.touched

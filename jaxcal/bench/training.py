@@ -81,11 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", False)  # float32, as a controller would run it
     from jaxcal.calib.dataset import from_nico
-    from jaxcal.models.fitting import _nico_grid
+    from jaxcal.models.fitting import nico_grid
     from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 
     ds = from_nico()
-    grid = _nico_grid(ds)
+    grid = nico_grid(ds)
     cfg = TrainConfig(epochs=10) if args.quick else TrainConfig()
     repeats = 1 if args.quick else args.repeats
     figures = {"rows": len(ds), "config": cfg.__dict__, "quick": args.quick}

@@ -23,18 +23,23 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.run import calibrate, evaluate
+from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError
-from jaxcal.experiments import common as E
+from jaxcal.experiments import common, figures, metrics
+from jaxcal.paths import nico_dataset
 
 
 def _worker_setup(cache_dir: str | None) -> None:
     """A worker process (or the sequential run): float64 as the procedure needs, and the run's
     shared XLA compilation cache, so that the workers compile each program once between them."""
-    import jax
-
     jax.config.update("jax_enable_x64", True)
     if cache_dir:
         jax.config.update("jax_compilation_cache_dir", cache_dir)
@@ -55,8 +60,6 @@ PAPER_SIZES = {
 
 def _collect(out: Path, duration: float, profile, seed: int, record: bool, sizes: dict):
     """One M1 collection (a task for a worker): the run folder and its result."""
-    from jaxcal.calib.procedure import CalibrationConfig
-    from jaxcal.calib.run import calibrate
 
     cfg = CalibrationConfig(
         duration_s=duration,
@@ -72,8 +75,6 @@ def _evaluate(
     out: Path, model_path: Path, collection, profile, seed: int, record: bool, sizes: dict
 ):
     """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
-    from jaxcal.calib.procedure import CalibrationConfig
-    from jaxcal.calib.run import evaluate
 
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
     return evaluate(
@@ -146,12 +147,7 @@ def run(
     depend on ``workers``. ``sizes`` overrides :data:`PAPER_SIZES` (smaller runs for tests)."""
     import tempfile
 
-    import jax
-
     jax.config.update("jax_enable_x64", True)
-    from jaxcal.backends.twin import default_profile
-    from jaxcal.backends.twin.profile import TwinProfile
-    from jaxcal.paths import nico_dataset
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -184,7 +180,7 @@ def run(
         col = futures[2.0].result()
         evals, reports = {}, {}
         for kind in ("m1", "m2", "m3"):
-            path, reports[kind] = E.train_on_collection(kind, col, out / "m1-2s", out, seed)
+            path, reports[kind] = common.train_on_collection(kind, col, out / "m1-2s", out, seed)
             log(f"evaluating {kind} on 250 new targets ...")
             evals[kind] = pool.submit(
                 _evaluate, out / f"eval-{kind}", path, col, profile, seed, record, sizes
@@ -194,53 +190,55 @@ def run(
     diffs, grid_dev = {}, {}
     for d, c in collections.items():
         ds = c.dataset
-        err = E.screen_error_mm(ds, c.screen)
-        quad = E.quadrants_of(ds, c.screen)
+        err = metrics.screen_error_mm(ds, c.screen)
+        quad = metrics.quadrants_of(ds, c.screen)
         ok = np.isfinite(err)
         rnd = ok & np.char.startswith(ds.set.astype(str), "random")
         results["m1_by_duration"][f"{d:g}s"] = {
-            "all": E.error_stats(err[ok], quad[ok]),
-            "random": E.error_stats(err[rnd], quad[rnd]),
+            "all": metrics.error_stats(err[ok], quad[ok]),
+            "random": metrics.error_stats(err[rnd], quad[rnd]),
             "grid_mean_cm": float(np.nanmean(err[ds.set == "grid"]) / 10),
             "misses": int((ds.status == "miss").sum()),
         }
-        diffs[f"{d:g} s"] = E.joint_diffs_deg(ds)
+        diffs[f"{d:g} s"] = metrics.joint_diffs_deg(ds)
         g = ds.set == "grid"
         grid_dev[d] = (ds.target_px[g], ds.c_r[g])
     for d in (1.0, 2.0):
-        E.fig_deviations(
+        figures.fig_deviations(
             out / f"fig4_grid_{d:g}s.png",
             *grid_dev[d],
             title=f"M1, grid targets, {d:g}-s moves (twin)",
         )
-    E.fig_joints(out / "fig6_joints.png", diffs, title="joint deviation by movement duration (M1)")
+    figures.fig_joints(
+        out / "fig6_joints.png", diffs, title="joint deviation by movement duration (M1)"
+    )
     _fig_quadrants(out / "fig5_quadrants.png", collections)
 
     table, errs = {}, {}
     for kind, ev in evals.items():
-        err = E.screen_error_mm(ev, col.screen)
-        quad = E.quadrants_of(ev, col.screen)
+        err = metrics.screen_error_mm(ev, col.screen)
+        quad = metrics.quadrants_of(ev, col.screen)
         ok = np.isfinite(err)
         table[kind.upper()] = {
-            **E.error_stats(err[ok], quad[ok]),
+            **metrics.error_stats(err[ok], quad[ok]),
             "misses": int((ev.status == "miss").sum()),
             "training": {k: v for k, v in reports[kind].items() if k != "hyper"},
         }
         errs[kind.upper()] = err[ok] / 10
         if kind == "m3":
-            E.fig_contour(
+            figures.fig_contour(
                 out / "fig8_m3_contour.png",
                 ev.target_px,
                 err,
                 title="M3 error over the screen (twin, 2 s)",
             )
-    E.fig_boxplot(out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)")
+    figures.fig_boxplot(out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)")
     results["table1_twin_2s"] = table
-    results["paper_table1"] = E.PAPER_TABLE1
+    results["paper_table1"] = metrics.PAPER_TABLE1
     real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
     results["replay_real_2s"] = {}
     for kind in ("m1", "m2", "m3"):
-        r = E.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
+        r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
         results["replay_real_2s"][kind] = {
             k: r[k] for k in ("mean_cm", "std_cm", "median_cm", "per_quadrant", "n_eval")
         }
@@ -251,14 +249,13 @@ def run(
 
 def _fig_quadrants(path: Path, collections: dict) -> None:
     """Fig. 5: M1's 2-D error on the random targets per quadrant, one box per duration."""
-    from jaxcal.calib.targets import QUADRANTS
 
-    plt = E._plt()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     n = len(collections)
     for k, (d, col) in enumerate(collections.items()):
         ds = col.dataset
-        err = E.screen_error_mm(ds, col.screen) / 10
+        err = metrics.screen_error_mm(ds, col.screen) / 10
         data = [err[(ds.set == f"random_{q}") & np.isfinite(err)] for q in QUADRANTS]
         pos = np.arange(4) + (k - (n - 1) / 2) * 0.25
         b = ax.boxplot(data, positions=pos, widths=0.22, patch_artist=True, manage_ticks=False)
@@ -290,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error(f"--workers must be at least 1, not {args.workers}")
-    out = Path(args.out) if args.out else E.default_out("paper")
+    out = Path(args.out) if args.out else common.default_out("paper")
     r = run(out, args.profile, args.seed, args.record, args.replay, workers=args.workers)
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
@@ -299,16 +296,16 @@ def main(argv: list[str] | None = None) -> int:
             f"(grid {v['grid_mean_cm']:.2f}, misses {v['misses']})"
         )
     print("Table 1 (twin, 2 s, 250 new targets incl. edge points):")
-    print(E.table1(r["table1_twin_2s"]))
+    print(metrics.table1(r["table1_twin_2s"]))
     print("Paper:")
     print(
         "\n".join(
             f"  {k.upper()}: mean {v['mean'][0]} +- {v['mean'][1]} cm"
-            for k, v in E.PAPER_TABLE1.items()
+            for k, v in metrics.PAPER_TABLE1.items()
         )
     )
     print("Real NICO 2-s data, 5-fold held out:")
-    print(E.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}))
+    print(metrics.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}))
     print(f"wall {r['wall_s']:.0f} s; results in {out / 'results.json'}")
     return 0
 

@@ -46,7 +46,7 @@ class TrainingData:
         return h.hexdigest()
 
 
-def _nico_grid(ds: CalibrationDataset) -> HeightGrid | None:
+def nico_grid(ds: CalibrationDataset) -> HeightGrid | None:
     g = ds.select(ds.set == "grid")
     if len(g) == 0 or not np.all(np.isfinite(g.c_s)):
         return None
@@ -64,7 +64,7 @@ def training_data(path) -> TrainingData:
                 "dataset (.parquet) or e.g. nico-2d-calibration/model1/2seconds"
             )
         ds = from_nico(path)
-        grid, screen = _nico_grid(ds), None
+        grid, screen = nico_grid(ds), None
     elif path.suffix in (".parquet", ".json"):
         ds = CalibrationDataset.load(path)
         m = ds.meta
