@@ -3,6 +3,7 @@ and the evdev backend over the twin's touch FIFO (evdev's own reader) give the s
 joint read-backs as ``make_twin``'s in-process arm and screen; ``jaxcal twin serve``; Protocol 2.0.
 """
 
+import os
 import pickle
 import queue
 import subprocess
@@ -16,6 +17,7 @@ import pytest
 import jaxcal
 from jaxcal.backends.dynamixel import DynamixelArm, MotorConfig, ServoModel
 from jaxcal.backends.twin import default_profile, make_twin
+from jaxcal.backends.twin import serve as twin_serve
 from jaxcal.backends.twin.serve import TwinServer, open_touchscreen
 from jaxcal.backends.twin.servos import TwinServos, bus_command
 from jaxcal.robot.constants import TICK_RAD
@@ -34,10 +36,16 @@ POINTS = np.array(
     ]
 )
 ABOVE_M = 0.03
-#: In the "move" clock the whole move has run before the driver's first poll; a wide tolerance lets
-#: it see that at once instead of waiting out the 2-s duration in wall time for joints that stop
-#: short of their goal (gravity on r_arm_x, the glass). It changes nothing in the physics.
+#: In the "move" clock the servos say "moving" until the whole move has run, then show its end at
+#: once; a wide tolerance lets the driver see that end at once instead of waiting out the 2-s
+#: duration in wall time for joints that stop short of their goal (gravity on r_arm_x, the glass).
+#: It changes nothing in the physics.
 DRIVER = {"tolerance_ticks": 32, "poll_interval_s": 0.001}
+#: The driver ends a move that has not moved for ``settle_s`` of wall time once its duration has
+#: passed, and any move at its duration plus ``timeout_margin_s``: rules for servos that move in
+#: wall time. Where simulated time runs by packets, or the physics is made slow, these make the
+#: move end when the servos have arrived and stopped, never on the machine's speed.
+PATIENT = {"settle_s": 30.0, "timeout_margin_s": 60.0}
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +113,60 @@ def test_step_over_the_bus_and_the_event_stream_matches_the_in_process_twin(goal
     np.testing.assert_array_equal(cfg.joints_to_ticks(joints), cfg.joints_to_ticks(ref_joints))
 
 
+def _record_polls(arm, seen: list) -> None:
+    """Make ``arm`` note each goal write ("w") and whether each poll said moving ("m") or not
+    ("s")."""
+    send_goals, poll = arm._send_goals, arm._poll
+
+    def noted_send_goals(*args):
+        seen.append("w")
+        return send_goals(*args)
+
+    def noted_poll():
+        state = poll()
+        seen.append("m" if state.moving.any() else "s")
+        return state
+
+    arm._send_goals, arm._poll = noted_send_goals, noted_poll
+
+
+def test_slow_physics_does_not_hold_up_the_bus(goals, monkeypatch):
+    """Each move's physics takes about 0.5 s of wall time, far past what the driver waits for a
+    reply (about 34 ms, 4 attempts; the bus used to answer only once the move had run): the bus
+    answers the polls while the physics runs (the servos say they move), and the result is still
+    exactly the in-process twin's."""
+    from slow_twin import SlowTwinServos
+
+    sub = tuple(g[:2] for g in goals)  # two targets: four slow moves
+    arm, screen = make_twin(default_profile(), seed=SEED)
+    ref_touches, ref_joints = _step(arm, screen, sub)
+    ref_time = arm.sim_time
+    tests_dir = str(Path(__file__).resolve().parent)  # the bus process unpickles SlowTwinServos
+    monkeypatch.setenv(
+        "PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.getenv("PYTHONPATH")]))
+    )
+    monkeypatch.setattr(twin_serve, "TwinServos", SlowTwinServos)
+    seen: list[str] = []
+    with TwinServer(default_profile(), seed=SEED, protocol=1.0, time_mode="move") as server:
+        with DynamixelArm(server.serial_port, protocol=1.0, **DRIVER, **PATIENT) as arm:
+            _record_polls(arm, seen)
+            screen = server.touchscreen()
+            try:
+                touches, joints = _step(arm, screen, sub)
+            finally:
+                screen.close()
+        sent, sim_time = server.touch_log(), server.sim_time()
+
+    # each move: its goal write, polls answered "moving" while the physics ran, then the end
+    moves = "".join(seen).split("w")[1:]
+    assert len(moves) == 4 and all(m.startswith("m") and "ms" in m for m in moves), moves
+    assert all(t is not None for t in touches), touches
+    assert [(px, py) for px, py, _ in sent] == [(t.px, t.py) for t in ref_touches]
+    assert sim_time == pytest.approx(ref_time, abs=1e-9)
+    cfg = MotorConfig.default()
+    np.testing.assert_array_equal(cfg.joints_to_ticks(joints), cfg.joints_to_ticks(ref_joints))
+
+
 def test_twin_moves_are_quantised_like_the_bus():
     q = np.array([0.6, 0.5, 0.5, 2.0, 1.1, 0.5])
     goal, speed = bus_command(q, np.array([0.3, 0.0, 1e-4, 0.5, 0.2, 0.1]))
@@ -159,7 +221,7 @@ def test_protocol_2_over_the_bus_with_a_packet_clock(goals):
     _, above = goals
     with TwinServer(protocol=2.0, time_mode="packet", dt_per_packet=0.01) as server:
         t0 = server.sim_time()
-        with DynamixelArm(server.serial_port, protocol=2.0, **DRIVER) as arm:
+        with DynamixelArm(server.serial_port, protocol=2.0, **DRIVER, **PATIENT) as arm:
             assert arm.bus.read(arm.config.ids[0], arm.table.torque_enable) == 1
             arm.move_to(above[0], 2.0)
             err = np.abs(arm.read_joints() - above[0]) / np.asarray(TICK_RAD)

@@ -1,6 +1,7 @@
 """The virtual Dynamixel bus: packet framing checked by hand and against the SDK, and the bus
 answering the real ``dynamixel_sdk`` over a pty (no jaxcal driver involved)."""
 
+import pickle
 import random
 import threading
 
@@ -8,6 +9,7 @@ import dynamixel_sdk as sdk
 import pytest
 
 from jaxcal.backends.dynamixel import (
+    BackgroundServos,
     KinematicServos,
     ServoFault,
     ServoModel,
@@ -16,6 +18,7 @@ from jaxcal.backends.dynamixel import (
 )
 from jaxcal.backends.dynamixel import packets as pk
 from jaxcal.backends.dynamixel.client import packet_handler
+from jaxcal.errors import HardwareError
 
 IDS = {1: 310, 3: 310, 5: 29}  # id -> model number (MX-64, MX-64, MX-28 on P1.0)
 
@@ -310,3 +313,40 @@ def test_serve_in_process_announces_a_working_port():
         stop.set()
         thread.join(5)
     assert not thread.is_alive()
+
+
+# -- a servo model's physics in a process of its own ----------------------------------------------
+def test_background_servos_apply_the_calls_in_order_in_their_own_process():
+    servos = BackgroundServos(KinematicServos(IDS))
+    copy = pickle.loads(pickle.dumps(servos))  # pickles without its process (none started yet)
+    assert isinstance(copy, ServoModel) and copy.ids() == (1, 3, 5)
+    try:
+        assert servos.present(3) == 2048 and not servos.moving(3)
+        servos.set_torque(3, True)
+        servos.set_goal(3, 3000, 1000.0)
+        assert servos.moving(3)  # at once: a goal the physics has not applied yet is a move
+        servos.advance(0.5)
+        servos.sync()
+        assert servos.present(3) == 2548 and servos.moving(3)
+        assert servos.state(3)["goal"] == 3000  # the model's own methods run in its process
+        servos.advance(10.0)
+        servos.sync()
+        assert servos.present(3) == 3000 and not servos.moving(3)
+    finally:
+        servos.close()
+    with pytest.raises(HardwareError, match="closed"):
+        servos.present(3)
+
+
+def test_background_servos_raise_the_models_errors():
+    servos = BackgroundServos(KinematicServos(IDS))
+    try:
+        with pytest.raises(HardwareError, match="state failed .*KeyError"):
+            servos.state(99)  # a helper's error is the caller's: the physics goes on
+        assert servos.present(1) == 2048
+        servos.advance("soon")  # sent at once; the physics process fails on it and ends
+        for _ in range(2):  # ... and every later call says so
+            with pytest.raises(HardwareError, match="ValueError"):
+                servos.sync()
+    finally:
+        servos.close()

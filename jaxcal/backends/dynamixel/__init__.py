@@ -7,8 +7,11 @@
 - ``packets``, ``servos``, ``bus_server``, ``virtual_bus``: the virtual bus on a pty, with a
   pluggable :class:`ServoModel` behind it (:class:`KinematicServos` for tests; the twin's physics
   plugs in the same way).
+- ``background``: :class:`BackgroundServos`, a servo model's physics in a process of its own, so
+  that a slow model never holds up the bus's replies.
 """
 
+from jaxcal.backends.dynamixel.background import BackgroundServos as BackgroundServos
 from jaxcal.backends.dynamixel.bus_server import Instruction as Instruction
 from jaxcal.backends.dynamixel.client import CommError as CommError
 from jaxcal.backends.dynamixel.client import ServoError as ServoError

@@ -179,6 +179,9 @@ def _child_main(fd: int) -> None:
     finally:
         if bus is not None:
             bus.close()
+            close = getattr(bus.server.servos, "close", None)
+            if callable(close):  # e.g. a BackgroundServos ends its physics process
+                close()
         conn.close()
 
 

@@ -14,18 +14,32 @@ Axes: ``x`` in ``0 .. 16 (width - 1)``, ``y`` in ``0 .. 16 (height - 1)`` (integ
 axis values and back exactly), resolution 0 (unknown: the panel's size stays hidden, as with
 ``make_twin``'s touchscreen).
 
+The physics runs in a process of its own beside the bus
+(:class:`~jaxcal.backends.dynamixel.background.BackgroundServos`): the bus answers every packet
+at once, from the latest simulated state, however long the physics takes (a packet waits at
+most 5 ms for the physics of the packets before it, never for its own), and the physics gets
+every goal, torque and clock step in the order the packets brought them. A servo whose goal
+write the physics has not taken in yet answers "moving".
+
 Simulated time (``time_mode``):
 
 - ``"wall"`` (default of the command): simulated time follows the wall clock times
-  ``time_scale``, also while nobody talks to the bus (a ticker advances it every 20 ms);
+  ``time_scale``, also while nobody talks to the bus (a ticker advances it every 20 ms); on a
+  machine too slow for that the twin falls behind the wall clock;
 - ``"packet"``: every instruction packet advances the twin by ``dt_per_packet`` simulated
   seconds, nothing else does (deterministic: the same packets give the same physics, whatever the
-  machine's speed; a client that waits in wall time waits for nothing);
+  machine's speed; a client that waits in wall time waits for nothing). A reply shows the state
+  after the steps of every earlier packet (its own step comes after it) whenever the physics
+  keeps up with the packets;
 - ``"move"``: packets take no time; a goal write runs that move to its end in simulated time
-  (ramps, then the profile's ``settle_s``) before the next packet is answered, exactly as
-  ``make_twin``'s arm does in ``move_to``. The simulated timeline is then the in-process twin's
+  (ramps, then the profile's ``settle_s``), exactly as ``make_twin``'s arm does in ``move_to``.
+  While the physics runs it, every servo answers "moving" (with its position from before the
+  move); the end state comes all at once. The simulated timeline is then the in-process twin's
   whatever the driver's polling, so both give the same touches and read-backs (what the
-  hardware-in-the-loop test checks). Nothing else advances time.
+  hardware-in-the-loop test checks), as long as the driver keeps polling until the servos stop:
+  ``DynamixelArm`` ends a move whose servos have not moved for its ``settle_s`` once the move's
+  duration has passed in wall time, so each move's physics must take less wall time than the
+  move's duration (for a 2-s move it takes about 0.1 s on 2 cores). Nothing else advances time.
 
 The twin powers on holding its start pose with torque on (registers say so too) and, on Protocol
 2.0, with return delay 0 (the driver cannot change it while the EEPROM is locked by the torque).
@@ -44,6 +58,7 @@ from collections.abc import Callable
 from multiprocessing import Pipe
 from pathlib import Path
 
+from jaxcal.backends.dynamixel.background import BackgroundServos
 from jaxcal.backends.twin.servos import FifoTouchSink, TwinServos
 from jaxcal.errors import HardwareError, InvalidValueError, check_choice
 
@@ -124,10 +139,12 @@ class _Files:
                 pass
 
 
-def _make_servos(profile, seed, protocol, q_start, files, time_mode) -> TwinServos:
+def _make_servos(profile, seed, protocol, q_start, files, time_mode) -> BackgroundServos:
+    """The twin's servos, their physics in a worker thread of the bus process (the bus answers
+    every packet at once, however long the physics of a move takes)."""
     resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
     sink = FifoTouchSink(files.touch_path, files.absinfo, resolution)
-    return TwinServos(
+    servos = TwinServos(
         profile,
         seed,
         protocol=protocol,
@@ -135,6 +152,7 @@ def _make_servos(profile, seed, protocol, q_start, files, time_mode) -> TwinServ
         touch_sink=sink,
         run_moves=time_mode == "move",
     )
+    return BackgroundServos(servos)
 
 
 def _power_on_registers(protocol: float):
@@ -258,12 +276,14 @@ class TwinServer:
         return self.bus
 
     def call_model(self, method: str, *args):
-        """Call a :class:`TwinServos` method in the bus process (``touch_log``, ``sim_time``)."""
+        """Call a :class:`TwinServos` method in the physics process (``touch_log``, ``sim_time``),
+        once the physics has taken in every packet and call before."""
         with self._lock:
             return self._bus().call_model(method, *args)
 
     def advance(self, seconds: float) -> None:
-        """Let ``seconds`` of simulated time pass (the arm holds where its servos hold it)."""
+        """Let ``seconds`` of simulated time pass (the arm holds where its servos hold it). Returns
+        at once; :meth:`sim_time`, :meth:`touch_log` and :meth:`call_model` wait for it."""
         with self._lock:
             self._bus().advance(seconds)
 

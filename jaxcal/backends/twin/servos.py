@@ -11,8 +11,9 @@ units) to a move of the in-process twin, so that ``make_twin``'s arm and a ``Dyn
 
 Behaviour worth knowing:
 
-- The reality is built lazily in the bus process (the model is pickled into it: only the
-  profile's TOML text, the seed and plain settings travel).
+- The reality is built lazily in the process that runs the physics (the bus process, or the
+  physics process beside it that ``jaxcal twin serve`` uses); the model is pickled into it: only
+  the profile's TOML text, the seed and plain settings travel.
 - Power-on: the twin comes up holding its start pose with torque on, as ``make_twin``'s does. The
   bus's power-on calls (torque off, goal = present, made before it ever advances the clock) are
   not applied; the server then writes torque-enable 1 so the registers agree.
