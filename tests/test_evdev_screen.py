@@ -1,7 +1,7 @@
 """The evdev touchscreen reader against real input_event records in pipes, FIFOs and socketpairs.
 
-The test machines have no uinput, so every stream is written by ``touch_events`` and parsed by
-evdev's own C reader (``EventIO.read``), as on a real screen."""
+The test machines have no uinput, so every stream is written by ``jaxcal.backends.evdev.events``
+and parsed by evdev's own C reader (``EventIO.read``), as on a real screen."""
 
 import logging
 import os
@@ -16,23 +16,25 @@ from evdev import ecodes as e
 from evdev.eventio import EventIO
 
 from jaxcal.backends.base import Touch
-from jaxcal.backends.evdev_screen import EvdevTouchscreen
-from jaxcal.backends.touch_events import (
-    RECORD,
+from jaxcal.backends.evdev import EvdevTouchscreen
+from jaxcal.backends.evdev.evemu import (
     EvemuRecording,
+    format_evemu,
+    parse_evemu,
+    read_evemu,
+    write_evemu,
+)
+from jaxcal.backends.evdev.events import (
+    RECORD,
     TouchEventWriter,
     axis,
     encode_touch,
     event,
-    format_evemu,
     pack_events,
-    parse_evemu,
     px_to_axis,
-    read_evemu,
     replay,
     tap_events,
     touch_absinfo,
-    write_evemu,
     write_records,
 )
 from jaxcal.errors import HardwareError, InvalidValueError

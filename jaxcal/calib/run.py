@@ -36,7 +36,7 @@ def _open_backend(opts: dict):
         meta = {"twin_profile_id": profile.id, "twin_seed": opts.get("seed")}
         return arm, screen, meta, nominal_screen_frame(), True
     from jaxcal.backends.dynamixel import DynamixelArm
-    from jaxcal.backends.evdev_screen import EvdevTouchscreen
+    from jaxcal.backends.evdev.screen import EvdevTouchscreen
 
     for key in ("port", "config", "touch"):
         if not opts.get(key):

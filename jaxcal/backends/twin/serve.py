@@ -5,10 +5,10 @@ What a client sees (printed by ``jaxcal twin serve``):
 
 - ``serial port: /dev/pts/N`` -- open it with ``DynamixelArm(port, protocol=...)``;
 - ``touch events: DIR/touch.events`` -- a FIFO of ``struct input_event`` records (multitouch
-  protocol B, written with :class:`~jaxcal.backends.touch_events.TouchEventWriter`);
+  protocol B, written with :class:`~jaxcal.backends.evdev.events.TouchEventWriter`);
 - ``touch axes: DIR/touch.evemu`` -- an evemu header (no events) giving the axis ranges; its
   device name carries the pixel resolution. :func:`open_touchscreen` reads both and returns an
-  :class:`~jaxcal.backends.evdev_screen.EvdevTouchscreen`.
+  :class:`~jaxcal.backends.evdev.screen.EvdevTouchscreen`.
 
 Axes: ``x`` in ``0 .. 16 (width - 1)``, ``y`` in ``0 .. 16 (height - 1)`` (integer pixels map to
 axis values and back exactly), resolution 0 (unknown: the panel's size stays hidden, as with
@@ -72,7 +72,7 @@ _TICK_S = 0.02  # the wall-mode ticker's period [s]
 
 def touch_axes(resolution_px) -> dict:
     """The absinfo (axis code -> AbsInfo) of the twin's touch stream for ``(width, height)``."""
-    from jaxcal.backends.touch_events import axis, touch_absinfo
+    from jaxcal.backends.evdev.events import axis, touch_absinfo
 
     w, h = (int(v) for v in resolution_px)
     return touch_absinfo(axis(0, AXIS_UNITS_PER_PX * (w - 1)), axis(0, AXIS_UNITS_PER_PX * (h - 1)))
@@ -83,12 +83,12 @@ def _device_name(resolution_px) -> str:
 
 
 def open_touchscreen(touch_path, absinfo_path, resolution_px=None, **kwargs):
-    """An :class:`~jaxcal.backends.evdev_screen.EvdevTouchscreen` on the twin's touch FIFO, with
+    """An :class:`~jaxcal.backends.evdev.screen.EvdevTouchscreen` on the twin's touch FIFO, with
     the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
     from evdev import ecodes as e
 
-    from jaxcal.backends.evdev_screen import EvdevTouchscreen
-    from jaxcal.backends.touch_events import read_evemu
+    from jaxcal.backends.evdev.evemu import read_evemu
+    from jaxcal.backends.evdev.screen import EvdevTouchscreen
 
     rec = read_evemu(absinfo_path)
     if resolution_px is None:
@@ -112,7 +112,7 @@ class _Files:
     """The FIFO and the evemu header under a work folder (a temporary one by default)."""
 
     def __init__(self, workdir, resolution_px):
-        from jaxcal.backends.touch_events import EvemuRecording, write_evemu
+        from jaxcal.backends.evdev.evemu import EvemuRecording, write_evemu
 
         self.temporary = workdir is None
         self.dir = Path(tempfile.mkdtemp(prefix="jaxcal-twin-") if workdir is None else workdir)

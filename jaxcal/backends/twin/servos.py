@@ -122,7 +122,7 @@ def servo_grid(q_rad, config=None) -> np.ndarray:
 
 
 class FifoTouchSink:
-    """Writes touches as evdev records (:class:`~jaxcal.backends.touch_events.TouchEventWriter`,
+    """Writes touches as evdev records (:class:`~jaxcal.backends.evdev.events.TouchEventWriter`,
     protocol B) into a FIFO. Picklable: the FIFO is opened on first use, read-write and
     non-blocking, so the bus never waits for a reader and a reader never sees end-of-file while
     the sink is open. A frame that does not fit into a full pipe is dropped (counted in
@@ -142,14 +142,14 @@ class FifoTouchSink:
 
     def open(self) -> None:
         if self._writer is None:
-            from jaxcal.backends.touch_events import TouchEventWriter, write_records
+            from jaxcal.backends.evdev.events import TouchEventWriter, write_records
             from jaxcal.errors import HardwareError
 
             sink = self
 
             class _Writer(TouchEventWriter):
                 def write_events(self, events):
-                    from jaxcal.backends.touch_events import pack_events
+                    from jaxcal.backends.evdev.events import pack_events
 
                     try:
                         write_records(self.fd, pack_events(events), timeout=0.0)
