@@ -26,6 +26,7 @@ from jaxcal.calib.dataset import CalibrationDataset
 from jaxcal.calib.heights import HeightGrid
 from jaxcal.calib.journal import JournaledIO
 from jaxcal.calib.screen import ScreenFrame, locate_screen
+from jaxcal.calib.search import ReferenceSearch, taught_points
 from jaxcal.errors import HardwareError, InvalidValueError, check_choice
 
 
@@ -49,8 +50,17 @@ class CalibrationConfig:
     min_clearance_m: float = 0.004  # palm and wrist at least this far above the finger pad
     step_duration_s: float = 0.2  # one descent step
     step_wait_s: float = 0.1  # wait for a touch after each descent step
-    search_m: float = 0.04  # reference points: search this far above and below the guess ...
+    #: reference points (auto mode, jaxcal.calib.search): the first descent's window reaches this
+    #: far below the guessed plane, later ones this far above and below the plane found so far
+    search_m: float = 0.04
     search_step_m: float = 0.002  # ... in these steps
+    #: the farthest the glass may lie from the guessed plane: the search never sends the finger
+    #: more than this below (or starts it more than this, plus 1 cm, above) the guessed plane
+    search_max_m: float = 0.12
+    search_inward_px: float = 120.0  # the search's pixel step inward (and sideways)
+    #: a search descent stops when the arm read back lags the command by this much more than it
+    #: did before in that descent (the finger rests on something that reports no touch)
+    search_block_m: float = 0.005
     touch_wait_s: float = 0.5  # wait for the touch after a move has ended
     reference: str = "auto"  # how the finger reaches the reference points: auto | teach
     #: reference points (auto mode aims at these pixels of the screen guess); empty: three edge
@@ -76,12 +86,18 @@ class CalibrationConfig:
             "step_wait_s",
             "search_m",
             "search_step_m",
+            "search_inward_px",
+            "search_block_m",
             "workspace_step_px",
         )
         for name in positive:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidValueError(f"CalibrationConfig.{name} must be > 0, got {v}")
+        if not self.search_max_m >= self.search_m:
+            raise InvalidValueError(
+                f"search_max_m must be >= search_m ({self.search_m}), got {self.search_max_m}"
+            )
         if self.max_press_m < 0 or self.start_above_m < 0 or self.press_m < 0:
             raise InvalidValueError("start_above_m, max_press_m and press_m must be >= 0")
         if self.reference_px and len(self.reference_px) < 3:
@@ -348,46 +364,17 @@ class Calibration:
         return [tuple(p) for p in T.largest_triangle(ws, c.margin_px * 3)]
 
     def locate(self) -> ScreenFrame:
-        px, pts = [], []
+        """Step 2: touch the reference points (auto: the search of :mod:`jaxcal.calib.search`;
+        teach: the user guides the finger) and fit the pixel map to them."""
         refs = self.reference_pixels()
-        n = len(refs)
-        for i, ref in enumerate(refs):
-            if self.cfg.reference == "teach":
-                self.io.flush()
-                with self.io.teach():
-                    where = (
-                        "near an edge of the area it reaches"
-                        if ref is None
-                        else f"near pixel {ref}"
-                    )
-                    self.io.confirm(
-                        f"guide the fingertip onto reference point {i + 1}/{n} {where}, "
-                        "far from the other points, and touch the screen; then confirm",
-                        self.confirm,
-                    )
-                    touch = self.io.wait_touch(60.0)
-                    q = self.io.read_joints()
-            else:
-                g = self.guess
-                touch, _, q, _ = self._descend(
-                    g.to_sim(np.asarray(ref, float)),
-                    g.normal,
-                    self.cfg.search_m,
-                    self.cfg.search_m,
-                    self.cfg.search_step_m,
-                )
-            if touch is None:
-                raise HardwareError(
-                    f"no touch at reference point {i + 1} (pixel {ref}): is the "
-                    "screen where the guess says, and on?"
-                )
-            px.append([touch.px, touch.py])
-            pts.append(np.asarray(self.fk.position(q), float))
-            self.progress("locate", i + 1, n)
-        frame = locate_screen(np.array(px), np.array(pts), self.screen_dev.resolution_px)
+        if self.cfg.reference == "teach":
+            px, pts = taught_points(self, refs)
+        else:
+            px, pts = ReferenceSearch(self, DESCENT_CLEARANCE_M, WORKSPACE_TOL_M).find(refs)
+        frame = locate_screen(px, pts, self.screen_dev.resolution_px)
         self.io.log("screen", screen=frame.to_dict(), reference_px=px, reference_m=pts)
         if self.rec:
-            self.rec.screen(frame, np.array(px), np.array(pts))
+            self.rec.screen(frame, px, pts)
         return frame
 
     # -- step 3 -----------------------------------------------------------------------------------

@@ -18,6 +18,9 @@ import numpy as np
 
 from jaxcal.errors import InvalidValueError, ShapeError
 
+#: estimate_frame keeps the scale between two points' pixels and positions within these factors
+ESTIMATE_SCALE_RANGE = (0.8, 1.25)
+
 
 @dataclasses.dataclass(frozen=True)
 class ScreenFrame:
@@ -121,6 +124,39 @@ def locate_screen(px, points_m, resolution_px: tuple[int, int]) -> ScreenFrame:
     M, *_ = np.linalg.lstsq(A, pts, rcond=None)
     residual = np.linalg.norm(A @ M - pts, axis=1) * 1e3
     return ScreenFrame(M[0], M[1], M[2], tuple(int(r) for r in resolution_px), residual)
+
+
+def estimate_frame(guess: ScreenFrame, px, points_m) -> ScreenFrame:
+    """The guess moved to agree with the reference points found so far (touch pixels ``px``
+    (k, 2), fingertip positions ``points_m`` (k, 3)): with one point, shifted so that its pixel
+    maps onto its position (the glass's height and the screen's offset there); with two, also
+    turned and scaled about the first so that the second agrees too (the screen's turn, pitch
+    and tilt along the line between them, scale within ``ESTIMATE_SCALE_RANGE``). No points: the
+    guess."""
+    px = np.asarray(px, float).reshape(-1, 2)
+    pts = np.asarray(points_m, float).reshape(-1, 3)
+    if not len(px):
+        return guess
+    u, v = guess.u, guess.v
+    if len(px) >= 2 and np.linalg.norm(px[1] - px[0]) > 50.0:
+        d = px[1] - px[0]
+        g, f = u * d[0] + v * d[1], pts[1] - pts[0]
+        scale = float(np.clip(np.linalg.norm(f) / np.linalg.norm(g), *ESTIMATE_SCALE_RANGE))
+        rot = _rotation_between(g, f)
+        u, v = scale * rot @ u, scale * rot @ v
+    origin = pts[0] - px[0, 0] * u - px[0, 1] * v
+    return ScreenFrame(origin, u, v, guess.resolution_px)
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) that turns direction ``a`` into direction ``b``."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis, c = np.cross(a, b), float(a @ b)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.eye(3)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + K + K @ K * ((1 - c) / s**2)
 
 
 def nominal_screen_frame() -> ScreenFrame:
