@@ -1,0 +1,142 @@
+"""The package's shape: layers import downward only, few function-local imports of jaxcal (each
+with its reason), no module above 400 lines. The checker is tested on a planted violation."""
+
+import ast
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "jaxcal"
+
+#: Top to bottom. A module may import its own layer and any lower one, never a higher one.
+LAYERS = (
+    ("cli", "experiments", "bench", "__main__"),
+    ("models", "refine", "fleet"),
+    ("calib",),
+    ("backends",),
+    ("kinematics", "robot", "modelio", "data"),
+    ("geometry",),
+    ("errors", "_xla", "paths", "_version"),
+)
+MAX_LINES = 400
+MAX_LOCAL_IMPORTS = 14
+
+
+def layer_of(name: str) -> int | None:
+    """Layer index of a top-level package or module name of jaxcal (None: not in any layer)."""
+    for i, names in enumerate(LAYERS):
+        if name in names:
+            return i
+    return None
+
+
+@dataclass
+class Report:
+    upward: list[str] = field(default_factory=list)
+    local: list[str] = field(default_factory=list)  # "path:line module  # reason"
+    unexplained_local: list[str] = field(default_factory=list)
+    big: list[str] = field(default_factory=list)
+    unknown: set[str] = field(default_factory=set)
+
+
+def _imported(node) -> list[str]:
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+        if node.module == "jaxcal":  # from jaxcal import kinematics, ...
+            return [f"jaxcal.{a.name}" for a in node.names]
+        return [node.module]
+    return []
+
+
+def check(package: Path) -> Report:
+    report = Report()
+    for path in sorted(package.rglob("*.py")):
+        rel = path.relative_to(package)
+        head = rel.parts[0].removesuffix(".py")
+        face = rel.parts == ("__init__.py",)
+        mine = None if face else layer_of(head)
+        if not face and mine is None:
+            report.unknown.add(head)
+            continue
+        src = path.read_text()
+        lines = src.splitlines()
+        if len(lines) > MAX_LINES:
+            report.big.append(f"{rel} {len(lines)}")
+        tree = ast.parse(src)
+        inner = {
+            id(n)
+            for fn in ast.walk(tree)
+            if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef)
+            for n in ast.walk(fn)
+        }
+        for node in ast.walk(tree):
+            for mod in _imported(node):
+                if mod != "jaxcal" and not mod.startswith("jaxcal."):
+                    continue
+                parts = mod.split(".")[1:]
+                where = f"{rel}:{node.lineno} {mod}"
+                if id(node) in inner:
+                    report.local.append(where)
+                    # the reason: a comment on the import's line or the line above it
+                    near = lines[node.lineno - 1] + (
+                        lines[node.lineno - 2] if node.lineno > 1 else ""
+                    )
+                    if "#" not in near:
+                        report.unexplained_local.append(where)
+                if not parts:
+                    continue  # `import jaxcal`: the package face
+                other = layer_of(parts[0])
+                if other is None:
+                    if parts[0] != "__init__":
+                        report.unknown.add(parts[0])
+                    continue
+                if mine is not None and other < mine:
+                    report.upward.append(f"{where} (layer {mine} imports layer {other})")
+    return report
+
+
+#: The package does not meet these yet: the layering work is in progress (strict: once it does,
+#: the marks must go).
+IN_PROGRESS = pytest.mark.xfail(strict=True, reason="layering work in progress")
+
+
+@IN_PROGRESS
+def test_layers_import_downward_only():
+    r = check(PACKAGE)
+    assert not r.unknown, f"packages in no layer (add them to LAYERS): {sorted(r.unknown)}"
+    assert not r.upward, "upward imports:\n" + "\n".join(r.upward)
+
+
+@IN_PROGRESS
+def test_few_function_local_imports_each_with_its_reason():
+    r = check(PACKAGE)
+    assert len(r.local) <= MAX_LOCAL_IMPORTS, "\n".join(r.local)
+    assert not r.unexplained_local, "local imports without a reason:\n" + "\n".join(
+        r.unexplained_local
+    )
+
+
+@IN_PROGRESS
+def test_no_module_above_the_size_limit():
+    assert not check(PACKAGE).big
+
+
+@pytest.mark.parametrize(
+    "module, planted",
+    [
+        ("kinematics/fk.py", "from jaxcal.models.m1 import M1\n"),
+        ("calib/journal.py", "import jaxcal.experiments.common\n"),
+        ("robot/model.py", "from jaxcal import backends\n"),
+    ],
+)
+def test_the_checker_finds_a_planted_upward_import(tmp_path, module, planted):
+    copy = tmp_path / "jaxcal"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = set(check(copy).upward)
+    target = copy / module
+    target.write_text(target.read_text() + "\n" + planted)
+    new = set(check(copy).upward) - before
+    assert len(new) == 1 and next(iter(new)).startswith(module), new
