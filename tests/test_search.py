@@ -18,13 +18,13 @@ from jaxcal.calib.screen import ScreenFrame, estimate_frame, nominal_screen_fram
 from jaxcal.calib.search import Attempt
 from jaxcal.errors import HardwareError, InvalidValueError
 
-#: profiles (seed, severity, drawn around the default) whose step 1 stopped with "no touch at
-#: reference point N" before the search, and the search stage each one needs
+#: profiles (seed, severity, drawn around the default) and the search stage each one needs; the
+#: first two stopped with "no touch at reference point 1" before the search (as did seed 3 at
+#: severity 1.5, which the resume and whole-procedure tests below run)
 HARD = [
-    (3, 1.5, "inward"),  # screen 3 cm further, 4 cm aside, pitch 6 % smaller: point 1 off glass
     (1, 2.0, "inward"),  # point 1 on the bezel: the arm is blocked without a touch
-    (25, 2.0, "deep"),  # the glass 6 cm below the guessed plane at point 1, ...
-    (8, 2.0, "deep"),  # ... and 4 cm above the plane point 1 gives at point 2
+    (25, 2.0, "deep"),  # point 1 off the glass, which lies 6 cm below the guessed plane
+    (8, 2.0, "deep"),  # point 2 lies 4 cm above the plane point 1 gives: the approach meets it
 ]
 
 
@@ -74,27 +74,32 @@ def _triangle_area(px) -> float:
     return 0.5 * abs(x1 * y2 - x2 * y1)
 
 
+def _check_located(cal, frame, journal_path, stage):
+    """The search went through ``stage``, touched each reference point once, kept them spread
+    and the finger within its bound; the located screen lies flat."""
+    attempts = _attempts(journal_path)
+    assert stage in {a["stage"] for a in attempts}, attempts  # the search was needed
+    touched = [a["point"] for a in attempts if a["outcome"] == "touch" and a["stage"] != "refine"]
+    assert touched == [0, 1, 2]
+    screen = [r for r in J.read_journal(journal_path)[0] if r.get("kind") == "screen"][0]
+    px = np.array(screen["reference_px"])
+    # the points stay spread (inward steps go at most 60 % of the way to the centre) and the
+    # located plane lies flat, its pitch within 30 % of the panel's (joint offsets stretch it)
+    assert _triangle_area(px) > 0.3 * _triangle_area(cal.reference_pixels())
+    assert frame.normal[2] > 0.95 and np.all(np.abs(frame.pitch_mm / 0.248 - 1) < 0.3)
+    # never more than search_max_m below the guessed plane (IK reaches its goals to 0.5 mm, and
+    # heights count along the estimated plane's normal)
+    assert _commanded_heights(journal_path, cal.fk).min() > -cal.cfg.search_max_m - 1e-3
+
+
 @pytest.mark.parametrize(("seed", "severity", "stage"), HARD)
 def test_search_finds_the_reference_points_where_the_plain_descent_did_not(
     tmp_path, seed, severity, stage
 ):
     cal, journal = _calibration(tmp_path, _profile(seed, severity))
-    refs = np.array(cal.reference_pixels(), float)
     frame = cal.locate()
     journal.close()
-    attempts = _attempts(journal.path)
-    assert stage in {a["stage"] for a in attempts}, attempts  # the search was needed
-    touched = [a for a in attempts if a["outcome"] == "touch"]
-    assert [a["point"] for a in touched] == [0, 1, 2]
-    screen = [r for r in J.read_journal(journal.path)[0] if r.get("kind") == "screen"][0]
-    px = np.array(screen["reference_px"])
-    # the points stay spread (inward steps go at most 60 % of the way to the centre) and the
-    # located plane lies flat, its pitch within 30 % of the panel's (joint offsets stretch it)
-    assert _triangle_area(px) > 0.3 * _triangle_area(refs)
-    assert frame.normal[2] > 0.95 and np.all(np.abs(frame.pitch_mm / 0.248 - 1) < 0.3)
-    # never more than search_max_m below the guessed plane (IK reaches its goals to 0.5 mm)
-    low = _commanded_heights(journal.path, cal.fk).min()
-    assert low > -cal.cfg.search_max_m - 5e-4
+    _check_located(cal, frame, journal.path, stage)
 
 
 def test_whole_procedure_on_a_profile_step_1_could_not_locate(tmp_path):
@@ -118,6 +123,7 @@ def test_a_search_killed_midway_resumes_exactly(tmp_path, monkeypatch):
     ref_cal, ref_journal = _calibration(tmp_path, profile, name="ref.jsonl")
     ref_frame = ref_cal.locate()
     ref_journal.close()
+    _check_located(ref_cal, ref_frame, ref_journal.path, "inward")  # point 1 is off the glass
     records = J.read_journal(ref_journal.path)[0]
     second = [k for k, r in enumerate(records) if r.get("kind") == "reference_attempt"][1]
     kill_at = second - 20  # inside the second descent (the first inward pixel)
