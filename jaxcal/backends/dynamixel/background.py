@@ -35,15 +35,12 @@ The physics process starts on first use (in the bus process: the wrapper pickles
 
 from __future__ import annotations
 
-import os
 import pickle
-import socket
 import subprocess
-import sys
 import time
 from multiprocessing.connection import Connection
-from pathlib import Path
 
+from jaxcal.backends.dynamixel.child import start_child
 from jaxcal.backends.dynamixel.servos import ServoModel
 from jaxcal.errors import HardwareError
 
@@ -55,7 +52,6 @@ START_TIMEOUT_S = 60.0
 CALL_TIMEOUT_S = 60.0
 #: A physics process that falls behind the calls still sends a snapshot this often [s].
 VIEW_INTERVAL_S = 0.02
-_ROOT = str(Path(__file__).resolve().parents[3])  # the folder that holds the jaxcal package
 
 View = dict[int, tuple[float, bool, int]]  # id -> (present [ticks], moving, error bits)
 
@@ -196,18 +192,7 @@ class BackgroundServos:
             return
         if self._closed:
             raise HardwareError("BackgroundServos is closed")
-        ours, theirs = socket.socketpair()
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [_ROOT, env.get("PYTHONPATH")]))
-        code = f"from {__name__} import _physics_main; _physics_main({theirs.fileno()})"
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", code],
-            pass_fds=[theirs.fileno()],
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
-        theirs.close()
-        self._conn = Connection(ours.detach())
+        self._proc, self._conn = start_child(__name__, "_physics_main")
         self._conn.send_bytes(pickle.dumps(self.model))
         deadline = time.monotonic() + START_TIMEOUT_S
         while self._view is None:

@@ -23,24 +23,21 @@ from __future__ import annotations
 import errno
 import os
 import select
-import socket
 import subprocess
-import sys
 import time
 import tty
 from collections.abc import Callable, Iterable
 from multiprocessing.connection import Connection
-from pathlib import Path
 
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel.bus_server import BusServer, Instruction
+from jaxcal.backends.dynamixel.child import start_child
 from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.backends.dynamixel.servos import KinematicServos, ServoModel
 from jaxcal.errors import HardwareError
 
 _HUP_POLL_S = 0.002  # while no one holds the slave
 _STALE_S = 0.05  # an incomplete packet older than this is dropped
-_ROOT = str(Path(__file__).resolve().parents[3])  # the folder that holds the jaxcal package
 
 
 class PtyBus:
@@ -223,20 +220,7 @@ class VirtualBus:
         """Start the bus process; return the serial device path."""
         if self._proc is not None:
             return self.port
-        # A fresh interpreter (not fork: never fork a process that runs JAX; not
-        # multiprocessing's spawn: it re-imports the caller's __main__).
-        ours, theirs = socket.socketpair()
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [_ROOT, env.get("PYTHONPATH")]))
-        code = f"from {__name__} import _child_main; _child_main({theirs.fileno()})"
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", code],
-            pass_fds=[theirs.fileno()],
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
-        theirs.close()
-        self._conn = Connection(ours.detach())
+        self._proc, self._conn = start_child(__name__, "_child_main")
         try:
             self._conn.send(self._args)
             ready = self._conn.poll(timeout_s)
