@@ -136,15 +136,7 @@ class BackgroundServos:
         before; returns its result (raises HardwareError if it failed, or after
         CALL_TIMEOUT_S)."""
         number = self._send("ask", method, (args, kwargs))
-        deadline = time.monotonic() + CALL_TIMEOUT_S
-        while number not in self._results:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise HardwareError(
-                    f"the servo model's physics did not answer {method!r} in {CALL_TIMEOUT_S} s "
-                    f"({self._sent - self._applied} calls still to apply)"
-                )
-            self._receive(left)
+        self._receive_until(lambda: number in self._results, CALL_TIMEOUT_S, f"answer {method!r}")
         ok, value = self._results.pop(number)
         if not ok:
             raise HardwareError(f"{method} failed in the servo model's physics process: {value}")
@@ -154,12 +146,17 @@ class BackgroundServos:
         """Wait until the physics process has applied every call sent so far and its snapshot of
         that state has come (raises HardwareError after ``timeout_s``)."""
         number = self._send("sync", None, None)
+        self._receive_until(lambda: self._applied >= number, timeout_s, "catch up")
+
+    def _receive_until(self, done, timeout_s: float, what: str) -> None:
+        """Take in what the physics process sends until ``done()``; a HardwareError saying it
+        did not ``what`` after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
-        while self._applied < number:
+        while not done():
             left = deadline - time.monotonic()
             if left <= 0:
                 raise HardwareError(
-                    f"the servo model's physics did not catch up in {timeout_s} s "
+                    f"the servo model's physics did not {what} in {timeout_s} s "
                     f"({self._sent - self._applied} calls still to apply)"
                 )
             self._receive(left)
