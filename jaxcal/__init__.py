@@ -8,6 +8,7 @@ from jaxcal import _xla
 
 _xla.configure()
 
+from jaxcal._version import __version__ as __version__  # noqa: E402
 from jaxcal.errors import (  # noqa: E402
     InvalidValueError as InvalidValueError,
 )
@@ -45,14 +46,13 @@ from jaxcal.robot import (  # noqa: E402
     load_nico as load_nico,
 )
 
-__version__ = "0.1.0"
-
 
 def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):
     """A jitted touch px (..., 2) -> simulator target xyz (..., 3) [m] function from a model
     file; ``checked=True``: a host function that first checks every pixel (finite, on the
     screen, inside the calibrated area). See :func:`jaxcal.models.io.load_predictor`; imported
     on first use, so that ``import jaxcal`` does not load the models and calibration modules."""
+    # lazy: `import jaxcal` stays free of the models and calibration stack (optax, calib)
     from jaxcal.models.io import load_predictor as load
 
     return load(path, kind, checked=checked, margin_px=margin_px)

@@ -10,13 +10,27 @@ jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded 
 from __future__ import annotations
 
 import argparse
+import json
+import signal
 import sys
 from pathlib import Path
 
+import jax
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from jaxcal.backends.twin import default_profile, random_profile
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.serve import serve_twin
+from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.run import calibrate
 from jaxcal.errors import JaxcalError
+from jaxcal.models.fitting import train_model, training_data
+from jaxcal.models.io import save_model
+from jaxcal.models.m1 import M1
 
 
 def _convert(args: argparse.Namespace) -> int:
+    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
     from jaxcal.modelio import convert_urdf
 
     out = Path(args.output) if args.output else Path(args.model).with_suffix(".xml")
@@ -43,6 +57,7 @@ def _convert(args: argparse.Namespace) -> int:
 
 
 def _lint(args: argparse.Namespace) -> int:
+    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
     from jaxcal.modelio import lint_model
 
     findings = lint_model(args.model)
@@ -55,9 +70,6 @@ def _lint(args: argparse.Namespace) -> int:
 
 
 def _twin_profile(args: argparse.Namespace) -> int:
-    from jaxcal.backends.twin import default_profile, random_profile
-    from jaxcal.backends.twin.profile import TwinProfile
-
     base = TwinProfile.nominal() if args.around == "nominal" else default_profile()
     profile = random_profile(args.seed, args.severity, base=base)
     path = profile.save(args.output)
@@ -66,10 +78,6 @@ def _twin_profile(args: argparse.Namespace) -> int:
 
 
 def _twin_serve(args: argparse.Namespace) -> int:
-    import signal
-
-    from jaxcal.backends.twin.serve import serve_twin
-
     def _terminate(signum, frame):
         raise KeyboardInterrupt  # clean up (FIFO, files) on SIGTERM too
 
@@ -88,17 +96,7 @@ def _twin_serve(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    import json
-
-    import jax
-
     jax.config.update("jax_enable_x64", True)  # the procedure's IK and maps in float64
-
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from jaxcal.calib.procedure import CalibrationConfig
-    from jaxcal.calib.run import calibrate
-
     cfg = CalibrationConfig(
         duration_s=args.duration,
         seed=args.targets_seed,
@@ -125,6 +123,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             Path(args.out),
             args.backend,
             cfg,
+            target_map=M1.from_calibration,
             profile=args.profile,
             seed=args.seed,
             port=args.port,
@@ -144,14 +143,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    import json
-
-    import jax
-
     jax.config.update("jax_enable_x64", True)
-    from jaxcal.models.fitting import train_model, training_data
-    from jaxcal.models.io import save_model
-
     data = training_data(args.data)
     model, report = train_model(args.model, data, seed=args.seed)
     path = save_model(

@@ -81,9 +81,15 @@ def run_one(job: tuple) -> dict:
             _locate_only(profile_path, run, progress)
         else:
             from jaxcal.calib.run import calibrate
+            from jaxcal.models.m1 import M1
 
             result = calibrate(
-                run, "twin", profile=str(profile_path), record=record, progress=progress
+                run,
+                "twin",
+                target_map=M1.from_calibration,
+                profile=str(profile_path),
+                record=record,
+                progress=progress,
             )
             summary = json.loads((run / "summary.json").read_text())
             row.update(
@@ -108,7 +114,7 @@ def _locate_only(profile_path: Path, run: Path, progress) -> None:
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration, CalibrationConfig
-    from jaxcal.calib.screen import nominal_screen_frame
+    from jaxcal.robot.scene import nominal_screen_frame
 
     run.mkdir(parents=True, exist_ok=True)
     arm, screen = make_twin(profile_path)

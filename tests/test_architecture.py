@@ -98,19 +98,12 @@ def check(package: Path) -> Report:
     return report
 
 
-#: The package does not meet these yet: the layering work is in progress (strict: once it does,
-#: the marks must go).
-IN_PROGRESS = pytest.mark.xfail(strict=True, reason="layering work in progress")
-
-
-@IN_PROGRESS
 def test_layers_import_downward_only():
     r = check(PACKAGE)
     assert not r.unknown, f"packages in no layer (add them to LAYERS): {sorted(r.unknown)}"
     assert not r.upward, "upward imports:\n" + "\n".join(r.upward)
 
 
-@IN_PROGRESS
 def test_few_function_local_imports_each_with_its_reason():
     r = check(PACKAGE)
     assert len(r.local) <= MAX_LOCAL_IMPORTS, "\n".join(r.local)
@@ -119,7 +112,6 @@ def test_few_function_local_imports_each_with_its_reason():
     )
 
 
-@IN_PROGRESS
 def test_no_module_above_the_size_limit():
     assert not check(PACKAGE).big
 

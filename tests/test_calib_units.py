@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 
 from jaxcal.calib import targets as T
-from jaxcal.calib.dataset import CalibrationDataset, from_nico
-from jaxcal.calib.heights import HeightGrid, bilinear
-from jaxcal.calib.screen import ScreenFrame, locate_screen, nominal_screen_frame
+from jaxcal.calib import workspace as W
+from jaxcal.data.dataset import CalibrationDataset, from_nico
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.geometry.heights import HeightGrid, bilinear
+from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.models import M1
+from jaxcal.robot.scene import nominal_screen_frame
 
 
 def _tilted_frame():
@@ -129,7 +131,7 @@ def _square_workspace():
     xs, ys = np.arange(20.0, 1920, 40), np.arange(20.0, 1080, 40)
     X, Y = np.meshgrid(xs, ys)
     mask = (X > 300) & (X < 1500) & (Y > 200) & (Y < 900)
-    return T.workspace_from_mask(xs, ys, mask)
+    return W.workspace_from_mask(xs, ys, mask)
 
 
 def test_workspace_polygon_and_refusal_names_the_target():
@@ -140,7 +142,7 @@ def test_workspace_polygon_and_refusal_names_the_target():
     assert ws.contains(np.array([[900.0, 500.0]]), margin_px=200).all()
     assert not ws.contains(np.array([[330.0, 230.0]]), margin_px=60).any()
     ws.check(inside)
-    with pytest.raises(T.OutsideWorkspaceError, match=r"\[1900.0, 50.0\]"):
+    with pytest.raises(W.OutsideWorkspaceError, match=r"\[1900.0, 50.0\]"):
         ws.check(np.array([[900.0, 500.0], [1900.0, 50.0]]))
 
 
@@ -220,7 +222,7 @@ def test_largest_rectangle_equals_brute_force():
 def test_largest_triangle_of_points_equals_brute_force():
     from itertools import combinations
 
-    from jaxcal.calib.targets import largest_triangle_of
+    from jaxcal.calib.workspace import largest_triangle_of
 
     rng = np.random.default_rng(4)
     pts = rng.uniform(0, 100, (40, 2))

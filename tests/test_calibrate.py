@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 
 from jaxcal.calib import journal as J
-from jaxcal.calib.dataset import CalibrationDataset
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import calibrate
+from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.errors import InvalidValueError
+from jaxcal.models.m1 import M1
 
 SMALL = CalibrationConfig(
     grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
@@ -30,7 +32,7 @@ class _Killed(BaseException):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
-    result = calibrate(out, "twin", SMALL)
+    result = calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
     return out, result
 
 
@@ -77,6 +79,23 @@ def test_run_folder_holds_config_journal_dataset_recording_summary(reference):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_touches"] == N_SMALL and summary["misses"] == miss.sum()
     assert 3 < summary["m1_error_mm"]["mean"] < 30
+
+
+def test_the_touches_aim_with_the_callers_target_map(reference, tmp_path):
+    """The procedure aims every touch with the target map its caller passed (here M1 built
+    from the located screen and grid); a resume must use the same one."""
+    out, result = reference
+    ds = result.dataset
+    model = M1.from_calibration(result.screen, result.heights)
+    np.testing.assert_allclose(ds.c_s, np.asarray(model(ds.target_px)), rtol=0, atol=1e-12)
+    assert json.loads((out / "run.json").read_text())["task"]["target_map"].endswith(
+        "M1.from_calibration"
+    )
+    with pytest.raises(InvalidValueError, match="resume it with that one"):
+        calibrate(out, resume=True, target_map=lambda screen, heights: model)
+    with pytest.raises(InvalidValueError, match="calibrate needs target_map"):
+        calibrate(tmp_path / "none", "twin", SMALL, target_map=None)
+    assert not (tmp_path / "none").exists()
 
 
 def test_goals_stay_inside_the_arms_limits_and_the_finger_comes_from_above(reference):
@@ -139,11 +158,11 @@ def test_killed_at_random_points_and_resumed_equals_the_uninterrupted_run(
         with monkeypatch.context() as mp:
             mp.setattr(J.Journal, "append", _killing_append(k, torn=trial % 2 == 0))
             with pytest.raises(_Killed):
-                calibrate(out, "twin", SMALL)
+                calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
         touches_before = len(
             [r for r in J.read_journal(out / "journal.jsonl")[0] if r.get("kind") == "touch"]
         )
-        resumed = calibrate(out, resume=True)
+        resumed = calibrate(out, resume=True, target_map=M1.from_calibration)
         assert resumed.dataset.equals(ref.dataset), f"trial {trial}: killed at record {k}"
         touches = [r for r in J.read_journal(out / "journal.jsonl")[0] if r.get("kind") == "touch"]
         assert len(touches) == N_SMALL, "a touch was repeated or lost"
@@ -155,14 +174,14 @@ def test_resume_refuses_a_journal_of_another_twin(reference, tmp_path, monkeypat
     with monkeypatch.context() as mp:
         mp.setattr(J.Journal, "append", _killing_append(40, torn=False))
         with pytest.raises(_Killed):
-            calibrate(out, "twin", SMALL)
+            calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
     run = json.loads((out / "run.json").read_text())
     run["backend"]["seed"] = 12345  # another twin noise seed: the re-enactment must notice
     (out / "run.json").write_text(json.dumps(run))
     with pytest.raises(J.JournalError, match="journal"):
-        calibrate(out, resume=True)
+        calibrate(out, resume=True, target_map=M1.from_calibration)
     with pytest.raises(Exception, match="--resume"):
-        calibrate(out, "twin", SMALL)
+        calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
 
 
 def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):
@@ -276,11 +295,11 @@ def test_bad_settings_are_refused_with_the_valid_choices(tmp_path):
     with pytest.raises(Exception, match="duration_s must be > 0"):
         CalibrationConfig(duration_s=0)
     with pytest.raises(Exception, match="valid choices: \\['twin', 'dynamixel'\\]"):
-        calibrate(tmp_path / "x", "pybullet")
+        calibrate(tmp_path / "x", "pybullet", target_map=M1.from_calibration)
     with pytest.raises(Exception, match="unknown calibration settings"):
         CalibrationConfig.from_dict({"durations": 2})
     with pytest.raises(Exception, match="holds no run"):
-        calibrate(tmp_path / "empty", resume=True)
+        calibrate(tmp_path / "empty", resume=True, target_map=M1.from_calibration)
     assert Path(tmp_path / "x").exists() is False
 
 
@@ -290,10 +309,10 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     from the touches and read-backs."""
     import jaxcal
     from jaxcal.backends.twin import make_twin
-    from jaxcal.calib import targets as T
+    from jaxcal.calib import workspace as W
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
-    from jaxcal.calib.screen import nominal_screen_frame
+    from jaxcal.robot.scene import nominal_screen_frame
 
     arm, screen = make_twin()
     reality = arm._reality
@@ -305,12 +324,12 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     guess = nominal_screen_frame()
     cal = Calibration(io, robot, cfg, {}, confirm=lambda p: hand(p))
     # where the user would go: three far-apart points the finger alone can reach
-    spots = guess.to_sim(T.largest_triangle(cal.workspace(guess, 0.03), 150))
+    spots = guess.to_sim(W.largest_triangle(cal.workspace(guess, 0.03), 150))
 
     def hand(prompt):
         prompts.append(prompt)
         k = len(prompts) - 1
-        up, down = cal._ik(spots[k] + np.array([[0, 0, 0.06], [0, 0, -0.01]]))[0]
+        up, down = cal.reach.solve(spots[k] + np.array([[0, 0, 0.06], [0, 0, -0.01]]))[0]
         reality.set_torque(True)  # the hand holds the arm: here the servos stand in for it
         # lift off the last point, over to this one, down pressing 1 cm past the guessed surface
         for q in [*lifts, up, down]:
@@ -344,8 +363,9 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     import jaxcal
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import Journal, JournaledIO
-    from jaxcal.calib.procedure import WORKSPACE_TOL_M, Calibration, hand_clearance
-    from jaxcal.calib.screen import nominal_screen_frame
+    from jaxcal.calib.procedure import Calibration
+    from jaxcal.calib.reach import WORKSPACE_TOL_M, hand_clearance
+    from jaxcal.robot.scene import nominal_screen_frame
 
     arm, screen = make_twin()
     robot = jaxcal.load_nico()
@@ -355,8 +375,8 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     cal = Calibration(io, robot, CalibrationConfig(), {}, guess)
     z = guess.to_sim(np.array([[960.0, 540.0]]))[0, 2]
     points = np.array([[x, y, z] for x in np.arange(0.26, 0.40, 0.02) for y in (-0.05, 0.0)])
-    q_plain, _ = cal._ik(points)
-    q, res = cal._ik_glass(points)
+    q_plain, _ = cal.reach.solve(points)
+    q, res = cal.reach.solve_glass(points)
     low = cal.cfg.min_clearance_m
     plain_ok = hand_clearance(robot, q_plain) >= low
     assert not plain_ok.all()  # the case exists here (else this test shows nothing)

@@ -46,7 +46,7 @@ def test_m3_experiment_runs_end_to_end_on_the_twin(tmp_path, capsys):
     assert rc == 0
     r = json.loads((out / "results.json").read_text())
     _check_results(r, 12)
-    from jaxcal.calib.dataset import CalibrationDataset
+    from jaxcal.data.dataset import CalibrationDataset
 
     collected = CalibrationDataset.load(out / "collection" / "dataset.parquet")
     assert len(collected) == 6 + 6 + 8
@@ -130,7 +130,7 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     """The paper experiment's six twin runs in two worker processes (as its command line runs
     them): every figure and table written, and the 2-s collection a worker made is the one an
     in-process run of the same task makes."""
-    from jaxcal.calib.dataset import CalibrationDataset
+    from jaxcal.data.dataset import CalibrationDataset
     from jaxcal.experiments import paper
 
     r = paper.run(tmp_path / "paper", workers=2, sizes=PAPER_SMALL, log=lambda *a: None)

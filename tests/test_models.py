@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal.calib.heights import HeightGrid
+from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.io import ModelFileError, load_model, read_header, save_model
 from jaxcal.models.train import TrainConfig, cross_validate, fit_final
 

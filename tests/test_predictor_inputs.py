@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 import jaxcal
-from jaxcal.calib.heights import HeightGrid
+from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models import M1
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import ModelFileError, read_header, save_model

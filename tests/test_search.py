@@ -11,12 +11,14 @@ import jaxcal
 from jaxcal.backends.base import Touchscreen
 from jaxcal.backends.twin import default_profile, make_twin, random_profile
 from jaxcal.calib import journal as J
-from jaxcal.calib.dataset import CalibrationDataset
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.calib.run import calibrate
-from jaxcal.calib.screen import ScreenFrame, estimate_frame, nominal_screen_frame
 from jaxcal.calib.search import Attempt
+from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import HardwareError, InvalidValueError
+from jaxcal.geometry.screen import ScreenFrame, estimate_frame
+from jaxcal.models.m1 import M1
+from jaxcal.robot.scene import nominal_screen_frame
 
 #: profiles (seed, severity, drawn around the default) and the search stage each one needs; the
 #: first two stopped with "no touch at reference point 1" before the search (as did seed 3 at
@@ -108,7 +110,14 @@ def test_whole_procedure_on_a_profile_step_1_could_not_locate(tmp_path):
         grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
     )
     path = _profile(3, 1.5).save(tmp_path / "p.toml")
-    result = calibrate(tmp_path / "run", "twin", small, profile=str(path), record=False)
+    result = calibrate(
+        tmp_path / "run",
+        "twin",
+        small,
+        target_map=M1.from_calibration,
+        profile=str(path),
+        record=False,
+    )
     ds = result.dataset
     assert len(ds) == 13 and ds.touched.mean() >= 0.75
     assert CalibrationDataset.load(tmp_path / "run" / "dataset.parquet").equals(ds)

@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from jaxcal.errors import LimitError, ShapeError
+from jaxcal.errors import HardwareError, LimitError, ShapeError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,8 +132,6 @@ class Arm(abc.ABC):
 
     def _check_open(self):
         if self._closed:
-            from jaxcal.errors import HardwareError
-
             raise HardwareError(f"{type(self).__name__} is closed")
 
     # -- backend hooks --------------------------------------------------------------------------

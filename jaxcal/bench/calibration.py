@@ -16,9 +16,16 @@ import tempfile
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
+from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.run import calibrate
+from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm
+from jaxcal.models.m1 import M1
 
 PAPER_M1 = {
     "source": "Gavura et al., Table 1 (2 s, random targets per quadrant) and Sec. 4.1 (grid)",
@@ -34,8 +41,6 @@ PAPER_M1 = {
 
 
 def figures_of(result, profile) -> dict:
-    from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm
-
     ds, frame = result.dataset, result.screen
     hit = ds.touched
     rnd = hit & np.char.startswith(ds.set.astype(str), "random")
@@ -65,14 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--durations", default="1,2,3", help="comma-separated move durations [s]")
     ap.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
-    import jax
-
     jax.config.update("jax_enable_x64", True)
-    from jaxcal.backends.twin import default_profile
-    from jaxcal.backends.twin.profile import TwinProfile
-    from jaxcal.calib.procedure import CalibrationConfig
-    from jaxcal.calib.run import calibrate
-
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                 base / f"m1-{d:g}s",
                 "twin",
                 CalibrationConfig(duration_s=d),
+                target_map=M1.from_calibration,
                 profile=args.profile,
                 record=False,
             )

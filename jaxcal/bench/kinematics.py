@@ -22,6 +22,7 @@ import numpy as np
 
 import jaxcal
 from jaxcal.bench._common import emit, timeit
+from jaxcal.paths import SharedDataMissing, nico_urdf
 from jaxcal.robot.constants import NICO_SCENE_XML
 
 SUCCESS_M = 1e-4
@@ -217,8 +218,6 @@ def main(argv: list[str] | None = None) -> int:
     targets = screen_targets(fk, n, seed=11)
     batches = tuple(min(int(b), n) for b in args.ik_batches.split(","))
     figures["ik"] = bench_ik(fk, targets, batches, n_single=20 if args.quick else 200)
-    from jaxcal.paths import SharedDataMissing, nico_urdf
-
     n_pb = min(n, args.pybullet_targets or n)
     try:
         if args.skip_pybullet:

@@ -15,11 +15,10 @@ import time
 from pathlib import Path
 
 from jaxcal.bench._common import emit
+from jaxcal.experiments.paper import default_workers, run
 
 
 def _timed(workers: int) -> tuple[float, dict]:
-    from jaxcal.experiments.paper import run
-
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         r = run(Path(tmp) / "paper", log=lambda *a: None, workers=workers)
@@ -36,8 +35,6 @@ def _headline(r: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxcal.experiments.paper import default_workers
-
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench paper")
     ap.add_argument(
         "--workers",

@@ -14,15 +14,13 @@ import jax
 import numpy as np
 
 from jaxcal.bench._common import emit, timeit
+from jaxcal.models.fitting import train_model, training_data
+from jaxcal.models.io import load_predictor, save_model
+from jaxcal.paths import nico_dataset
 
 
 def main(argv: list[str] | None = None) -> int:
     argparse.ArgumentParser(prog="python -m jaxcal.bench predictor").parse_args(argv)
-    import jaxcal
-    from jaxcal.models.fitting import train_model, training_data
-    from jaxcal.models.io import save_model
-    from jaxcal.paths import nico_dataset
-
     data = training_data(nico_dataset() / "model1" / "2seconds")
     one = np.array([960.0, 540.0], np.float32)
     batch = np.random.default_rng(0).uniform([100, 100], [1800, 1000], (1000, 2)).astype(np.float32)
@@ -31,8 +29,8 @@ def main(argv: list[str] | None = None) -> int:
         for kind in ("m1", "m2", "m3"):
             model, _ = train_model(kind, data, cv=False)
             path = save_model(Path(tmp) / f"{kind}.eqx", model, domain=data.domain)
-            predict = jaxcal.load_predictor(path)
-            checked = jaxcal.load_predictor(path, checked=True)
+            predict = load_predictor(path)
+            checked = load_predictor(path, checked=True)
             inside = batch[np.asarray(predict.domain.contains(batch))]
             eager = predict.model
             figures[kind] = {

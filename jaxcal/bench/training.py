@@ -21,14 +21,16 @@ import numpy as np
 import optax
 
 from jaxcal.bench._common import emit
+from jaxcal.data.dataset import from_nico
+from jaxcal.models.fitting import nico_grid
+from jaxcal.models.mlp import _mlp
+from jaxcal.models.train import TrainConfig, _assemble, _stats, cross_validate, fold_of
 
 
 @functools.cache
 def _loop_step(kind: str, dtype, lr: float, b1: float, b2: float, eps: float):
     """The loop's optimiser and its one jitted training step (data passed in, so that it is
     compiled once per model and shape, not once per fold)."""
-    from jaxcal.models.mlp import _mlp
-
     _, static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)
     opt = optax.adam(lr, b1=b1, b2=b2, eps=eps)
 
@@ -48,9 +50,6 @@ def _loop_step(kind: str, dtype, lr: float, b1: float, b2: float, eps: float):
 
 def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
     """The same training as ``jaxcal.models.train`` for one task, step by step from Python."""
-    from jaxcal.models.mlp import _mlp
-    from jaxcal.models.train import _assemble, _stats
-
     X, Y = jnp.asarray(X), jnp.asarray(Y)
     n = X.shape[0]
     mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
@@ -80,10 +79,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="10 epochs, 1 repeat (a smoke run)")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", False)  # float32, as a controller would run it
-    from jaxcal.calib.dataset import from_nico
-    from jaxcal.models.fitting import nico_grid
-    from jaxcal.models.train import TrainConfig, cross_validate, fold_of
-
     ds = from_nico()
     grid = nico_grid(ds)
     cfg = TrainConfig(epochs=10) if args.quick else TrainConfig()

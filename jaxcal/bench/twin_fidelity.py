@@ -32,10 +32,20 @@ import argparse
 import time
 
 import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import ks_2samp
 
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.fit import _GeometryModel, replay, replay_goals, train_mask
+from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
+from jaxcal.calib.workspace import largest_triangle_of
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
+from jaxcal.geometry.heights import HeightGrid
+from jaxcal.geometry.screen import locate_screen
+from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
 from jaxcal.paths import nico_dataset, shared_path
+from jaxcal.robot import load_nico
 from jaxcal.robot.constants import JOINT_NAMES, rad_to_nico_deg
 
 
@@ -56,8 +66,6 @@ def _targets(duration: str, z_from: str, runs_2s) -> np.ndarray:
         t = runs_2s.target_m
         coef, *_ = np.linalg.lstsq(np.c_[np.ones(len(t)), t[:, :2]], t[:, 2], rcond=None)
         return np.c_[xy, np.c_[np.ones(len(xy)), xy] @ coef]
-    from jaxcal.calib.heights import HeightGrid
-
     table = np.loadtxt(shared_path("nico", "z_grid_right_arm.csv"), delimiter=",", skiprows=1)
     grid = HeightGrid.from_points(table)  # bilinear, clamped at the edges
     return np.c_[xy, np.asarray(grid(xy))]
@@ -66,8 +74,6 @@ def _targets(duration: str, z_from: str, runs_2s) -> np.ndarray:
 def _repeatability(runs, pitch) -> dict:
     """The real NICO against itself: pairs of 2-s rows whose joint goals agree within 0.5 deg on
     every joint, and how far apart their real touches are [mm] (a floor for any twin)."""
-    from scipy.spatial import cKDTree
-
     pairs = sorted(cKDTree(np.degrees(runs.q_goal)).query_pairs(0.5, p=np.inf))
     d = np.array([np.linalg.norm((runs.touch_px[i] - runs.touch_px[j]) * pitch) for i, j in pairs])
     return {
@@ -107,8 +113,6 @@ def _profile_kinematics(profile, runs, train, contact) -> dict:
     """Mean distance [mm] between the real touches and the profile's kinematic prediction (FK
     and pixel frame of the profile, no physics) at the real read-backs, and at the joints where
     the twin's finger met the glass in the replay (rows it touched)."""
-    from jaxcal.backends.twin.fit import _GeometryModel
-
     model = _GeometryModel(profile)
     th = model.theta_of(profile)
     hit = np.isfinite(contact[:, 0])
@@ -128,26 +132,18 @@ def _paper_m1_mm(touch_px: np.ndarray, q_read: np.ndarray, target_xy: np.ndarray
     touches span the largest triangle (the paper's "three reachable edge points"; nominal FK of
     their read-backs), each touch mapped through it to simulator x, y, and the mean distance
     [mm] from the row's commanded target x, y: how far M1's map is from where the arm went."""
-    import jaxcal
-    from jaxcal.calib.screen import locate_screen
-    from jaxcal.calib.targets import largest_triangle_of
-
     rows = np.flatnonzero(np.isfinite(touch_px[:, 0]))
     ref = rows[largest_triangle_of(touch_px[rows])]
-    fk = jaxcal.ForwardKinematics(jaxcal.load_nico())
+    fk = ForwardKinematics(load_nico())
     frame = locate_screen(touch_px[ref], np.asarray(fk.position(q_read[ref])), (1920, 1080))
     xy = frame.to_sim(touch_px[rows])[:, :2]
     return float(np.linalg.norm(xy - target_xy[rows], axis=1).mean() * 1e3)
 
 
 def _ik(targets: np.ndarray) -> np.ndarray:
-    import jaxcal
-
-    robot = jaxcal.load_nico()
+    robot = load_nico()
     home = robot.keyframe("home")
-    solver = jaxcal.IKSolver(
-        jaxcal.ForwardKinematics(robot), jaxcal.IKOptions(rest_gain=0.2), rest_q=home
-    )
+    solver = IKSolver(ForwardKinematics(robot), IKOptions(rest_gain=0.2), rest_q=home)
     return np.asarray(
         solver.solve(targets, q_init=np.broadcast_to(home, (len(targets), 6))).q, dtype=float
     )
@@ -157,12 +153,6 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench twin_fidelity")
     ap.add_argument("--profile", help="profile TOML (default: the twin's default profile)")
     args = ap.parse_args(argv)
-    from scipy.stats import ks_2samp
-
-    from jaxcal.backends.twin import default_profile
-    from jaxcal.backends.twin.fit import replay, replay_goals, train_mask
-    from jaxcal.backends.twin.profile import TwinProfile
-
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
     runs = load_2s_runs()
     t0 = time.perf_counter()

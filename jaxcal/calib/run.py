@@ -13,47 +13,23 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from jaxcal._version import __version__
+from jaxcal.backends.open import BACKENDS, open_backend
+from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
-from jaxcal.calib.procedure import Calibration, CalibrationConfig, CalibrationResult
+from jaxcal.calib.procedure import Calibration, CalibrationConfig, CalibrationResult, TargetMap
+from jaxcal.calib.recording import Recorder
+from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError, check_choice
-
-BACKENDS = ("twin", "dynamixel")
-
-
-def _open_backend(opts: dict):
-    """(arm, screen, meta, screen_guess, reenact) for the run's backend options."""
-    import jaxcal
-
-    if opts["backend"] == "twin":
-        from jaxcal.backends.twin import default_profile, make_twin
-        from jaxcal.backends.twin.profile import TwinProfile
-        from jaxcal.calib.screen import nominal_screen_frame
-
-        profile = TwinProfile.load(opts["profile"]) if opts.get("profile") else default_profile()
-        arm, screen = make_twin(profile, seed=opts.get("seed"))
-        meta = {"twin_profile_id": profile.id, "twin_seed": opts.get("seed")}
-        return arm, screen, meta, nominal_screen_frame(), True
-    from jaxcal.backends.dynamixel import DynamixelArm
-    from jaxcal.backends.evdev.screen import EvdevTouchscreen
-
-    for key in ("port", "config", "touch"):
-        if not opts.get(key):
-            raise InvalidValueError(f"backend 'dynamixel' needs --{key}")
-    arm = DynamixelArm(opts["port"], opts["config"], protocol=float(opts.get("protocol", 1.0)))
-    screen = EvdevTouchscreen.open(opts["touch"])
-    del jaxcal
-    return arm, screen, {"port": opts["port"], "touch": opts["touch"]}, None, False
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.robot import load_nico
+from jaxcal.robot.constants import NICO_ARM_XML
 
 
 def _meta(opts: dict, screen, extra: dict) -> dict:
-    import jax
-
-    import jaxcal
-    from jaxcal.calib.dataset import file_sha256
-    from jaxcal.robot.constants import NICO_ARM_XML
-
     size = getattr(screen, "size_mm", None)
     res = list(screen.resolution_px)
     return {
@@ -62,7 +38,7 @@ def _meta(opts: dict, screen, extra: dict) -> dict:
         "resolution_px": res,
         "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
         "backend": opts["backend"],
-        "software_version": jaxcal.__version__,
+        "software_version": __version__,
         "twin_profile_id": None,
         "float64": bool(jax.config.jax_enable_x64),  # IK and models; a resume must match
         **extra,
@@ -111,14 +87,12 @@ def _session(
     work: Callable[[Calibration], object],
 ):
     """Open the backend, the journal and the recording; ``work(calibration)``; close all."""
-    import jaxcal
-
     journal_path = out / JOURNAL_NAME
-    arm, screen, extra, guess, reenact = _open_backend(opts)
+    backend = open_backend(opts)
     journal = Journal(journal_path)
     try:
         header = journal.of_kind("start")
-        meta = _meta(opts, screen, extra)
+        meta = _meta(opts, backend.screen, backend.meta)
         if header:
             if header[0]["meta"] != json.loads(json.dumps(meta)):
                 raise JournalError(
@@ -128,19 +102,17 @@ def _session(
         else:
             header = {"kind": "start", "meta": meta, "config": config.to_dict()}
             journal.append(header, durable=True)
-        io = JournaledIO(arm, screen, journal, reenact=reenact)
+        io = JournaledIO(backend.arm, backend.screen, journal, reenact=backend.reenact)
         recorder = None
         if record:
-            from jaxcal.calib.recording import Recorder
-
-            recorder = Recorder(out / "recording.rrd", str(out.resolve()), jaxcal.load_nico())
+            recorder = Recorder(out / "recording.rrd", str(out.resolve()), load_nico())
         try:
             cal = Calibration(
                 io,
-                jaxcal.load_nico(),
+                load_nico(),
                 config,
                 meta,
-                screen_guess=guess,
+                screen_guess=backend.screen_guess,
                 confirm=confirm or (lambda msg: input(msg + " [Enter] ")),
                 recorder=recorder,
                 progress=progress,
@@ -151,8 +123,7 @@ def _session(
                 recorder.close()
     finally:
         journal.close()
-        arm.close()
-        screen.close()
+        backend.close()
 
 
 def _backend_opts(profile, seed, port, motor_config, touch) -> dict:
@@ -165,11 +136,18 @@ def _backend_opts(profile, seed, port, motor_config, touch) -> dict:
     }
 
 
+def _name_of(fn) -> str:
+    """``module.qualname`` of a callable, for the run folder's record."""
+    qual = getattr(fn, "__qualname__", type(fn).__qualname__)
+    return f"{getattr(fn, '__module__', type(fn).__module__)}.{qual}"
+
+
 def calibrate(
     out: Path,
     backend: str = "twin",
     config: CalibrationConfig | None = None,
     *,
+    target_map: TargetMap,
     profile: str | None = None,
     seed: int | None = None,
     port: str | None = None,
@@ -180,13 +158,30 @@ def calibrate(
     progress: Callable[[str, int, int], None] | None = None,
     confirm: Callable[[str], None] | None = None,
 ) -> CalibrationResult:
-    """Run (or with ``resume`` continue) the procedure into the run folder ``out``."""
+    """Run (or with ``resume`` continue) the procedure into the run folder ``out``; the touches
+    aim with ``target_map(screen, heights)`` (the paper's: ``jaxcal.models.m1.M1.from_calibration``;
+    see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map."""
     out = Path(out)
-    opts, config, _ = _prepare(
-        out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch)
+    if not callable(target_map):
+        raise InvalidValueError(
+            "calibrate needs target_map: a callable (screen, heights) -> (pixels -> simulator "
+            f"targets), e.g. jaxcal.models.m1.M1.from_calibration; got {target_map!r}"
+        )
+    opts, config, task = _prepare(
+        out,
+        resume,
+        backend,
+        config,
+        _backend_opts(profile, seed, port, motor_config, touch),
+        {"kind": "calibrate", "target_map": _name_of(target_map)},
     )
+    if task.get("target_map", _name_of(target_map)) != _name_of(target_map):
+        raise InvalidValueError(
+            f"{out} was started with the target map {task['target_map']}; resume it with that "
+            f"one, not {_name_of(target_map)}"
+        )
     t0 = time.time()
-    result = _session(out, opts, config, record, progress, confirm, lambda cal: cal.run())
+    result = _session(out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map))
     result.dataset.save(out / "dataset.parquet")
     (out / "summary.json").write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
     return result
@@ -199,6 +194,7 @@ def evaluate(
     backend: str = "twin",
     config: CalibrationConfig | None = None,
     *,
+    load_model: Callable[[str], tuple[Callable, dict]],
     n_random: int = 200,
     n_edge: int = 50,
     targets_seed: int = 1,
@@ -213,12 +209,13 @@ def evaluate(
 ):
     """Closed-loop evaluation of a saved model (``model_path``) on new targets: ``n_random``
     random ones (a quarter per quadrant) and ``n_edge`` near the workspace edge, on the screen
-    located by ``collection``. Returns the dataset of the evaluation touches."""
-    from jaxcal.calib import targets as T
-    from jaxcal.calib.dataset import CalibrationDataset
-    from jaxcal.calib.screen import ScreenFrame
-    from jaxcal.models.io import load_model
-
+    located by ``collection``. ``load_model(path)`` gives ``(model, header)``: the pixels ->
+    simulator target function and the model file's header (``jaxcal.models.io.load_model``);
+    a resumed run loads the model again with it. Returns the dataset of the evaluation touches."""
+    if not callable(load_model):
+        raise InvalidValueError(
+            f"evaluate needs load_model(path) -> (model, header); got {load_model!r}"
+        )
     out = Path(out)
     task = None
     if not resume:
@@ -267,7 +264,8 @@ def evaluate(
 
 
 def summarize(result: CalibrationResult, wall_s: float) -> dict:
-    """The run's headline figures: touch error of M1 in the located screen's metric."""
+    """The run's headline figures: touch error of the collection's target map (M1 in the
+    paper, hence ``m1_error_mm``) in the located screen's metric."""
     ds, frame = result.dataset, result.screen
     hit = ds.touched
     err = np.linalg.norm(frame.to_sim(ds.c_r[hit]) - frame.to_sim(ds.target_px[hit]), axis=1) * 1e3

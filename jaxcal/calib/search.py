@@ -8,7 +8,7 @@ from where the real one is (joint offsets). So at each reference point the finge
 1. ``plain``: a descent at the reference pixel through a window of heights. For the first point
    it comes from ``search_max_m`` above the guessed plane (the highest the glass may lie) down to
    ``search_m`` below it; later points search ``search_m`` above and below the plane through the
-   points found so far (see :func:`jaxcal.calib.screen.estimate_frame`).
+   points found so far (see :func:`jaxcal.geometry.screen.estimate_frame`).
 2. ``inward``: the same window at up to ``INWARD_STEPS`` pixels ``search_inward_px`` apart on the
    line toward the screen's centre pixel (reference points lie near the edge of the reachable
    area: a screen that stands elsewhere puts them on the bezel or beyond it).
@@ -52,8 +52,8 @@ import functools
 import jax
 import numpy as np
 
-from jaxcal.calib.screen import ScreenFrame, estimate_frame
 from jaxcal.errors import HardwareError
+from jaxcal.geometry.screen import ScreenFrame, estimate_frame
 
 #: inward pixels tried per reference point, at most (they stop at INWARD_MAX_FRACTION of the way
 #: to the screen's centre, which keeps the reference points spread)
@@ -256,7 +256,7 @@ class ReferenceSearch:
         # every step in one posture, solved from the finger-down one on the estimated plane (no
         # jumps between postures; where the glass lies far from the estimate, the nominal
         # kinematics that says which part of the hand is lowest is off by as much)
-        q_glass, _ = cal._ik_glass(base[None])
+        q_glass, _ = cal.reach.solve_glass(base[None])
         q_path, res = self._ik(base + (heights - off)[:, None] * normal, q_glass[0])
         ok = res < self.tol_m
         # the reachable heights from the first reachable one down (a window that starts below
@@ -301,7 +301,7 @@ class ReferenceSearch:
 
     def _ik(self, points: np.ndarray, q_init: np.ndarray):
         """IK of ``points`` (n, 3) from ``q_init``, padded to a power-of-two batch."""
-        q, res = self.cal._ik(_padded(points), q_init=q_init)
+        q, res = self.cal.reach.solve(_padded(points), q_init=q_init)
         return q[: len(points)], res[: len(points)]
 
     def _record(self, i, stage, px, top, bottom, outcome, at=None) -> Attempt:

@@ -25,9 +25,9 @@ import numpy as np
 
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.calib.dataset import from_nico
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import calibrate, evaluate
+from jaxcal.data.dataset import from_nico
 from jaxcal.experiments.figures import (
     fig_boxplot,
     fig_contour,
@@ -45,7 +45,7 @@ from jaxcal.experiments.metrics import (
     table1,
 )
 from jaxcal.models.fitting import TrainingData, nico_grid, train_model
-from jaxcal.models.io import save_model
+from jaxcal.models.io import load_model, save_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 
@@ -108,7 +108,13 @@ def run_twin(
     if collection is None:
         log(f"collecting with M1 on the twin (profile {prof.id}, seed {seed}, {duration:g} s) ...")
         collection = calibrate(
-            out / "collection", "twin", cfg, profile=profile, seed=seed, record=record
+            out / "collection",
+            "twin",
+            cfg,
+            target_map=M1.from_calibration,
+            profile=profile,
+            seed=seed,
+            record=record,
         )
     ds = collection.dataset
     hit = ds.touched
@@ -120,6 +126,7 @@ def run_twin(
         collection,
         "twin",
         cfg,
+        load_model=load_model,
         n_random=n_random,
         n_edge=n_edge,
         targets_seed=seed + 1000,

@@ -34,6 +34,8 @@ from jaxcal.calib.run import calibrate, evaluate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError
 from jaxcal.experiments import common, figures, metrics
+from jaxcal.models.io import load_model
+from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
 
 
@@ -68,7 +70,9 @@ def _collect(out: Path, duration: float, profile, seed: int, record: bool, sizes
         line_counts=tuple(sizes["line_counts"]),
         random_per_quadrant=sizes["random_per_quadrant"],
     )
-    return calibrate(out, "twin", cfg, profile=profile, seed=seed, record=record)
+    return calibrate(
+        out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=record
+    )
 
 
 def _evaluate(
@@ -83,6 +87,7 @@ def _evaluate(
         collection,
         "twin",
         cfg,
+        load_model=load_model,
         n_random=sizes["eval_random"],
         n_edge=sizes["eval_edge"],
         targets_seed=seed + 1000,

@@ -12,6 +12,7 @@ import numpy as np
 
 from jaxcal.errors import InvalidValueError, ShapeError, UnsupportedModelError, check_choice
 from jaxcal.kinematics.chain import Chain
+from jaxcal.kinematics.mjx_fk import MjxKinematics
 from jaxcal.kinematics.params import KinematicParams
 from jaxcal.robot.model import RobotModel
 
@@ -68,8 +69,6 @@ class ForwardKinematics:
 
     def _mjx_fk(self):
         if self._mjx is None:
-            from jaxcal.kinematics.mjx_fk import MjxKinematics
-
             self._mjx = MjxKinematics(self.robot)
         return self._mjx
 

@@ -15,12 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.calib.dataset import CalibrationDataset, from_nico
-from jaxcal.calib.heights import HeightGrid
-from jaxcal.calib.screen import ScreenFrame
+from jaxcal.data.dataset import CalibrationDataset, from_nico
 from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.geometry.heights import HeightGrid
+from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import KINDS
+from jaxcal.models.m1 import M1
+from jaxcal.models.mlp import HIDDEN
+from jaxcal.models.train import TrainConfig, cross_validate, fit_final
 
 
 @dataclasses.dataclass
@@ -84,10 +87,6 @@ def training_data(path) -> TrainingData:
 def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):
     """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
     report, then on every row)."""
-    from jaxcal.models.m1 import M1
-    from jaxcal.models.mlp import HIDDEN
-    from jaxcal.models.train import TrainConfig, cross_validate, fit_final
-
     check_choice("model", kind, KINDS)
     report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
     if kind != "m3" and data.grid is None:

@@ -16,9 +16,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.calib.heights import HeightGrid
+from jaxcal._version import __version__
 from jaxcal.errors import InvalidValueError, ModelError, check_choice
+from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.inputs import InputDomain, check_px_shape
+from jaxcal.models.m1 import M1
+from jaxcal.models.mlp import M2, M3, OUT, init_model
 
 FORMAT = "jaxcal-model/1"
 KINDS = ("m1", "m2", "m3")
@@ -29,9 +32,6 @@ class ModelFileError(ModelError):
 
 
 def kind_of(model) -> str:
-    from jaxcal.models.m1 import M1
-    from jaxcal.models.mlp import M2, M3
-
     for kind, cls in (("m1", M1), ("m2", M2), ("m3", M3)):
         if isinstance(model, cls):
             return kind
@@ -59,15 +59,13 @@ def save_model(
     """Write ``model`` to ``path``; ``domain`` (the screen and the calibrated area, e.g.
     ``InputDomain.from_touches(training_px, resolution)``) lets the loaded predictor check its
     inputs (``load_predictor(path, checked=True)``)."""
-    import jaxcal
-
     path = Path(path)
     kind = kind_of(model)
     grid = getattr(model, "z", None)
     header = {
         "format": FORMAT,
         "kind": kind,
-        "jaxcal_version": jaxcal.__version__,
+        "jaxcal_version": __version__,
         "dtype": str(np.asarray(model.z if kind == "m1" else model.in_mean).dtype),
         "grid_shape": None if grid is None else list(np.asarray(grid).shape),
         "hyper": hyper or {},
@@ -101,9 +99,6 @@ def read_header(path) -> dict:
 
 
 def _skeleton(header: dict):
-    from jaxcal.models.m1 import M1
-    from jaxcal.models.mlp import OUT, init_model
-
     # float64 files load as float32 where JAX runs without x64 (the caller's choice)
     dtype = jnp.dtype(header["dtype"]) if jax.config.jax_enable_x64 else jnp.dtype(jnp.float32)
     grid = None
@@ -128,17 +123,15 @@ def _skeleton(header: dict):
 
 def load_model(path, kind: str | None = None):
     """(model, header) from ``path``; ``kind`` (m1 | m2 | m3) if the caller needs that kind."""
-    import jaxcal
-
     header = read_header(path)
     if header["format"] != FORMAT:
         raise ModelFileError(
             f"{path}: file format {header['format']!r}, this jaxcal reads {FORMAT!r}"
         )
-    if header.get("jaxcal_version") != jaxcal.__version__:
+    if header.get("jaxcal_version") != __version__:
         raise ModelFileError(
             f"{path}: written by jaxcal {header.get('jaxcal_version')}, this is jaxcal "
-            f"{jaxcal.__version__}: retrain it (jaxcal train) with this version"
+            f"{__version__}: retrain it (jaxcal train) with this version"
         )
     check_choice("model kind in the file", header.get("kind"), KINDS)
     if kind is not None:

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcal.calib.heights import HeightGrid, bilinear
-from jaxcal.calib.screen import ScreenFrame
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.geometry.heights import HeightGrid, bilinear
+from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.inputs import check_px_shape
 
 
@@ -19,7 +19,7 @@ class M1(eqx.Module):
 
     Attributes:
         affine: (3, 2) rows ``[offset, d/dpx_x, d/dpx_y]`` of the pixel -> simulator x, y map.
-        xs, ys, z: the height grid (see :class:`jaxcal.calib.heights.HeightGrid`).
+        xs, ys, z: the height grid (see :class:`jaxcal.geometry.heights.HeightGrid`).
     """
 
     affine: Float[Array, "3 2"]

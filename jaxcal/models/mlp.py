@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxcal.calib.heights import HeightGrid, bilinear
+from jaxcal.geometry.heights import HeightGrid, bilinear
 from jaxcal.models.inputs import check_px_shape
 
 HIDDEN = {"m2": 16, "m3": 64}

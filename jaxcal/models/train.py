@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxcal.calib.heights import HeightGrid
 from jaxcal.errors import InvalidValueError, ShapeError, check_choice
+from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.mlp import OUT, _mlp, init_model
 
 

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcal.errors import ShapeError
+
 #: Joint names of the right arm, in the order used everywhere in jaxcal (arrays, files, MJCF).
 JOINT_NAMES: tuple[str, ...] = (
     "r_shoulder_z",
@@ -85,8 +87,6 @@ def nico_deg_to_rad(deg: np.ndarray) -> np.ndarray:
     """NICO (motor) degrees, shape (..., 6) in JOINT_NAMES order -> joint angles [rad]."""
     deg = np.asarray(deg, dtype=float)
     if deg.shape[-1:] != (N_JOINTS,):
-        from jaxcal.errors import ShapeError
-
         raise ShapeError(f"expected NICO degrees of shape (..., {N_JOINTS}), got {deg.shape}")
     return np.deg2rad(deg / np.asarray(NICO_DEG_SCALE))
 
@@ -95,8 +95,6 @@ def rad_to_nico_deg(q: np.ndarray) -> np.ndarray:
     """Joint angles [rad], shape (..., 6) -> NICO (motor) degrees."""
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (N_JOINTS,):
-        from jaxcal.errors import ShapeError
-
         raise ShapeError(f"expected joint angles of shape (..., {N_JOINTS}), got {q.shape}")
     return np.rad2deg(q) * np.asarray(NICO_DEG_SCALE)
 

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import ModelError, NameNotFoundError
+from jaxcal.robot.constants import JOINT_NAMES, NICO_ARM_XML, NICO_SCENE_XML
 
 _OBJ = {
     "joint": mujoco.mjtObj.mjOBJ_JOINT,
@@ -147,6 +148,4 @@ class RobotModel:
 
 def load_nico(scene: bool = False) -> RobotModel:
     """Our NICO right arm (``mjcf/nico``), optionally inside the touchscreen scene."""
-    from jaxcal.robot.constants import JOINT_NAMES, NICO_ARM_XML, NICO_SCENE_XML
-
     return RobotModel.from_xml(NICO_SCENE_XML if scene else NICO_ARM_XML, JOINT_NAMES)

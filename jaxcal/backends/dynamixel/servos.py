@@ -29,6 +29,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from jaxcal.backends.dynamixel.control_table import expected_model_number
+
 
 class ServoFault(enum.IntFlag):
     """Physical conditions a servo reports (numerically the Protocol 1.0 error bits; the bus maps
@@ -123,8 +125,6 @@ class KinematicServos:
         """Servos for a :class:`~jaxcal.backends.dynamixel.MotorConfig`, at joint angles ``q_rad``
         (default: the middle of the config's joint limits). Seed Robotics boards answer with the
         MX-28 model number."""
-        from jaxcal.backends.dynamixel.control_table import expected_model_number
-
         if q_rad is None:
             lo, hi = config.joint_limits_rad()
             q_rad = (lo + hi) / 2

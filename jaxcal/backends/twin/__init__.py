@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.backends.base import Arm, Touch, Touchscreen
+from jaxcal.backends.dynamixel.motor_config import MAX_TICK, MotorConfig, ticks_to_joint
 from jaxcal.backends.twin.profile import TwinProfile, random_profile
 from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.backends.twin.servos import bus_command, servo_grid
 from jaxcal.robot import constants as C
 
 DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
@@ -47,8 +49,6 @@ class TwinArm(Arm):
     ``DynamixelArm`` on ``jaxcal twin serve`` command the physics identically."""
 
     def __init__(self, reality: TwinReality, protocol: float = 1.0):
-        from jaxcal.backends.dynamixel import MotorConfig
-
         # the same limits as a DynamixelArm: the constants within the servos' whole-tick range
         tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
         lower = np.maximum(C.JOINT_LOWER_RAD, tick_lo)
@@ -56,8 +56,6 @@ class TwinArm(Arm):
         super().__init__(C.JOINT_NAMES, lower, upper, C.MAX_JOINT_SPEED_RAD_S)
         self._reality = reality
         self._protocol = float(protocol)
-        from jaxcal.backends.dynamixel.motor_config import MAX_TICK, ticks_to_joint
-
         config = MotorConfig.default()
         ends = np.array(
             [[float(ticks_to_joint(m, t)) for m in config.motors] for t in (0, MAX_TICK)]
@@ -71,8 +69,6 @@ class TwinArm(Arm):
         return self._last_read.copy()
 
     def _move(self, q_goal, speeds, duration) -> None:
-        from jaxcal.backends.twin.servos import bus_command, servo_grid
-
         if self._last_read is not None:  # move_to read the joints just before
             speeds = np.abs(q_goal - servo_grid(self._last_read)) / duration
         q_goal, speeds = bus_command(q_goal, speeds, protocol=self._protocol)

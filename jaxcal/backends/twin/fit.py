@@ -31,14 +31,19 @@ import argparse
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
+from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M, TwinReality
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
 from jaxcal.errors import InvalidValueError
+from jaxcal.kinematics import ForwardKinematics, IKSolver
+from jaxcal.robot import load_nico
+from jaxcal.robot.constants import rad_to_nico_deg
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
 R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -86,15 +91,10 @@ def train_mask(runs: Nico2sRuns) -> np.ndarray:
 
 class _GeometryModel:
     def __init__(self, base: TwinProfile):
-        import jax
-        import jax.numpy as jnp
-
-        import jaxcal
-
         jax.config.update("jax_enable_x64", True)
         self.jnp = jnp
-        robot = jaxcal.load_nico()
-        self.fk = jaxcal.ForwardKinematics(robot)
+        robot = load_nico()
+        self.fk = ForwardKinematics(robot)
         self.p0 = self.fk.nominal_params(jnp.float64)
         self.tip_id = robot.frame_id("fingertip")[1]
         self.body_ids = jnp.array([robot.mj_model.body(b).id for b in FIT_BODIES])
@@ -271,12 +271,10 @@ def refine_on_contacts(profile: TwinProfile, runs: Nico2sRuns) -> tuple[TwinProf
 def approach_poses(q_goal: np.ndarray, lift_m: float = 0.03) -> np.ndarray:
     """Joint goals ``lift_m`` above each goal's fingertip (nominal model), near the goal in joint
     space: the finger comes down from above, as the calibration procedure moves it."""
-    import jaxcal
-
-    robot = jaxcal.load_nico()
-    fk = jaxcal.ForwardKinematics(robot)
+    robot = load_nico()
+    fk = ForwardKinematics(robot)
     above = np.asarray(fk.position(q_goal), dtype=float) + np.array([0.0, 0.0, lift_m])
-    res = jaxcal.IKSolver(fk).solve(above, q_init=q_goal)
+    res = IKSolver(fk).solve(above, q_init=q_goal)
     return np.asarray(res.q, dtype=float)
 
 
@@ -293,8 +291,6 @@ def replay_goals(
 ) -> Replay:
     """Drive the twin to each joint goal [rad] (n, 6): from ``home`` to a pose 3 cm above the goal,
     then down to the goal in ``duration`` seconds."""
-    from jaxcal.backends.twin.reality import TwinReality
-
     reality = TwinReality(profile, seed=seed)
     home = reality.model.key_qpos[0][reality.qadr]
     above = approach_poses(q_goal)
@@ -323,7 +319,6 @@ def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 4) -> Twin
     twin's median |goal - read-back| per joint matches the real one; a joint that errs more
     than the real one even without margin gets stiffer (never softer than the MJCF's nominal
     stiffness, so that gravity sag stays physical)."""
-    from jaxcal.robot.constants import rad_to_nico_deg
 
     def medians(q_read):
         return np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), axis=0)

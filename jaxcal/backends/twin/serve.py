@@ -59,6 +59,11 @@ from multiprocessing import Pipe
 from pathlib import Path
 
 from jaxcal.backends.dynamixel.background import BackgroundServos
+from jaxcal.backends.dynamixel.bus_server import BusServer
+from jaxcal.backends.dynamixel.control_table import to_bytes
+from jaxcal.backends.dynamixel.virtual_bus import PtyBus, VirtualBus
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.servos import FifoTouchSink, TwinServos
 from jaxcal.errors import HardwareError, InvalidValueError, check_choice
 
@@ -70,12 +75,20 @@ AXIS_UNITS_PER_PX = 16
 _TICK_S = 0.02  # the wall-mode ticker's period [s]
 
 
+def _evdev():
+    """``jaxcal.backends.evdev``'s events, evemu and screen modules, imported on first use."""
+    # evdev: Linux only (python-evdev); importing this module does not need it
+    from jaxcal.backends.evdev import evemu, events, screen
+
+    return events, evemu, screen
+
+
 def touch_axes(resolution_px) -> dict:
     """The absinfo (axis code -> AbsInfo) of the twin's touch stream for ``(width, height)``."""
-    from jaxcal.backends.evdev.events import axis, touch_absinfo
-
+    ev, _, _ = _evdev()
     w, h = (int(v) for v in resolution_px)
-    return touch_absinfo(axis(0, AXIS_UNITS_PER_PX * (w - 1)), axis(0, AXIS_UNITS_PER_PX * (h - 1)))
+    x, y = ev.axis(0, AXIS_UNITS_PER_PX * (w - 1)), ev.axis(0, AXIS_UNITS_PER_PX * (h - 1))
+    return ev.touch_absinfo(x, y)
 
 
 def _device_name(resolution_px) -> str:
@@ -87,22 +100,18 @@ def open_touchscreen(touch_path, absinfo_path, resolution_px=None, **kwargs):
     the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
     from evdev import ecodes as e
 
-    from jaxcal.backends.evdev.evemu import read_evemu
-    from jaxcal.backends.evdev.screen import EvdevTouchscreen
-
-    rec = read_evemu(absinfo_path)
+    _, evemu, screen = _evdev()
+    rec = evemu.read_evemu(absinfo_path)
     if resolution_px is None:
         m = re.search(r"\((\d+)x(\d+) px\)", rec.name)
         if m is None:
             raise InvalidValueError(f"{absinfo_path}: no '(WxH px)' in the device name; give it")
         resolution_px = (int(m[1]), int(m[2]))
     ax, ay = rec.absinfo[e.ABS_MT_POSITION_X], rec.absinfo[e.ABS_MT_POSITION_Y]
-    return EvdevTouchscreen.from_path(touch_path, ax, ay, resolution_px, **kwargs)
+    return screen.EvdevTouchscreen.from_path(touch_path, ax, ay, resolution_px, **kwargs)
 
 
 def _load_profile(profile):
-    from jaxcal.backends.twin import TwinProfile, default_profile
-
     if profile is None:
         return default_profile()
     return profile if isinstance(profile, TwinProfile) else TwinProfile.load(profile)
@@ -112,8 +121,7 @@ class _Files:
     """The FIFO and the evemu header under a work folder (a temporary one by default)."""
 
     def __init__(self, workdir, resolution_px):
-        from jaxcal.backends.evdev.evemu import EvemuRecording, write_evemu
-
+        _, evemu, _ = _evdev()
         self.temporary = workdir is None
         self.dir = Path(tempfile.mkdtemp(prefix="jaxcal-twin-") if workdir is None else workdir)
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -125,8 +133,8 @@ class _Files:
             self.touch_path.unlink()  # left over from a server that was killed
         os.mkfifo(self.touch_path)
         self.absinfo = touch_axes(resolution_px)
-        header = EvemuRecording(self.absinfo, [], _device_name(resolution_px))
-        write_evemu(self.absinfo_path, header)
+        header = evemu.EvemuRecording(self.absinfo, [], _device_name(resolution_px))
+        evemu.write_evemu(self.absinfo_path, header)
 
     def remove(self) -> None:
         if self.temporary:
@@ -223,8 +231,6 @@ class TwinServer:
         self._stop = threading.Event()
 
     def start(self) -> TwinServer:
-        from jaxcal.backends.dynamixel import VirtualBus
-
         if self.bus is not None:
             return self
         self._files = _Files(self.workdir, self.resolution_px)
@@ -337,10 +343,6 @@ def serve_twin(
     gets one line each: ``serial port: PATH``, ``touch events: PATH``, ``touch axes: PATH``,
     ``resolution: WxH px``, ``protocol: P``, ``time: MODE`` (arguments as :class:`TwinServer`;
     the command's default clock is the wall clock)."""
-    from jaxcal.backends.dynamixel.bus_server import BusServer
-    from jaxcal.backends.dynamixel.control_table import to_bytes
-    from jaxcal.backends.dynamixel.virtual_bus import PtyBus
-
     profile = _load_profile(profile)
     scale, dt = _clock(time_mode, time_scale, dt_per_packet)
     resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))

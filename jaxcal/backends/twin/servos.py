@@ -42,11 +42,18 @@ from __future__ import annotations
 
 import math
 import os
+import tomllib
 from collections.abc import Sequence
 
 import numpy as np
 
 from jaxcal.backends.base import Touch
+from jaxcal.backends.dynamixel import control_table as ct
+from jaxcal.backends.dynamixel import motor_config as mc
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
+from jaxcal.errors import HardwareError
+from jaxcal.robot.constants import JOINT_NAMES
 
 #: A joint turning faster than this is "moving" even when its set-point ramp has ended [rad/s].
 MOVING_THRESHOLD_RAD_S = 0.05
@@ -59,17 +66,9 @@ RAMP_CHECK_S = 0.05
 MOVE_LIMIT_S = 120.0
 
 
-def _dxl():
-    # the Dynamixel package imports dynamixel_sdk: load it only when a bus is involved
-    from jaxcal.backends.dynamixel import control_table, motor_config
-
-    return control_table, motor_config
-
-
 def command_from_bus(motor, goal_ticks: float, speed_ticks_s: float) -> tuple[float, float]:
     """A servo's goal [ticks] and speed [motor ticks/s] (``inf``: no limit) -> the twin's goal
     [rad] and set-point speed [rad/s] in joint space."""
-    _, mc = _dxl()
     goal = float(mc.ticks_to_joint(motor, float(goal_ticks)))
     speed = float(speed_ticks_s)
     if math.isfinite(speed):
@@ -79,7 +78,6 @@ def command_from_bus(motor, goal_ticks: float, speed_ticks_s: float) -> tuple[fl
 
 def bus_speed_ticks_s(table, units: int) -> float:
     """``goal_speed`` units -> [motor ticks/s] as the virtual bus passes them (0: ``inf``)."""
-    _, mc = _dxl()
     return units * table.speed_rpm_per_unit / 60.0 * mc.TICKS_PER_REV if units else math.inf
 
 
@@ -97,7 +95,6 @@ def bus_command(
         protocol: 1.0 or 2.0 (the speed unit differs).
     Returns:
         (goal [rad], speeds [rad/s]), shape (6,) each."""
-    ct, mc = _dxl()
     config = config or mc.MotorConfig.default()
     table = ct.table_for(protocol)
     ticks = config.joints_to_ticks(np.asarray(q_goal, dtype=float))
@@ -114,7 +111,6 @@ def bus_command(
 def servo_grid(q_rad, config=None) -> np.ndarray:
     """Joint angles [rad] rounded to the servos' tick grid (what a Dynamixel driver reads back),
     saturated at the encoder's range (a link pushed past its last tick reads that tick)."""
-    _, mc = _dxl()
     config = config or mc.MotorConfig.default()
     q = np.asarray(q_rad, dtype=float)
     ticks = np.stack([mc.joint_to_ticks(m, q[..., i]) for i, m in enumerate(config.motors)], -1)
@@ -142,15 +138,13 @@ class FifoTouchSink:
 
     def open(self) -> None:
         if self._writer is None:
-            from jaxcal.backends.evdev.events import TouchEventWriter, write_records
-            from jaxcal.errors import HardwareError
+            # evdev: Linux only (python-evdev); the twin and its bus work without it
+            from jaxcal.backends.evdev.events import TouchEventWriter, pack_events, write_records
 
             sink = self
 
             class _Writer(TouchEventWriter):
                 def write_events(self, events):
-                    from jaxcal.backends.evdev.events import pack_events
-
                     try:
                         write_records(self.fd, pack_events(events), timeout=0.0)
                     except HardwareError:
@@ -197,10 +191,8 @@ class TwinServos:
         touch_sink=None,
         run_moves: bool = False,
     ):
-        from jaxcal.backends.twin import TwinProfile, default_profile
-        from jaxcal.robot.constants import JOINT_NAMES
+        from jaxcal.backends.twin import default_profile  # cycle: twin/__init__ imports this module
 
-        ct, mc = _dxl()
         if profile is None:
             profile = default_profile()
         self.profile_toml = profile.to_toml() if isinstance(profile, TwinProfile) else str(profile)
@@ -240,9 +232,6 @@ class TwinServos:
     def reality(self):
         """The TwinReality (built on first use)."""
         if self._reality is None:
-            from jaxcal.backends.twin import TwinProfile
-            from jaxcal.backends.twin.reality import TwinReality
-
             profile = TwinProfile.from_dict(_loads(self.profile_toml))
             self._reality = TwinReality(profile, q_start=self.q_start, seed=self.seed)
             self._t_goal = float(self._reality.data.time)
@@ -283,7 +272,6 @@ class TwinServos:
             self._move_pending = self.run_moves
 
     def present(self, dxl_id: int) -> float:
-        _, mc = _dxl()
         r = self.reality
         if self._read_t != r.data.time:  # one encoder sample per simulated instant
             self._read_t, self._reading = r.data.time, r.read_encoder()
@@ -332,8 +320,6 @@ class TwinServos:
 
     # -- touches ---------------------------------------------------------------------------------
     def _forward_touches(self) -> None:
-        from jaxcal.backends.twin.reality import DEBOUNCE_S
-
         r, sink = self._reality, self.touch_sink
         step = float(r.model.opt.timestep)
         while r.touches:
@@ -368,6 +354,4 @@ class TwinServos:
 
 
 def _loads(text: str) -> dict:
-    import tomllib
-
     return tomllib.loads(text)

@@ -1,0 +1,65 @@
+"""The choice of a backend: :func:`open_backend` turns a backend spec (what ``jaxcal calibrate``
+and :func:`jaxcal.calib.run.calibrate` record in a run folder's ``run.json``) into an open arm
+and touchscreen.
+
+Specs (a dict; unused keys may be None):
+
+- ``{"backend": "twin", "profile": PATH | None, "seed": INT | None}``: the NICO digital twin
+  (:func:`jaxcal.backends.twin.make_twin`; no profile: the default fitted one).
+- ``{"backend": "dynamixel", "port": DEVICE, "config": MOTOR_JSON, "touch": EVDEV_DEVICE,
+  "protocol": 1.0 | 2.0}``: the real arm on a Dynamixel bus and an evdev touchscreen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from jaxcal.backends.base import Arm, Touchscreen
+from jaxcal.backends.dynamixel import DynamixelArm
+from jaxcal.backends.twin import default_profile, make_twin
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.robot.scene import nominal_screen_frame
+
+BACKENDS = ("twin", "dynamixel")
+
+
+@dataclasses.dataclass
+class OpenBackend:
+    """An opened backend. ``meta``: what identifies it in the run's metadata;
+    ``screen_guess``: where the screen roughly is (the twin: our scene's placement; hardware:
+    None, the user teaches the reference points); ``reenact``: whether a resumed run replays
+    the journaled moves on it (the twin, which restarts from home; not hardware)."""
+
+    arm: Arm
+    screen: Touchscreen
+    meta: dict
+    screen_guess: ScreenFrame | None
+    reenact: bool
+
+    def close(self) -> None:
+        self.arm.close()
+        self.screen.close()
+
+
+def open_backend(spec: dict) -> OpenBackend:
+    """Open the backend ``spec`` names (see the module docstring)."""
+    check_choice("backend", spec.get("backend"), BACKENDS)
+    if spec["backend"] == "twin":
+        profile = TwinProfile.load(spec["profile"]) if spec.get("profile") else default_profile()
+        arm, screen = make_twin(profile, seed=spec.get("seed"))
+        meta = {"twin_profile_id": profile.id, "twin_seed": spec.get("seed")}
+        return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
+    for key in ("port", "config", "touch"):
+        if not spec.get(key):
+            raise InvalidValueError(f"backend 'dynamixel' needs --{key}")
+    from jaxcal.backends.evdev.screen import EvdevTouchscreen  # evdev: Linux only
+
+    arm = DynamixelArm(spec["port"], spec["config"], protocol=float(spec.get("protocol", 1.0)))
+    try:
+        screen = EvdevTouchscreen.open(spec["touch"])
+    except BaseException:
+        arm.close()
+        raise
+    return OpenBackend(arm, screen, {"port": spec["port"], "touch": spec["touch"]}, None, False)

@@ -1,0 +1,116 @@
+"""What a calibration run does: :class:`CalibrationConfig`, saved in the run folder's
+``run.json`` (``to_dict`` / ``from_dict``) so that a resumed run uses the same settings."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxcal.errors import InvalidValueError, check_choice
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationConfig:
+    """What a calibration run does. Lengths [m], times [s], pixels [px]."""
+
+    duration_s: float = 2.0  # move duration of every touch (1, 2 or 3 s in the paper)
+    seed: int = 0  # random targets
+    grid_shape: tuple[int, int] = (4, 9)  # height grid nodes along simulator x, y (paper: 4 x 9)
+    line_counts: tuple[int, ...] = (11, 11, 18, 18, 12, 12, 12)  # see targets.line_targets
+    random_per_quadrant: int = 30  # paper: 120 random targets
+    n_edge: int = 0  # edge targets (the paper's M1 set has none)
+    hover_m: float = 0.05  # approach height above a target (the finger comes down from it)
+    step_m: float = 0.001  # height-grid descent step
+    start_above_m: float = 0.01  # descents start this far above the located plane
+    max_press_m: float = 0.015  # ... and end this far below it (a miss if still no touch)
+    #: a node's height is the contact z minus this: gear play makes the contact height of one
+    #: descent reproducible only to about +-2 mm (twin), so a target exactly at it can miss
+    press_m: float = 0.006
+    min_clearance_m: float = 0.004  # palm and wrist at least this far above the finger pad
+    step_duration_s: float = 0.2  # one descent step
+    step_wait_s: float = 0.1  # wait for a touch after each descent step
+    #: reference points (auto mode, jaxcal.calib.search): the first descent's window reaches this
+    #: far below the guessed plane, later ones this far above and below the plane found so far
+    search_m: float = 0.04
+    search_step_m: float = 0.002  # ... in these steps
+    #: the farthest the glass may lie from the guessed plane: the search never sends the finger
+    #: more than this below (or starts it more than this, plus 1 cm, above) the guessed plane
+    search_max_m: float = 0.12
+    search_inward_px: float = 120.0  # the search's pixel step inward (and sideways)
+    #: a search descent stops when the arm read back lags the command by this much more than it
+    #: did before in that descent (the finger rests on something that reports no touch)
+    search_block_m: float = 0.005
+    touch_wait_s: float = 0.5  # wait for the touch after a move has ended
+    reference: str = "auto"  # how the finger reaches the reference points: auto | teach
+    #: reference points (auto mode aims at these pixels of the screen guess); empty: three edge
+    #: points of the guessed reachable area, as the paper did (the largest triangle in it)
+    reference_px: tuple[tuple[float, float], ...] = ()
+    n_reference: int = 3  # teach mode: how many points the user touches
+    #: the touch move: "vertical": to the pose above the target first, then down onto it in
+    #: duration_s; or "direct": from the lift pose above the previous target straight to the
+    #: goal in one move (the finger meets the glass while it still travels: on the twin M1's
+    #: error grows to about 5 cm)
+    approach: str = "vertical"
+    workspace_step_px: float = 40.0
+    margin_px: float = 60.0  # targets keep this far inside the workspace and the panel
+
+    def __post_init__(self):
+        check_choice("reference mode", self.reference, ("auto", "teach"))
+        positive = (
+            "duration_s",
+            "hover_m",
+            "step_m",
+            "step_duration_s",
+            "touch_wait_s",
+            "step_wait_s",
+            "search_m",
+            "search_step_m",
+            "search_inward_px",
+            "search_block_m",
+            "workspace_step_px",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidValueError(f"CalibrationConfig.{name} must be > 0, got {v}")
+        if not self.search_max_m >= self.search_m:
+            raise InvalidValueError(
+                f"search_max_m must be >= search_m ({self.search_m}), got {self.search_max_m}"
+            )
+        if self.max_press_m < 0 or self.start_above_m < 0 or self.press_m < 0:
+            raise InvalidValueError("start_above_m, max_press_m and press_m must be >= 0")
+        if self.reference_px and len(self.reference_px) < 3:
+            raise InvalidValueError("reference_px needs at least 3 pixels (or none: edge points)")
+        if self.n_reference < 3:
+            raise InvalidValueError(f"n_reference must be >= 3, got {self.n_reference}")
+        check_choice("approach", self.approach, ("direct", "vertical"))
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        return {
+            k: (
+                [list(p) for p in v]
+                if k == "reference_px"
+                else list(v)
+                if isinstance(v, tuple)
+                else v
+            )
+            for k, v in d.items()
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CalibrationConfig:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - fields
+        if unknown:
+            raise InvalidValueError(
+                f"unknown calibration settings {sorted(unknown)}; valid: {sorted(fields)}"
+            )
+        d = dict(d)
+        for k in ("grid_shape", "line_counts"):
+            if k in d:
+                d[k] = tuple(d[k])
+        if "reference_px" in d:
+            d["reference_px"] = tuple(tuple(p) for p in d["reference_px"])
+        return cls(**d)

@@ -1,0 +1,142 @@
+"""How the procedure reaches a point with the finger: position IK within the arm's limits whose
+solutions keep the finger, not the palm or wrist, lowest (:class:`FingerReach`), and the hand's
+clearance above the finger pad that decides it (:func:`hand_clearance`).
+
+Position-only IK leaves the hand's orientation free, so a solution may put the palm on the glass
+before the finger. The reach starts from finger-down postures (random configurations whose palm
+and wrist stay 2 cm above the finger pad), is pulled lightly toward ``home``, and a solution on
+the glass that still leaves the palm too low is solved again from the ``RETRY_STARTS`` nearest
+finger-down postures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
+
+#: a descent (reference points, height grid) starts from this far above its first step [m]
+DESCENT_CLEARANCE_M = 0.01
+#: IK residual [m] below which a point counts as reached (workspace, retries)
+WORKSPACE_TOL_M = 5e-4
+#: a solution on the glass that leaves the palm too low is solved again from this many
+#: finger-down postures nearest to the target (the nearest acceptable one is kept)
+RETRY_STARTS = 8
+
+
+def hand_clearance(robot, q) -> np.ndarray:
+    """How far [m] the lowest point of the hand's other parts (palm, wrist, lower arm) lies
+    above the lowest point of the finger pad, nominal geometry, per configuration (n, 6)."""
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    ids = [
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+        for n in ("right_palm", "right_wrist", "right_lower_arm")
+    ]
+    pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index_pad")
+    q = np.atleast_2d(q)
+    out = np.empty(len(q))
+    for k, qk in enumerate(q):
+        d.qpos[robot.qpos_adr] = qk
+        mujoco.mj_kinematics(m, d)
+        low = np.inf
+        for g in ids:
+            R, size = d.geom_xmat[g].reshape(3, 3), m.geom_size[g]
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                ext = np.abs(R[2]) @ size
+            else:  # capsule along its z
+                ext = abs(R[2, 2]) * size[1] + size[0]
+            low = min(low, d.geom_xpos[g][2] - ext)
+        out[k] = low - (d.geom_xpos[pad][2] - m.geom_size[pad][0])
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _Compiled:
+    solver: IKSolver
+    seeds_q: np.ndarray  # (m, 6) finger-down postures
+    seeds_tree: cKDTree  # of their fingertip positions
+
+
+#: the compiled IK per robot model and limits in this process (building one takes seconds)
+_COMPILED: dict = {}
+
+
+def _compiled(robot, lower, upper) -> _Compiled:
+    m = robot.mj_model
+    fingerprint = b"".join(
+        np.ascontiguousarray(a).tobytes()
+        for a in (m.body_pos, m.body_quat, m.jnt_axis, m.jnt_pos, m.site_pos, m.key_qpos)
+    )
+    key = (fingerprint, np.asarray(lower).tobytes(), np.asarray(upper).tobytes())
+    if key not in _COMPILED:
+        home = np.clip(robot.keyframe("home"), lower, upper)
+        table = np.clip(robot.sample_configurations(65536, seed=1), lower, upper)
+        table = table[hand_clearance(robot, table) > 0.02]
+        fk = ForwardKinematics(robot)
+        solver = IKSolver(
+            fk,
+            IKOptions(rest_gain=0.05),
+            rest_q=home,
+            limits=(lower, upper),
+            start_table=table,
+        )
+        tips = np.asarray(fk.position(table), dtype=float)
+        _COMPILED[key] = _Compiled(solver, table, cKDTree(tips))
+    return _COMPILED[key]
+
+
+class FingerReach:
+    """The procedure's IK for ``robot`` within the arm's limits ``lower``, ``upper`` (6,) [rad];
+    a solution counts as finger-lowest when palm, wrist and lower arm stay ``min_clearance_m``
+    above the finger pad. Built and compiled once per robot model and limits in a process."""
+
+    def __init__(self, robot, lower, upper, min_clearance_m: float):
+        self.robot, self.min_clearance_m = robot, float(min_clearance_m)
+        self._c = _compiled(robot, lower, upper)
+        self.solver: IKSolver = self._c.solver
+        self.fk: ForwardKinematics = self.solver.fk
+
+    def solve(self, points, q_init=None) -> tuple[np.ndarray, np.ndarray]:
+        """(q (n, 6), residual (n,) [m]) of position IK for ``points`` (n, 3)."""
+        res = self.solver.solve(np.asarray(points, float), q_init=q_init)
+        return np.asarray(res.q, float), np.asarray(res.residual, float)
+
+    def finger_lowest(self, q) -> np.ndarray:
+        """Whether only the finger would meet the glass in configurations ``q`` (n, 6)."""
+        return hand_clearance(self.robot, q) >= self.min_clearance_m
+
+    def solve_glass(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """IK for points on (or just above or below) the glass whose solution keeps the finger
+        lowest: where the first solution leaves the palm or wrist too low, the point is solved
+        again from the ``RETRY_STARTS`` finger-down postures whose fingertip lies nearest, and
+        the nearest start that converges with the finger lowest wins (else the first solution
+        stays, and the workspace refuses the point)."""
+        points = np.asarray(points, float).reshape(-1, 3)
+        q, res = map(np.array, self.solve(points))  # writable copies
+        bad = np.flatnonzero(~self.finger_lowest(q))
+        if len(bad):
+            c = self._c
+            k = min(RETRY_STARTS, len(c.seeds_q))
+            _, idx = c.seeds_tree.query(points[bad], k=k)
+            idx = np.asarray(idx).reshape(len(bad), k)
+            n = len(bad) * k
+            size = 1 << max(0, (n - 1).bit_length())  # padded: few distinct shapes to compile
+            pts = np.repeat(points[bad], k, axis=0)
+            qi = c.seeds_q[idx.ravel()]
+            pts = np.r_[pts, np.repeat(pts[:1], size - n, axis=0)]
+            qi = np.r_[qi, np.repeat(qi[:1], size - n, axis=0)]
+            q2, r2 = self.solve(pts, q_init=qi)
+            q2, r2 = q2[:n].reshape(len(bad), k, 6), r2[:n].reshape(len(bad), k)
+            good = (r2 < WORKSPACE_TOL_M) & self.finger_lowest(q2.reshape(-1, 6)).reshape(
+                len(bad), k
+            )
+            for row, i in enumerate(bad):
+                ok = np.flatnonzero(good[row])
+                if len(ok):
+                    q[i], res[i] = q2[row, ok[0]], r2[row, ok[0]]
+        return q, res

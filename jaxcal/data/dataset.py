@@ -1,0 +1,199 @@
+"""The calibration dataset: one record per touch, with the session's metadata.
+
+Saved as Parquet (one row per touch, vectors as fixed-size lists) plus a JSON sidecar with the
+metadata; :meth:`CalibrationDataset.load` gives back the same type. :func:`from_nico` reads the
+real NICO measurements (nico-2d-calibration) into it, NICO degrees converted to radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
+from jaxcal.errors import InvalidValueError
+from jaxcal.paths import nico_dataset
+
+STATUSES = ("touch", "miss", "timeout")
+
+#: column -> (trailing shape, dtype); float columns use NaN for "not recorded"
+COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
+    "index": ((), "int64"),
+    "set": ((), "str"),  # which target set: grid, line_*, random_Q1..Q4, edge, reference, ...
+    "status": ((), "str"),  # touch | miss (no touch after the move) | timeout (move failed)
+    "target_px": ((2,), "float64"),  # the target on the screen [px]
+    "c_s": ((3,), "float64"),  # simulator target given to IK [m]
+    "j_s": ((6,), "float64"),  # joint goals from IK [rad]
+    "j_r": ((6,), "float64"),  # joints read back after the move [rad]
+    "c_r": ((2,), "float64"),  # real touch [px], NaN for a miss
+    "duration_s": ((), "float64"),
+    "ik_residual_m": ((), "float64"),
+    "t_touch_s": ((), "float64"),  # the screen's timestamp of the touch
+    "wall_start": ((), "float64"),  # host clock (Unix s) when the move was commanded
+    "wall_end": ((), "float64"),  # host clock when the touch record was written
+}
+#: columns that depend on the host's clock, not on what the robot did
+WALL_CLOCK = ("wall_start", "wall_end")
+
+
+@dataclasses.dataclass
+class CalibrationDataset:
+    """Touch records as columns (numpy arrays, one row per touch) plus ``meta``: robot, MJCF
+    hash, screen resolution and pixel pitch if known, backend, software version, twin profile
+    id, the located screen and the height grid of the session."""
+
+    meta: dict
+    columns: dict[str, np.ndarray]
+
+    def __post_init__(self):
+        unknown = set(self.columns) - set(COLUMNS)
+        missing = set(COLUMNS) - set(self.columns)
+        if unknown or missing:
+            raise InvalidValueError(
+                f"dataset columns: unknown {sorted(unknown)}, missing {sorted(missing)}; "
+                f"valid: {list(COLUMNS)}"
+            )
+        n = len(self.columns["index"])
+        for k, (shape, dtype) in COLUMNS.items():
+            a = np.asarray(self.columns[k], dtype=object if dtype == "str" else dtype)
+            if a.shape != (n, *shape):
+                raise InvalidValueError(
+                    f"dataset column {k!r} has shape {a.shape}, not {(n, *shape)}"
+                )
+            self.columns[k] = a.astype(str) if dtype == "str" else a
+        bad = set(self.columns["status"]) - set(STATUSES)
+        if bad:
+            raise InvalidValueError(f"dataset status {sorted(bad)}; valid: {list(STATUSES)}")
+
+    def __len__(self) -> int:
+        return len(self.columns["index"])
+
+    def __getattr__(self, name):
+        cols = self.__dict__.get("columns", {})
+        if name in cols:
+            return cols[name]
+        raise AttributeError(name)
+
+    @classmethod
+    def from_records(cls, meta: dict, records: list[dict]) -> CalibrationDataset:
+        cols = {}
+        for k, (shape, dtype) in COLUMNS.items():
+            vals = [np.nan if r.get(k) is None else r[k] for r in records]
+            if shape:
+                vals = [
+                    np.full(shape, np.nan)
+                    if np.isscalar(v)
+                    else np.asarray([np.nan if x is None else x for x in v], float)
+                    for v in vals
+                ]
+                cols[k] = np.asarray(vals, float).reshape(len(records), *shape)
+            else:
+                cols[k] = np.asarray(vals, dtype=object if dtype == "str" else dtype)
+        return cls(dict(meta), cols)
+
+    def select(self, mask) -> CalibrationDataset:
+        return CalibrationDataset(dict(self.meta), {k: v[mask] for k, v in self.columns.items()})
+
+    @property
+    def touched(self) -> np.ndarray:
+        return self.columns["status"] == "touch"
+
+    def equals(self, other: CalibrationDataset, ignore=WALL_CLOCK) -> bool:
+        """Same records (NaN equal to NaN) and metadata, ignoring host-clock columns."""
+        if len(self) != len(other) or self.meta != other.meta:
+            return False
+        for k, (_, dtype) in COLUMNS.items():
+            if k in ignore:
+                continue
+            a, b = self.columns[k], other.columns[k]
+            if dtype == "str" or dtype == "int64":
+                if not np.array_equal(a, b):
+                    return False
+            elif not np.array_equal(a, b, equal_nan=True):
+                return False
+        return True
+
+    # -- files ----------------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        """Write ``path`` (.parquet) and ``path`` with suffix .json (metadata); returns the
+        Parquet path."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        path = Path(path).with_suffix(".parquet")
+        arrays = {}
+        for k, (shape, dtype) in COLUMNS.items():
+            a = self.columns[k]
+            if shape:
+                arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), shape[0])
+            else:
+                arrays[k] = pa.array(a.tolist() if dtype == "str" else a)
+        pq.write_table(pa.table(arrays), path)
+        path.with_suffix(".json").write_text(json.dumps(self.meta, indent=2, sort_keys=True))
+        return path
+
+    @classmethod
+    def load(cls, path) -> CalibrationDataset:
+        import pyarrow.parquet as pq
+
+        path = Path(path)
+        if path.suffix not in (".parquet", ".json", ""):
+            raise InvalidValueError(f"{path}: a dataset is a .parquet file with a .json sidecar")
+        table = pq.read_table(path.with_suffix(".parquet"))
+        meta = json.loads(path.with_suffix(".json").read_text())
+        cols = {}
+        for k, (shape, dtype) in COLUMNS.items():
+            if k not in table.column_names:
+                raise InvalidValueError(f"{path}: no column {k!r}; is it a jaxcal dataset?")
+            c = table.column(k)
+            if shape:
+                cols[k] = np.asarray(c.combine_chunks().flatten(), float).reshape(len(c), *shape)
+            else:
+                cols[k] = np.asarray(c.to_pylist(), dtype=object if dtype == "str" else dtype)
+        return cls(meta, cols)
+
+
+def file_sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def from_nico(root=None, duration_s: float = 2.0) -> CalibrationDataset:
+    """The real NICO data (nico-2d-calibration ``model1/2seconds``, or the 1-s / 3-s folders
+    with ``duration_s`` 1 or 3) as a dataset: C_S the commanded targets, C_R the touches, J_S and
+    J_R in radians (2-s runs only; the 1-s and 3-s runs kept only x, y targets, touches and joint
+    differences: z, J_S and J_R are NaN there). Target pixels were not recorded (NaN)."""
+    meta = {
+        "robot": "NICO (real), right arm",
+        "source": "nico-2d-calibration (Gavura et al., Zenodo 10.5281/zenodo.17167890)",
+        "backend": "nico-2d-calibration",
+        "resolution_px": [1920, 1080],
+        "pixel_pitch_mm": None,
+        "duration_s": duration_s,
+    }
+    if duration_s == 2.0:
+        runs = load_2s_runs(root)
+        recorded = dict(
+            set=runs.session, c_s=runs.target_m, j_s=runs.q_goal, j_r=runs.q_read, c_r=runs.touch_px
+        )
+    elif duration_s in (1.0, 3.0):
+        folder = {1.0: "1second", 3.0: "3seconds"}[duration_s]
+        base = Path(root) if root is not None else nico_dataset() / "model1" / folder
+        session, target_xy, touch = load_xy_runs(base)
+        recorded = dict(set=session, c_s=np.c_[target_xy, np.full(len(session), np.nan)], c_r=touch)
+    else:
+        raise InvalidValueError(f"NICO runs exist for duration_s 1, 2 or 3, not {duration_s}")
+    n = len(recorded["set"])
+    # every float column not recorded there is NaN ("not recorded")
+    cols = {
+        k: np.full((n, *shape), np.nan)
+        for k, (shape, dtype) in COLUMNS.items()
+        if dtype == "float64"
+    }
+    cols.update(
+        recorded, index=np.arange(n), status=np.full(n, "touch"), duration_s=np.full(n, duration_s)
+    )
+    return CalibrationDataset(meta, cols)

@@ -1,0 +1,8 @@
+"""The shared vocabulary of calibration, models and refinement: the screen frame (touch pixels
+<-> simulator frame) and the height grid. Pure numpy/JAX; imports nothing of jaxcal but errors."""
+
+from jaxcal.geometry.heights import HeightGrid as HeightGrid
+from jaxcal.geometry.heights import bilinear as bilinear
+from jaxcal.geometry.screen import ScreenFrame as ScreenFrame
+from jaxcal.geometry.screen import estimate_frame as estimate_frame
+from jaxcal.geometry.screen import locate_screen as locate_screen
