@@ -45,3 +45,10 @@ def test_console_script_is_installed():
     )
     proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "convert" in proc.stdout and "lint" in proc.stdout
+
+
+def test_python_dash_m_jaxcal_is_the_same_command():
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxcal", "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0 and "calibrate" in proc.stdout and "usage: jaxcal" in proc.stdout
