@@ -1,0 +1,272 @@
+"""The measurement model of a touch: fingertip FK of the read-back joints, through the screen's
+pose and pixel pitch, into pixels; and the residuals a refinement minimises.
+
+A touch row gives the read-back joints ``q`` (n,) [rad] and, if the screen reported a touch, its
+pixel. With parameters ``theta`` (a dict of the groups in :mod:`jaxcal.refine.params`):
+
+- the fingertip (the finger pad's centre) is ``FK(gain * q + offset)`` with the link and
+  fingertip offsets;
+- the screen is a plane through the pixel origin ``o`` with pixel axes ``R[:, 0]``, ``R[:, 1]``
+  (``R`` the guess's pixel frame turned by ``screen_rotation``) and pitches ``sx``, ``sy``:
+  pixel ``(a, b)`` sits at ``o + R @ [sx * a + skew * sy * b, sy * b, 0]``;
+- a touched row's residuals are the touch error on the glass [mm] (predicted minus measured pixel,
+  times the pitch) and the pad's distance from resting on the glass (its centre one pad radius
+  above the surface) [mm] times ``plane_weight``; a missed row's is how far the pad reached
+  *below* the surface [mm] (one-sided: zero while it stayed above), and it has no pixel.
+
+Everything is pure JAX, float64, jit- and vmap-able; the static parts (robot, FK path, screen
+guess) live on :class:`TouchModel`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxcal.errors import InvalidValueError, ShapeError, check_choice
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics import ForwardKinematics
+from jaxcal.kinematics.params import KinematicParams
+from jaxcal.refine.params import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, check_groups
+
+
+class TouchData(eqx.Module):
+    """The arrays a fit consumes: ``q`` (m, n) read-back joints [rad], ``px`` (m, 2) touch
+    pixels (0 where missed), ``touched`` (m,) 1.0 / 0.0, ``weight`` (m,) row weights (1: a row;
+    0: padding; k: a row drawn k times by a bootstrap resample)."""
+
+    q: jax.Array
+    px: jax.Array
+    touched: jax.Array
+    weight: jax.Array
+
+    @classmethod
+    def from_arrays(cls, q, px, weight=None) -> TouchData:
+        """From read-backs ``q`` (m, n) and touch pixels ``px`` (m, 2), NaN for a miss."""
+        q = np.asarray(q, float)
+        px = np.asarray(px, float)
+        if q.ndim != 2 or px.shape != (len(q), 2):
+            raise ShapeError(f"TouchData needs q (m, n) and px (m, 2); got {q.shape}, {px.shape}")
+        if not np.all(np.isfinite(q)):
+            bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+            raise InvalidValueError(f"rows {bad.tolist()} have no read-back joints (NaN)")
+        touched = np.all(np.isfinite(px), axis=1)
+        w = np.ones(len(q)) if weight is None else np.asarray(weight, float)
+        return cls(
+            q=jnp.asarray(q),
+            px=jnp.asarray(np.where(touched[:, None], px, 0.0)),
+            touched=jnp.asarray(touched, float),
+            weight=jnp.asarray(w),
+        )
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.q.shape[-2])
+
+    def with_weight(self, weight) -> TouchData:
+        """The same rows with other row weights (..., m), e.g. a batch of resamples."""
+        return TouchData(self.q, self.px, self.touched, jnp.asarray(weight, jnp.float64))
+
+
+def _rotation(w):
+    """Rotation matrix of a rotation vector (3,), smooth at zero (Rodrigues)."""
+    t2 = jnp.sum(w * w)
+    small = t2 < 1e-16
+    t2s = jnp.where(small, 1.0, t2)
+    t = jnp.sqrt(t2s)
+    a = jnp.where(small, 1.0 - t2 / 6.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / t2s)
+    K = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return jnp.eye(3) + a * K + b * (K @ K)
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualSettings:
+    """How rows become residuals. ``noise_mm``: the touch noise the residuals are divided by
+    (so that prior terms, in prior standard deviations, weigh against them correctly);
+    ``plane_weight``: the weight of the resting-on-the-glass term against the touch error;
+    ``robust``: ``'none'``, ``'huber'`` or ``'cauchy'`` on each row's touch error, with its
+    scale ``robust_mm``."""
+
+    noise_mm: float = 1.0
+    plane_weight: float = 0.2
+    robust: str = "none"
+    robust_mm: float = 3.0
+
+    def __post_init__(self):
+        check_choice("robust loss", self.robust, ("none", "huber", "cauchy"))
+        for name in ("noise_mm", "robust_mm"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidValueError(f"{name} must be > 0, got {v}")
+        if not (np.isfinite(self.plane_weight) and self.plane_weight >= 0):
+            raise InvalidValueError(f"plane_weight must be >= 0, got {self.plane_weight}")
+
+
+class TouchModel:
+    """The touch measurement model for ``robot`` (fingertip site ``frame``) and a screen guess.
+
+    Args:
+        robot: the simulator's robot model (:func:`jaxcal.load_nico`).
+        screen_guess: where the screen is believed to be (a located screen, or the scene's).
+        groups: the parameter groups to fit (see :mod:`jaxcal.refine.params`); others stay at
+            their prior mean.
+        bodies: the bodies whose origins ``body_offset`` moves.
+        method: the FK path, ``'chain'`` (default) or ``'mjx'``.
+        pad_radius_m: the finger pad's radius; default: the size of the MJCF geom
+            ``right_index_pad`` if the model has one, else 0 (the fingertip site on the glass).
+    """
+
+    def __init__(
+        self,
+        robot,
+        screen_guess: ScreenFrame,
+        groups=None,
+        bodies=NICO_BODIES,
+        method: str = "chain",
+        frame: str = "fingertip",
+        pad_radius_m: float | None = None,
+        settings: ResidualSettings | None = None,
+    ):
+        self.robot = robot
+        self.groups = check_groups(DEFAULT_GROUPS if groups is None else groups)
+        self.fk = ForwardKinematics(robot, frame, method=method)
+        self.settings = settings or ResidualSettings()
+        m = robot.mj_model
+        self.bodies = tuple(bodies)
+        self.body_ids = np.array([m.body(b).id for b in self.bodies], dtype=int)
+        kind, self.tip_id = robot.frame_id(frame)
+        if kind != "site" and "fingertip" in self.groups:
+            raise InvalidValueError(f"the fingertip group needs a site frame, {frame} is a {kind}")
+        if pad_radius_m is None:
+            pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index_pad")
+            pad_radius_m = float(m.geom_size[pad][0]) if pad >= 0 else 0.0
+        self.pad_radius_m = float(pad_radius_m)
+        # the screen guess as a rigid pixel frame: R0 columns px_x, px_y, their normal
+        u, v = np.asarray(screen_guess.u, float), np.asarray(screen_guess.v, float)
+        ex = u / np.linalg.norm(u)
+        ey = v - (v @ ex) * ex
+        ey /= np.linalg.norm(ey)
+        self.R0 = np.stack([ex, ey, np.cross(ex, ey)], axis=1)
+        self.origin0 = np.asarray(screen_guess.origin, float)
+        self.pitch0 = np.array([np.linalg.norm(u), np.linalg.norm(v)])
+        # the side of the glass the robot is on: the guess's upward normal
+        self.up_sign = float(np.sign(self.R0[:, 2] @ screen_guess.normal))
+        self.resolution_px = tuple(screen_guess.resolution_px)
+        self.joint_names = tuple(robot.joint_names)
+        self.shapes = {
+            "joint_offset": (robot.n_joints,),
+            "joint_gain": (robot.n_joints,),
+            "body_offset": (len(self.bodies), 3),
+            "fingertip": (3,),
+            "screen_position": (3,),
+            "screen_rotation": (3,),
+            "pixel_pitch": (2,),
+            "skew": (1,),
+        }
+
+    # -- parameters -------------------------------------------------------------------------------
+    def zeros(self) -> dict:
+        """The nominal parameters of every group (all zero) as float64 arrays."""
+        return {g: jnp.zeros(self.shapes[g], jnp.float64) for g in GROUPS}
+
+    def check_priors(self, priors: dict[str, Prior]) -> None:
+        for g in GROUPS:
+            if g not in priors:
+                raise InvalidValueError(f"no prior for group {g!r}; priors name {sorted(priors)}")
+            if priors[g].mean.shape != self.shapes[g]:
+                raise ShapeError(
+                    f"prior of {g} has shape {priors[g].mean.shape}, the model's is "
+                    f"{self.shapes[g]}"
+                )
+
+    def kinematic_params(self, theta: dict) -> KinematicParams:
+        p0 = self.fk.nominal_params(jnp.float64)
+        return p0.replace(
+            q_offset=theta["joint_offset"],
+            q_gain=1.0 + theta["joint_gain"],
+            body_pos_delta=p0.body_pos_delta.at[self.body_ids].set(theta["body_offset"]),
+            site_pos_delta=p0.site_pos_delta.at[self.tip_id].set(theta["fingertip"]),
+        )
+
+    def screen(self, theta: dict):
+        """(origin (3,), R (3, 3), pitch (2,) [m/px], skew [rad]) of the screen under ``theta``."""
+        R = jnp.asarray(self.R0) @ _rotation(theta["screen_rotation"])
+        origin = jnp.asarray(self.origin0) + theta["screen_position"]
+        pitch = jnp.asarray(self.pitch0) * (1.0 + theta["pixel_pitch"])
+        return origin, R, pitch, theta["skew"][0]
+
+    def screen_frame(self, theta: dict) -> ScreenFrame:
+        """The fitted screen as a :class:`ScreenFrame` (host arrays)."""
+        o, R, pitch, skew = (np.asarray(a, float) for a in self.screen(theta))
+        u = R[:, 0] * pitch[0]
+        v = R[:, 1] * pitch[1] + R[:, 0] * skew * pitch[1]
+        return ScreenFrame(o, u, v, self.resolution_px)
+
+    # -- predictions ------------------------------------------------------------------------------
+    def fingertip(self, theta: dict, q):
+        """Fingertip positions (m, 3) [m] of read-back joints ``q`` (m, n) under ``theta``."""
+        return self.fk.position(q, self.kinematic_params(theta))
+
+    def predict(self, theta: dict, q):
+        """(pixels (m, 2) where the fingertip projects on the screen, height (m,) [m] of the pad's
+        centre above the glass)."""
+        p = self.fingertip(theta, q)
+        o, R, pitch, skew = self.screen(theta)
+        local = (p - o) @ R
+        b = local[:, 1] / pitch[1]
+        a = (local[:, 0] - skew * local[:, 1]) / pitch[0]
+        return jnp.stack([a, b], axis=1), self.up_sign * local[:, 2]
+
+    def row_residuals(self, theta: dict, data: TouchData):
+        """Per row: (touch error on the glass (m, 2) [mm], plane term (m,) [mm]), unweighted
+        and before the robust loss; a missed row's touch error is zero."""
+        px, height = self.predict(theta, data.q)
+        _, _, pitch, _ = self.screen(theta)
+        hit = data.touched
+        glass = (px - data.px) * pitch * 1e3 * hit[:, None]
+        rest = (height - self.pad_radius_m) * 1e3
+        plane = jnp.where(hit > 0, self.settings.plane_weight * rest, jnp.minimum(rest, 0.0))
+        return glass, plane
+
+    def residuals(self, free: dict, data: TouchData, priors: dict, fixed: dict):
+        """The stacked residual vector of a fit (in units of the touch noise and of prior
+        standard deviations): ``free`` holds the fitted groups, ``fixed`` the others."""
+        theta = {**fixed, **free}
+        glass, plane = self.row_residuals(theta, data)
+        s = self.settings
+        sw = jnp.sqrt(data.weight)
+        glass = glass / s.noise_mm
+        k = s.robust_mm / s.noise_mm
+        glass = glass * robust_scale(jnp.linalg.norm(glass, axis=1), s.robust, k)[:, None]
+        parts = [(glass * sw[:, None]).ravel(), plane / s.noise_mm * sw]
+        parts += [((free[g] - priors[g]["mean"]) / priors[g]["sd"]).ravel() for g in self.groups]
+        return jnp.concatenate(parts)
+
+
+def robust_scale(e, kind: str, k: float):
+    """The factor that turns a residual of norm ``e`` (in noise units) into one whose square is
+    the robust loss: 1 for ``'none'``; Huber: ``e^2`` inside ``k``, ``2 k e - k^2`` outside;
+    Cauchy: ``k^2 log(1 + e^2 / k^2)``. Smooth at zero."""
+    if kind == "none":
+        return jnp.ones_like(e)
+    e2 = e * e
+    safe = jnp.where(e2 > 1e-30, e2, 1.0)
+    if kind == "huber":
+        rho = jnp.where(e <= k, e2, 2 * k * e - k * k)
+    else:
+        rho = k * k * jnp.log1p(e2 / (k * k))
+    return jnp.where(e2 > 1e-30, jnp.sqrt(rho / safe), 1.0)
+
+
+def prior_arrays(priors: dict[str, Prior]) -> dict:
+    """The priors as a pytree of float64 arrays (``mean``, ``sd`` per group) for the jitted fit."""
+    return {
+        g: {"mean": jnp.asarray(p.mean, jnp.float64), "sd": jnp.asarray(p.sd, jnp.float64)}
+        for g, p in priors.items()
+    }

@@ -1,0 +1,150 @@
+"""What the refinement identifies: parameter groups, each switchable, with a Gaussian prior in
+physical units and a physical range.
+
+Every group is a deviation from the nominal robot and the screen guess (zero: nominal):
+
+========================  =========  ===========================================================
+group                     shape      meaning
+========================  =========  ===========================================================
+``joint_offset``          (n,)       joint zero offsets [rad]: real angle = gain * q + offset
+``joint_gain``            (n,)       joint gain - 1 [-] (gear ratio / encoder scale)
+``body_offset``           (k, 3)     origin offsets of the named bodies in their parent's frame
+                                     [m] (link lengths and joint positions)
+``fingertip``             (3,)       the fingertip site's offset in its body's frame [m]
+``screen_position``       (3,)       shift of the screen's pixel origin [m] (simulator frame)
+``screen_rotation``       (3,)       rotation of the screen about its pixel origin [rad],
+                                     a rotation vector in the screen guess's pixel frame
+``pixel_pitch``           (2,)       relative change of the pixel pitch along px_x, px_y [-]
+``skew``                  (1,)       shear of the pixel axes [rad] (0: perpendicular)
+========================  =========  ===========================================================
+
+NICO defaults (:func:`nico_priors`): its Dynamixel encoders resolve 0.088 deg a tick and the
+gears leave about 0.3 deg of backlash, but the zero of an assembled joint is only known to a few
+degrees; the numbers below are where they come from.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxcal.errors import InvalidValueError, check_choice
+
+#: every group the measurement model knows, in the order of the parameter vector
+GROUPS = (
+    "joint_offset",
+    "joint_gain",
+    "body_offset",
+    "fingertip",
+    "screen_position",
+    "screen_rotation",
+    "pixel_pitch",
+    "skew",
+)
+#: what a refinement fits unless told otherwise
+DEFAULT_GROUPS = (
+    "joint_offset",
+    "fingertip",
+    "screen_position",
+    "screen_rotation",
+    "pixel_pitch",
+)
+#: bodies whose origin offsets ``body_offset`` fits on NICO (the links of the right arm)
+NICO_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
+UNITS = {
+    "joint_offset": "rad",
+    "joint_gain": "-",
+    "body_offset": "m",
+    "fingertip": "m",
+    "screen_position": "m",
+    "screen_rotation": "rad",
+    "pixel_pitch": "-",
+    "skew": "rad",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Prior:
+    """Gaussian prior ``mean +- sd`` of one group and the physical range ``[lower, upper]`` a
+    fitted value must lie in to be plausible (arrays of the group's shape, physical units)."""
+
+    mean: np.ndarray
+    sd: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self):
+        arrs = [np.asarray(a, float) for a in (self.mean, self.sd, self.lower, self.upper)]
+        shape = np.broadcast_shapes(*(a.shape for a in arrs))
+        arrs = [np.broadcast_to(a, shape).copy() for a in arrs]
+        mean, sd, lower, upper = arrs
+        if not (np.all(np.isfinite(sd)) and np.all(sd > 0)):
+            raise InvalidValueError(f"a prior's sd must be finite and > 0, got {sd}")
+        if not np.all((lower <= mean) & (mean <= upper)):
+            raise InvalidValueError(f"a prior's mean {mean} lies outside [{lower}, {upper}]")
+        for name, a in zip(("mean", "sd", "lower", "upper"), arrs, strict=True):
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def normal(cls, shape, sd: float, bound: float, mean: float = 0.0) -> Prior:
+        """``mean +- sd`` everywhere, plausible within ``mean +- bound``."""
+        z = np.zeros(shape)
+        return cls(z + mean, z + sd, z + mean - bound, z + mean + bound)
+
+
+def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str, Prior]:
+    """Priors that suit NICO (and arms like it) with a screen guess good to a few cm:
+
+    - joint offsets 0 +- 2 deg, plausible within 10 deg (an assembled Dynamixel joint's zero;
+      the encoder's 0.088 deg tick and the 0.3 deg backlash are far below it);
+    - gains 0 +- 1 %, within 5 %;
+    - link origins 0 +- 2 mm, within 1 cm (printed parts against their CAD);
+    - fingertip 0 +- 5 mm, within 2 cm (the finger's printed, tendon-driven pad);
+    - screen origin 0 +- 3 cm, within 15 cm; rotation 0 +- 0.05 rad, within 0.3 rad (where a
+      lab placed the screen, or the located screen's uncertainty);
+    - pixel pitch 0 +- 0.5 %, within 3 % (the panel's datasheet pitch);
+    - skew 0 +- 0.2 deg, within 1 deg (a rigid panel's axes are perpendicular).
+    """
+    deg = np.pi / 180
+    return {
+        "joint_offset": Prior.normal(n_joints, 2 * deg, 10 * deg),
+        "joint_gain": Prior.normal(n_joints, 0.01, 0.05),
+        "body_offset": Prior.normal((n_bodies, 3), 0.002, 0.01),
+        "fingertip": Prior.normal(3, 0.005, 0.02),
+        "screen_position": Prior.normal(3, 0.03, 0.15),
+        "screen_rotation": Prior.normal(3, 0.05, 0.3),
+        "pixel_pitch": Prior.normal(2, 0.005, 0.03),
+        "skew": Prior.normal(1, 0.2 * deg, 1 * deg),
+    }
+
+
+def check_groups(groups) -> tuple[str, ...]:
+    """``groups`` as a tuple in :data:`GROUPS` order; unknown names refused with the valid ones."""
+    groups = tuple(groups)
+    for g in groups:
+        check_choice("parameter group", g, GROUPS)
+    if not groups:
+        raise InvalidValueError(f"no parameter group to fit; choose from {list(GROUPS)}")
+    return tuple(g for g in GROUPS if g in groups)
+
+
+def parameter_names(
+    groups, joint_names, body_names=NICO_BODIES, shapes: dict | None = None
+) -> list[str]:
+    """One readable name per scalar parameter of ``groups``, in the parameter vector's order,
+    e.g. ``joint_offset[r_shoulder_y]``, ``body_offset[right_wrist].x``, ``pixel_pitch.y``."""
+    xyz = ("x", "y", "z")
+    names: list[str] = []
+    for g in check_groups(groups):
+        if g in ("joint_offset", "joint_gain"):
+            names += [f"{g}[{j}]" for j in joint_names]
+        elif g == "body_offset":
+            names += [f"{g}[{b}].{a}" for b in body_names for a in xyz]
+        elif g in ("fingertip", "screen_position", "screen_rotation"):
+            names += [f"{g}.{a}" for a in xyz]
+        elif g == "pixel_pitch":
+            names += [f"{g}.x", f"{g}.y"]
+        else:
+            names += [g]
+    return names

@@ -1,0 +1,117 @@
+"""The refinement's solver: Levenberg-Marquardt (optimistix) on the stacked touch residuals and
+prior terms of a :class:`~jaxcal.refine.model.TouchModel`, in float64.
+
+:meth:`Refinement.fit` is the host entry; :attr:`Refinement.pure` is the same fit as one jitted
+function of ``(data, init, priors)`` (pytrees of arrays) that ``jax.vmap`` maps over many robots,
+bootstrap resamples (row weights) or priors in one call. The Jacobians are ``jax.jacfwd``
+through our kinematics (optimistix's forward-mode default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from jaxcal.errors import InvalidValueError
+from jaxcal.refine.model import TouchData, TouchModel, prior_arrays
+from jaxcal.refine.params import GROUPS, Prior, nico_priors
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSettings:
+    """Levenberg-Marquardt's stopping rule (relative and absolute, on the parameters and the
+    cost) and its step budget."""
+
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    max_steps: int = 200
+
+
+class FitOutput(eqx.Module):
+    """What one fit gives (arrays; batched under ``vmap``). ``theta``: every group's value
+    (fitted ones and the fixed ones at their prior mean); ``converged``: the solver met its
+    tolerances within its step budget; ``cost``: half the squared norm of the residual vector
+    (noise and prior units); ``steps``: LM steps taken."""
+
+    theta: dict
+    converged: jax.Array
+    cost: jax.Array
+    steps: jax.Array
+
+
+class Refinement:
+    """Fits ``model``'s groups to touches, with ``priors`` (default :func:`nico_priors` for the
+    model's robot and bodies)."""
+
+    def __init__(
+        self,
+        model: TouchModel,
+        priors: dict[str, Prior] | None = None,
+        solver: SolverSettings | None = None,
+    ):
+        if not jax.config.jax_enable_x64:
+            raise InvalidValueError(
+                "the refinement runs in float64: call jax.config.update('jax_enable_x64', True) "
+                "before building it"
+            )
+        self.model = model
+        self.priors = priors or nico_priors(model.robot.n_joints, len(model.bodies))
+        model.check_priors(self.priors)
+        self.solver = solver or SolverSettings()
+        self.pure = jax.jit(self._fit)
+
+    def _fit(self, data: TouchData, init: dict, priors: dict) -> FitOutput:
+        m, s = self.model, self.solver
+        fixed = {g: init[g] for g in GROUPS if g not in m.groups}
+        y0 = {g: init[g] for g in m.groups}
+
+        def fn(y, args):
+            return m.residuals(y, *args)
+
+        sol = optx.least_squares(
+            fn,
+            optx.LevenbergMarquardt(rtol=s.rtol, atol=s.atol),
+            y0,
+            args=(data, priors, fixed),
+            max_steps=s.max_steps,
+            throw=False,
+        )
+        r = fn(sol.value, (data, priors, fixed))
+        return FitOutput(
+            theta={**fixed, **sol.value},
+            converged=sol.result == optx.RESULTS.successful,
+            cost=0.5 * jnp.sum(r * r),
+            steps=sol.stats["num_steps"],
+        )
+
+    def initial(self) -> dict:
+        """The start of a fit: every group at its prior mean."""
+        return {g: jnp.asarray(self.priors[g].mean, jnp.float64) for g in GROUPS}
+
+    def prior_arrays(self) -> dict:
+        return prior_arrays(self.priors)
+
+    def fit(self, data: TouchData, init: dict | None = None) -> FitOutput:
+        """Fit to ``data`` from ``init`` (default: the prior means)."""
+        if data.n_rows == 0:
+            raise InvalidValueError("no touches to fit")
+        init = self.initial() if init is None else {**self.initial(), **init}
+        return self.pure(data, init, self.prior_arrays())
+
+    def residual_jacobian(self, theta: dict, data: TouchData) -> np.ndarray:
+        """d residuals / d (fitted groups, flattened in their order) at ``theta``."""
+        m = self.model
+        fixed = {g: theta[g] for g in GROUPS if g not in m.groups}
+        free = {g: theta[g] for g in m.groups}
+        flat, unravel = jax.flatten_util.ravel_pytree(free)
+
+        def f(x):
+            return m.residuals(unravel(x), data, self.prior_arrays(), fixed)
+
+        return np.asarray(jax.jacfwd(f)(flat))
