@@ -11,6 +11,7 @@ import jaxcal
 from jaxcal.errors import InvalidValueError
 from jaxcal.kinematics import IKSolver
 from jaxcal.refine import Refinement, ResidualSettings, TouchData, TouchModel, nico_priors
+from jaxcal.refine.observe import observe
 from jaxcal.refine.params import GROUPS, parameter_names
 from jaxcal.robot.scene import nominal_screen_frame
 
@@ -55,6 +56,21 @@ def nico_model():
     return TouchModel(jaxcal.load_nico(), nominal_screen_frame())
 
 
+@pytest.fixture(scope="module")
+def nico_ref(nico_model):
+    """The default groups' fit, compiled once for the tests that use it."""
+    return Refinement(nico_model)
+
+
+@pytest.fixture(scope="module")
+def offsets_ref(nico_model):
+    """A fit of the joint offsets and the pixel pitch only (screen pose and fingertip known)."""
+    model = TouchModel(
+        nico_model.robot, nominal_screen_frame(), groups=("joint_offset", "pixel_pitch")
+    )
+    return Refinement(model)
+
+
 def test_residual_jacobian_matches_finite_differences(nico_model):
     model = TouchModel(
         nico_model.robot,
@@ -68,11 +84,13 @@ def test_residual_jacobian_matches_finite_differences(nico_model):
     # away from the truth, where the Huber and one-sided terms are active
     at = {g: v * 1.3 + 1e-4 for g, v in theta.items()}
     J = ref.residual_jacobian(at, data)
-    flat, unravel = jax.flatten_util.ravel_pytree({g: at[g] for g in model.groups})
+    flat = np.asarray(ref.flatten(at))
     fixed = {g: at[g] for g in GROUPS if g not in model.groups}
 
+    f_jit = jax.jit(lambda x: model.residuals(ref.unflatten(x), data, ref.prior_arrays(), fixed))
+
     def f(x):
-        return np.asarray(model.residuals(unravel(x), data, ref.prior_arrays(), fixed))
+        return np.asarray(f_jit(x))
 
     eps = 1e-7
     J_fd = np.stack(
@@ -92,21 +110,21 @@ def test_chain_and_mjx_paths_give_the_same_jacobian(nico_model):
     np.testing.assert_allclose(J["mjx"], J["chain"], rtol=0, atol=1e-9 * np.abs(J["chain"]).max())
 
 
-def test_forty_touches_recover_the_joint_offsets_where_the_screen_and_tip_are_known(nico_model):
+def test_forty_touches_recover_the_joint_offsets_where_the_screen_and_tip_are_known(offsets_ref):
     """Known answer: with the screen and the fingertip known, 40 touches with 0.3 mm of touch
     noise recover all six joint offsets within 0.2 deg (measured: 0.09 deg at most)."""
-    model = TouchModel(nico_model.robot, nominal_screen_frame(), groups=("joint_offset",))
+    model = offsets_ref.model
     theta = truth_theta(model, seed=0)
     pitch_mm = float(model.pitch0.mean() * 1e3)
     data = synthetic_touches(model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
-    known = {g: theta[g] for g in GROUPS if g != "joint_offset"}
-    out = Refinement(model).fit(data, init=known)
+    known = {g: theta[g] for g in GROUPS if g not in model.groups}
+    out = offsets_ref.fit(data, init=known)
     assert bool(out.converged)
     err_deg = np.abs(np.asarray(out.theta["joint_offset"] - theta["joint_offset"])) / DEG
     assert err_deg.max() < 0.2, err_deg
 
 
-def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model):
+def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model, nico_ref):
     """Known answer with the default groups (joint offsets, fingertip, screen pose and pitch all
     unknown): the arm's middle joints come back within 0.1 deg, and new touches are predicted
     to about the noise. shoulder_z's offset and the screen's turn about the vertical, and the
@@ -115,7 +133,7 @@ def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model):
     theta = truth_theta(nico_model, seed=0)
     pitch_mm = float(nico_model.pitch0.mean() * 1e3)
     data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
-    out = Refinement(nico_model).fit(data)
+    out = nico_ref.fit(data)
     assert bool(out.converged)
     err_deg = np.abs(np.asarray(out.theta["joint_offset"] - theta["joint_offset"])) / DEG
     assert err_deg[1:4].max() < 0.1, err_deg
@@ -127,11 +145,11 @@ def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model):
     assert float(jnp.abs(plane).max()) < 0.5 * nico_model.settings.plane_weight
 
 
-def test_one_vmapped_call_equals_separate_fits(nico_model):
+def test_one_vmapped_call_equals_separate_fits(nico_model, nico_ref):
     """Bootstrap resamples as row weights: one jitted, vmapped call equals a fit per resample."""
     theta = truth_theta(nico_model, seed=2)
     data = synthetic_touches(nico_model, theta, 20, noise_px=0.5, seed=6)
-    ref = Refinement(nico_model)
+    ref = nico_ref
     rng = np.random.default_rng(0)
     weights = np.stack([np.bincount(rng.integers(0, 20, 20), minlength=20) for _ in range(3)])
     batch = data.with_weight(weights)
@@ -157,3 +175,66 @@ def test_wrong_inputs_get_clear_errors(nico_model):
         Refinement(nico_model, priors)
     names = parameter_names(GROUPS, nico_model.joint_names)
     assert len(names) == 6 + 6 + 12 + 3 + 3 + 3 + 2 + 1 and "joint_offset[r_elbow_y]" in names
+
+
+def test_observability_names_what_one_plane_of_touches_cannot_separate(
+    nico_model, nico_ref, offsets_ref
+):
+    """Turning the arm about shoulder_z's vertical axis and turning the screen about the
+    vertical move every touch alike, and so do the last wrist joint's offset and the fingertip
+    offset: the report names both combinations (singular value ~0) and leaves them to the
+    prior; with the screen and fingertip known, no joint offset is weak."""
+    theta = truth_theta(nico_model, seed=0)
+    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
+    data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+    ref = nico_ref
+    obs = observe(ref, ref.fit(data).theta, data)
+    combos = [{n for n, _ in w["combination"]} for w in obs.weak]
+    assert any({"joint_offset[r_shoulder_z]", "screen_rotation.z"} <= c for c in combos), combos
+    assert any({"joint_offset[r_wrist_x]", "fingertip.x"} <= c for c in combos), combos
+    assert min(w["singular_value"] for w in obs.weak) < 1e-8
+    left = dict(zip(obs.names, obs.left_to_prior, strict=True))
+    assert left["joint_offset[r_shoulder_z]"] and not left["joint_offset[r_shoulder_y]"]
+    assert np.all(obs.sd <= obs.prior_sd * (1 + 1e-9))  # a posterior is never wider than its prior
+
+    ref = offsets_ref
+    known = {g: theta[g] for g in GROUPS if g not in ref.model.groups}
+    obs = observe(ref, ref.fit(data, init=known).theta, data)
+    assert not obs.weak and obs.condition_number < 100 and not obs.left_to_prior[:6].any()
+
+
+def test_posterior_sd_matches_the_scatter_of_repeated_noisy_fits(offsets_ref):
+    """Coverage: 40 noise draws of the same 40 touches (1 mm per axis, the model's noise),
+    fitted in one vmapped call with the screen's pose and the fingertip known (so that the joint
+    offsets are determined by the touches, not the prior): for every parameter the touches
+    determine, the spread of the fits agrees within 0.65-1.4 times with what the reported
+    posterior covariance predicts for it (the sample sd of 40 fits is itself good to ~11 %)."""
+    ref = offsets_ref
+    model = ref.model
+    theta = truth_theta(model, seed=1)
+    known = {g: theta[g] for g in GROUPS if g not in model.groups}
+    base = synthetic_touches(model, theta, 40, seed=7)
+    pitch = model.pitch0 * 1e3  # mm/px
+    rng = np.random.default_rng(3)
+    noisy_px = np.asarray(base.px)[None] + rng.normal(0, 1.0, (40, base.n_rows, 2)) / pitch
+    batch = TouchData(base.q, jnp.asarray(noisy_px), base.touched, base.weight)
+    init = {**ref.initial(), **known}
+    axes = TouchData(q=None, px=0, touched=None, weight=None)
+    out = jax.vmap(ref.pure, in_axes=(axes, None, None))(batch, init, ref.prior_arrays())
+    assert bool(np.all(out.converged))
+    fits = np.stack(
+        [np.asarray(ref.flatten({g: out.theta[g][k] for g in GROUPS})) for k in range(40)]
+    )
+    one = TouchData(base.q, jnp.asarray(noisy_px[0]), base.touched, base.weight)
+    obs = observe(ref, ref.fit(one, init=known).theta, one)
+    data_bound = ~obs.left_to_prior
+    assert data_bound[:6].all()  # every joint offset
+    # a MAP estimate scatters less than the posterior by the prior's share of the information:
+    # its covariance is C J_n' J_n C (C the posterior covariance, J_n the Jacobian of the rows
+    # that carry noise: here the glass rows; the synthetic read-backs rest exactly on the glass)
+    J_d = ref.residual_jacobian(ref.fit(one, init=known).theta, one)[: 2 * one.n_rows]
+    C = obs.covariance
+    sampling_sd = np.sqrt(np.diag(C @ J_d.T @ J_d @ C))
+    assert np.all(sampling_sd <= obs.sd * (1 + 1e-9))
+    ratio = fits.std(axis=0)[data_bound] / sampling_sd[data_bound]
+    assert np.all((ratio > 0.65) & (ratio < 1.4)), dict(zip(obs.names, ratio.round(2)))

@@ -13,7 +13,6 @@ import dataclasses
 
 import equinox as eqx
 import jax
-import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -104,14 +103,27 @@ class Refinement:
         init = self.initial() if init is None else {**self.initial(), **init}
         return self.pure(data, init, self.prior_arrays())
 
+    def flatten(self, theta: dict) -> jax.Array:
+        """The fitted groups of ``theta`` as one vector, in the model's group order (the order of
+        :func:`jaxcal.refine.params.parameter_names`)."""
+        return jnp.concatenate([jnp.ravel(theta[g]) for g in self.model.groups])
+
+    def unflatten(self, x) -> dict:
+        """The inverse of :meth:`flatten`: a dict of the fitted groups."""
+        out, i = {}, 0
+        for g in self.model.groups:
+            shape = self.model.shapes[g]
+            n = int(np.prod(shape))
+            out[g] = jnp.reshape(x[i : i + n], shape)
+            i += n
+        return out
+
     def residual_jacobian(self, theta: dict, data: TouchData) -> np.ndarray:
-        """d residuals / d (fitted groups, flattened in their order) at ``theta``."""
+        """d residuals / d (the fitted groups, flattened by :meth:`flatten`) at ``theta``."""
         m = self.model
         fixed = {g: theta[g] for g in GROUPS if g not in m.groups}
-        free = {g: theta[g] for g in m.groups}
-        flat, unravel = jax.flatten_util.ravel_pytree(free)
 
         def f(x):
-            return m.residuals(unravel(x), data, self.prior_arrays(), fixed)
+            return m.residuals(self.unflatten(x), data, self.prior_arrays(), fixed)
 
-        return np.asarray(jax.jacfwd(f)(flat))
+        return np.asarray(jax.jacfwd(f)(self.flatten(theta)))
