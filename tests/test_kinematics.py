@@ -62,7 +62,13 @@ def test_chain_equals_mujoco_with_deviations(case):
         np.testing.assert_allclose(np.asarray(fk.position(q, params)), ref, atol=1e-12)
 
 
-@pytest.mark.parametrize("method", ["chain", "mjx"])
+# NICO through MJX is left out: its derivatives equal the chain's (tests/test_refine.py compares
+# the whole identification Jacobian of both paths), and the chain's are checked here
+@pytest.mark.parametrize(
+    "case, method",
+    [("nico", "chain"), ("generic", "chain"), ("generic", "mjx")],
+    indirect=["case"],
+)
 def test_jacobians_match_finite_differences(case, method):
     robot, frame = case
     fk = jaxcal.ForwardKinematics(robot, frame, method=method)
