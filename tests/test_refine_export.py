@@ -1,0 +1,127 @@
+"""The refinement's inputs and outputs: datasets in, a calibrated MJCF whose FK equals the fitted
+model's, motor-config offsets that make the driver read the real angle, refusals; and the real
+NICO 2-s data fitted and checked on their held-out rows."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcal
+from jaxcal.backends.dynamixel.motor_config import MotorConfig, joint_to_ticks, ticks_to_joint
+from jaxcal.data.dataset import from_nico
+from jaxcal.modelio import lint_model
+from jaxcal.paths import shared_path
+from jaxcal.refine import Refinement, ResidualSettings, TouchModel
+from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of
+from jaxcal.refine.export import (
+    ExportRefused,
+    check_exportable,
+    motor_offsets,
+    write_mjcf,
+    write_motor_config,
+    write_params_json,
+)
+from jaxcal.refine.observe import observe
+from jaxcal.refine.params import GROUPS
+from jaxcal.robot import RobotModel
+from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot.scene import nominal_screen_frame
+
+DEG = np.pi / 180
+
+
+def fitted_theta(model: TouchModel, seed=0) -> dict:
+    rng = np.random.default_rng(seed)
+    th = {g: jnp.zeros(model.shapes[g]) for g in GROUPS}
+    th["joint_offset"] = jnp.asarray(rng.normal(0, 2.0, 6) * DEG)
+    th["body_offset"] = jnp.asarray(rng.normal(0, 0.003, model.shapes["body_offset"]))
+    th["fingertip"] = jnp.asarray(rng.normal(0, 0.004, 3))
+    return th
+
+
+def test_the_calibrated_mjcf_has_the_fitted_kinematics_and_lints_clean(tmp_path):
+    robot = jaxcal.load_nico()
+    model = TouchModel(robot, nominal_screen_frame(), groups=GROUPS)
+    theta = fitted_theta(model)
+    out = write_mjcf(model, theta, NICO_ARM_XML, tmp_path / "refined.xml")
+    refined = RobotModel.from_xml(out, robot.joint_names)
+    fk = jaxcal.ForwardKinematics(refined)
+    q = robot.sample_configurations(200, seed=3)
+    np.testing.assert_allclose(
+        np.asarray(fk.position(q)), np.asarray(model.fingertip(theta, q)), rtol=0, atol=1e-9
+    )
+    assert not [f for f in lint_model(out) if f.severity == "error"]
+    # gains cannot go into MJCF kinematics: refused, with the reason
+    with pytest.raises(ExportRefused, match="joint gains"):
+        write_mjcf(
+            model, {**theta, "joint_gain": jnp.full(6, 0.01)}, NICO_ARM_XML, tmp_path / "g.xml"
+        )
+
+
+def test_corrected_motor_offsets_make_the_driver_read_the_real_angle(tmp_path):
+    robot = jaxcal.load_nico()
+    model = TouchModel(robot, nominal_screen_frame())
+    theta = fitted_theta(model, seed=1)
+    path = shared_path("nico", "nico_humanoid_upper_rh7d_ukba.json")
+    old = MotorConfig.from_json(path)
+    rows = motor_offsets(model, theta, old)
+    new = MotorConfig.from_json(write_motor_config(rows, path, tmp_path / "motors.json"))
+    ticks = np.array([[1800.0, 2100.0, 2000.0, 2300.0, 2048.0, 1900.0]])
+    for k, name in enumerate(model.joint_names):
+        m_old, m_new = old.motor(name), new.motor(name)
+        real = ticks_to_joint(m_old, ticks[0, k]) + float(theta["joint_offset"][k])
+        # the corrected config reads the real angle (to the 4-decimal rounding of the file)
+        assert abs(ticks_to_joint(m_new, ticks[0, k]) - real) < 1e-5
+        # and the tick correction moves a read-back onto it
+        corrected = ticks_to_joint(m_old, ticks[0, k] + rows[k]["ticks"])
+        assert abs(corrected - real) < 1e-12
+        assert abs(joint_to_ticks(m_new, real) - ticks[0, k]) < 1e-3
+    other = json.loads((tmp_path / "motors.json").read_text())["motors"]["head_z"]
+    assert other == json.loads(path.read_text())["motors"]["head_z"]
+
+
+def test_exports_refuse_a_failed_fit():
+    with pytest.raises(ExportRefused, match="did not converge"):
+        check_exportable(False, 1.0)
+    with pytest.raises(ExportRefused, match=r"12.00 mm off"):
+        check_exportable(True, 12.0)
+    check_exportable(True, 4.3)
+
+
+def test_datasets_in(tmp_path):
+    ds = load_dataset(shared_path("datasets", "nico-2d-calibration"))
+    assert len(ds) == 245 and np.isfinite(ds.j_r).all()
+    data = touches_of(ds)
+    assert data.n_rows == 245 and float(data.touched.sum()) == 245
+    assert screen_guess_of(ds).resolution_px == (1920, 1080)
+    with pytest.raises(Exception, match="not a calibration dataset"):
+        load_dataset(tmp_path)
+    with pytest.raises(Exception, match="read-back joints"):
+        touches_of(from_nico(duration_s=1.0))
+
+
+def test_real_nico_two_second_rows_fit_and_hold_out(tmp_path):
+    """The real 2-s rows: fit on the 125 grid and line rows, check on the 120 random-quadrant
+    rows. Measured 4.34 mm held out with the default groups (the twin's own geometry fit,
+    which also fits gains and link origins: 4.40 mm); the 4.0 mm goal is not reached yet, so
+    this guards the figure we have."""
+    ds = load_dataset(shared_path("datasets", "nico-2d-calibration"))
+    train = np.array([not s.startswith("random") for s in ds.set])
+    model = TouchModel(
+        jaxcal.load_nico(), screen_guess_of(ds), settings=ResidualSettings(noise_mm=2.0)
+    )
+    ref = Refinement(model)
+    out = ref.fit(touches_of(ds, train))
+    assert bool(out.converged)
+    glass, _ = model.row_residuals(out.theta, touches_of(ds, ~train))
+    held_out = float(jnp.linalg.norm(glass, axis=1).mean())
+    assert held_out < 4.6, held_out
+    # the parameters with their intervals, as the user gets them
+    obs = observe(ref, out.theta, touches_of(ds, train))
+    doc = json.loads(write_params_json(obs, tmp_path / "params.json").read_text())
+    names = [p["name"] for p in doc["parameters"]]
+    assert len(names) == len(obs.value) and "joint_offset[r_elbow_y]" in names
+    assert all(p["ci95"][0] < p["value"] < p["ci95"][1] for p in doc["parameters"])
+    assert doc["condition_number"] > 1 and isinstance(doc["unidentifiable"], list)
