@@ -11,7 +11,7 @@ import jaxcal
 from jaxcal.errors import InvalidValueError
 from jaxcal.kinematics import IKSolver
 from jaxcal.refine import Refinement, ResidualSettings, TouchData, TouchModel, nico_priors
-from jaxcal.refine.observe import observe
+from jaxcal.refine.observe import observe, outliers
 from jaxcal.refine.params import GROUPS, parameter_names
 from jaxcal.robot.scene import nominal_screen_frame
 
@@ -238,3 +238,33 @@ def test_posterior_sd_matches_the_scatter_of_repeated_noisy_fits(offsets_ref):
     assert np.all(sampling_sd <= obs.sd * (1 + 1e-9))
     ratio = fits.std(axis=0)[data_bound] / sampling_sd[data_bound]
     assert np.all((ratio > 0.65) & (ratio < 1.4)), dict(zip(obs.names, ratio.round(2)))
+
+
+def test_a_robust_loss_discounts_planted_outliers_and_reports_them(nico_model, nico_ref):
+    """Known answer with bad rows: four of 40 touches moved 15 mm on the glass (a finger that
+    slipped, a second finger). The Huber fit predicts new touches better than the plain one
+    and reports exactly the planted rows as outliers."""
+    theta = truth_theta(nico_model, seed=4)
+    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
+    data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=11)
+    bad = np.array([3, 11, 25, 38])
+    px = np.asarray(data.px).copy()
+    px[bad] += np.array([15.0, -9.0]) / pitch_mm
+    dirty = TouchData(data.q, jnp.asarray(px), data.touched, data.weight)
+    new = synthetic_touches(nico_model, theta, 30, seed=12)
+    err = {}
+    huber = TouchModel(
+        nico_model.robot,
+        nominal_screen_frame(),
+        settings=ResidualSettings(robust="huber", robust_mm=2.0),
+    )
+    for robust, ref in (("none", nico_ref), ("huber", Refinement(huber))):
+        model = ref.model
+        out = ref.fit(dirty)
+        assert bool(out.converged)
+        glass, _ = model.row_residuals(out.theta, new)
+        err[robust] = float(jnp.linalg.norm(glass, axis=1).mean())
+        if robust == "huber":
+            idx, mm = outliers(ref, out.theta, dirty)
+            assert sorted(idx.tolist()) == bad.tolist() and mm.min() > 10
+    assert err["huber"] < 0.5 * err["none"], err

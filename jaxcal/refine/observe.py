@@ -140,3 +140,15 @@ def _svd(A: np.ndarray):
     full = np.zeros(A.shape[1])
     full[: len(s)] = s
     return full, Vt
+
+
+def outliers(refinement: Refinement, theta: dict, data: TouchData, k_sigma: float = 3.0):
+    """The touched rows whose error on the glass exceeds ``k_sigma`` times the touch noise at
+    ``theta``: (row indices, their errors [mm]), largest first. With a robust loss these are
+    the rows the fit discounted."""
+    glass, _ = refinement.model.row_residuals(theta, data)
+    err = np.linalg.norm(np.asarray(glass), axis=1)
+    hit = np.asarray(data.touched) > 0
+    idx = np.flatnonzero(hit & (err > k_sigma * refinement.model.settings.noise_mm))
+    idx = idx[np.argsort(-err[idx])]
+    return idx, err[idx]
