@@ -40,6 +40,15 @@ from jaxcal.geometry.screen import ScreenFrame, locate_screen
 TargetMap = Callable[[ScreenFrame, HeightGrid], Callable[[np.ndarray], np.ndarray]]
 
 
+def check_target_map(target_map, who: str) -> None:
+    """Refuse anything but a callable target map, naming the paper's choice."""
+    if not callable(target_map):
+        raise InvalidValueError(
+            f"{who} needs target_map: a callable (screen, heights) -> (pixels -> simulator "
+            f"targets), e.g. jaxcal.models.m1.M1.from_calibration; got {target_map!r}"
+        )
+
+
 @dataclasses.dataclass
 class CalibrationResult:
     screen: ScreenFrame
@@ -260,12 +269,7 @@ class Calibration:
     def run(self, target_map: TargetMap) -> CalibrationResult:
         """Steps 2-5; the touches aim with ``target_map(screen, heights)`` (see
         :data:`TargetMap`)."""
-        if not callable(target_map):
-            raise InvalidValueError(
-                "Calibration.run needs target_map: a callable (screen, heights) -> "
-                "(pixels -> simulator targets), e.g. jaxcal.models.m1.M1.from_calibration; "
-                f"got {target_map!r}"
-            )
+        check_target_map(target_map, "Calibration.run")
         self._frame = frame = self.locate()
         ws = self.workspace(frame, self.cfg.hover_m)
         area = T.testing_area(ws, frame, self.cfg.margin_px)

@@ -20,7 +20,13 @@ from jaxcal._version import __version__
 from jaxcal.backends.open import BACKENDS, open_backend
 from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
-from jaxcal.calib.procedure import Calibration, CalibrationConfig, CalibrationResult, TargetMap
+from jaxcal.calib.procedure import (
+    Calibration,
+    CalibrationConfig,
+    CalibrationResult,
+    TargetMap,
+    check_target_map,
+)
 from jaxcal.calib.recording import Recorder
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError, check_choice
@@ -162,23 +168,20 @@ def calibrate(
     aim with ``target_map(screen, heights)`` (the paper's: ``jaxcal.models.m1.M1.from_calibration``;
     see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map."""
     out = Path(out)
-    if not callable(target_map):
-        raise InvalidValueError(
-            "calibrate needs target_map: a callable (screen, heights) -> (pixels -> simulator "
-            f"targets), e.g. jaxcal.models.m1.M1.from_calibration; got {target_map!r}"
-        )
+    check_target_map(target_map, "calibrate")  # before the run folder is made
+    name = _name_of(target_map)
     opts, config, task = _prepare(
         out,
         resume,
         backend,
         config,
         _backend_opts(profile, seed, port, motor_config, touch),
-        {"kind": "calibrate", "target_map": _name_of(target_map)},
+        {"kind": "calibrate", "target_map": name},
     )
-    if task.get("target_map", _name_of(target_map)) != _name_of(target_map):
+    if task.get("target_map", name) != name:
         raise InvalidValueError(
             f"{out} was started with the target map {task['target_map']}; resume it with that "
-            f"one, not {_name_of(target_map)}"
+            f"one, not {name}"
         )
     t0 = time.time()
     result = _session(out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map))

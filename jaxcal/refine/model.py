@@ -171,10 +171,6 @@ class TouchModel:
         }
 
     # -- parameters -------------------------------------------------------------------------------
-    def zeros(self) -> dict:
-        """The nominal parameters of every group (all zero) as float64 arrays."""
-        return {g: jnp.zeros(self.shapes[g], jnp.float64) for g in GROUPS}
-
     def check_priors(self, priors: dict[str, Prior]) -> None:
         for g in GROUPS:
             if g not in priors:

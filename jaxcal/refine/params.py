@@ -129,9 +129,7 @@ def check_groups(groups) -> tuple[str, ...]:
     return tuple(g for g in GROUPS if g in groups)
 
 
-def parameter_names(
-    groups, joint_names, body_names=NICO_BODIES, shapes: dict | None = None
-) -> list[str]:
+def parameter_names(groups, joint_names, body_names=NICO_BODIES) -> list[str]:
     """One readable name per scalar parameter of ``groups``, in the parameter vector's order,
     e.g. ``joint_offset[r_shoulder_y]``, ``body_offset[right_wrist].x``, ``pixel_pitch.y``."""
     xyz = ("x", "y", "z")
