@@ -5,6 +5,7 @@ jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibrat
 jaxcal twin serve [--protocol 2]           the twin as hardware: a Dynamixel bus + touch events
 jaxcal calibrate --backend twin --out DIR  the calibration procedure into a run folder
 jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded touches
+jaxcal refine --data PATH --out DIR        identify the arm and the screen from the touches
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from jaxcal.errors import JaxcalError
 from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import save_model
 from jaxcal.models.m1 import M1
+from jaxcal.refine.job import run_refinement
+from jaxcal.refine.params import ALIASES, GROUPS, parse_groups
 
 
 def _convert(args: argparse.Namespace) -> int:
@@ -159,6 +162,25 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refine(args: argparse.Namespace) -> int:
+    report = run_refinement(
+        args.data,
+        args.out,
+        groups=parse_groups(args.params),
+        robust=args.robust,
+        motor_config=args.motor_config,
+        record=not args.no_record,
+    )
+    if report.get("export_refused"):
+        print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")
+        return 1
+    bad = report["plausible"]
+    if not bad["plausible"]:
+        names = bad["outside_range"] + [b["name"] for b in bad["beyond_3_sigma"]]
+        print(f"warning: implausible parameters (outside their range or 3 sigma): {names}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -261,6 +283,24 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
     tr.set_defaults(func=_train)
+
+    ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
+    ref.add_argument(
+        "--data",
+        required=True,
+        help="a calibration run folder, a dataset (.parquet) or the nico-2d-calibration folder",
+    )
+    ref.add_argument("--out", required=True, help="folder for refined.xml, report.json, ...")
+    ref.add_argument(
+        "--params",
+        default="default",
+        help=f"groups to fit, comma-separated: {', '.join(ALIASES)} or {', '.join(GROUPS)} "
+        "(default: offsets, fingertip, screen, pitch, servo)",
+    )
+    ref.add_argument("--robust", default="none", choices=("none", "huber", "cauchy"))
+    ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
+    ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
+    ref.set_defaults(func=_refine)
     return parser
 
 

@@ -6,49 +6,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from refine_synth import DEG, synthetic_touches, truth_theta
 
 import jaxcal
 from jaxcal.errors import InvalidValueError
-from jaxcal.kinematics import IKSolver
 from jaxcal.refine import Refinement, ResidualSettings, TouchData, TouchModel, nico_priors
 from jaxcal.refine.observe import observe, outliers
 from jaxcal.refine.params import GROUPS, parameter_names
 from jaxcal.robot.scene import nominal_screen_frame
-
-DEG = np.pi / 180
-
-
-def truth_theta(model: TouchModel, seed: int = 0) -> dict:
-    """A plausible robot and screen: offsets of about 1 deg, a fingertip 2 mm off, the screen
-    5 mm and 1 deg away from the guess, its pitch 0.4 % off."""
-    rng = np.random.default_rng(seed)
-    th = {g: np.zeros(model.shapes[g]) for g in GROUPS}
-    th["joint_offset"] = rng.normal(0, 1.0, model.shapes["joint_offset"]) * DEG
-    th["fingertip"] = rng.normal(0, 0.002, 3)
-    th["screen_position"] = rng.normal(0, 0.005, 3)
-    th["screen_rotation"] = rng.normal(0, 1.0, 3) * DEG
-    th["pixel_pitch"] = rng.normal(0, 0.004, 2)
-    return {g: jnp.asarray(v) for g, v in th.items()}
-
-
-def synthetic_touches(model: TouchModel, theta: dict, n: int, noise_px=0.0, seed: int = 1):
-    """``n`` touches at well-spread points of the true glass: read-back joints that put the
-    true pad on the glass (IK on the true kinematics) and the true screen's pixels there."""
-    rng = np.random.default_rng(seed)
-    frame = model.screen_frame(theta)
-    xy = np.c_[rng.uniform(0.30, 0.46, 4 * n), rng.uniform(-0.20, 0.08, 4 * n)]
-    # points of the true glass plane with these x, y, the pad's centre one radius above
-    n_up = frame.normal
-    z = frame.origin[2] - ((xy - frame.origin[:2]) @ n_up[:2]) / n_up[2]
-    on_glass = np.c_[xy, z]
-    centre = on_glass + model.pad_radius_m * n_up
-    ik = IKSolver(model.fk)
-    res = ik.solve(centre, params=model.kinematic_params(theta))
-    ok = np.asarray(res.converged)
-    q = np.asarray(res.q)[ok][:n]
-    px = frame.to_px(on_glass[ok][:n]) + rng.normal(0, noise_px, (len(q), 2))
-    assert len(q) == n, f"only {len(q)} of {n} synthetic targets reachable"
-    return TouchData.from_arrays(q, px)
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +41,7 @@ def test_residual_jacobian_matches_finite_differences(nico_model):
         nico_model.robot,
         nominal_screen_frame(),
         groups=GROUPS,
-        settings=ResidualSettings(robust="huber", robust_mm=0.5),
+        settings=ResidualSettings(robust="huber", robust_mm=0.5, goal_press_mm=2.0),
     )
     theta = truth_theta(model)
     data = synthetic_touches(model, theta, 8, noise_px=3.0)
@@ -96,7 +61,7 @@ def test_residual_jacobian_matches_finite_differences(nico_model):
     J_fd = np.stack(
         [(f(flat + eps * e) - f(flat - eps * e)) / (2 * eps) for e in np.eye(len(flat))], axis=1
     )
-    assert J.shape == (3 * 8 + len(flat), len(flat))
+    assert J.shape == (4 * 8 + len(flat), len(flat))
     np.testing.assert_allclose(J, J_fd, rtol=1e-5, atol=1e-5 * np.abs(J_fd).max())
 
 
@@ -153,7 +118,7 @@ def test_one_vmapped_call_equals_separate_fits(nico_model, nico_ref):
     rng = np.random.default_rng(0)
     weights = np.stack([np.bincount(rng.integers(0, 20, 20), minlength=20) for _ in range(3)])
     batch = data.with_weight(weights)
-    axes = TouchData(q=None, px=None, touched=None, weight=0)
+    axes = jax.tree.map(lambda _: None, data).replace(weight=0)
     out = jax.vmap(ref.pure, in_axes=(axes, None, None))(batch, ref.initial(), ref.prior_arrays())
     for k in range(3):
         one = ref.fit(data.with_weight(weights[k]))
@@ -174,7 +139,11 @@ def test_wrong_inputs_get_clear_errors(nico_model):
     with pytest.raises(InvalidValueError, match="no prior for group 'skew'"):
         Refinement(nico_model, priors)
     names = parameter_names(GROUPS, nico_model.joint_names)
-    assert len(names) == 6 + 6 + 12 + 3 + 3 + 3 + 2 + 1 and "joint_offset[r_elbow_y]" in names
+    assert len(names) == 6 + 6 + 12 + 3 + 3 + 3 + 2 + 1 + 6 + 6
+    assert "joint_offset[r_elbow_y]" in names and "servo_blend[r_wrist_x]" in names
+    model = TouchModel(nico_model.robot, nominal_screen_frame(), groups=("gravity_compliance",))
+    with pytest.raises(InvalidValueError, match="gravity torques"):
+        Refinement(model).fit(TouchData.from_arrays(np.zeros((2, 6)), np.zeros((2, 2))))
 
 
 def test_observability_names_what_one_plane_of_touches_cannot_separate(
@@ -217,15 +186,15 @@ def test_posterior_sd_matches_the_scatter_of_repeated_noisy_fits(offsets_ref):
     pitch = model.pitch0 * 1e3  # mm/px
     rng = np.random.default_rng(3)
     noisy_px = np.asarray(base.px)[None] + rng.normal(0, 1.0, (40, base.n_rows, 2)) / pitch
-    batch = TouchData(base.q, jnp.asarray(noisy_px), base.touched, base.weight)
+    batch = base.replace(px=jnp.asarray(noisy_px))
     init = {**ref.initial(), **known}
-    axes = TouchData(q=None, px=0, touched=None, weight=None)
+    axes = jax.tree.map(lambda _: None, base).replace(px=0)
     out = jax.vmap(ref.pure, in_axes=(axes, None, None))(batch, init, ref.prior_arrays())
     assert bool(np.all(out.converged))
     fits = np.stack(
         [np.asarray(ref.flatten({g: out.theta[g][k] for g in GROUPS})) for k in range(40)]
     )
-    one = TouchData(base.q, jnp.asarray(noisy_px[0]), base.touched, base.weight)
+    one = base.replace(px=jnp.asarray(noisy_px[0]))
     obs = observe(ref, ref.fit(one, init=known).theta, one)
     data_bound = ~obs.left_to_prior
     assert data_bound[:6].all()  # every joint offset
@@ -250,7 +219,7 @@ def test_a_robust_loss_discounts_planted_outliers_and_reports_them(nico_model, n
     bad = np.array([3, 11, 25, 38])
     px = np.asarray(data.px).copy()
     px[bad] += np.array([15.0, -9.0]) / pitch_mm
-    dirty = TouchData(data.q, jnp.asarray(px), data.touched, data.weight)
+    dirty = data.replace(px=jnp.asarray(px))
     new = synthetic_touches(nico_model, theta, 30, seed=12)
     err = {}
     huber = TouchModel(

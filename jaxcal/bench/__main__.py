@@ -13,6 +13,7 @@ BENCHMARKS = {
     "training": "jaxcal.bench.training",
     "predictor": "jaxcal.bench.predictor",
     "paper": "jaxcal.bench.paper",
+    "refine": "jaxcal.bench.refine",
 }
 
 

@@ -38,6 +38,23 @@ def _blueprint():
     )
 
 
+def arm_capsules(model, data, qpos_adr, q, caps=None):
+    """The capsule geoms of ``model`` posed at joints ``q`` (the others at ``qpos0``; ``data``
+    is overwritten): (start points (k, 3), quaternions xyzw (k, 4), lengths (k,), radii (k,))."""
+    if caps is None:
+        caps = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)
+    data.qpos[:] = model.qpos0
+    data.qpos[qpos_adr] = q
+    mujoco.mj_kinematics(model, data)
+    R = data.geom_xmat[caps].reshape(-1, 3, 3)
+    half = model.geom_size[caps, 1]
+    start = data.geom_xpos[caps] - R[:, :, 2] * half[:, None]
+    quat = np.empty((len(caps), 4))
+    for k, Rk in enumerate(R):
+        mujoco.mju_mat2Quat(quat[k], Rk.ravel())
+    return start, quat[:, [1, 2, 3, 0]], 2 * half, model.geom_size[caps, 0]
+
+
 class Recorder:
     """Writes the run's recording to ``path``."""
 
@@ -161,17 +178,7 @@ class Recorder:
             self.flush()
 
     def _arm_capsules(self, q):
-        m, d = self.model, self.data
-        d.qpos[:] = m.qpos0
-        d.qpos[self.robot.qpos_adr] = q
-        mujoco.mj_kinematics(m, d)
-        R = d.geom_xmat[self.caps].reshape(-1, 3, 3)
-        half = m.geom_size[self.caps, 1]
-        start = d.geom_xpos[self.caps] - R[:, :, 2] * half[:, None]
-        quat = np.empty((len(self.caps), 4))
-        for k, Rk in enumerate(R):
-            mujoco.mju_mat2Quat(quat[k], Rk.ravel())
-        return start, quat[:, [1, 2, 3, 0]], 2 * half, m.geom_size[self.caps, 0]
+        return arm_capsules(self.model, self.data, self.robot.qpos_adr, q, self.caps)
 
     def flush(self) -> None:
         if not self._buf:

@@ -266,6 +266,63 @@ def evaluate(
     return ds
 
 
+def collect_spread(
+    out: Path,
+    backend: str = "twin",
+    config: CalibrationConfig | None = None,
+    *,
+    n_touches: int = 40,
+    profile: str | None = None,
+    seed: int | None = None,
+    port: str | None = None,
+    motor_config: str | None = None,
+    touch: str | None = None,
+    resume: bool = False,
+    record: bool = True,
+    progress: Callable[[str, int, int], None] | None = None,
+    confirm: Callable[[str], None] | None = None,
+):
+    """The touches a refinement needs, and no more: step 2 (the reference points locate the
+    screen), then ``n_touches`` targets spread over the reachable screen
+    (:func:`jaxcal.calib.targets.spread_targets`), each aimed at the located plane pressed
+    ``config.press_m`` in (no height grid: the refinement finds the surface itself). Journaled
+    and resumable like :func:`calibrate`; returns the dataset (also ``out/dataset.parquet``)."""
+    out = Path(out)
+    if int(n_touches) < 1:
+        raise InvalidValueError(f"n_touches must be >= 1, got {n_touches}")
+    opts, config, task = _prepare(
+        out,
+        resume,
+        backend,
+        config,
+        _backend_opts(profile, seed, port, motor_config, touch),
+        {"kind": "collect_spread", "n_touches": int(n_touches)},
+    )
+
+    def work(cal: Calibration):
+        frame = cal._frame = cal.locate()
+        ws = cal.workspace(frame, config.hover_m)
+        px = T.spread_targets(ws, frame, task["n_touches"], config.margin_px)
+        sets = [("spread", px)]
+        if cal.rec:
+            cal.rec.workspace(ws, frame)
+            cal.rec.targets(sets, frame)
+        press = np.array([0.0, 0.0, config.press_m])
+        records = cal.touch_all(lambda p: frame.to_sim(p) - press, sets)
+        meta = dict(
+            cal.meta,
+            screen=frame.to_dict(),
+            config=config.to_dict(),
+            workspace_polygon_px=ws.polygon_px.tolist(),
+            reference_touches=len(cal.reference_pixels()),
+        )
+        return CalibrationDataset.from_records(meta, records)
+
+    ds = _session(out, opts, config, record, progress, confirm, work)
+    ds.save(out / "dataset.parquet")
+    return ds
+
+
 def summarize(result: CalibrationResult, wall_s: float) -> dict:
     """The run's headline figures: touch error of the collection's target map (M1 in the
     paper, hence ``m1_error_mm``) in the located screen's metric."""

@@ -202,3 +202,31 @@ def edge_targets(
         if len(picked) == n:
             return picked
     raise InvalidValueError("the workspace edge band is empty")
+
+
+def spread_targets(ws: Workspace, screen: ScreenFrame, n: int, margin_px: float = 60.0):
+    """``n`` pixels spread as evenly as the reachable screen allows (at least ``margin_px``
+    inside the workspace's and the panel's edge): farthest-point sampling in simulator x, y
+    over a fine grid, starting at the corner farthest from the middle. Deterministic. For a
+    refinement, whose parameters the spread of the touches pins down."""
+    if n < 1:
+        raise InvalidValueError(f"spread_targets needs n >= 1, got {n}")
+    w, h = screen.resolution_px
+    gx, gy = np.meshgrid(np.linspace(0, w, 97), np.linspace(0, h, 61))
+    cand = np.c_[gx.ravel(), gy.ravel()]
+    on_panel = np.all((cand >= margin_px) & (cand <= np.array([w, h]) - margin_px), axis=1)
+    cand = cand[on_panel & ws.contains(cand, margin_px)]
+    if len(cand) < n:
+        raise InvalidValueError(
+            f"only {len(cand)} reachable points {margin_px:g} px inside the workspace; "
+            f"asked for {n} spread targets"
+        )
+    xy = screen.to_sim(cand)[:, :2]
+    first = int(np.argmax(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))
+    picked = [first]
+    dist = np.linalg.norm(xy - xy[first], axis=1)
+    for _ in range(n - 1):
+        nxt = int(np.argmax(dist))
+        picked.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(xy - xy[nxt], axis=1))
+    return cand[np.array(picked)]

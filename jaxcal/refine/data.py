@@ -34,14 +34,20 @@ def load_dataset(path) -> CalibrationDataset:
     )
 
 
-def touches_of(ds: CalibrationDataset, rows=None) -> TouchData:
+def usable_rows(ds: CalibrationDataset) -> np.ndarray:
+    """Which rows of ``ds`` a refinement can use: touches and misses with read-back joints."""
+    return np.isin(ds.status, ("touch", "miss")) & np.all(np.isfinite(ds.j_r), axis=1)
+
+
+def touches_of(ds: CalibrationDataset, rows=None, robot=None) -> TouchData:
     """The rows of ``ds`` a refinement can use (optionally only ``rows``, a boolean mask or
     indices): touches with their pixel, and misses (read-back joints, no pixel: the finger
-    stayed above the glass). Rows without read-back joints (timeouts; the real 1-s and 3-s
-    sessions) are refused: they say nothing about the arm."""
+    stayed above the glass), with their joint goals; with ``robot``, the gravity torques too.
+    Rows without read-back joints (timeouts; the real 1-s and 3-s sessions) are refused: they
+    say nothing about the arm."""
     sel = np.zeros(len(ds), bool)
     sel[np.arange(len(ds)) if rows is None else rows] = True
-    usable = np.isin(ds.status, ("touch", "miss")) & np.all(np.isfinite(ds.j_r), axis=1)
+    usable = usable_rows(ds)
     if not usable[sel].any():
         raise InvalidValueError(
             "none of the chosen rows has read-back joints (j_r): a refinement needs them; the "
@@ -49,17 +55,24 @@ def touches_of(ds: CalibrationDataset, rows=None) -> TouchData:
         )
     sel &= usable
     px = np.where((ds.status[sel] == "touch")[:, None], ds.c_r[sel], np.nan)
-    return TouchData.from_arrays(ds.j_r[sel], px)
+    return TouchData.from_arrays(ds.j_r[sel], px, q_goal=ds.j_s[sel], robot=robot)
 
 
 def screen_guess_of(ds: CalibrationDataset) -> ScreenFrame:
-    """Where the dataset's screen was believed to be: the screen its calibration located, else
-    our scene's placement (with the dataset's resolution)."""
-    if ds.meta.get("screen"):
-        return ScreenFrame.from_dict(ds.meta["screen"])
-    guess = nominal_screen_frame()
-    res = tuple(int(r) for r in ds.meta.get("resolution_px") or guess.resolution_px)
-    if res != tuple(guess.resolution_px):
-        scale = np.array(guess.resolution_px, float) / np.array(res, float)
-        return ScreenFrame(guess.origin, guess.u * scale[0], guess.v * scale[1], res)
-    return guess
+    """Where the dataset's screen was believed to be: the plane and pixel axes its calibration
+    located, else our scene's placement; with the panel's pixel pitch (the dataset's
+    ``pixel_pitch_mm`` if recorded, else our scene's panel), since the refinement's pitch prior
+    is the datasheet's (a pitch located from three reference touches is good to about 10 %)."""
+    scene = nominal_screen_frame()
+    res = tuple(int(r) for r in ds.meta.get("resolution_px") or scene.resolution_px)
+    pitch_mm = ds.meta.get("pixel_pitch_mm")
+    if pitch_mm is None:
+        scale = np.array(scene.resolution_px, float) / np.array(res, float)
+        pitch_mm = scene.pitch_mm * scale
+    pitch = np.broadcast_to(np.asarray(pitch_mm, float), (2,)) * 1e-3
+    located = ScreenFrame.from_dict(ds.meta["screen"]) if ds.meta.get("screen") else scene
+    u = located.u / np.linalg.norm(located.u) * pitch[0]
+    v = located.v / np.linalg.norm(located.v) * pitch[1]
+    centre = np.asarray(res, float) / 2  # the located screen's middle stays where it was
+    origin = located.to_sim(centre) - centre[0] * u - centre[1] * v
+    return ScreenFrame(origin, u, v, res)

@@ -38,16 +38,21 @@ from jaxcal.refine.params import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, che
 class TouchData(eqx.Module):
     """The arrays a fit consumes: ``q`` (m, n) read-back joints [rad], ``px`` (m, 2) touch
     pixels (0 where missed), ``touched`` (m,) 1.0 / 0.0, ``weight`` (m,) row weights (1: a row;
-    0: padding; k: a row drawn k times by a bootstrap resample)."""
+    0: padding; k: a row drawn k times by a bootstrap resample), ``q_goal`` (m, n) the joint
+    goals [rad] (the read-backs where unknown) and ``tau`` (m, n) the gravity torque on each
+    joint at the read-back pose [N m] (NaN unless built with the robot)."""
 
     q: jax.Array
     px: jax.Array
     touched: jax.Array
     weight: jax.Array
+    q_goal: jax.Array
+    tau: jax.Array
 
     @classmethod
-    def from_arrays(cls, q, px, weight=None) -> TouchData:
-        """From read-backs ``q`` (m, n) and touch pixels ``px`` (m, 2), NaN for a miss."""
+    def from_arrays(cls, q, px, weight=None, q_goal=None, robot=None) -> TouchData:
+        """From read-backs ``q`` (m, n) and touch pixels ``px`` (m, 2), NaN for a miss;
+        optionally the goals ``q_goal`` (m, n); with ``robot``, the gravity torques."""
         q = np.asarray(q, float)
         px = np.asarray(px, float)
         if q.ndim != 2 or px.shape != (len(q), 2):
@@ -55,22 +60,49 @@ class TouchData(eqx.Module):
         if not np.all(np.isfinite(q)):
             bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
             raise InvalidValueError(f"rows {bad.tolist()} have no read-back joints (NaN)")
+        goal = q if q_goal is None else np.asarray(q_goal, float)
+        if goal.shape != q.shape:
+            raise ShapeError(f"q_goal has shape {goal.shape}, the read-backs {q.shape}")
+        goal = np.where(np.isfinite(goal), goal, q)
         touched = np.all(np.isfinite(px), axis=1)
         w = np.ones(len(q)) if weight is None else np.asarray(weight, float)
+        tau = np.full(q.shape, np.nan) if robot is None else gravity_torques(robot, q)
         return cls(
             q=jnp.asarray(q),
             px=jnp.asarray(np.where(touched[:, None], px, 0.0)),
             touched=jnp.asarray(touched, float),
             weight=jnp.asarray(w),
+            q_goal=jnp.asarray(goal),
+            tau=jnp.asarray(tau),
         )
 
     @property
     def n_rows(self) -> int:
         return int(self.q.shape[-2])
 
+    def replace(self, **fields) -> TouchData:
+        """A copy with some fields replaced (e.g. the vmap axes of a batch)."""
+        return dataclasses.replace(self, **fields)
+
     def with_weight(self, weight) -> TouchData:
         """The same rows with other row weights (..., m), e.g. a batch of resamples."""
-        return TouchData(self.q, self.px, self.touched, jnp.asarray(weight, jnp.float64))
+        return eqx.tree_at(lambda d: d.weight, self, jnp.asarray(weight, jnp.float64))
+
+
+def gravity_torques(robot, q) -> np.ndarray:
+    """The gravity torque [N m] on each of ``robot``'s joints at each pose of ``q`` (m, n), the
+    other joints at their reference pose: minus MuJoCo's bias force at rest (host, MuJoCo)."""
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    dof = m.jnt_dofadr[robot.joint_ids]
+    out = np.empty(np.shape(q))
+    for i, row in enumerate(np.asarray(q, float)):
+        d.qpos[:] = m.qpos0
+        d.qpos[robot.qpos_adr] = row
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        out[i] = -d.qfrc_bias[dof]
+    return out
 
 
 def _rotation(w):
@@ -91,12 +123,21 @@ class ResidualSettings:
     (so that prior terms, in prior standard deviations, weigh against them correctly);
     ``plane_weight``: the weight of the resting-on-the-glass term against the touch error;
     ``robust``: ``'none'``, ``'huber'`` or ``'cauchy'`` on each row's touch error, with its
-    scale ``robust_mm``."""
+    scale ``robust_mm``; ``goal_press_mm`` (0: off): a one-sided term that makes every touched
+    row's *goal* press the pad at least this far into the glass (servos stop short of a goal,
+    so a goal that only reached the surface would have missed)."""
 
     noise_mm: float = 1.0
     plane_weight: float = 0.2
     robust: str = "none"
     robust_mm: float = 3.0
+    goal_press_mm: float = 0.0
+
+    @property
+    def rows_per_touch(self) -> int:
+        """Data residuals per row: two on the glass, the plane term, and the goal-press term if
+        ``goal_press_mm`` > 0."""
+        return 4 if self.goal_press_mm > 0 else 3
 
     def __post_init__(self):
         check_choice("robust loss", self.robust, ("none", "huber", "cauchy"))
@@ -104,8 +145,10 @@ class ResidualSettings:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidValueError(f"{name} must be > 0, got {v}")
-        if not (np.isfinite(self.plane_weight) and self.plane_weight >= 0):
-            raise InvalidValueError(f"plane_weight must be >= 0, got {self.plane_weight}")
+        for name in ("plane_weight", "goal_press_mm"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidValueError(f"{name} must be >= 0, got {v}")
 
 
 class TouchModel:
@@ -168,6 +211,8 @@ class TouchModel:
             "screen_rotation": (3,),
             "pixel_pitch": (2,),
             "skew": (1,),
+            "servo_blend": (robot.n_joints,),
+            "gravity_compliance": (robot.n_joints,),
         }
 
     # -- parameters -------------------------------------------------------------------------------
@@ -205,13 +250,23 @@ class TouchModel:
         return ScreenFrame(o, u, v, self.resolution_px)
 
     # -- predictions ------------------------------------------------------------------------------
+    def joint_angles(self, theta: dict, data: TouchData):
+        """The angles (m, n) the kinematics sees for ``data``'s rows before gain and offset: the
+        read-backs moved ``servo_blend`` of the way to the goals, plus the gravity deflection."""
+        q = data.q
+        if "servo_blend" in self.groups:
+            q = q + theta["servo_blend"] * (data.q_goal - data.q)
+        if "gravity_compliance" in self.groups:
+            q = q + theta["gravity_compliance"] * data.tau
+        return q
+
     def fingertip(self, theta: dict, q):
-        """Fingertip positions (m, 3) [m] of read-back joints ``q`` (m, n) under ``theta``."""
+        """Fingertip positions (m, 3) [m] of joints ``q`` (m, n) under ``theta``."""
         return self.fk.position(q, self.kinematic_params(theta))
 
     def predict(self, theta: dict, q):
-        """(pixels (m, 2) where the fingertip projects on the screen, height (m,) [m] of the pad's
-        centre above the glass)."""
+        """(pixels (m, 2) where the fingertip of joints ``q`` (m, n) projects on the screen,
+        height (m,) [m] of the pad's centre above the glass)."""
         p = self.fingertip(theta, q)
         o, R, pitch, skew = self.screen(theta)
         local = (p - o) @ R
@@ -222,13 +277,20 @@ class TouchModel:
     def row_residuals(self, theta: dict, data: TouchData):
         """Per row: (touch error on the glass (m, 2) [mm], plane term (m,) [mm]), unweighted
         and before the robust loss; a missed row's touch error is zero."""
-        px, height = self.predict(theta, data.q)
+        px, height = self.predict(theta, self.joint_angles(theta, data))
         _, _, pitch, _ = self.screen(theta)
         hit = data.touched
         glass = (px - data.px) * pitch * 1e3 * hit[:, None]
         rest = (height - self.pad_radius_m) * 1e3
         plane = jnp.where(hit > 0, self.settings.plane_weight * rest, jnp.minimum(rest, 0.0))
         return glass, plane
+
+    def goal_press(self, theta: dict, data: TouchData):
+        """Per row [mm]: how much less than ``goal_press_mm`` the goal's pad reaches into the
+        glass (zero once it reaches that far, and for missed rows)."""
+        _, height = self.predict(theta, data.q_goal)
+        short = (height - self.pad_radius_m) * 1e3 + self.settings.goal_press_mm
+        return jnp.maximum(short, 0.0) * data.touched
 
     def residuals(self, free: dict, data: TouchData, priors: dict, fixed: dict):
         """The stacked residual vector of a fit (in units of the touch noise and of prior
@@ -241,6 +303,8 @@ class TouchModel:
         k = s.robust_mm / s.noise_mm
         glass = glass * robust_scale(jnp.linalg.norm(glass, axis=1), s.robust, k)[:, None]
         parts = [(glass * sw[:, None]).ravel(), plane / s.noise_mm * sw]
+        if s.goal_press_mm > 0:
+            parts.append(self.goal_press(theta, data) / s.noise_mm * sw)
         parts += [((free[g] - priors[g]["mean"]) / priors[g]["sd"]).ravel() for g in self.groups]
         return jnp.concatenate(parts)
 

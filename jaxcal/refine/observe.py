@@ -97,7 +97,7 @@ def observe(refinement: Refinement, theta: dict, data: TouchData) -> Observabili
     m = refinement.model
     value = np.asarray(refinement.flatten(theta), float)
     J = refinement.residual_jacobian(theta, data)
-    n_data = 3 * data.n_rows  # two glass rows and one plane row per touch come first
+    n_data = m.settings.rows_per_touch * data.n_rows  # the data rows come first
     J_data = J[:n_data]
     prior_sd = np.concatenate([np.asarray(refinement.priors[g].sd).ravel() for g in m.groups])
     names = parameter_names(m.groups, m.joint_names, m.bodies)

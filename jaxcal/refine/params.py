@@ -16,6 +16,12 @@ group                     shape      meaning
                                      a rotation vector in the screen guess's pixel frame
 ``pixel_pitch``           (2,)       relative change of the pixel pitch along px_x, px_y [-]
 ``skew``                  (1,)       shear of the pixel axes [rad] (0: perpendicular)
+``servo_blend``           (n,)       how far each joint's real angle sits from its read-back
+                                     toward its goal [-] (0: the encoder tells the link's angle;
+                                     1: the link follows the goal, e.g. play past the encoder)
+``gravity_compliance``    (n,)       deflection per gravity torque at the read-back pose
+                                     [rad / (N m)] (gear and link compliance under the arm's
+                                     own weight)
 ========================  =========  ===========================================================
 
 NICO defaults (:func:`nico_priors`): its Dynamixel encoders resolve 0.088 deg a tick and the
@@ -41,6 +47,8 @@ GROUPS = (
     "screen_rotation",
     "pixel_pitch",
     "skew",
+    "servo_blend",
+    "gravity_compliance",
 )
 #: what a refinement fits unless told otherwise
 DEFAULT_GROUPS = (
@@ -49,6 +57,7 @@ DEFAULT_GROUPS = (
     "screen_position",
     "screen_rotation",
     "pixel_pitch",
+    "servo_blend",
 )
 #: bodies whose origin offsets ``body_offset`` fits on NICO (the links of the right arm)
 NICO_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
@@ -61,6 +70,8 @@ UNITS = {
     "screen_rotation": "rad",
     "pixel_pitch": "-",
     "skew": "rad",
+    "servo_blend": "-",
+    "gravity_compliance": "rad/(N m)",
 }
 
 
@@ -104,7 +115,11 @@ def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str
     - screen origin 0 +- 3 cm, within 15 cm; rotation 0 +- 0.05 rad, within 0.3 rad (where a
       lab placed the screen, or the located screen's uncertainty);
     - pixel pitch 0 +- 0.5 %, within 3 % (the panel's datasheet pitch);
-    - skew 0 +- 0.2 deg, within 1 deg (a rigid panel's axes are perpendicular).
+    - skew 0 +- 0.2 deg, within 1 deg (a rigid panel's axes are perpendicular);
+    - servo blend 0 +- 0.5, within [-0.25, 1.25] (between read-back and goal, with some
+      overshoot either way);
+    - gravity compliance 0 +- 0.02 rad/(N m), within [-0.02, 0.1] (a joint gives way *with*
+      gravity; about 1 deg under a 1 N m torque at one sd).
     """
     deg = np.pi / 180
     return {
@@ -116,7 +131,36 @@ def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str
         "screen_rotation": Prior.normal(3, 0.05, 0.3),
         "pixel_pitch": Prior.normal(2, 0.005, 0.03),
         "skew": Prior.normal(1, 0.2 * deg, 1 * deg),
+        "servo_blend": Prior(np.zeros(n_joints), np.full(n_joints, 0.5), -0.25, 1.25),
+        "gravity_compliance": Prior(np.zeros(n_joints), np.full(n_joints, 0.02), -0.02, 0.1),
     }
+
+
+#: short names the command line takes for groups (a name of :data:`GROUPS` works too)
+ALIASES = {
+    "offsets": ("joint_offset",),
+    "gains": ("joint_gain",),
+    "links": ("body_offset",),
+    "screen": ("screen_position", "screen_rotation"),
+    "pitch": ("pixel_pitch",),
+    "servo": ("servo_blend",),
+    "gravity": ("gravity_compliance",),
+    "default": DEFAULT_GROUPS,
+    "all": GROUPS,
+}
+
+
+def parse_groups(spec: str) -> tuple[str, ...]:
+    """Groups from a comma-separated list of group names and :data:`ALIASES`, e.g.
+    ``'default,gains,links'`` or ``'offsets,screen,pitch'``."""
+    names: list[str] = []
+    for word in (w.strip() for w in str(spec).split(",")):
+        if not word:
+            continue
+        if word not in ALIASES and word not in GROUPS:
+            check_choice("parameter group", word, tuple(ALIASES) + GROUPS)
+        names += ALIASES.get(word, (word,))
+    return check_groups(names)
 
 
 def check_groups(groups) -> tuple[str, ...]:
@@ -135,7 +179,7 @@ def parameter_names(groups, joint_names, body_names=NICO_BODIES) -> list[str]:
     xyz = ("x", "y", "z")
     names: list[str] = []
     for g in check_groups(groups):
-        if g in ("joint_offset", "joint_gain"):
+        if g in ("joint_offset", "joint_gain", "servo_blend", "gravity_compliance"):
             names += [f"{g}[{j}]" for j in joint_names]
         elif g == "body_offset":
             names += [f"{g}[{b}].{a}" for b in body_names for a in xyz]

@@ -89,6 +89,79 @@ class Refinement:
             steps=sol.stats["num_steps"],
         )
 
+    def iterate(self, data: TouchData, init: dict | None = None, callback=None) -> FitOutput:
+        """The same fit as :meth:`fit`, its Levenberg-Marquardt steps driven from the host (each
+        one jitted) so that ``callback(step, cost, theta)`` sees every iteration (progress,
+        Rerun); step 0 is the start. Slower than :meth:`fit` by a host round trip a step."""
+        if data.n_rows == 0:
+            raise InvalidValueError("no touches to fit")
+        init = self.initial() if init is None else {**self.initial(), **init}
+        step_fns = self._steppers()
+        priors = self.prior_arrays()
+        fixed = {g: init[g] for g in GROUPS if g not in self.model.groups}
+        args = (data, priors, fixed)
+        y = {g: init[g] for g in self.model.groups}
+        state = step_fns["init"](y, args)
+        n, (done, result) = 0, step_fns["terminate"](y, args, state)
+        if callback is not None:
+            callback(0, float(step_fns["cost"](y, args)), {**fixed, **y})
+        while not bool(done) and result == optx.RESULTS.successful and n < self.solver.max_steps:
+            # as optimistix's own loop: the stopping test sees the new state and the old point
+            y_new, state = step_fns["step"](y, args, state)
+            done, result = step_fns["terminate"](y, args, state)
+            y, n = y_new, n + 1
+            if callback is not None:
+                callback(n, float(step_fns["cost"](y, args)), {**fixed, **y})
+        y = step_fns["postprocess"](y, args, state, result)
+        converged = bool(done) and result == optx.RESULTS.successful
+        return FitOutput(
+            theta={**fixed, **y},
+            converged=jnp.asarray(converged),
+            cost=step_fns["cost"](y, args),
+            steps=jnp.asarray(n),
+        )
+
+    def _steppers(self) -> dict:
+        """The LM solver's init / step / terminate / postprocess, jitted (built once)."""
+        if getattr(self, "_step_fns", None) is None:
+            s = self.solver
+            solver = optx.LevenbergMarquardt(rtol=s.rtol, atol=s.atol)
+            m = self.model
+            tags = frozenset()
+
+            def fn(y, args):
+                return m.residuals(y, *args), None
+
+            def structs(y, args):
+                return jax.eval_shape(fn, y, args)
+
+            def init(y, args):
+                f_struct, aux_struct = structs(y, args)
+                return solver.init(fn, y, args, {}, f_struct, aux_struct, tags)
+
+            def step(y, args, state):
+                y, state, _ = solver.step(fn, y, args, {}, state, tags)
+                return y, state
+
+            def terminate(y, args, state):
+                return solver.terminate(fn, y, args, {}, state, tags)
+
+            def postprocess(y, args, state, result):
+                return solver.postprocess(fn, y, None, args, {}, state, tags, result)[0]
+
+            def cost(y, args):
+                r = fn(y, args)[0]
+                return 0.5 * jnp.sum(r * r)
+
+            self._step_fns = {
+                "init": eqx.filter_jit(init),
+                "step": eqx.filter_jit(step),
+                "terminate": eqx.filter_jit(terminate),
+                "postprocess": eqx.filter_jit(postprocess),
+                "cost": eqx.filter_jit(cost),
+            }
+        return self._step_fns
+
     def initial(self) -> dict:
         """The start of a fit: every group at its prior mean."""
         return {g: jnp.asarray(self.priors[g].mean, jnp.float64) for g in GROUPS}
@@ -100,6 +173,11 @@ class Refinement:
         """Fit to ``data`` from ``init`` (default: the prior means)."""
         if data.n_rows == 0:
             raise InvalidValueError("no touches to fit")
+        if "gravity_compliance" in self.model.groups and not np.all(np.isfinite(data.tau)):
+            raise InvalidValueError(
+                "the gravity_compliance group needs the gravity torques: build the touches with "
+                "TouchData.from_arrays(..., robot=robot)"
+            )
         init = self.initial() if init is None else {**self.initial(), **init}
         return self.pure(data, init, self.prior_arrays())
 

@@ -1,0 +1,176 @@
+"""``python -m jaxcal.bench refine``: the kinematic refinement's speed and its real-data figures.
+
+Speed (the refinement's jitted fit, :attr:`jaxcal.refine.Refinement.pure`): one fit of 40 real
+touches (the first 40 grid and line rows of the 2-s runs), its first call (compile + run) and
+its steady time; one vmapped call fitting 100 bootstrap resamples of them (row weights).
+
+Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, check on the
+120 random-quadrant rows (the twin bench's split), and 5-fold over all rows:
+
+- ``real_heldout_forward_mm``: recorded joints -> touch, mean distance on the glass [mm];
+- ``real_cv5_forward_mm``: the same, each row predicted by the fold that left it out;
+- ``real_params_plausible``: every parameter of the held-out split's fit inside its range and
+  within 3 sigma of its prior (per fold in ``real_cv5_plausible``);
+- ``real_inverse_mm``: touch pixel -> simulator target C_S through the refined model
+  (:class:`jaxcal.refine.targets.RefinedTargets`, pressed as far as the training goals pressed,
+  their median) against the recorded C_S of the held-out rows, 3-D and x-y; beside it M1 fitted
+  on the same training rows (the baseline, same run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.bench._common import emit, timeit
+from jaxcal.data.dataset import from_nico
+from jaxcal.models.fitting import nico_grid
+from jaxcal.models.m1 import M1
+from jaxcal.models.train import fold_of
+from jaxcal.refine.data import screen_guess_of, touches_of
+from jaxcal.refine.job import fit_with_noise, forward_errors_mm, plausibility
+from jaxcal.refine.model import ResidualSettings, TouchModel
+from jaxcal.refine.observe import observe
+from jaxcal.refine.params import parse_groups
+from jaxcal.refine.solve import Refinement
+from jaxcal.refine.targets import RefinedTargets
+from jaxcal.robot import load_nico
+
+#: the groups of the real-data figures unless --params says otherwise
+REAL_GROUPS = "default,gains,links"
+
+
+def _speed(robot, guess, data, groups) -> dict:
+    ref = Refinement(TouchModel(robot, guess, groups=groups, settings=ResidualSettings(2.0)))
+    init, pri = ref.initial(), ref.prior_arrays()
+
+    def one():
+        return jax.block_until_ready(ref.pure(data, init, pri))
+
+    t = time.perf_counter()
+    out = one()
+    first = time.perf_counter() - t
+    steady = timeit(one, repeats=5)
+    rng = np.random.default_rng(0)
+    n = data.n_rows
+    w = np.stack([np.bincount(rng.integers(0, n, n), minlength=n) for _ in range(100)])
+    batch = data.with_weight(w)
+    axes = jax.tree.map(lambda _: None, data).replace(weight=0)
+    vfit = jax.jit(jax.vmap(ref.pure, in_axes=(axes, None, None)))
+
+    def hundred():
+        return jax.block_until_ready(vfit(batch, init, pri))
+
+    t = time.perf_counter()
+    vout = hundred()
+    vfirst = time.perf_counter() - t
+    vsteady = timeit(hundred, repeats=3)
+    return {
+        "fit_rows": n,
+        "fit_steps": int(out.steps),
+        "fit_converged": bool(out.converged),
+        "fit_first_call_s": first,
+        "fit_steady_s": steady,
+        "fit_compile_s": first - steady,
+        "vmap100_first_call_s": vfirst,
+        "vmap100_steady_s": vsteady,
+        "vmap100_converged": int(np.asarray(vout.converged).sum()),
+    }
+
+
+def _fit(robot, guess, data, groups):
+    ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings())
+    return ref, fit.theta, bool(fit.converged)
+
+
+def _inverse(ref, theta, ds, train, test) -> dict:
+    """Touch pixel -> C_S through the refined model on the held-out rows, against M1."""
+    m = ref.model
+    goal_h = np.asarray(m.predict(theta, jnp.asarray(ds.j_s[train]))[1]) - m.pad_radius_m
+    press = float(-np.median(goal_h))
+    targets = RefinedTargets(m, theta, press_m=press)
+    pred = targets(ds.c_r[test])
+    err = np.linalg.norm(pred - ds.c_s[test], axis=1) * 1e3
+    err_xy = np.linalg.norm(pred[:, :2] - ds.c_s[test, :2], axis=1) * 1e3
+    m1 = M1.fit(ds.c_r[train], ds.c_s[train], nico_grid(ds))
+    m1_pred = np.asarray(m1(ds.c_r[test]))
+    return {
+        "real_inverse_mm": float(err.mean()),
+        "real_inverse_xy_mm": float(err_xy.mean()),
+        "real_inverse_press_mm": press * 1e3,
+        "real_inverse_fixed_point_um": float(targets.last_error_m.max() * 1e6),
+        "m1_same_split_inverse_mm": float(
+            np.linalg.norm(m1_pred - ds.c_s[test], axis=1).mean() * 1e3
+        ),
+        "m1_same_split_inverse_xy_mm": float(
+            np.linalg.norm(m1_pred[:, :2] - ds.c_s[test, :2], axis=1).mean() * 1e3
+        ),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench refine", description=__doc__)
+    ap.add_argument("--params", default=REAL_GROUPS, help="groups of the real-data fits")
+    ap.add_argument("--touches", type=int, default=40, help="rows of the timed fit")
+    args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    groups = parse_groups(args.params)
+    robot = load_nico()
+    ds = from_nico()
+    guess = screen_guess_of(ds)
+    train = np.array([not s.startswith("random") for s in ds.set])
+    test = ~train
+    speed_rows = np.flatnonzero(train)[: args.touches]
+    figures = _speed(robot, guess, touches_of(ds, speed_rows, robot=robot), groups)
+    print(
+        f"one {args.touches}-touch fit: {figures['fit_steady_s']:.3f} s steady; 100 vmapped: "
+        f"{figures['vmap100_steady_s']:.2f} s"
+    )
+
+    ref, theta, conv = _fit(robot, guess, touches_of(ds, train, robot=robot), groups)
+    test_data = touches_of(ds, test, robot=robot)
+    held = forward_errors_mm(ref.model, theta, test_data)
+    obs = observe(ref, theta, touches_of(ds, train, robot=robot))
+    plaus = plausibility(ref, theta, obs)
+    folds = fold_of(len(ds), 5, 0)
+    cv_err = np.full(len(ds), np.nan)
+    cv_plaus = []
+    for f in range(5):
+        r, th, _ = _fit(robot, guess, touches_of(ds, folds != f, robot=robot), groups)
+        cv_err[folds == f] = forward_errors_mm(r.model, th, touches_of(ds, folds == f, robot=robot))
+        o = observe(r, th, touches_of(ds, folds != f, robot=robot))
+        cv_plaus.append(plausibility(r, th, o))
+    figures.update(
+        {
+            "groups": list(groups),
+            "real_heldout_converged": conv,
+            "real_noise_mm": ref.model.settings.noise_mm,
+            "real_heldout_forward_mm": float(held.mean()),
+            "real_heldout_forward_median_mm": float(np.median(held)),
+            "real_cv5_forward_mm": float(np.nanmean(cv_err)),
+            "real_params_plausible": plaus["plausible"],
+            "real_params_max_abs_z": plaus["max_abs_z"],
+            "real_params_implausible": plaus["outside_range"] + plaus["beyond_3_sigma"],
+            "real_cv5_plausible": [p["plausible"] for p in cv_plaus],
+            "real_unidentifiable": obs.unidentifiable(),
+            **_inverse(ref, theta, ds, train, test),
+            "baselines": {
+                "twin_geometry_fit_heldout_mm": 4.40,
+                "m3_cv5_inverse_mm": 4.6,
+                "note": "twin geometry fit and M3 from BENCHMARKS.md (python -m jaxcal.bench "
+                "twin_fidelity / training), not re-run here; M1 is re-fitted above",
+            },
+        }
+    )
+    print(
+        f"real NICO: held out {figures['real_heldout_forward_mm']:.2f} mm, 5-fold "
+        f"{figures['real_cv5_forward_mm']:.2f} mm, plausible {plaus['plausible']}; inverse "
+        f"{figures['real_inverse_mm']:.2f} mm (M1 same split "
+        f"{figures['m1_same_split_inverse_mm']:.2f} mm)"
+    )
+    emit("refine", figures, extra_versions=("optimistix", "lineax"))
+    return 0

@@ -1,0 +1,204 @@
+"""``python -m jaxcal.experiments.refine``: calibrate the twin by refinement and evaluate it.
+
+1. Collect: the reference points locate the screen, then ``--touches`` (default 40) targets
+   spread over the reachable screen (:func:`jaxcal.calib.run.collect_spread`).
+2. Refine: :func:`jaxcal.refine.job.run_refinement` on those touches (``refinement/``).
+3. Evaluate closed loop on the same 250 targets as the M1-M3 experiments (200 random, 50 near
+   the edge, the same seed and located screen): each target aimed through the refined model
+   (:class:`jaxcal.refine.targets.RefinedTargets`), errors on the screen in the located
+   screen's metric, as in ``results.json`` of m1-m3.
+4. Report, after the calibration is over: the recovered parameters against the twin's hidden
+   profile (the calibration never sees it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.run import collect_spread, evaluate
+from jaxcal.experiments.common import default_out
+from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
+from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.refine.job import run_refinement
+from jaxcal.refine.params import parse_groups
+from jaxcal.refine.targets import load_refined
+
+#: M3's row of the twin table (2-s moves, default twin; BENCHMARKS.md), for the side-by-side
+M3_TWIN_MEAN_CM = 0.32
+
+
+def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) -> dict:
+    """Recovered against true (the twin's profile), for reporting only: joint offsets [deg],
+    fingertip [mm], screen centre [mm] and pixel pitch [%]."""
+    theta = params["theta"]
+    true_off = np.asarray(profile.get("joints", "offset_rad"), float)
+    fit_off = np.asarray(theta["joint_offset"], float)
+    true_tip = np.asarray(profile.get("geometry", "fingertip_offset_m"), float)
+    fit_tip = np.asarray(theta["fingertip"], float)
+    w, h = frame.resolution_px
+    centre = frame.to_sim(np.array([w / 2, h / 2]))
+    true_pitch = np.asarray(profile.get("screen", "pixel_pitch_mm"), float)
+    return {
+        "joint_offset_error_deg": np.rad2deg(fit_off - true_off).tolist(),
+        "joint_offset_max_error_deg": float(np.rad2deg(np.abs(fit_off - true_off)).max()),
+        "fingertip_error_mm": ((fit_tip - true_tip) * 1e3).tolist(),
+        "screen_centre_error_mm": float(
+            np.linalg.norm(centre - np.asarray(profile.get("screen", "center_m"), float)) * 1e3
+        ),
+        "pixel_pitch_error_pct": ((frame.pitch_mm / true_pitch - 1) * 100).tolist(),
+        "note": "the touches cannot tell shoulder_z from the screen's yaw, nor wrist_x from the "
+        "fingertip: those offsets sit at their prior combination (see unidentifiable)",
+    }
+
+
+def run(
+    out: Path,
+    profile: str | None = None,
+    seed: int = 0,
+    n_touches: int = 40,
+    duration: float = 2.0,
+    groups=None,
+    record: bool = True,
+    n_random: int = 200,
+    n_edge: int = 50,
+    log=print,
+) -> dict:
+    jax.config.update("jax_enable_x64", True)
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = CalibrationConfig(duration_s=duration, seed=seed)
+    log(f"collecting {n_touches} spread touches on the twin (seed {seed}, {duration:g} s) ...")
+    ds = collect_spread(
+        out / "collection",
+        "twin",
+        cfg,
+        n_touches=n_touches,
+        profile=profile,
+        seed=seed,
+        record=record,
+    )
+    frame = ScreenFrame.from_dict(ds.meta["screen"])
+    report = run_refinement(
+        out / "collection", out / "refinement", groups=groups, record=record, print_fn=log
+    )
+    if report.get("export_refused"):
+        raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
+    collection = CalibrationResult(frame, None, None, 0, ds)
+    ev = evaluate(
+        out / "evaluation",
+        out / "refinement" / "refined.json",
+        collection,
+        "twin",
+        cfg,
+        load_model=lambda p: load_refined(p, press_m=cfg.press_m),
+        n_random=n_random,
+        n_edge=n_edge,
+        targets_seed=seed + 1000,
+        profile=profile,
+        seed=seed,
+        record=record,
+    )
+    err = screen_error_mm(ev, frame)
+    quad = quadrants_of(ev, frame)
+    ok = np.isfinite(err)
+    hit = ds.touched
+    prof = TwinProfile.load(profile) if profile else default_profile()
+    params = json.loads((out / "refinement" / "params.json").read_text())
+    refined, _ = load_refined(out / "refinement" / "refined.json")
+    results = {
+        "model": "refine",
+        "backend": "twin",
+        "profile": prof.id,
+        "profile_path": str(profile) if profile else "default",
+        "seed": seed,
+        "duration_s": duration,
+        "n_train": int(len(ds)),
+        "n_train_touched": int(hit.sum()),
+        "reference_points": int(ds.meta.get("reference_touches", 0)),
+        "n_eval": int(len(ev)),
+        **error_stats(err[ok], quad[ok]),
+        "misses": int((ev.status == "miss").sum()),
+        "timeouts": int((ev.status == "timeout").sum()),
+        "m3_twin_mean_cm": M3_TWIN_MEAN_CM,
+        "refinement": {
+            k: report[k]
+            for k in (
+                "converged",
+                "steps",
+                "cost",
+                "forward_mm",
+                "forward_mm_before",
+                "noise_mm",
+                "condition_number",
+                "unidentifiable",
+                "plausible",
+                "outliers",
+                "error_map",
+                "groups",
+            )
+        },
+        # read after the calibration finished, for reporting only
+        "hidden_profile": hidden_comparison(prof, params, refined.frame),
+    }
+    fig_deviations(
+        out / "fig4_deviations.png",
+        ev.target_px,
+        ev.c_r,
+        title=f"refined model on the twin: targets and hits ({duration:g} s)",
+    )
+    fig_boxplot(out / "fig7_errors.png", {"refined": err[ok] / 10}, title="2-D error")
+    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="refined model error")
+    results["wall_s"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m jaxcal.experiments.refine",
+        description="calibrate the twin by kinematic refinement and evaluate it closed loop",
+    )
+    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--touches", type=int, default=40, help="spread touches to refine from")
+    ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
+    ap.add_argument("--params", default="default", help="groups to fit (see jaxcal refine)")
+    ap.add_argument("--eval-random", type=int, default=200)
+    ap.add_argument("--eval-edge", type=int, default=50)
+    ap.add_argument("--out", help="run folder (default logs/refine-<timestamp>)")
+    ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
+    args = ap.parse_args(argv)
+    out = Path(args.out) if args.out else default_out("refine")
+    r = run(
+        out,
+        args.profile,
+        args.seed,
+        args.touches,
+        args.duration,
+        parse_groups(args.params),
+        record=not args.no_record,
+        n_random=args.eval_random,
+        n_edge=args.eval_edge,
+    )
+    print(table1({"refined": r}))
+    print(
+        f"{r['n_train']} touches (+{r['reference_points']} reference points); misses "
+        f"{r['misses']}; M3 on the twin: {M3_TWIN_MEAN_CM} cm; results in {out / 'results.json'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,298 @@
+"""The refinement as a job: read a dataset, fit, report, export (what ``jaxcal refine`` runs).
+
+:func:`run_refinement` writes into ``out``:
+
+- ``report.json``: ``converged``, ``cost``, ``steps``, ``forward_mm`` (mean touch error on the
+  glass of the fitted rows), ``noise_mm``, ``condition_number``, ``unidentifiable``, every
+  parameter with its 95 % interval (``parameters``), ``outliers``, the predicted-error map's
+  summary, what was exported or why not;
+- ``params.json``: the parameters with intervals and the motor-offset table (ticks and NICO
+  motor-config offsets); ``refined.json``: the refined model as a target map
+  (:func:`jaxcal.refine.targets.load_refined`); ``refined.xml``: the calibrated MJCF (when the
+  fit may be exported and has no joint gains, which MJCF kinematics cannot hold); with
+  ``motor_config``, a corrected copy of that NICO motor-config JSON;
+- figures (``residuals.png``, ``error_map.png``, ``spectrum.png``) and ``refine.rrd``.
+
+The touch noise the residuals are scaled by is the fit's own: a first fit at 1 mm, then the fit
+again at the per-axis rms of its touch residuals (so the priors weigh against the data as they
+should, whatever the robot's repeatability).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
+from jaxcal.errors import InvalidValueError
+from jaxcal.refine import export, figures
+from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable_rows
+from jaxcal.refine.errormap import error_map, fit_scatter_mm
+from jaxcal.refine.model import ResidualSettings, TouchData, TouchModel
+from jaxcal.refine.observe import observe, outliers
+from jaxcal.refine.params import UNITS, parameter_names
+from jaxcal.refine.recording import RefineRecorder
+from jaxcal.refine.solve import Refinement
+from jaxcal.refine.targets import save_refined
+from jaxcal.robot import load_nico
+
+#: the noise estimate never goes below this [mm] (a noise-free twin would make it 0)
+MIN_NOISE_MM = 0.05
+
+
+def forward_errors_mm(model: TouchModel, theta: dict, data: TouchData) -> np.ndarray:
+    """Per touched row: the distance on the glass between predicted and measured touch [mm]."""
+    glass, _ = model.row_residuals(theta, data)
+    err = np.linalg.norm(np.asarray(glass), axis=1)
+    return err[np.asarray(data.touched) > 0]
+
+
+def fit_with_noise(robot, guess, groups, data, settings: ResidualSettings, make_callback=None):
+    """(refinement, fit) with the touch noise set to the fit's own per-axis rms residual: a
+    first fit at ``settings.noise_mm``, then the fit from there at the estimate (driven step by
+    step with ``make_callback(refinement)`` as its callback, if given)."""
+    model = TouchModel(robot, guess, groups=groups, settings=settings)
+    first = Refinement(model).fit(data)
+    noise = max(fit_scatter_mm(Refinement(model), first.theta, data), MIN_NOISE_MM)
+    model = TouchModel(
+        robot, guess, groups=groups, settings=dataclasses.replace(settings, noise_mm=noise)
+    )
+    ref = Refinement(model)
+    init = {g: first.theta[g] for g in model.groups}
+    if make_callback is None:
+        return ref, ref.fit(data, init=init)
+    return ref, ref.iterate(data, init=init, callback=make_callback(ref))
+
+
+def _progress(print_fn, ref: Refinement, data: TouchData, history: list):
+    def callback(step, cost, theta):
+        err = forward_errors_mm(ref.model, theta, data)
+        history.append((step, cost, np.asarray(ref.flatten(theta), float)))
+        print_fn(f"iteration {step:3d}  cost {cost:12.4f}  touch error {err.mean():6.2f} mm")
+
+    return callback
+
+
+def run_refinement(
+    data_path,
+    out,
+    groups=None,
+    robust: str = "none",
+    rows=None,
+    motor_config=None,
+    print_fn=print,
+    record: bool = True,
+    figures: bool = True,
+) -> dict:
+    """Refine from the dataset at ``data_path`` (a run folder, a .parquet dataset or the
+    nico-2d-calibration folder), optionally only its ``rows``; write everything into ``out``
+    and return the report (see the module docstring)."""
+    if not jax.config.jax_enable_x64:
+        jax.config.update("jax_enable_x64", True)
+    t0 = time.perf_counter()
+    ds = load_dataset(data_path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = load_nico()
+    guess = screen_guess_of(ds)
+    sel = usable_rows(ds)
+    if rows is not None:
+        sel &= _as_mask(check_rows(rows, len(ds)), len(ds))
+    data = touches_of(ds, sel, robot=robot)
+    print_fn(f"refining from {int(np.asarray(data.touched).sum())} touches ({data.n_rows} rows)")
+    settings = ResidualSettings(robust=robust)
+
+    history: list = []
+    ref, fit = fit_with_noise(
+        robot, guess, groups, data, settings, lambda r: _progress(print_fn, r, data, history)
+    )
+    model, theta, start = ref.model, fit.theta, ref.initial()
+    noise = model.settings.noise_mm
+    obs = observe(ref, theta, data)
+    err = forward_errors_mm(model, theta, data)
+    err0 = forward_errors_mm(model, start, data)
+    forward_mm = float(err.mean()) if len(err) else float("nan")
+    idx, out_err = outliers(ref, theta, data)
+    rows_used = np.flatnonzero(sel)
+    emap = error_map(ref, theta, obs.covariance, fit_scatter_mm(ref, theta, data))
+    report = {
+        "dataset": str(data_path),
+        "rows": int(data.n_rows),
+        "touches": int(np.asarray(data.touched).sum()),
+        "groups": list(model.groups),
+        "robust": robust,
+        "noise_mm": noise,
+        "converged": bool(fit.converged),
+        "steps": int(fit.steps),
+        "cost": float(fit.cost),
+        "forward_mm": forward_mm,
+        "forward_mm_before": float(err0.mean()) if len(err0) else None,
+        "forward_p95_mm": float(np.percentile(err, 95)) if len(err) else None,
+        "condition_number": obs.condition_number,
+        "chi2_per_dof": obs.chi2_per_dof,
+        "unidentifiable": obs.unidentifiable(),
+        "parameters": obs.to_dict()["parameters"],
+        "plausible": plausibility(ref, theta, obs),
+        "outliers": [
+            {"row": int(rows_used[i]), "error_mm": float(e)}
+            for i, e in zip(idx, out_err, strict=True)
+        ],
+        "error_map": emap.summary(),
+        "exported": [],
+    }
+    report.update(_export(model, theta, guess, obs, report, out, motor_config, print_fn))
+    if figures:
+        _figures(model, start, theta, data, obs, emap, out)
+    if record:
+        _record(out, ref, start, theta, data, history, obs, emap)
+    report["wall_s"] = time.perf_counter() - t0
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    print_fn(
+        f"refined: {report['forward_mm_before']:.2f} -> {forward_mm:.2f} mm on the glass, "
+        f"converged {report['converged']}, condition number {obs.condition_number:.3g}; "
+        f"{len(report['unidentifiable'])} weak direction(s); wrote {out}"
+    )
+    return report
+
+
+def _as_mask(rows, n: int) -> np.ndarray:
+    mask = np.zeros(n, bool)
+    mask[rows] = True
+    return mask
+
+
+def plausibility(ref: Refinement, theta: dict, obs) -> dict:
+    """Whether every fitted parameter lies in its physical range and within 3 sigma of its
+    prior; the ones that do not, by name."""
+    names = parameter_names(ref.model.groups, ref.model.joint_names, ref.model.bodies)
+    value = np.asarray(ref.flatten(theta), float)
+    p = ref.priors
+    cat = {
+        k: np.concatenate([np.ravel(getattr(p[g], k)) for g in ref.model.groups])
+        for k in ("mean", "sd", "lower", "upper")
+    }
+    z = (value - cat["mean"]) / cat["sd"]
+    out_range = (value < cat["lower"]) | (value > cat["upper"])
+    beyond = np.abs(z) > 3
+    return {
+        "plausible": bool(not out_range.any() and not beyond.any()),
+        "outside_range": [names[i] for i in np.flatnonzero(out_range)],
+        "beyond_3_sigma": [{"name": names[i], "z": float(z[i])} for i in np.flatnonzero(beyond)],
+        "max_abs_z": float(np.abs(z).max()),
+    }
+
+
+def _export(model, theta, guess, obs, report, out: Path, motor_config, print_fn) -> dict:
+    """Write params.json, refined.xml and the motor table where the fit may be exported."""
+    try:
+        export.check_exportable(report["converged"], report["forward_mm"])
+    except export.ExportRefused as exc:
+        print_fn(f"not exported: {exc}")
+        return {"export_refused": str(exc)}
+    done: dict = {"exported": []}
+    config = MotorConfig.default() if motor_config is None else MotorConfig.from_json(motor_config)
+    table = export.motor_offsets(model, theta, config)
+    extra = {
+        "groups": list(model.groups),
+        "units": {g: UNITS[g] for g in model.groups},
+        "theta": {g: np.asarray(v, float).tolist() for g, v in theta.items()},
+        "motor_offsets": table,
+    }
+    export.write_params_json(obs, out / "params.json", extra)
+    save_refined(out / "refined.json", model, theta, guess)
+    done["exported"] += ["params.json", "refined.json"]
+    try:
+        export.write_mjcf(model, theta, model.robot.source, out / "refined.xml")
+        done["exported"].append("refined.xml")
+    except export.ExportRefused as exc:
+        print_fn(f"refined.xml not written: {exc}")
+        done["mjcf_refused"] = str(exc)
+    if motor_config is not None:
+        export.write_motor_config(table, motor_config, out / "motor_config.json")
+        done["exported"].append("motor_config.json")
+    return done
+
+
+def _figures(model, start, theta, data, obs, emap, out: Path) -> None:
+    hit = np.asarray(data.touched) > 0
+    q_before = model.joint_angles(start, data)
+    q_after = model.joint_angles(theta, data)
+    before, _ = model.predict(start, q_before)
+    after, _ = model.predict(theta, q_after)
+    measured = np.where(hit[:, None], np.asarray(data.px), np.nan)
+    pitch = float(np.mean(model.screen_frame(theta).pitch_mm))
+    figures.residual_figure(
+        out / "residuals.png",
+        measured,
+        np.asarray(before),
+        np.asarray(after),
+        model.resolution_px,
+        pitch,
+    )
+    figures.error_map_figure(
+        out / "error_map.png",
+        emap.grid_x,
+        emap.grid_y,
+        emap.mean_mm,
+        emap.p95_mm,
+        np.asarray(data.px)[hit],
+        model.resolution_px,
+    )
+    figures.spectrum_figure(out / "spectrum.png", obs.singular_values)
+
+
+def _record(out: Path, ref, start, theta, data, history, obs, emap) -> None:
+    m = ref.model
+    names = parameter_names(m.groups, m.joint_names, m.bodies)
+    groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
+    units = [UNITS[g] for g in groups]
+    rec = RefineRecorder(
+        out / "refine.rrd", f"refine-{time.strftime('%Y%m%d-%H%M%S')}", names, units, groups
+    )
+    try:
+        frame = m.screen_frame(theta)
+        rec.screen(frame.origin, frame.u, frame.v, m.resolution_px)
+        steps = np.array([h[0] for h in history])
+        costs = np.array([h[1] for h in history])
+        values = np.stack([h[2] for h in history])
+        sds = np.broadcast_to(obs.sd, values.shape)
+        rec.iterations(steps, costs, values, sds)
+        hit = np.asarray(data.touched) > 0
+        measured = np.asarray(data.px)[hit]
+        for stage, th in (("before", start), ("after", theta)):
+            q = m.joint_angles(th, data)
+            px, _ = m.predict(th, q)
+            px = np.asarray(px)[hit]
+            glass, _ = m.row_residuals(th, data)
+            err = np.linalg.norm(np.asarray(glass), axis=1)[hit]
+            tips = np.asarray(m.fingertip(th, jnp.asarray(q)))[hit]
+            rec.touches(stage, measured, px, err, predicted_world=tips)
+        refined = mujoco.MjModel.from_xml_string(
+            export.calibrated_xml(
+                m, {**theta, "joint_gain": 0 * theta["joint_gain"]}, m.robot.source
+            )
+        )
+        rec.arms(m.robot.mj_model, refined, np.asarray(data.q)[0])
+        pts = np.stack(np.meshgrid(emap.grid_x, emap.grid_y), axis=-1).reshape(-1, 2)
+        rec.error_map(pts, emap.mean_mm.ravel(), emap.p95_mm.ravel())
+    finally:
+        rec.close()
+
+
+def check_rows(rows, n: int):
+    """Validate a row selection for a dataset of ``n`` rows (indices or a boolean mask)."""
+    rows = np.asarray(rows)
+    if rows.dtype == bool:
+        if rows.shape != (n,):
+            raise InvalidValueError(f"a row mask must have {n} entries, got {rows.shape}")
+        return rows
+    if rows.size and (rows.min() < 0 or rows.max() >= n):
+        raise InvalidValueError(f"row indices must lie in [0, {n}), got {rows.min()}..{rows.max()}")
+    return rows

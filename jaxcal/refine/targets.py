@@ -1,0 +1,128 @@
+"""Aiming with a refined model: the simulator target that lands the real finger on a pixel.
+
+The paper's pipeline gives a simulator target ``C_S`` to the simulator's (nominal) IK and sends
+the joints it returns. With a refined model, the wanted touch ``px`` is a point ``P`` on the
+refined screen (the pad's centre one pad radius above the glass, pressed ``press_m`` in, as the
+procedure's targets are); the target is the ``C_S`` whose nominal finger-down IK solution ``q``
+puts the refined model's fingertip at ``P``: ``FK_refined(IK_nominal(C_S)) = P``, solved by the
+fixed-point iteration ``C_S <- C_S + P - FK_refined(IK_nominal(C_S))`` from ``C_S = P`` (the
+refined and nominal arms differ by millimetres, so a few rounds reach micrometres).
+
+:class:`RefinedTargets` is such a map (pixels -> ``C_S``), a target map for
+:func:`jaxcal.calib.run.evaluate`; :func:`save_refined` / :func:`load_refined` store it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.calib.reach import FingerReach
+from jaxcal.errors import InvalidValueError
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.refine.model import ResidualSettings, TouchModel, gravity_torques
+from jaxcal.robot import load_nico
+
+FORMAT = "jaxcal-refined-targets"
+VERSION = 1
+
+
+class RefinedTargets:
+    """Pixels (..., 2) -> simulator targets (..., 3) [m] for ``model`` at ``theta``.
+
+    ``reach``: the finger-down IK the targets go to (default: the robot's, within its limits,
+    palm 4 mm above the pad); ``press_m``: how far past the surface a target reaches (servos
+    stop short of a goal); ``iterations`` / ``tol_m``: the fixed point's budget. After a call,
+    ``last_error_m`` holds each target's remaining ``|P - FK_refined(q)|``."""
+
+    def __init__(
+        self,
+        model: TouchModel,
+        theta: dict,
+        reach: FingerReach | None = None,
+        press_m: float = 0.006,
+        iterations: int = 8,
+        tol_m: float = 1e-5,
+    ):
+        self.model, self.theta = model, {g: jnp.asarray(v) for g, v in theta.items()}
+        robot = model.robot
+        self.reach = reach or FingerReach(robot, robot.lower, robot.upper, 0.004)
+        self.press_m, self.iterations, self.tol_m = float(press_m), int(iterations), float(tol_m)
+        self.frame = model.screen_frame(self.theta)
+        self.last_error_m = np.zeros(0)
+
+    def points(self, px) -> np.ndarray:
+        """Where the refined model's fingertip must be for touches at ``px`` (n, 2) [m]."""
+        n = self.frame.normal
+        return self.frame.to_sim(px) + (self.model.pad_radius_m - self.press_m) * n
+
+    def fingertip(self, q) -> np.ndarray:
+        """The refined model's fingertip at goals ``q`` (n, 6), the read-back taken equal to
+        the goal (plus the fitted gravity deflection, if any)."""
+        q = np.asarray(q, float)
+        if "gravity_compliance" in self.model.groups:
+            q = q + np.asarray(self.theta["gravity_compliance"]) * gravity_torques(
+                self.model.robot, q
+            )
+        return np.asarray(self.model.fingertip(self.theta, jnp.asarray(q)), float)
+
+    def __call__(self, px) -> np.ndarray:
+        px = np.asarray(px, float)
+        flat = px.reshape(-1, 2)
+        P = self.points(flat)
+        C = P.copy()
+        err = np.full(len(P), np.inf)
+        for _ in range(self.iterations):
+            q, _ = self.reach.solve_glass(C)
+            miss = P - self.fingertip(q)
+            err = np.linalg.norm(miss, axis=1)
+            if np.all(err < self.tol_m):
+                break
+            C = C + miss
+        self.last_error_m = err
+        return C.reshape(px.shape[:-1] + (3,))
+
+
+def save_refined(path, model: TouchModel, theta: dict, guess: ScreenFrame, extra=None) -> Path:
+    """Write what :func:`load_refined` needs: the groups, the screen guess, the settings and
+    ``theta`` (JSON)."""
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "groups": list(model.groups),
+        "screen_guess": guess.to_dict(),
+        "settings": {k: getattr(model.settings, k) for k in ("noise_mm", "plane_weight", "robust")},
+        "theta": {g: np.asarray(v, float).tolist() for g, v in theta.items()},
+        **(extra or {}),
+    }
+    out = Path(path)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    return out
+
+
+def load_refined(path, press_m: float = 0.006) -> tuple[RefinedTargets, dict]:
+    """(the target map, the file's contents) of a file :func:`save_refined` wrote; refused with
+    the reason if it is not one."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InvalidValueError(f"cannot read a refined model from {path}: {exc}") from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise InvalidValueError(f"{path} is not a refined model (format {FORMAT!r})")
+    if doc.get("version", 0) > VERSION:
+        raise InvalidValueError(
+            f"{path} has format version {doc['version']}; this jaxcal reads up to {VERSION}"
+        )
+    robot = load_nico()
+    model = TouchModel(
+        robot,
+        ScreenFrame.from_dict(doc["screen_guess"]),
+        groups=doc["groups"],
+        settings=ResidualSettings(**doc["settings"]),
+    )
+    theta = {g: jnp.asarray(v, jnp.float64) for g, v in doc["theta"].items()}
+    return RefinedTargets(model, theta, press_m=press_m), doc
