@@ -10,10 +10,11 @@ import pytest
 
 import jaxcal
 from jaxcal.backends.dynamixel.motor_config import MotorConfig, joint_to_ticks, ticks_to_joint
+from jaxcal.bench.refine import REAL_GROUPS
 from jaxcal.data.dataset import from_nico
 from jaxcal.modelio import lint_model
 from jaxcal.paths import shared_path
-from jaxcal.refine import Refinement, ResidualSettings, TouchModel
+from jaxcal.refine import ResidualSettings, TouchModel
 from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of
 from jaxcal.refine.export import (
     ExportRefused,
@@ -23,8 +24,9 @@ from jaxcal.refine.export import (
     write_motor_config,
     write_params_json,
 )
+from jaxcal.refine.job import fit_with_noise, forward_errors_mm, plausibility
 from jaxcal.refine.observe import observe
-from jaxcal.refine.params import GROUPS
+from jaxcal.refine.params import GROUPS, parse_groups
 from jaxcal.robot import RobotModel
 from jaxcal.robot.constants import NICO_ARM_XML
 from jaxcal.robot.scene import nominal_screen_frame
@@ -104,24 +106,24 @@ def test_datasets_in(tmp_path):
 
 def test_real_nico_two_second_rows_fit_and_hold_out(tmp_path):
     """The real 2-s rows: fit on the 125 grid and line rows, check on the 120 random-quadrant
-    rows. Measured 4.34 mm held out with the default groups (the twin's own geometry fit,
-    which also fits gains and link origins: 4.40 mm); the 4.0 mm goal is not reached yet, so
-    this guards the figure we have."""
+    rows, with the benchmark's groups (the defaults, joint gains and link origins; the touch
+    noise estimated by the fit). Measured 3.69 mm held out (python -m jaxcal.bench refine),
+    every parameter in its range and within 3 sigma of its prior; the goal is 4.0 mm."""
     ds = load_dataset(shared_path("datasets", "nico-2d-calibration"))
     train = np.array([not s.startswith("random") for s in ds.set])
-    model = TouchModel(
-        jaxcal.load_nico(), screen_guess_of(ds), settings=ResidualSettings(noise_mm=2.0)
+    robot = jaxcal.load_nico()
+    groups = parse_groups(REAL_GROUPS)
+    ref, fit = fit_with_noise(
+        robot, screen_guess_of(ds), groups, touches_of(ds, train, robot=robot), ResidualSettings()
     )
-    ref = Refinement(model)
-    out = ref.fit(touches_of(ds, train))
-    assert bool(out.converged)
-    glass, _ = model.row_residuals(out.theta, touches_of(ds, ~train))
-    held_out = float(jnp.linalg.norm(glass, axis=1).mean())
-    assert held_out < 4.6, held_out
+    assert bool(fit.converged)
+    held_out = forward_errors_mm(ref.model, fit.theta, touches_of(ds, ~train, robot=robot))
+    assert held_out.mean() < 4.0, held_out.mean()
     # the parameters with their intervals, as the user gets them
-    obs = observe(ref, out.theta, touches_of(ds, train))
+    obs = observe(ref, fit.theta, touches_of(ds, train, robot=robot))
+    assert plausibility(ref, fit.theta, obs)["plausible"]
     doc = json.loads(write_params_json(obs, tmp_path / "params.json").read_text())
     names = [p["name"] for p in doc["parameters"]]
-    assert len(names) == len(obs.value) and "joint_offset[r_elbow_y]" in names
+    assert len(names) == len(obs.value) and "servo_blend[r_shoulder_z]" in names
     assert all(p["ci95"][0] < p["value"] < p["ci95"][1] for p in doc["parameters"])
     assert doc["condition_number"] > 1 and isinstance(doc["unidentifiable"], list)

@@ -11,10 +11,15 @@ Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, c
 - ``real_cv5_forward_mm``: the same, each row predicted by the fold that left it out;
 - ``real_params_plausible``: every parameter of the held-out split's fit inside its range and
   within 3 sigma of its prior (per fold in ``real_cv5_plausible``);
+- ``real_heldout_forward_from_goal_mm``: the same from the joint goals alone (what commanding
+  knows before the move);
 - ``real_inverse_mm``: touch pixel -> simulator target C_S through the refined model
   (:class:`jaxcal.refine.targets.RefinedTargets`, pressed as far as the training goals pressed,
   their median) against the recorded C_S of the held-out rows, 3-D and x-y; beside it M1 fitted
-  on the same training rows (the baseline, same run).
+  on the same training rows (the baseline, same run). The recorded C_S went through the
+  paper's IK (PyBullet), whose postures differ from our finger-down IK's for the same C_S
+  (``ik_posture_difference_deg``: the median per joint): the refined model predicts the C_S
+  for *our* IK, so this figure carries that difference too.
 """
 
 from __future__ import annotations
@@ -95,6 +100,8 @@ def _inverse(ref, theta, ds, train, test) -> dict:
     targets = RefinedTargets(m, theta, press_m=press)
     pred = targets(ds.c_r[test])
     err = np.linalg.norm(pred - ds.c_s[test], axis=1) * 1e3
+    ours, _ = targets.reach.solve_glass(ds.c_s[test])
+    posture = np.median(np.abs(np.rad2deg(ours - ds.j_s[test])), axis=0)
     err_xy = np.linalg.norm(pred[:, :2] - ds.c_s[test, :2], axis=1) * 1e3
     m1 = M1.fit(ds.c_r[train], ds.c_s[train], nico_grid(ds))
     m1_pred = np.asarray(m1(ds.c_r[test]))
@@ -103,6 +110,7 @@ def _inverse(ref, theta, ds, train, test) -> dict:
         "real_inverse_xy_mm": float(err_xy.mean()),
         "real_inverse_press_mm": press * 1e3,
         "real_inverse_fixed_point_um": float(targets.last_error_m.max() * 1e6),
+        "ik_posture_difference_deg": posture.tolist(),
         "m1_same_split_inverse_mm": float(
             np.linalg.norm(m1_pred - ds.c_s[test], axis=1).mean() * 1e3
         ),
@@ -116,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench refine", description=__doc__)
     ap.add_argument("--params", default=REAL_GROUPS, help="groups of the real-data fits")
     ap.add_argument("--touches", type=int, default=40, help="rows of the timed fit")
+    ap.add_argument("--speed-params", default="default", help="groups of the timed fits")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     groups = parse_groups(args.params)
@@ -125,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     train = np.array([not s.startswith("random") for s in ds.set])
     test = ~train
     speed_rows = np.flatnonzero(train)[: args.touches]
-    figures = _speed(robot, guess, touches_of(ds, speed_rows, robot=robot), groups)
+    speed_groups = parse_groups(args.speed_params)
+    figures = _speed(robot, guess, touches_of(ds, speed_rows, robot=robot), speed_groups)
+    figures["speed_groups"] = list(speed_groups)
     print(
         f"one {args.touches}-touch fit: {figures['fit_steady_s']:.3f} s steady; 100 vmapped: "
         f"{figures['vmap100_steady_s']:.2f} s"
@@ -134,6 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     ref, theta, conv = _fit(robot, guess, touches_of(ds, train, robot=robot), groups)
     test_data = touches_of(ds, test, robot=robot)
     held = forward_errors_mm(ref.model, theta, test_data)
+    # what commanding sees: the goals alone (read-backs taken equal to them)
+    goal_only = touches_of(ds, test, robot=robot)
+    goal_only = goal_only.replace(q=goal_only.q_goal)
+    held_goal = forward_errors_mm(ref.model, theta, goal_only)
     obs = observe(ref, theta, touches_of(ds, train, robot=robot))
     plaus = plausibility(ref, theta, obs)
     folds = fold_of(len(ds), 5, 0)
@@ -151,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             "real_noise_mm": ref.model.settings.noise_mm,
             "real_heldout_forward_mm": float(held.mean()),
             "real_heldout_forward_median_mm": float(np.median(held)),
+            "real_heldout_forward_from_goal_mm": float(held_goal.mean()),
             "real_cv5_forward_mm": float(np.nanmean(cv_err)),
             "real_params_plausible": plaus["plausible"],
             "real_params_max_abs_z": plaus["max_abs_z"],

@@ -67,6 +67,8 @@ class Calibration:
         confirm: teach mode: called with a prompt; returns when the user has placed the finger.
         recorder: a :class:`jaxcal.calib.recording.Recorder` or None.
         progress: called as ``progress(step, done, total)``.
+        aim_robot: the robot model whose IK the touches of :meth:`touch_all` are aimed with
+            (e.g. a refined MJCF); default ``robot``. Workspace and targets stay ``robot``'s.
     """
 
     def __init__(
@@ -79,6 +81,7 @@ class Calibration:
         confirm: Callable[[str], None] | None = None,
         recorder=None,
         progress: Callable[[str, int, int], None] | None = None,
+        aim_robot=None,
     ):
         self.io, self.robot, self.cfg, self.meta = io, robot, config, dict(meta)
         self.arm: Arm = io.arm
@@ -87,6 +90,11 @@ class Calibration:
         self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, config.min_clearance_m)
         self.solver = self.reach.solver
         self.fk = self.reach.fk
+        self.aim = self.reach
+        if aim_robot is not None:
+            self.aim = FingerReach(
+                aim_robot, self.arm.lower, self.arm.upper, config.min_clearance_m
+            )
         self.guess, self.confirm = screen_guess, confirm
         self.rec = recorder
         self.progress = progress or (lambda step, done, total: None)
@@ -220,8 +228,8 @@ class Calibration:
         names = np.concatenate([[name] * len(px) for name, px in sets])
         px = np.concatenate([px for _, px in sets]).astype(float)
         c_s = np.asarray(model(px), float)
-        j_s, res = self.reach.solve_glass(c_s)
-        q_above, _ = self.reach.solve(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
+        j_s, res = self.aim.solve_glass(c_s)
+        q_above, _ = self.aim.solve(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
         records = []
         for i in range(len(px)):
             records.append(self.touch_one(i, names[i], px[i], c_s[i], j_s[i], q_above[i], res[i]))

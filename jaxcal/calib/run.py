@@ -31,7 +31,7 @@ from jaxcal.calib.recording import Recorder
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.robot import load_nico
+from jaxcal.robot import RobotModel, load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
 
 
@@ -91,6 +91,7 @@ def _session(
     progress,
     confirm,
     work: Callable[[Calibration], object],
+    aim_robot=None,
 ):
     """Open the backend, the journal and the recording; ``work(calibration)``; close all."""
     journal_path = out / JOURNAL_NAME
@@ -122,6 +123,7 @@ def _session(
                 confirm=confirm or (lambda msg: input(msg + " [Enter] ")),
                 recorder=recorder,
                 progress=progress,
+                aim_robot=aim_robot,
             )
             return work(cal)
         finally:
@@ -209,12 +211,16 @@ def evaluate(
     resume: bool = False,
     record: bool = True,
     progress: Callable[[str, int, int], None] | None = None,
+    aim_robot_xml: str | None = None,
 ):
     """Closed-loop evaluation of a saved model (``model_path``) on new targets: ``n_random``
     random ones (a quarter per quadrant) and ``n_edge`` near the workspace edge, on the screen
     located by ``collection``. ``load_model(path)`` gives ``(model, header)``: the pixels ->
     simulator target function and the model file's header (``jaxcal.models.io.load_model``);
-    a resumed run loads the model again with it. Returns the dataset of the evaluation touches."""
+    a resumed run loads the model again with it. ``aim_robot_xml``: an MJCF of the robot whose
+    IK aims the touches (e.g. a refinement's ``refined.xml``, the model then mapping pixels to
+    its fingertip targets); the targets are drawn with the nominal robot either way, so they
+    are the same as other models'. Returns the dataset of the evaluation touches."""
     if not callable(load_model):
         raise InvalidValueError(
             f"evaluate needs load_model(path) -> (model, header); got {load_model!r}"
@@ -231,12 +237,16 @@ def evaluate(
             "n_random": n_random,
             "n_edge": n_edge,
             "targets_seed": targets_seed,
+            "aim_robot": None if aim_robot_xml is None else str(Path(aim_robot_xml).resolve()),
         }
     opts, config, task = _prepare(
         out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch), task
     )
     model, header = load_model(task["model"])
     frame = ScreenFrame.from_dict(task["screen"])
+    aim_robot = None
+    if task.get("aim_robot"):
+        aim_robot = RobotModel.from_xml(task["aim_robot"], load_nico().joint_names)
 
     def work(cal: Calibration):
         cal._frame = frame
@@ -259,9 +269,11 @@ def evaluate(
             workspace_polygon_px=ws.polygon_px.tolist(),
             quadrant_split_xy=area.split_xy.tolist(),
         )
+        if aim_robot is not None:
+            meta["aim_robot_sha256"] = file_sha256(task["aim_robot"])
         return CalibrationDataset.from_records(meta, records)
 
-    ds = _session(out, opts, config, record, progress, None, work)
+    ds = _session(out, opts, config, record, progress, None, work, aim_robot)
     ds.save(out / "dataset.parquet")
     return ds
 

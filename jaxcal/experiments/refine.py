@@ -4,9 +4,10 @@
    spread over the reachable screen (:func:`jaxcal.calib.run.collect_spread`).
 2. Refine: :func:`jaxcal.refine.job.run_refinement` on those touches (``refinement/``).
 3. Evaluate closed loop on the same 250 targets as the M1-M3 experiments (200 random, 50 near
-   the edge, the same seed and located screen): each target aimed through the refined model
-   (:class:`jaxcal.refine.targets.RefinedTargets`), errors on the screen in the located
-   screen's metric, as in ``results.json`` of m1-m3.
+   the edge, the same seed and located screen): each target is the refined screen's point,
+   and the joint goals come from the procedure's finger-down IK on the refined model
+   (``refinement/refined.xml``); errors on the screen in the located screen's metric, as in
+   ``results.json`` of m1-m3.
 4. Report, after the calibration is over: the recovered parameters against the twin's hidden
    profile (the calibration never sees it).
 """
@@ -32,7 +33,7 @@ from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_m
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.job import run_refinement
 from jaxcal.refine.params import parse_groups
-from jaxcal.refine.targets import load_refined
+from jaxcal.refine.targets import load_glass_targets, load_refined
 
 #: M3's row of the twin table (2-s moves, default twin; BENCHMARKS.md), for the side-by-side
 M3_TWIN_MEAN_CM = 0.32
@@ -102,13 +103,14 @@ def run(
         collection,
         "twin",
         cfg,
-        load_model=lambda p: load_refined(p, press_m=cfg.press_m),
+        load_model=lambda p: load_glass_targets(p, press_m=cfg.press_m),
         n_random=n_random,
         n_edge=n_edge,
         targets_seed=seed + 1000,
         profile=profile,
         seed=seed,
         record=record,
+        aim_robot_xml=str(out / "refinement" / "refined.xml"),
     )
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)

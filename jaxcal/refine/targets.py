@@ -9,7 +9,10 @@ fixed-point iteration ``C_S <- C_S + P - FK_refined(IK_nominal(C_S))`` from ``C_
 refined and nominal arms differ by millimetres, so a few rounds reach micrometres).
 
 :class:`RefinedTargets` is such a map (pixels -> ``C_S``), a target map for
-:func:`jaxcal.calib.run.evaluate`; :func:`save_refined` / :func:`load_refined` store it.
+:func:`jaxcal.calib.run.evaluate`; :func:`save_refined` / :func:`load_refined` store it. Where
+the refined model can be written as an MJCF, aiming with IK on that MJCF itself
+(:class:`GlassTargets`, ``evaluate(..., aim_robot_xml=...)``) needs no fixed point: the nominal
+IK's posture can jump between nearby targets, which the fixed point then has to follow.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.calib.reach import FingerReach
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
@@ -33,9 +37,10 @@ VERSION = 1
 class RefinedTargets:
     """Pixels (..., 2) -> simulator targets (..., 3) [m] for ``model`` at ``theta``.
 
-    ``reach``: the finger-down IK the targets go to (default: the robot's, within its limits,
-    palm 4 mm above the pad); ``press_m``: how far past the surface a target reaches (servos
-    stop short of a goal); ``iterations`` / ``tol_m``: the fixed point's budget. After a call,
+    ``reach``: the finger-down IK the targets go to (default: the one the procedure uses on a
+    NICO arm: the robot's limits within the servos' whole-tick range, palm 4 mm above the
+    pad); ``press_m``: how far past the surface a target reaches (servos stop short of a
+    goal); ``iterations`` / ``tol_m``: the fixed point's budget. After a call,
     ``last_error_m`` holds each target's remaining ``|P - FK_refined(q)|``."""
 
     def __init__(
@@ -49,15 +54,19 @@ class RefinedTargets:
     ):
         self.model, self.theta = model, {g: jnp.asarray(v) for g, v in theta.items()}
         robot = model.robot
-        self.reach = reach or FingerReach(robot, robot.lower, robot.upper, 0.004)
+        if reach is None:
+            tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+            lower, upper = np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi)
+            reach = FingerReach(robot, lower, upper, 0.004)
+        self.reach = reach
         self.press_m, self.iterations, self.tol_m = float(press_m), int(iterations), float(tol_m)
         self.frame = model.screen_frame(self.theta)
+        self.glass = GlassTargets(self.frame, model.pad_radius_m, press_m)
         self.last_error_m = np.zeros(0)
 
     def points(self, px) -> np.ndarray:
         """Where the refined model's fingertip must be for touches at ``px`` (n, 2) [m]."""
-        n = self.frame.normal
-        return self.frame.to_sim(px) + (self.model.pad_radius_m - self.press_m) * n
+        return self.glass(px)
 
     def fingertip(self, q) -> np.ndarray:
         """The refined model's fingertip at goals ``q`` (n, 6), the read-back taken equal to
@@ -75,8 +84,11 @@ class RefinedTargets:
         P = self.points(flat)
         C = P.copy()
         err = np.full(len(P), np.inf)
+        q = None
         for _ in range(self.iterations):
-            q, _ = self.reach.solve_glass(C)
+            # the first solve as the procedure does it; then from the last solution, so that
+            # the iteration stays on one posture (nearby targets can have far-apart postures)
+            q = self.reach.solve_glass(C)[0] if q is None else self.reach.solve(C, q_init=q)[0]
             miss = P - self.fingertip(q)
             err = np.linalg.norm(miss, axis=1)
             if np.all(err < self.tol_m):
@@ -84,6 +96,19 @@ class RefinedTargets:
             C = C + miss
         self.last_error_m = err
         return C.reshape(px.shape[:-1] + (3,))
+
+
+class GlassTargets:
+    """Pixels (..., 2) -> where the fingertip site of the *refined* robot must go [m] (the
+    refined screen's point, pad centre one pad radius above it, pressed ``press_m`` in): the
+    target map for aiming with IK on the refined model itself (its ``refined.xml``)."""
+
+    def __init__(self, frame: ScreenFrame, pad_radius_m: float, press_m: float = 0.006):
+        self.frame, self.pad_radius_m, self.press_m = frame, float(pad_radius_m), float(press_m)
+
+    def __call__(self, px) -> np.ndarray:
+        px = np.asarray(px, float)
+        return self.frame.to_sim(px) + (self.pad_radius_m - self.press_m) * self.frame.normal
 
 
 def save_refined(path, model: TouchModel, theta: dict, guess: ScreenFrame, extra=None) -> Path:
@@ -126,3 +151,10 @@ def load_refined(path, press_m: float = 0.006) -> tuple[RefinedTargets, dict]:
     )
     theta = {g: jnp.asarray(v, jnp.float64) for g, v in doc["theta"].items()}
     return RefinedTargets(model, theta, press_m=press_m), doc
+
+
+def load_glass_targets(path, press_m: float = 0.006) -> tuple[GlassTargets, dict]:
+    """(the :class:`GlassTargets` of the refined screen, the file's contents) of a file
+    :func:`save_refined` wrote: the target map to aim with IK on its ``refined.xml``."""
+    targets, doc = load_refined(path, press_m=press_m)
+    return targets.glass, doc

@@ -1,0 +1,44 @@
+"""``python -m jaxcal.experiments.refine`` end to end on a generated twin (small sizes): spread
+touches, refinement, closed-loop evaluation through the refined model, results.json."""
+
+import json
+
+from jaxcal.cli import main as cli
+from jaxcal.experiments.refine import main
+
+
+def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
+    profile = tmp_path / "p.toml"
+    assert cli(["twin", "profile", "--seed", "3", "--severity", "1", "-o", str(profile)]) == 0
+    out = tmp_path / "run"
+    rc = main(
+        [
+            "--profile",
+            str(profile),
+            "--seed",
+            "2",
+            "--touches",
+            "14",
+            "--eval-random",
+            "8",
+            "--eval-edge",
+            "0",
+            "--out",
+            str(out),
+            "--no-record",
+        ]
+    )
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "refined" in printed and "results in" in printed
+    r = json.loads((out / "results.json").read_text())
+    assert r["model"] == "refine" and r["n_train"] == 14 and r["n_eval"] == 8
+    assert r["reference_points"] == 3
+    ref = r["refinement"]
+    assert ref["converged"] and ref["forward_mm"] < 0.6 * ref["forward_mm_before"]
+    # closed loop through the refined model: well under the centimetres of the nominal model
+    assert r["mean_cm"] < 0.8, r["mean_cm"]
+    hidden = r["hidden_profile"]
+    assert len(hidden["joint_offset_error_deg"]) == 6 and hidden["screen_centre_error_mm"] >= 0
+    for name in ("refined.json", "params.json", "report.json", "refined.xml"):
+        assert (out / "refinement" / name).is_file(), name
