@@ -1,18 +1,23 @@
-"""The default profile's geometry fit (jaxcal.backends.twin.fit): parameters <-> profile round
-trip, and known-answer recovery (touches made from a known geometry are fitted back)."""
+"""The default profile's geometry fit (jaxcal.experiments.twin_fit, on jaxcal.refine): parameters
+<-> profile round trip, refusal of what a profile or the model cannot express, and known-answer
+recovery (touches made by the twin's own scene from a known geometry are fitted back)."""
 
-import jax
+import mujoco
 import numpy as np
 import pytest
 
-import jaxcal.backends.twin.fit as F
+import jaxcal.experiments.twin_fit as T
 from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.backends.twin.replay import NOISE_BASE, train_mask
+from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.errors import InvalidValueError
+from jaxcal.refine import GROUPS
 
 
 @pytest.fixture(scope="module")
-def model():
-    return F._GeometryModel(F.NOISE_BASE)
+def geometry():
+    return T.TwinGeometry(NOISE_BASE)
 
 
 #: the profile keys the geometry fit writes
@@ -23,13 +28,26 @@ FITTED_KEYS = {
 }
 
 
-def test_parameters_round_trip_through_the_default_profile(model):
+def _draw(geometry, scale: float, seed: int = 0) -> dict:
+    """Every fitted group drawn with ``scale`` times its prior's standard deviation, the others
+    at zero."""
+    rng = np.random.default_rng(seed)
+    theta = {g: np.zeros(p.mean.shape) for g, p in geometry.priors.items()}
+    for g in T.FIT_GROUPS:
+        p = geometry.priors[g]
+        theta[g] = rng.normal(0.0, scale, p.mean.shape) * p.sd
+    return theta
+
+
+def test_parameters_round_trip_through_the_default_profile(geometry):
     """``theta_of`` then ``to_profile`` onto another base gives the default profile's fitted keys
-    back (a key ``to_profile`` dropped would keep the other base's value and fail here)."""
+    back (a key ``to_profile`` dropped would keep the other base's value and fail here); and
+    parameters -> profile -> parameters is the identity."""
     p = default_profile()
-    th = model.theta_of(p)
-    assert th.shape == F._PRIOR_SD.shape
-    back = model.to_profile(th, F.NOISE_BASE)
+    th = geometry.theta_of(p)
+    assert set(th) == set(GROUPS)
+    assert all(th[g].shape == geometry.model.shapes[g] for g in GROUPS)
+    back = geometry.to_profile(th, NOISE_BASE)
     for section, keys in FITTED_KEYS.items():
         for key in keys:
             va, vb = p.values[section][key], back.values[section][key]
@@ -38,27 +56,50 @@ def test_parameters_round_trip_through_the_default_profile(model):
                     np.testing.assert_allclose(va[body], vb[body], atol=1e-12, err_msg=body)
             else:
                 np.testing.assert_allclose(va, vb, atol=1e-12, err_msg=f"{section}.{key}")
-    assert F.NOISE_BASE.get("joints", "offset_rad") is not None
-    assert not np.allclose(F.NOISE_BASE.get("joints", "offset_rad"), p.get("joints", "offset_rad"))
+    assert not np.allclose(NOISE_BASE.get("joints", "offset_rad"), p.get("joints", "offset_rad"))
+    assert not np.allclose(NOISE_BASE.get("screen", "center_m"), p.get("screen", "center_m"))
+    truth = _draw(geometry, 1.0, seed=3)
+    again = geometry.theta_of(geometry.to_profile(truth, NOISE_BASE))
+    for g in GROUPS:
+        np.testing.assert_allclose(again[g], truth[g], atol=1e-12, err_msg=g)
 
 
-def test_parameters_of_a_profile_the_model_cannot_express_are_refused(model):
+def test_the_screen_guess_is_the_base_profile_screen(geometry):
+    """At zero parameters the model's screen is the base's: centre, pitch, nominal pixel frame."""
+    frame = geometry.model.screen_frame(geometry.theta_of(NOISE_BASE))
+    w, h = frame.resolution_px
+    centre = frame.origin + frame.u * w / 2 + frame.v * h / 2
+    np.testing.assert_allclose(centre, NOISE_BASE.get("screen", "center_m"), atol=1e-15)
+    np.testing.assert_allclose(frame.pitch_mm, NOISE_BASE.get("screen", "pixel_pitch_mm"))
+    pitch = frame.pitch_mm * 1e-3
+    np.testing.assert_allclose(np.c_[frame.u / pitch[0], frame.v / pitch[1]], T.R_PX_NOMINAL[:, :2])
+    assert all(np.all(v == 0) for v in geometry.theta_of(NOISE_BASE).values())
+
+
+def test_what_the_model_or_a_profile_cannot_express_is_refused(geometry):
     p = default_profile().replace(geometry={"body_offset_m": {"right_shoulder": [0.001, 0, 0]}})
     with pytest.raises(InvalidValueError, match="right_shoulder"):
-        model.theta_of(p)
+        geometry.theta_of(p)
     p = default_profile().replace(screen={"resolution_px": [1280, 800]})
     with pytest.raises(InvalidValueError, match="resolution_px"):
-        model.theta_of(p)
+        geometry.theta_of(p)
+    theta = geometry.theta_of(default_profile())
+    theta["skew"] = np.array([1e-3])
+    with pytest.raises(InvalidValueError, match="skew"):
+        geometry.to_profile(theta, NOISE_BASE)
+
+
+def test_the_job_has_a_help_text(capsys):
+    with pytest.raises(SystemExit) as stop:
+        T.main(["--help"])
+    assert stop.value.code == 0
+    assert "--output" in capsys.readouterr().out
 
 
 def _twin_touch_px(profile, q: np.ndarray) -> np.ndarray:
     """Where the twin's own scene puts the fingertip in screen pixels at joint angles ``q``
     (commanded space, i.e. read-backs): its joint gains and offsets, body and fingertip offsets,
     and pixel frame (kinematics only, unrounded)."""
-    import mujoco
-
-    from jaxcal.backends.twin.reality import TwinReality
-
     r = TwinReality(profile, seed=0)
     m, d = r.model, r.data
     out = np.empty((len(q), 2))
@@ -71,30 +112,27 @@ def _twin_touch_px(profile, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def test_geometry_fit_recovers_the_touches_of_a_known_twin(model, nico_dataset_path, monkeypatch):
+def test_geometry_fit_recovers_the_touches_of_a_known_twin(geometry, nico_dataset_path):
     """A twin with a known geometry (each parameter drawn with half its prior's standard
     deviation) makes touches at the real read-backs through its own MuJoCo scene; the fit, from
     the nominal start on the training sessions, predicts the held-out sessions' touches to
-    0.2 mm (the nominal geometry misses them by about 3 cm). This ties the fit's kinematic
-    model to the twin's conventions (joint gains and offsets, body origins, pixel frame). In-plane
-    data alone leave some parameters traded against others (link origins against offsets, pixel
-    pitch against link lengths), so the check is on what the data determine: the touches."""
-    from jaxcal.data.nico2d import load_2s_runs
-
+    0.2 mm (the nominal geometry misses them by about 3 cm). This ties the refinement's
+    kinematic model to the twin's conventions (joint gains and offsets, body origins, pixel
+    frame). In-plane data alone leave some parameters traded against others (link origins
+    against offsets, pixel pitch against link lengths), so the check is on what the data
+    determine: the touches."""
     runs = load_2s_runs(nico_dataset_path / "model1" / "2seconds")
-    train = F.train_mask(runs)
-    truth = np.random.default_rng(0).normal(0, 0.5, F._PRIOR_SD.shape) * F._PRIOR_SD
+    train = train_mask(runs)
+    truth = _draw(geometry, 0.5)
     q = runs.q_read
-    px = _twin_touch_px(model.to_profile(truth, F.NOISE_BASE), q)
-    # the fit's own model agrees with the twin's scene on the true geometry
-    own = np.asarray(model.predict(model.jnp.asarray(truth), model.jnp.asarray(q))[0])
-    assert np.abs(own - px).max() < 1e-6  # px
+    px = _twin_touch_px(geometry.to_profile(truth, NOISE_BASE), q)
+    # the refinement's model agrees with the twin's scene on the true geometry
+    assert np.abs(geometry.predict(truth, q) - px).max() < 1e-6  # px
     # in-plane only: the synthetic fingertips do not rest on the synthetic screen
-    monkeypatch.setattr(F, "HEIGHT_WEIGHT", 0.0)
-    monkeypatch.setattr(F, "GOAL_PRESS_M", -1.0)
-    monkeypatch.setattr(model, "_resid", jax.jit(model._residuals))
-    monkeypatch.setattr(model, "_jac", jax.jit(jax.jacfwd(model._residuals)))
-    th = model.fit(q[train], px[train], q[train])
-    assert model.errors_mm(np.zeros_like(th), q[~train], px[~train]).mean() > 10.0
-    assert model.errors_mm(th, q[train], px[train]).mean() < 0.2
-    assert model.errors_mm(th, q[~train], px[~train]).mean() < 0.2
+    in_plane = T.TwinGeometry(NOISE_BASE, plane_weight=0.0, goal_press_mm=0.0)
+    th, info = in_plane.fit(q[train], px[train])
+    assert info["converged"]
+    zero = in_plane.theta_of(NOISE_BASE)
+    assert in_plane.errors_mm(zero, q[~train], px[~train]).mean() > 10.0
+    assert in_plane.errors_mm(th, q[train], px[train]).mean() < 0.2
+    assert in_plane.errors_mm(th, q[~train], px[~train]).mean() < 0.2

@@ -36,11 +36,12 @@ from scipy.spatial import cKDTree
 from scipy.stats import ks_2samp
 
 from jaxcal.backends.twin import default_profile
-from jaxcal.backends.twin.fit import _GeometryModel, replay, replay_goals, train_mask
 from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.replay import replay, replay_goals, train_mask
 from jaxcal.bench._common import emit
 from jaxcal.calib.workspace import largest_triangle_of
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
+from jaxcal.experiments.twin_fit import profile_kinematics_mm
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import locate_screen
 from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
@@ -113,17 +114,13 @@ def _profile_kinematics(profile, runs, train, contact) -> dict:
     """Mean distance [mm] between the real touches and the profile's kinematic prediction (FK
     and pixel frame of the profile, no physics) at the real read-backs, and at the joints where
     the twin's finger met the glass in the replay (rows it touched)."""
-    model = _GeometryModel(profile)
-    th = model.theta_of(profile)
     hit = np.isfinite(contact[:, 0])
+    real = profile_kinematics_mm(profile, runs, runs.q_read)
+    twin = profile_kinematics_mm(profile, runs, np.where(hit[:, None], contact, runs.q_read))
     out = {}
     for name, rows in (("fitted", train), ("heldout", ~train)):
-        out[f"real_readbacks_{name}"] = float(
-            model.errors_mm(th, runs.q_read[rows], runs.touch_px[rows]).mean()
-        )
-        out[f"twin_contacts_{name}"] = float(
-            model.errors_mm(th, contact[rows & hit], runs.touch_px[rows & hit]).mean()
-        )
+        out[f"real_readbacks_{name}"] = float(real[rows].mean())
+        out[f"twin_contacts_{name}"] = float(twin[rows & hit].mean())
     return out
 
 
@@ -204,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
             out[f"ks_statistic{key}"] = _per_joint(ks)
             out[f"ks_mean{key}"] = round(float(np.mean(ks)), 3)
         figures[f"joint_diffs_{name}"] = out
-    # last: the geometry model switches JAX to float64, which the IK above does not use
+    # last: the refinement's touch model switches JAX to float64, which the IK above does not use
     figures["profile_kinematics_mm"] = _profile_kinematics(profile, runs, train, contact)
     figures["wall_s"] = time.perf_counter() - t0
     r = figures["replay_2s"]

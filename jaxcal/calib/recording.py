@@ -38,6 +38,34 @@ def _blueprint():
     )
 
 
+def log_screen(rr, rec, origin, u, v, resolution_px) -> None:
+    """Log the screen (static) to ``rec``: its plane as a mesh and its pixel axes under
+    ``world/screen``, from the pixel origin ``origin`` [m] and pixel axes ``u``, ``v`` [m/px]."""
+    origin, u, v = (np.asarray(a, float) for a in (origin, u, v))
+    w, h = resolution_px
+    px = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    corners = origin + px[:, :1] * u + px[:, 1:] * v
+    rec.log(
+        "world/screen/plane",
+        rr.Mesh3D(
+            vertex_positions=corners,
+            triangle_indices=[[0, 1, 2], [0, 2, 3]],
+            albedo_factor=[40, 60, 110, 160],
+        ),
+        static=True,
+    )
+    rec.log(
+        "world/screen/axes",
+        rr.Arrows3D(
+            origins=[origin] * 2,
+            vectors=[u * w, v * h],
+            labels=["px_x", "px_y"],
+            colors=[[230, 60, 60], [60, 200, 60]],
+        ),
+        static=True,
+    )
+
+
 def arm_capsules(model, data, qpos_adr, q, caps=None):
     """The capsule geoms of ``model`` posed at joints ``q`` (the others at ``qpos0``; ``data``
     is overwritten): (start points (k, 3), quaternions xyzw (k, 4), lengths (k,), radii (k,))."""
@@ -78,27 +106,7 @@ class Recorder:
     def screen(self, frame, ref_px, ref_m) -> None:
         rr, rec = self.rr, self.rec
         self._frame = frame
-        w, h = frame.resolution_px
-        corners = frame.to_sim(np.array([[0, 0], [w, 0], [w, h], [0, h]], float))
-        rec.log(
-            "world/screen/plane",
-            rr.Mesh3D(
-                vertex_positions=corners,
-                triangle_indices=[[0, 1, 2], [0, 2, 3]],
-                albedo_factor=[40, 60, 110, 160],
-            ),
-            static=True,
-        )
-        rec.log(
-            "world/screen/axes",
-            rr.Arrows3D(
-                origins=[frame.origin] * 2,
-                vectors=[frame.u * w, frame.v * h],
-                labels=["px_x", "px_y"],
-                colors=[[230, 60, 60], [60, 200, 60]],
-            ),
-            static=True,
-        )
+        log_screen(rr, rec, frame.origin, frame.u, frame.v, frame.resolution_px)
         rec.log(
             "world/reference",
             rr.Points3D(

@@ -27,6 +27,7 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
 from jaxcal.calib.run import collect_spread, evaluate
+from jaxcal.errors import JaxcalError
 from jaxcal.experiments.common import default_out
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
@@ -183,17 +184,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else default_out("refine")
-    r = run(
-        out,
-        args.profile,
-        args.seed,
-        args.touches,
-        args.duration,
-        parse_groups(args.params),
-        record=not args.no_record,
-        n_random=args.eval_random,
-        n_edge=args.eval_edge,
-    )
+    try:
+        r = run(
+            out,
+            args.profile,
+            args.seed,
+            args.touches,
+            args.duration,
+            parse_groups(args.params),
+            record=not args.no_record,
+            n_random=args.eval_random,
+            n_edge=args.eval_edge,
+        )
+    except JaxcalError as exc:
+        print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)
+        return 2
     print(table1({"refined": r}))
     print(
         f"{r['n_train']} touches (+{r['reference_points']} reference points); misses "

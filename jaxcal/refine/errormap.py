@@ -1,12 +1,13 @@
 """The predicted touch error over the screen after a refinement (mean and 95 %).
 
-At each point of a grid over the glass, the refined model's IK gives the joints that put the pad
-there; the touch it predicts there moves with the parameters, so the parameters' posterior
-covariance ``C`` maps to a covariance of the touch on the glass ``G C G'`` (``G``: d touch [mm] /
-d parameters, ``jax.jacfwd``). Added to it is the scatter the fit left on its own touches (the
-mean square residual per axis: repeatability and what the model does not explain). The error
-``e`` of a touch there is taken as Gaussian with that covariance; the map gives ``E|e|`` and the
-95th percentile of ``|e|``. Grid points the arm cannot reach are NaN.
+At each point of a grid over the glass, the procedure's finger-down IK on the refined model
+gives the joints that put the pad there; the touch it predicts there moves with the parameters,
+so the parameters' posterior covariance ``C`` maps to a covariance of the touch on the glass
+``G C G'`` (``G``: d touch [mm] / d parameters, ``jax.jacfwd``). Added to it is the scatter the
+fit left on its own touches (the mean square residual per axis: repeatability and what the
+model does not explain). The error ``e`` of a touch there is taken as Gaussian with that
+covariance; the map gives ``E|e|`` and the 95th percentile of ``|e|``. Grid points the arm
+cannot reach are NaN.
 
 The map says what the model believes about itself; a bias it does not know of (a wrong model
 structure) only shows through the scatter term and through held-out touches.
@@ -20,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.kinematics import IKSolver
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
+from jaxcal.calib.reach import FingerReach
 from jaxcal.refine.model import TouchData
 from jaxcal.refine.solve import Refinement
 
@@ -80,10 +82,17 @@ def error_map(
     px = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
     centre = frame.to_sim(px) + m.pad_radius_m * frame.normal
     kp = m.kinematic_params(theta)
-    res = IKSolver(m.fk).solve(centre, params=kp)
+    # the procedure's finger-down IK (its starts, rest posture and the arm's limits), on the
+    # refined kinematics: the postures a calibrated robot would touch these points with
+    robot = m.robot
+    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+    reach = FingerReach(
+        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
+    )
+    res = reach.solver.solve(centre, params=kp)
     q = np.asarray(res.q, float)
     reached = np.linalg.norm(np.asarray(m.fingertip(theta, jnp.asarray(q))) - centre, axis=1)
-    ok = np.asarray(res.converged) & (reached < REACH_TOL_M)
+    ok = reached < REACH_TOL_M  # as the workspace counts a point reachable
     fixed = {g: theta[g] for g in theta if g not in m.groups}
 
     def touch_mm(x, qi):

@@ -22,7 +22,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jaxcal.calib.recording import arm_capsules
+from jaxcal.calib.recording import arm_capsules, log_screen
 from jaxcal.errors import ShapeError, check_choice
 from jaxcal.robot.constants import FINGERTIP_SITE, JOINT_NAMES
 
@@ -128,29 +128,9 @@ class RefineRecorder:
         """The screen: its pixel origin ``origin`` [m] and pixel axes ``u``, ``v`` [m / px] in
         the simulator frame; ``resolution_px`` (width, height)."""
         rr, rec = self.rr, self.rec
-        origin, u, v = (np.asarray(a, float) for a in (origin, u, v))
+        log_screen(rr, rec, origin, u, v, resolution_px)
         w, h = resolution_px
         px = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-        corners = origin + px[:, :1] * u + px[:, 1:] * v
-        rec.log(
-            "world/screen/plane",
-            rr.Mesh3D(
-                vertex_positions=corners,
-                triangle_indices=[[0, 1, 2], [0, 2, 3]],
-                albedo_factor=[40, 60, 110, 160],
-            ),
-            static=True,
-        )
-        rec.log(
-            "world/screen/axes",
-            rr.Arrows3D(
-                origins=[origin] * 2,
-                vectors=[u * w, v * h],
-                labels=["px_x", "px_y"],
-                colors=[[230, 60, 60], [60, 200, 60]],
-            ),
-            static=True,
-        )
         rec.log(
             "px/screen", rr.LineStrips2D([np.r_[px, px[:1]]], colors=[200, 200, 200]), static=True
         )

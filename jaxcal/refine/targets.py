@@ -12,7 +12,8 @@ refined and nominal arms differ by millimetres, so a few rounds reach micrometre
 :func:`jaxcal.calib.run.evaluate`; :func:`save_refined` / :func:`load_refined` store it. Where
 the refined model can be written as an MJCF, aiming with IK on that MJCF itself
 (:class:`GlassTargets`, ``evaluate(..., aim_robot_xml=...)``) needs no fixed point: the nominal
-IK's posture can jump between nearby targets, which the fixed point then has to follow.
+IK's posture can jump between nearby targets, and there the fixed point may not settle (on the
+default twin, 35 of 250 targets stayed more than 0.1 mm off).
 """
 
 from __future__ import annotations
@@ -84,11 +85,11 @@ class RefinedTargets:
         P = self.points(flat)
         C = P.copy()
         err = np.full(len(P), np.inf)
-        q = None
         for _ in range(self.iterations):
-            # the first solve as the procedure does it; then from the last solution, so that
-            # the iteration stays on one posture (nearby targets can have far-apart postures)
-            q = self.reach.solve_glass(C)[0] if q is None else self.reach.solve(C, q_init=q)[0]
+            # each solve as the procedure will do it, so that the target it gets lands; where
+            # the IK's posture jumps between nearby targets the iteration may not settle, and
+            # ``last_error_m`` says so
+            q, _ = self.reach.solve_glass(C)
             miss = P - self.fingertip(q)
             err = np.linalg.norm(miss, axis=1)
             if np.all(err < self.tol_m):

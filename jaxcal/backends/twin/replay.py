@@ -1,0 +1,124 @@
+"""The twin on the real NICO's recorded goals: replay them through the physics, and tune the
+servos until the twin's read-backs err like the real ones (stage 2 of the default profile's fit,
+``python -m jaxcal.experiments.twin_fit``, which also fits the geometry).
+
+- :func:`replay_goals` / :func:`replay`: drive the twin to joint goals, each from ``home`` via a
+  pose 3 cm above, and record its first touch, read-back and touch-down joints;
+- :func:`tune_servos`: each servo's margin (error band beyond the gear play, seen by the
+  encoder) set until the twin's per-joint median |goal - read-back| over the 245 two-second
+  goals matches the real one; a joint that errs more than the real one even without margin gets
+  stiffer (never softer than the MJCF's stiffness); gear play and noise stay as set;
+- :data:`NOISE_BASE`: what the fit does not estimate; :func:`train_mask`: the rows it is fitted
+  on (grid and line sessions, 125 rows; the random-quadrant sessions, 120 rows, are held out for
+  ``python -m jaxcal.bench twin_fidelity``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.data.nico2d import Nico2sRuns
+from jaxcal.kinematics import ForwardKinematics, IKSolver
+from jaxcal.robot import load_nico
+from jaxcal.robot.constants import rad_to_nico_deg
+
+#: What the fit does not estimate (our estimates, see docs/twin_profile.md): read-back noise
+#: 0.03 deg (below one encoder tick; shoulder_z: see below), touch noise 1 px, gear play 0.17 deg on
+#: the arm joints and 0.06 deg on the wrists, set-point overshoot 0.02 s x speed, a finger that
+#: gives way 1 mm per newton along its axis (NICO's printed, tendon-driven finger; without it the
+#: arm cannot come as close to its goals as the real read-backs show while the finger presses on
+#: the glass). shoulder_z: the real touches follow its *goal* better than its read-back (a
+#: kinematic fit with the goal in its place: 3.8 mm held out against 4.4 mm), so most of its
+#: 0.21 NICO deg median |goal - read-back| goes on the encoder as noise (std 0.31 deg, whose
+#: median magnitude is 0.21; stage 2 leaves a 0.12-deg margin on the link). A stand-in: the real
+#: deviation is 0.7-3 deg where the finger presses hard and about 0 elsewhere.
+NOISE_BASE = TwinProfile.nominal().replace(
+    joints={"readback_noise_rad": [0.0054] + [0.0005] * 5},
+    geometry={"finger_stiffness_n_per_m": 1000.0},
+    servo={"deadband_rad": [0.003, 0.003, 0.003, 0.003, 0.001, 0.001], "overshoot_s": [0.02] * 6},
+    screen={"touch_noise_px": 1.0},
+)
+
+
+def train_mask(runs: Nico2sRuns) -> np.ndarray:
+    """Grid and line sessions: the rows the profile is fitted on."""
+    return np.array([not s.startswith("random") for s in runs.session])
+
+
+def approach_poses(q_goal: np.ndarray, lift_m: float = 0.03) -> np.ndarray:
+    """Joint goals ``lift_m`` above each goal's fingertip (nominal model), near the goal in joint
+    space: the finger comes down from above, as the calibration procedure moves it."""
+    robot = load_nico()
+    fk = ForwardKinematics(robot)
+    above = np.asarray(fk.position(q_goal), dtype=float) + np.array([0.0, 0.0, lift_m])
+    res = IKSolver(fk).solve(above, q_init=q_goal)
+    return np.asarray(res.q, dtype=float)
+
+
+class Replay(NamedTuple):
+    """What :func:`replay_goals` gives, per goal row."""
+
+    touch_px: np.ndarray  # (n, 2) first touch of the descent, NaN for a miss
+    q_read: np.ndarray  # (n, 6) [rad] encoder read-back after the move
+    q_contact: np.ndarray  # (n, 6) [rad] commanded-space joints at that touch, NaN for a miss
+
+
+def replay_goals(
+    profile: TwinProfile, q_goal: np.ndarray, duration: float = 2.0, seed: int = 0
+) -> Replay:
+    """Drive the twin to each joint goal [rad] (n, 6): from ``home`` to a pose 3 cm above the goal,
+    then down to the goal in ``duration`` seconds."""
+    reality = TwinReality(profile, seed=seed)
+    home = reality.model.key_qpos[0][reality.qadr]
+    above = approach_poses(q_goal)
+    touches = np.full((len(q_goal), 2), np.nan)
+    q_contact = np.full((len(q_goal), 6), np.nan)
+    q_read = np.empty((len(q_goal), 6))
+    for i, q in enumerate(q_goal):
+        for target in (home, above[i]):
+            reality.move(target, np.abs(target - reality.setpoint) / duration, duration)
+        reality.touches.clear()
+        report = reality.move(q, np.abs(q - reality.setpoint) / duration, duration)
+        q_read[i] = reality.read_encoder()
+        if report.touches:
+            touches[i] = (report.touches[0].px, report.touches[0].py)
+            q_contact[i] = report.touch_q[0]
+    return Replay(touches, q_read, q_contact)
+
+
+def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0) -> Replay:
+    """:func:`replay_goals` on the recorded goals of ``runs``."""
+    return replay_goals(profile, runs.q_goal, duration, seed)
+
+
+def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 4) -> TwinProfile:
+    """Stage 2: each servo's margin (the error band it leaves, seen by the encoder) set so the
+    twin's median |goal - read-back| per joint matches the real one; a joint that errs more
+    than the real one even without margin gets stiffer (never softer than the MJCF's nominal
+    stiffness, so that gravity sag stays physical)."""
+
+    def medians(q_read):
+        return np.median(np.abs(rad_to_nico_deg(runs.q_goal) - rad_to_nico_deg(q_read)), axis=0)
+
+    real = medians(runs.q_read)
+    deg_per_rad = rad_to_nico_deg(np.ones((1, 6)))[0]  # NICO degrees per radian, per joint
+    for _ in range(rounds):
+        twin = medians(replay(profile, runs).q_read)
+        margin = profile.get("servo", "margin_rad") + (real - twin) / deg_per_rad
+        kp = profile.get("servo", "kp")
+        # a joint that errs more than the real one with no margin left is too soft: stiffer
+        # (never softer than nominal: a soft servo sags where the real one does not)
+        stiffer = (margin < 0) & (twin > real)
+        ratio = np.clip(np.maximum(twin, 0.02) / np.maximum(real, 0.02), 1.0, 4.0)
+        kp = np.where(stiffer, np.clip(kp * ratio, 1.0, 2000.0), kp)
+        profile = profile.replace(
+            servo={
+                "margin_rad": [float(x) for x in np.clip(margin, 0, 0.05)],
+                "kp": [float(x) for x in kp],
+            }
+        )
+    return profile
