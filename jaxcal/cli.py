@@ -170,6 +170,7 @@ def _refine(args: argparse.Namespace) -> int:
         robust=args.robust,
         motor_config=args.motor_config,
         record=not args.no_record,
+        joints=args.joints,
     )
     if report.get("export_refused"):
         print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")
@@ -298,6 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: offsets, fingertip, screen, pitch, servo)",
     )
     ref.add_argument("--robust", default="none", choices=("none", "huber", "cauchy"))
+    ref.add_argument(
+        "--joints",
+        default="readback",
+        choices=("readback", "goal"),
+        help="fit the touches to the read-back joints (default) or to the joint goals alone "
+        "(a model to aim with)",
+    )
     ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
     ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
     ref.set_defaults(func=_refine)

@@ -11,9 +11,10 @@ Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, c
 - ``real_cv5_forward_mm``: the same, each row predicted by the fold that left it out;
 - ``real_params_plausible``: every parameter of the held-out split's fit inside its range and
   within 3 sigma of its prior (per fold in ``real_cv5_plausible``);
-- ``real_heldout_forward_from_goal_mm``: the same from the joint goals alone (what commanding
-  knows before the move);
-- ``real_inverse_mm``: touch pixel -> simulator target C_S through the refined model
+- ``real_heldout_forward_from_goal_mm``: that model fed the joint goals alone (what commanding
+  knows before the move), and ``real_goal_heldout_forward_mm``: a model fitted to the goals
+  (``jaxcal refine --joints goal``), checked on them;
+- ``real_inverse_mm``: touch pixel -> simulator target C_S through the goal-fitted model
   (:class:`jaxcal.refine.targets.RefinedTargets`, pressed as far as the training goals pressed,
   their median) against the recorded C_S of the held-out rows, 3-D and x-y; beside it M1 fitted
   on the same training rows (the baseline, same run). The recorded C_S went through the
@@ -88,6 +89,8 @@ def _speed(robot, guess, data, groups) -> dict:
 
 
 def _fit(robot, guess, data, groups):
+    if np.array_equal(np.asarray(data.q), np.asarray(data.q_goal)):  # fitted to goals
+        groups = tuple(g for g in groups if g != "servo_blend")
     ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings())
     return ref, fit.theta, bool(fit.converged)
 
@@ -117,6 +120,21 @@ def _inverse(ref, theta, ds, train, test) -> dict:
         "m1_same_split_inverse_xy_mm": float(
             np.linalg.norm(m1_pred[:, :2] - ds.c_s[test, :2], axis=1).mean() * 1e3
         ),
+    }
+
+
+def _goal_figures(robot, guess, ds, train, test, groups) -> dict:
+    """The model to aim with: fitted to the joint goals alone, checked the same way; and the
+    inverse through it."""
+    ref, theta, conv = _fit(robot, guess, touches_of(ds, train, robot=robot, joints="goal"), groups)
+    held = forward_errors_mm(ref.model, theta, touches_of(ds, test, robot=robot, joints="goal"))
+    obs = observe(ref, theta, touches_of(ds, train, robot=robot, joints="goal"))
+    plaus = plausibility(ref, theta, obs)
+    return {
+        "real_goal_fit_converged": conv,
+        "real_goal_heldout_forward_mm": float(held.mean()),
+        "real_goal_params_plausible": plaus["plausible"],
+        **_inverse(ref, theta, ds, train, test),
     }
 
 
@@ -173,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             "real_params_implausible": plaus["outside_range"] + plaus["beyond_3_sigma"],
             "real_cv5_plausible": [p["plausible"] for p in cv_plaus],
             "real_unidentifiable": obs.unidentifiable(),
-            **_inverse(ref, theta, ds, train, test),
+            **_goal_figures(robot, guess, ds, train, test, groups),
             "baselines": {
                 "twin_geometry_fit_heldout_mm": 4.40,
                 "m3_cv5_inverse_mm": 4.6,

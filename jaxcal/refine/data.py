@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.data.dataset import CalibrationDataset, from_nico
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.model import TouchData
 from jaxcal.robot.scene import nominal_screen_frame
@@ -39,12 +39,20 @@ def usable_rows(ds: CalibrationDataset) -> np.ndarray:
     return np.isin(ds.status, ("touch", "miss")) & np.all(np.isfinite(ds.j_r), axis=1)
 
 
-def touches_of(ds: CalibrationDataset, rows=None, robot=None) -> TouchData:
+JOINTS = ("readback", "goal")
+
+
+def touches_of(
+    ds: CalibrationDataset, rows=None, robot=None, joints: str = "readback"
+) -> TouchData:
     """The rows of ``ds`` a refinement can use (optionally only ``rows``, a boolean mask or
     indices): touches with their pixel, and misses (read-back joints, no pixel: the finger
     stayed above the glass), with their joint goals; with ``robot``, the gravity torques too.
     Rows without read-back joints (timeouts; the real 1-s and 3-s sessions) are refused: they
-    say nothing about the arm."""
+    say nothing about the arm. ``joints='goal'``: the touches as functions of the joint goals
+    alone (the read-backs replaced by the goals), for a model that aims from goals (what a
+    controller knows before the move)."""
+    check_choice("joints", joints, JOINTS)
     sel = np.zeros(len(ds), bool)
     sel[np.arange(len(ds)) if rows is None else rows] = True
     usable = usable_rows(ds)
@@ -55,7 +63,8 @@ def touches_of(ds: CalibrationDataset, rows=None, robot=None) -> TouchData:
         )
     sel &= usable
     px = np.where((ds.status[sel] == "touch")[:, None], ds.c_r[sel], np.nan)
-    return TouchData.from_arrays(ds.j_r[sel], px, q_goal=ds.j_s[sel], robot=robot)
+    q = ds.j_r[sel] if joints == "readback" else ds.j_s[sel]
+    return TouchData.from_arrays(q, px, q_goal=ds.j_s[sel], robot=robot)
 
 
 def screen_guess_of(ds: CalibrationDataset) -> ScreenFrame:

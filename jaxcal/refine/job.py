@@ -37,7 +37,7 @@ from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable
 from jaxcal.refine.errormap import error_map, fit_scatter_mm
 from jaxcal.refine.model import ResidualSettings, TouchData, TouchModel
 from jaxcal.refine.observe import observe, outliers
-from jaxcal.refine.params import UNITS, parameter_names
+from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parameter_names
 from jaxcal.refine.recording import RefineRecorder
 from jaxcal.refine.solve import Refinement
 from jaxcal.refine.targets import save_refined
@@ -90,10 +90,13 @@ def run_refinement(
     print_fn=print,
     record: bool = True,
     figures: bool = True,
+    joints: str = "readback",
 ) -> dict:
     """Refine from the dataset at ``data_path`` (a run folder, a .parquet dataset or the
     nico-2d-calibration folder), optionally only its ``rows``; write everything into ``out``
-    and return the report (see the module docstring)."""
+    and return the report (see the module docstring). ``joints``: ``'readback'`` (the touches
+    as the read-back joints say) or ``'goal'`` (as the joint goals alone say: the model to aim
+    with; ``servo_blend`` then means nothing and is not fitted)."""
     if not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
@@ -105,7 +108,9 @@ def run_refinement(
     sel = usable_rows(ds)
     if rows is not None:
         sel &= _as_mask(check_rows(rows, len(ds)), len(ds))
-    data = touches_of(ds, sel, robot=robot)
+    data = touches_of(ds, sel, robot=robot, joints=joints)
+    if joints == "goal":
+        groups = tuple(g for g in (groups or DEFAULT_GROUPS) if g != "servo_blend")
     print_fn(f"refining from {int(np.asarray(data.touched).sum())} touches ({data.n_rows} rows)")
     settings = ResidualSettings(robust=robust)
 
@@ -127,6 +132,7 @@ def run_refinement(
         "rows": int(data.n_rows),
         "touches": int(np.asarray(data.touched).sum()),
         "groups": list(model.groups),
+        "joints": joints,
         "robust": robust,
         "noise_mm": noise,
         "converged": bool(fit.converged),
