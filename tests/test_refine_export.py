@@ -102,6 +102,11 @@ def test_datasets_in(tmp_path):
         load_dataset(tmp_path)
     with pytest.raises(Exception, match="read-back joints"):
         touches_of(from_nico(duration_s=1.0))
+    goal = touches_of(ds, joints="goal")  # the touches as the goals alone say
+    np.testing.assert_array_equal(goal.q, ds.j_s)
+    np.testing.assert_array_equal(data.q, ds.j_r)
+    with pytest.raises(Exception, match="joints.*valid choices.*readback"):
+        touches_of(ds, joints="commanded")
 
 
 def test_real_nico_two_second_rows_fit_and_hold_out(tmp_path):
