@@ -33,7 +33,7 @@ def test_unknown_benchmark_lists_choices():
     )
     assert proc.returncode == 2
     assert (
-        "valid choices: ['calibration', 'kinematics', 'paper', 'predictor', 'training', "
+        "valid choices: ['calibration', 'kinematics', 'paper', 'predictor', 'refine', 'training', "
         "'twin_fidelity']" in proc.stderr
     )
 

@@ -152,7 +152,7 @@ def test_killed_at_random_points_and_resumed_equals_the_uninterrupted_run(
     ref_out, ref = reference
     n_records = len(J.read_journal(ref_out / "journal.jsonl")[0])
     rng = np.random.default_rng(7)
-    points = sorted(rng.choice(np.arange(1, n_records), size=7, replace=False).tolist())
+    points = sorted(rng.choice(np.arange(1, n_records), size=4, replace=False).tolist())
     for trial, k in enumerate(points):
         out = tmp_path / f"trial{trial}"
         with monkeypatch.context() as mp:

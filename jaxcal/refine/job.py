@@ -20,7 +20,6 @@ should, whatever the robot's repeatability).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -58,13 +57,11 @@ def fit_with_noise(robot, guess, groups, data, settings: ResidualSettings, make_
     """(refinement, fit) with the touch noise set to the fit's own per-axis rms residual: a
     first fit at ``settings.noise_mm``, then the fit from there at the estimate (driven step by
     step with ``make_callback(refinement)`` as its callback, if given)."""
-    model = TouchModel(robot, guess, groups=groups, settings=settings)
-    first = Refinement(model).fit(data)
-    noise = max(fit_scatter_mm(Refinement(model), first.theta, data), MIN_NOISE_MM)
-    model = TouchModel(
-        robot, guess, groups=groups, settings=dataclasses.replace(settings, noise_mm=noise)
-    )
-    ref = Refinement(model)
+    first_ref = Refinement(TouchModel(robot, guess, groups=groups, settings=settings))
+    first = first_ref.fit(data)
+    noise = max(fit_scatter_mm(first_ref, first.theta, data), MIN_NOISE_MM)
+    ref = first_ref.with_noise(noise)  # the same compiled fit, at the estimated noise
+    model = ref.model
     init = {g: first.theta[g] for g in model.groups}
     if make_callback is None:
         return ref, ref.fit(data, init=init)

@@ -294,17 +294,20 @@ class TouchModel:
 
     def residuals(self, free: dict, data: TouchData, priors: dict, fixed: dict):
         """The stacked residual vector of a fit (in units of the touch noise and of prior
-        standard deviations): ``free`` holds the fitted groups, ``fixed`` the others."""
+        standard deviations): ``free`` holds the fitted groups, ``fixed`` the others; ``priors``
+        the prior arrays and the touch noise ``priors['noise_mm']`` (a value, not part of the
+        compiled function: refits at another noise reuse it)."""
         theta = {**fixed, **free}
         glass, plane = self.row_residuals(theta, data)
         s = self.settings
+        noise = priors["noise_mm"]
         sw = jnp.sqrt(data.weight)
-        glass = glass / s.noise_mm
-        k = s.robust_mm / s.noise_mm
+        glass = glass / noise
+        k = s.robust_mm / noise
         glass = glass * robust_scale(jnp.linalg.norm(glass, axis=1), s.robust, k)[:, None]
-        parts = [(glass * sw[:, None]).ravel(), plane / s.noise_mm * sw]
+        parts = [(glass * sw[:, None]).ravel(), plane / noise * sw]
         if s.goal_press_mm > 0:
-            parts.append(self.goal_press(theta, data) / s.noise_mm * sw)
+            parts.append(self.goal_press(theta, data) / noise * sw)
         parts += [((free[g] - priors[g]["mean"]) / priors[g]["sd"]).ravel() for g in self.groups]
         return jnp.concatenate(parts)
 
@@ -324,9 +327,12 @@ def robust_scale(e, kind: str, k: float):
     return jnp.where(e2 > 1e-30, jnp.sqrt(rho / safe), 1.0)
 
 
-def prior_arrays(priors: dict[str, Prior]) -> dict:
-    """The priors as a pytree of float64 arrays (``mean``, ``sd`` per group) for the jitted fit."""
-    return {
+def prior_arrays(priors: dict[str, Prior], noise_mm: float) -> dict:
+    """The priors as a pytree of float64 arrays (``mean``, ``sd`` per group) and the touch
+    noise ``noise_mm`` [mm], for the jitted fit."""
+    out = {
         g: {"mean": jnp.asarray(p.mean, jnp.float64), "sd": jnp.asarray(p.sd, jnp.float64)}
         for g, p in priors.items()
     }
+    out["noise_mm"] = jnp.asarray(noise_mm, jnp.float64)
+    return out

@@ -9,6 +9,7 @@ through our kinematics (optimistix's forward-mode default).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import equinox as eqx
@@ -167,7 +168,16 @@ class Refinement:
         return {g: jnp.asarray(self.priors[g].mean, jnp.float64) for g in GROUPS}
 
     def prior_arrays(self) -> dict:
-        return prior_arrays(self.priors)
+        """The priors and the model's touch noise as the arrays :attr:`pure` takes."""
+        return prior_arrays(self.priors, self.model.settings.noise_mm)
+
+    def with_noise(self, noise_mm: float) -> Refinement:
+        """The same refinement at another touch noise, sharing the compiled fit and steps (the
+        noise is an argument of them, not part of the compiled code)."""
+        other = copy.copy(self)
+        other.model = copy.copy(self.model)
+        other.model.settings = dataclasses.replace(self.model.settings, noise_mm=noise_mm)
+        return other
 
     def fit(self, data: TouchData, init: dict | None = None) -> FitOutput:
         """Fit to ``data`` from ``init`` (default: the prior means)."""
