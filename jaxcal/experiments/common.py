@@ -83,6 +83,39 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
     return path, report
 
 
+def evaluate_on_twin(
+    out,
+    model_path,
+    collection,
+    cfg,
+    load_model,
+    n_random,
+    n_edge,
+    seed,
+    profile,
+    record,
+    aim_robot_xml=None,
+):
+    """The closed-loop evaluation every twin experiment shares: ``n_random`` + ``n_edge`` new
+    targets drawn with seed ``seed + 1000`` on the collection's located screen, so that models
+    calibrated from the same seed are compared on the same targets."""
+    return evaluate(
+        out,
+        model_path,
+        collection,
+        "twin",
+        cfg,
+        load_model=load_model,
+        n_random=n_random,
+        n_edge=n_edge,
+        targets_seed=seed + 1000,
+        profile=profile,
+        seed=seed,
+        record=record,
+        aim_robot_xml=aim_robot_xml,
+    )
+
+
 def run_twin(
     kind: str,
     out: Path,
@@ -120,19 +153,17 @@ def run_twin(
     hit = ds.touched
     model_path, report = train_on_collection(kind, collection, out / "collection", out, seed)
     log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
-    ev = evaluate(
+    ev = evaluate_on_twin(
         out / "evaluation",
         model_path,
         collection,
-        "twin",
         cfg,
-        load_model=load_model,
-        n_random=n_random,
-        n_edge=n_edge,
-        targets_seed=seed + 1000,
-        profile=profile,
-        seed=seed,
-        record=record,
+        load_model,
+        n_random,
+        n_edge,
+        seed,
+        profile,
+        record,
     )
     err = screen_error_mm(ev, collection.screen)
     quad = quadrants_of(ev, collection.screen)

@@ -26,9 +26,9 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.calib.run import collect_spread, evaluate
+from jaxcal.calib.run import collect_spread
 from jaxcal.errors import JaxcalError
-from jaxcal.experiments.common import default_out
+from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
@@ -98,19 +98,17 @@ def run(
     if report.get("export_refused"):
         raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
     collection = CalibrationResult(frame, None, None, 0, ds)
-    ev = evaluate(
+    ev = evaluate_on_twin(
         out / "evaluation",
         out / "refinement" / "refined.json",
         collection,
-        "twin",
         cfg,
-        load_model=lambda p: load_glass_targets(p, press_m=cfg.press_m),
-        n_random=n_random,
-        n_edge=n_edge,
-        targets_seed=seed + 1000,
-        profile=profile,
-        seed=seed,
-        record=record,
+        lambda p: load_glass_targets(p, press_m=cfg.press_m),
+        n_random,
+        n_edge,
+        seed,
+        profile,
+        record,
         aim_robot_xml=str(out / "refinement" / "refined.xml"),
     )
     err = screen_error_mm(ev, frame)
