@@ -179,7 +179,7 @@ def test_spread_targets_cover_the_reachable_screen(robot):
         reach.solver,
         frame,
         0.05,
-        40.0,
+        80.0,
         tol_m=1e-3,
         accept=reach.finger_lowest,
         solve_glass=reach.solve_glass,
