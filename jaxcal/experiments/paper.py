@@ -30,7 +30,7 @@ import jaxcal  # noqa: F401  (XLA workaround before jax starts)
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import calibrate, evaluate
+from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError
 from jaxcal.experiments import common, figures, metrics
@@ -81,19 +81,17 @@ def _evaluate(
     """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
 
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
-    return evaluate(
+    return common.evaluate_on_twin(
         out,
         model_path,
         collection,
-        "twin",
         cfg,
-        load_model=load_model,
-        n_random=sizes["eval_random"],
-        n_edge=sizes["eval_edge"],
-        targets_seed=seed + 1000,
-        profile=profile,
-        seed=seed,
-        record=record,
+        load_model,
+        sizes["eval_random"],
+        sizes["eval_edge"],
+        seed,
+        profile,
+        record,
     )
 
 
