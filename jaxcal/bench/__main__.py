@@ -14,6 +14,7 @@ BENCHMARKS = {
     "predictor": "jaxcal.bench.predictor",
     "paper": "jaxcal.bench.paper",
     "refine": "jaxcal.bench.refine",
+    "relocate": "jaxcal.bench.relocate",
 }
 
 

@@ -101,6 +101,11 @@ class FingerReach:
         self.solver: IKSolver = self._c.solver
         self.fk: ForwardKinematics = self.solver.fk
 
+    @property
+    def start_table(self) -> np.ndarray:
+        """The finger-down postures (m, 6) the solver starts from."""
+        return self._c.seeds_q
+
     def solve(self, points, q_init=None) -> tuple[np.ndarray, np.ndarray]:
         """(q (n, 6), residual (n,) [m]) of position IK for ``points`` (n, 3)."""
         res = self.solver.solve(np.asarray(points, float), q_init=q_init)

@@ -22,6 +22,7 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import KINDS
 from jaxcal.models.m1 import M1
+from jaxcal.models.m4_fit import fit_m4
 from jaxcal.models.mlp import HIDDEN
 from jaxcal.models.train import TrainConfig, cross_validate, fit_final
 
@@ -35,6 +36,7 @@ class TrainingData:
     source: str
     sets: np.ndarray  # (n,) target set / session name
     resolution_px: tuple[int, int]  # the screen's (width, height)
+    dataset: CalibrationDataset | None = None  # the whole dataset (M4 needs the joints)
 
     @property
     def domain(self) -> InputDomain:
@@ -81,15 +83,20 @@ def training_data(path) -> TrainingData:
     res = tuple(ds.meta.get("resolution_px") or (screen.resolution_px if screen else ()))
     if len(res) != 2:
         raise InvalidValueError(f"{path}: the data do not record the screen's resolution")
-    return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit], res)
+    return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit], res, ds)
 
 
 def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):
     """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
-    report, then on every row)."""
+    report, then on every row); M4 refined and its residual trained (:func:`fit_m4`)."""
     check_choice("model", kind, KINDS)
     report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
-    if kind != "m3" and data.grid is None:
+    if kind == "m4":
+        if data.dataset is None:
+            raise InvalidValueError("m4 needs the dataset's joints: load it with training_data")
+        model, rep = fit_m4(data.dataset, seed=seed)
+        return model, {**report, **rep}
+    if kind in ("m1", "m2") and data.grid is None:
         raise InvalidValueError(f"{kind} needs a height grid: the data have none (no grid session)")
     if kind == "m1":
         if data.screen is not None:

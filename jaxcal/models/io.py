@@ -1,6 +1,6 @@
 """Model files: ``NAME.eqx`` = one JSON header line + Equinox-serialised leaves.
 
-The header names the model kind (m1, m2, m3), the jaxcal version and file format, the
+The header names the model kind (m1, m2, m3, m4), the jaxcal version and file format, the
 hyperparameters, the normalisation, the array shapes and dtype, and the SHA-256 of the training
 data, so that a file can be checked before its leaves are read: a file of another kind than asked
 for, of another format or jaxcal version, or not a jaxcal model is a clear error.
@@ -21,10 +21,13 @@ from jaxcal.errors import InvalidValueError, ModelError, check_choice
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.inputs import InputDomain, check_px_shape
 from jaxcal.models.m1 import M1
+from jaxcal.models.m4 import M4, physics_header
+from jaxcal.models.m4 import skeleton as m4_skeleton
 from jaxcal.models.mlp import M2, M3, OUT, init_model
+from jaxcal.models.relocate import Relocation
 
 FORMAT = "jaxcal-model/1"
-KINDS = ("m1", "m2", "m3")
+KINDS = ("m1", "m2", "m3", "m4")
 
 
 class ModelFileError(ModelError):
@@ -32,14 +35,14 @@ class ModelFileError(ModelError):
 
 
 def kind_of(model) -> str:
-    for kind, cls in (("m1", M1), ("m2", M2), ("m3", M3)):
+    for kind, cls in (("m1", M1), ("m2", M2), ("m3", M3), ("m4", M4)):
         if isinstance(model, cls):
             return kind
     raise InvalidValueError(f"not a jaxcal model: {type(model).__name__}; valid kinds: {KINDS}")
 
 
 def _normalisation(model) -> dict | None:
-    if kind_of(model) == "m1":
+    if kind_of(model) in ("m1", "m4"):
         return None
     return {
         k: np.asarray(getattr(model, k)).tolist()
@@ -74,6 +77,8 @@ def save_model(
         "input_domain": None if domain is None else domain.to_dict(),
         **(extra or {}),
     }
+    if kind == "m4":
+        header["m4"] = physics_header(model.physics, int(model.touch_px.shape[0]))
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as f:
         f.write(json.dumps(header).encode() + b"\n")
@@ -108,6 +113,8 @@ def _skeleton(header: dict):
             np.arange(nx, dtype=float), np.arange(ny, dtype=float), np.zeros((nx, ny))
         )
     kind = header["kind"]
+    if kind == "m4":
+        return m4_skeleton(header, dtype)
     if kind == "m1":
         f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
         return M1(f(np.zeros((3, 2))), f(grid.xs), f(grid.ys), f(grid.z))
@@ -122,7 +129,7 @@ def _skeleton(header: dict):
 
 
 def load_model(path, kind: str | None = None):
-    """(model, header) from ``path``; ``kind`` (m1 | m2 | m3) if the caller needs that kind."""
+    """(model, header) from ``path``; ``kind`` (m1 | m2 | m3 | m4) if the caller needs that kind."""
     header = read_header(path)
     if header["format"] != FORMAT:
         raise ModelFileError(
@@ -162,16 +169,28 @@ def load_predictor(path, kind: str | None = None, *, checked: bool = False, marg
     further than ``margin_px`` outside the calibrated area (the convex hull of the training
     touches), then calls the jitted one; it cannot run inside ``jax.jit``.
 
-    Attributes of the returned function: ``model``, ``header`` and ``domain``."""
+    A file written by :func:`jaxcal.models.relocate.relocate_model` (a screen that moved) records
+    a relocation T: the predictor is then ``model(T(px))`` (z plus the relocation's dz), and its
+    domain is the screen's bounds on the pixels given and the calibrated area on T(px).
+
+    Attributes of the returned function: ``model``, ``header``, ``domain`` and ``relocation``
+    (a :class:`~jaxcal.models.relocate.Relocation`, None where the file records none)."""
     model, header = load_model(path, kind)
     d = header.get("input_domain")
     domain = None if d is None else InputDomain.from_dict(d).with_margin(margin_px)
+    relocation = Relocation.from_header(header)
+    if relocation is not None and domain is not None:
+        domain = relocation.domain(domain)
 
     @jax.jit
     def predict(px):
-        return model(check_px_shape(px))
+        px = check_px_shape(px)
+        if relocation is None:
+            return model(px)
+        return relocation.apply_out(model(relocation.apply_px(px)))
 
     predict.model, predict.header, predict.domain = model, header, domain
+    predict.relocation = relocation
     if not checked:
         return predict
     if domain is None:
@@ -185,4 +204,5 @@ def load_predictor(path, kind: str | None = None, *, checked: bool = False, marg
         return predict(domain.check(px))
 
     checked_predict.model, checked_predict.header, checked_predict.domain = model, header, domain
+    checked_predict.relocation = relocation
     return checked_predict

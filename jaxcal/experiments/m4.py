@@ -1,0 +1,192 @@
+"""M4 end to end: ``python -m jaxcal.experiments.m4``.
+
+Twin (default): collect ``--touches`` targets spread over the reachable screen (plus the three
+reference touches that locate it), train M4 on them (:func:`jaxcal.models.m4_fit.fit_m4`:
+refinement, physics inversion, residual network), and evaluate it closed loop on the same 250
+new targets as the M1-M3 experiments (M4's targets go to the procedure's nominal IK, as any
+model's do). ``n_train`` counts every touch the calibration used, the reference touches too.
+
+Replay (``--replay PATH``, the real NICO 2-s runs): 5-fold held out, each fold's M4 refined and
+trained on the other folds' rows only; the held-out rows' pixel -> simulator target x, y error
+against the commanded targets, side by side with M3 on the same folds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcal.backends.twin import default_profile
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.run import collect_spread
+from jaxcal.data.dataset import from_nico
+from jaxcal.errors import JaxcalError
+from jaxcal.experiments.common import default_out, evaluate_on_twin
+from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
+from jaxcal.experiments.metrics import (
+    error_stats,
+    nico_quadrants,
+    quadrants_of,
+    screen_error_mm,
+    table1,
+)
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.models.fitting import training_data
+from jaxcal.models.io import load_predictor, save_model
+from jaxcal.models.m4_fit import fit_m4
+from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+
+
+def _load(path):
+    f = load_predictor(path)
+    return f, f.header
+
+
+def run_twin(
+    out: Path,
+    profile: str | None = None,
+    seed: int = 0,
+    n_touches: int = 40,
+    duration: float = 2.0,
+    record: bool = True,
+    n_random: int = 200,
+    n_edge: int = 50,
+    log=print,
+) -> dict:
+    jax.config.update("jax_enable_x64", True)
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = CalibrationConfig(duration_s=duration, seed=seed)
+    prof = TwinProfile.load(profile) if profile else default_profile()
+    log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
+    ds = collect_spread(
+        out / "collection", "twin", cfg, n_touches=n_touches, profile=profile, seed=seed,
+        record=record,
+    )  # fmt: skip
+    data = training_data(out / "collection" / "dataset.parquet")
+    model, report = fit_m4(data.dataset, seed=seed, print_fn=log)
+    path = save_model(
+        out / "m4.eqx", model, hyper=report.get("hyper"), data_sha256=data.sha256,
+        domain=data.domain, extra={"training": report},
+    )  # fmt: skip
+    frame = ScreenFrame.from_dict(ds.meta["screen"])
+    collection = CalibrationResult(frame, None, None, 0, ds)
+    ev = evaluate_on_twin(
+        out / "evaluation", path, collection, cfg, _load, n_random, n_edge, seed, profile, record
+    )
+    err = screen_error_mm(ev, frame)
+    quad = quadrants_of(ev, frame)
+    ok = np.isfinite(err)
+    refs = int(ds.meta.get("reference_touches", 0))
+    results = {
+        "model": "m4",
+        "backend": "twin",
+        "profile": prof.id,
+        "profile_path": str(profile) if profile else "default",
+        "seed": seed,
+        "duration_s": duration,
+        "n_train": int(len(ds)) + refs,
+        "n_train_touched": int(ds.touched.sum()),
+        "reference_points": refs,
+        "n_eval": int(len(ev)),
+        **error_stats(err[ok], quad[ok]),
+        "misses": int((ev.status == "miss").sum()),
+        "timeouts": int((ev.status == "timeout").sum()),
+        "training": {k: v for k, v in report.items() if k != "hyper"},
+    }
+    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r, title="M4 on the twin")
+    fig_boxplot(out / "fig7_errors.png", {"M4": err[ok] / 10}, title="2-D error")
+    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error")
+    results["wall_s"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
+    """5-fold held-out M4 (and M3 on the same folds) on the real NICO 2-s runs."""
+    jax.config.update("jax_enable_x64", True)
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = from_nico(path)
+    cfg = TrainConfig()
+    folds = fold_of(len(ds), cfg.folds, seed)
+    pred = np.full((len(ds), 3), np.nan)
+    physics = np.full((len(ds),), np.nan)
+    for f in range(cfg.folds):
+        model, rep = fit_m4(ds.select(folds != f), seed=seed)
+        held = folds == f
+        predict = jax.jit(lambda px, m=model: m.predict(px, return_std=True))
+        c, std, _ = predict(jnp.asarray(ds.c_r[held]))
+        pred[held] = np.asarray(c)
+        physics[held] = np.asarray(std)
+        log(f"fold {f}: {json.dumps({k: rep[k] for k in ('physics_xy_error_mm', 'weight_decay')})}")
+    err = np.linalg.norm(pred[:, :2] - ds.c_s[:, :2], axis=1) * 1e3
+    m3 = cross_validate("m3", ds.c_r, ds.c_s, cfg, seeds=(seed,), fold_seed=seed)
+    m3_err = m3.heldout_err_m[0] * 1e3
+    quad = nico_quadrants(ds)
+    results = {
+        "model": "m4",
+        "backend": "replay",
+        "data": str(path),
+        "seed": seed,
+        "n_eval": int(len(ds)),
+        **error_stats(err, quad),
+        "m3_same_folds_mean_mm": float(m3_err.mean()),
+        "mean_mm": float(err.mean()),
+        "median_mm": float(np.median(err)),
+        "predicted_std_mm_median": float(np.median(physics) * 1e3),
+        "evaluation": "5-fold held-out x, y error against the commanded targets",
+    }
+    fig_boxplot(
+        out / "fig7_errors.png", {"M3": m3_err / 10, "M4": err / 10}, title="real NICO, held out"
+    )
+    fig_contour(out / "fig8_contour.png", ds.c_r, err, title="M4 held-out error at the touches")
+    results["wall_s"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m jaxcal.experiments.m4",
+        description="M4 (refined physics + learned residual): collect, train, evaluate",
+    )
+    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--touches", type=int, default=40, help="spread touches to calibrate from")
+    ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
+    ap.add_argument("--eval-random", type=int, default=200)
+    ap.add_argument("--eval-edge", type=int, default=50)
+    ap.add_argument("--replay", metavar="PATH", help="real NICO 2-s data instead of the twin")
+    ap.add_argument("--out", help="run folder (default logs/m4-<timestamp>)")
+    ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
+    args = ap.parse_args(argv)
+    out = Path(args.out) if args.out else default_out("m4")
+    try:
+        if args.replay:
+            r = run_replay(Path(args.replay), out, args.seed)
+        else:
+            r = run_twin(
+                out, args.profile, args.seed, args.touches, args.duration,
+                record=not args.no_record, n_random=args.eval_random, n_edge=args.eval_edge,
+            )  # fmt: skip
+    except JaxcalError as exc:
+        print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)
+        return 2
+    print(table1({"m4": r}))
+    print(f"results in {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,320 @@
+"""M4: the refined physics of the arm and the screen, plus a small learned residual.
+
+The physics (a kinematic refinement, :mod:`jaxcal.refine`) says where the real fingertip goes for
+given joint goals and where the screen is. M4 turns it around into what M1-M3 are, a map from a
+wanted touch ``px`` to the simulator target ``C_S`` that the *nominal* simulator IK (the one the
+user already runs) turns into joints that land the real finger there:
+
+1. ``P(px)``: the refined screen's point, the pad's centre one pad radius above the glass and
+   pressed ``press_m`` in (the procedure's touch targets are so);
+2. ``C_S``: the root of ``FK_refined(IK_nominal(C)) = P``, by Newton steps whose Jacobian comes
+   from the IK's implicit derivative, starting from ``C = P`` and keeping the best iterate. The
+   nominal IK picks among postures by its start table, so its answer can jump between postures
+   for nearby targets; where it does, the equation may have no exact root, and the best
+   iterate's remaining miss (``miss_m``) counts in the predicted error;
+3. a residual ``r(px)`` (an MLP 2-16-3, tanh, trained with Optax on what the physics leaves on the
+   calibration touches, weight decay toward zero), blended by the physics' own uncertainty.
+
+The blend is an inverse-variance combination per pixel: the physics alone errs with variance
+``V_p = G C G' + s^2`` (``C`` the parameters' posterior covariance, ``G`` how the touch moves
+with them there, ``s`` the per-axis scatter the fit left), the residual-corrected estimate with
+``V_m = e^2 exp(d^2 / 2 l^2)`` (``e`` the residual network's cross-validated error, ``d`` the
+distance to the nearest calibration touch, ``l`` their typical spacing): the weight of the
+residual is ``V_p / (V_p + V_m)`` -- near the touches it counts, far from them the physics alone
+does -- and the predicted variance ``V_p V_m / (V_p + V_m)`` plus the squared miss.
+
+``M4.__call__`` is pure JAX: jit, vmap and grad compose with it (the IK inside is the jitted
+:class:`jaxcal.kinematics.IKSolver` of the procedure's finger-down reach, without its host-side
+palm check; see :class:`Physics`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
+from jaxcal.calib.reach import FingerReach
+from jaxcal.errors import InvalidValueError
+from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics import IKSolver
+from jaxcal.models.inputs import check_px_shape
+from jaxcal.refine.model import ResidualSettings, TouchModel
+from jaxcal.robot import load_nico
+
+#: the residual network: 2 -> HIDDEN -> 3, tanh
+HIDDEN = 16
+#: Newton iterations of the physics inversion (each one nominal IK solve and its Jacobian)
+ITERATIONS = 5
+#: a Newton step is cut to this length [m] (the refined and nominal arms differ by centimetres)
+MAX_STEP_M = 0.03
+#: groups whose effect needs host computations (MuJoCo gravity torques): not in M4
+HOST_GROUPS = ("gravity_compliance",)
+
+
+def reach_for(robot) -> FingerReach:
+    """The procedure's finger-down IK on a NICO arm: the robot's limits within the servos'
+    whole-tick range, palm 4 mm above the pad (what :class:`jaxcal.calib.run` aims with)."""
+    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+    lower, upper = np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi)
+    return FingerReach(robot, lower, upper, 0.004)
+
+
+class Physics:
+    """The host-built, static part of M4: the refined touch model's structure, the nominal IK
+    and the press depth. Its methods are pure JAX functions of ``theta`` (the refined
+    parameters, leaves of :class:`M4`).
+
+    The nominal IK is the solver the procedure's :class:`~jaxcal.calib.reach.FingerReach` runs
+    first; the procedure then checks on the host that the palm stays above the finger and, for
+    the few targets where it does not, solves again from other finger-down starts. That check
+    cannot run inside a jitted function, so for those targets M4's posture (and its target) can
+    differ from the procedure's; ``Physics.check_postures`` counts them on the host."""
+
+    def __init__(
+        self,
+        model: TouchModel,
+        guess: ScreenFrame,
+        press_m: float = 0.006,
+        iterations: int = ITERATIONS,
+    ):
+        bad = [g for g in model.groups if g in HOST_GROUPS]
+        if bad:
+            raise InvalidValueError(
+                f"m4 cannot use the parameter groups {bad} (their effect needs MuJoCo on the "
+                f"host); valid: the other groups of jaxcal.refine.params.GROUPS"
+            )
+        self.model, self.guess = model, guess
+        self.press_m, self.iterations = float(press_m), int(iterations)
+        self.reach = reach_for(model.robot)
+        s = self.reach.solver
+        # the same solver without compaction: the same answer wherever the procedure's batched
+        # solve converges, no answer depending on the rest of the batch, a third of the compile
+        self.solver = IKSolver(
+            s.fk,
+            dataclasses.replace(s.options, compaction=False),
+            rest_q=s.rest_q,
+            limits=(s.lower, s.upper),
+            start_table=self.reach.start_table,
+        )
+
+    def points(self, theta: dict, px):
+        """Where the refined fingertip must be for touches at ``px`` (n, 2): (n, 3) [m]."""
+        o, R, pitch, skew = self.model.screen(theta)
+        u = R[:, 0] * pitch[0]
+        v = R[:, 1] * pitch[1] + R[:, 0] * skew * pitch[1]
+        n = jnp.cross(u, v)
+        n = n / jnp.linalg.norm(n)
+        n = jnp.where(n[2] >= 0, n, -n)
+        m = self.model
+        return o + px[:, :1] * u + px[:, 1:2] * v + (m.pad_radius_m - self.press_m) * n
+
+    def tip(self, theta: dict, C):
+        """(refined fingertip (n, 3), joints (n, 6)) when the nominal IK aims at ``C``."""
+        q = self.solver.solve(C).q
+        return self.model.fingertip(theta, q), q
+
+    def invert(self, theta: dict, P, offset):
+        """(C (n, 3), q (n, 6), miss (n,) [m], J (n, 3, 3)): the targets whose nominal IK puts
+        the refined fingertip at ``P`` (n, 3), the best of the Newton iterates from two starts,
+        ``C = P`` and ``C = P + offset`` (3,) (the typical ``C - P`` of the calibration
+        touches: the nominal IK's start table, hence its posture, depends on where ``C``
+        lies), with the Jacobian ``d FK_refined(IK_nominal(C)) / d C`` there. No derivative
+        flows through the iterations (:meth:`target` attaches the implicit one)."""
+
+        sg = jax.lax.stop_gradient
+        theta, P, offset = sg(theta), sg(P), sg(offset)
+
+        def newton(P, carry, _):
+            C, best = carry
+            (tip, q), J = _tip_and_jacobian(lambda c: self.tip(theta, c), C)
+            miss = P - tip
+            e = jnp.linalg.norm(miss, axis=-1)
+            better = e < best[2]
+            best = (
+                jnp.where(better[:, None], C, best[0]),
+                jnp.where(better[:, None], q, best[1]),
+                jnp.where(better, e, best[2]),
+                jnp.where(better[:, None, None], J, best[3]),
+            )
+            step = jnp.linalg.solve(J, miss[..., None])[..., 0]
+            # a singular or wild Jacobian (a posture jump inside the step): the fixed point step
+            ok = jnp.all(jnp.isfinite(step), axis=-1) & (jnp.linalg.norm(step, axis=-1) < 3 * e)
+            step = jnp.where(ok[:, None], step, miss)
+            norm = jnp.linalg.norm(step, axis=-1, keepdims=True)
+            step = step * jnp.minimum(1.0, MAX_STEP_M / jnp.maximum(norm, 1e-12))
+            return (C + step, best), None
+
+        n = P.shape[0]
+        # both starts in one batch (the posture the first finds may jump), the better kept
+        P2 = jnp.concatenate([P, P])
+        C0 = jnp.concatenate([P, P + offset])
+        eye = jnp.broadcast_to(jnp.eye(3, dtype=P.dtype), (2 * n, 3, 3))
+        nq = self.model.robot.n_joints
+        best = (C0, jnp.zeros((2 * n, nq), P.dtype), jnp.full((2 * n,), jnp.inf), eye)
+        (_, best), _ = jax.lax.scan(
+            functools.partial(newton, P2), (C0, best), None, length=self.iterations
+        )
+        second = best[2][n:] < best[2][:n]
+        return tuple(
+            jnp.where(second.reshape((n,) + (1,) * (b.ndim - 1)), b[n:], b[:n]) for b in best
+        )
+
+    def target(self, theta: dict, px, offset):
+        """(C (n, 3), q (n, 6), miss (n,) [m]) for pixels ``px`` (n, 2), with the implicit
+        derivative ``dC = J^-1 (dP - d FK_refined)`` with respect to ``px`` and ``theta`` (the
+        exact derivative of the root where the iteration settled, a first-order estimate where
+        it did not)."""
+        sg = jax.lax.stop_gradient
+        P = self.points(theta, px)
+        C, q, miss, J = self.invert(theta, P, offset)
+        h = jnp.linalg.solve(J, (P - self.model.fingertip(theta, q))[..., None])[..., 0]
+        return C + h - sg(h), q, miss
+
+    def glass_mm(self, theta: dict, q):
+        """Where the refined fingertip at joints ``q`` (n, 6) projects on the glass, in mm
+        along the pixel axes (n, 2): what the parameters' covariance is propagated through."""
+        px, _ = self.model.predict(theta, q)
+        _, _, pitch, _ = self.model.screen(theta)
+        return px * pitch * 1e3
+
+
+def _tip_and_jacobian(f, C):
+    """(f(C), d f_i / d C_i (n, 3, 3)) for a row-wise f of C (n, 3): three JVPs."""
+
+    def jvp(e):
+        return jax.jvp(f, (C,), (jnp.broadcast_to(e, C.shape),))
+
+    outs, tangents = jax.vmap(jvp, out_axes=(None, -1))(jnp.eye(3, dtype=C.dtype))
+    return outs, tangents[0]
+
+
+class M4(eqx.Module):
+    """Touch pixels (..., 2) -> simulator targets (..., 3) [m] (see the module docstring).
+
+    Leaves: ``theta`` (the refined parameters, every group), ``cov`` (their posterior covariance
+    over the fitted groups, in the refinement's flatten order), ``scatter_mm`` (the fit's
+    per-axis scatter), the residual network with its input normalisation and output scale,
+    ``touch_px`` (the calibration touches), ``offset_m`` (the second Newton start),
+    ``length_px`` and ``cv_mm``. Static: the
+    :class:`Physics` (rebuilt from the file's header on loading)."""
+
+    theta: dict
+    cov: Float[Array, "p p"]
+    scatter_mm: Float[Array, ""]
+    mlp: eqx.nn.MLP
+    in_mean: Float[Array, " 2"]
+    in_std: Float[Array, " 2"]
+    out_scale: Float[Array, " 3"]
+    touch_px: Float[Array, "n 2"]
+    offset_m: Float[Array, " 3"]
+    length_px: Float[Array, ""]
+    cv_mm: Float[Array, ""]
+    physics: Physics = eqx.field(static=True)
+
+    def residual(self, px):
+        """The residual network's correction (n, 3) [m] at pixels (n, 2)."""
+        return jax.vmap(self.mlp)((px - self.in_mean) / self.in_std) * self.out_scale
+
+    def _flat(self, theta):
+        return jnp.concatenate([jnp.ravel(theta[g]) for g in self.physics.model.groups])
+
+    def _unflat(self, x):
+        out, i = {}, 0
+        for g in self.physics.model.groups:
+            shape = self.physics.model.shapes[g]
+            k = int(np.prod(shape))
+            out[g] = jnp.reshape(x[i : i + k], shape)
+            i += k
+        return out
+
+    def physics_variance(self, q):
+        """Per-axis variance [mm^2] (n,) of the physics' touch at joints ``q`` (n, 6): the
+        parameters' posterior propagated to the glass, plus the fit's scatter."""
+        theta = jax.lax.stop_gradient(self.theta)
+
+        def glass(x, qi):
+            th = {**theta, **self._unflat(x)}
+            return self.physics.glass_mm(th, qi[None])[0]
+
+        G = jax.vmap(jax.jacfwd(glass), in_axes=(None, 0))(self._flat(theta), q)  # (n, 2, p)
+        cov_glass = jnp.einsum("nip,pq,niq->n", G, self.cov, G) / 2.0
+        return cov_glass + self.scatter_mm**2
+
+    def predict(self, px, return_std: bool = False):
+        """``C_S`` (..., 3) [m]; with ``return_std``, also the predicted per-axis standard
+        deviation of the touch around the wanted point (..., ) [m] (the 2-D rms error is
+        ``sqrt(2)`` times it) and the blend weight of the residual (..., )."""
+        px = check_px_shape(px)
+        lead = px.shape[:-1]
+        flat = px.reshape(-1, 2).astype(self.in_mean.dtype)
+        C, q, miss = self.physics.target(self.theta, flat, self.offset_m)
+        Vp = self.physics_variance(jax.lax.stop_gradient(q))
+        d2 = jnp.min(jnp.sum((flat[:, None, :] - self.touch_px[None]) ** 2, axis=-1), axis=1)
+        Vm = self.cv_mm**2 * jnp.exp(jnp.minimum(d2 / (2.0 * self.length_px**2), 50.0))
+        w = Vp / (Vp + Vm)
+        out = C + w[:, None] * self.residual(flat)
+        if not return_std:
+            return out.reshape(*lead, 3)
+        var_mm2 = Vp * Vm / (Vp + Vm) + (jax.lax.stop_gradient(miss) * 1e3) ** 2 / 2.0
+        std_m = jnp.sqrt(var_mm2) * 1e-3
+        return out.reshape(*lead, 3), std_m.reshape(lead), w.reshape(lead)
+
+    def __call__(self, px):
+        return self.predict(px)
+
+    @property
+    def screen(self) -> ScreenFrame:
+        """The refined screen (host arrays)."""
+        return self.physics.model.screen_frame(self.theta)
+
+
+def physics_header(physics: Physics, n_touches: int) -> dict:
+    """What a model file records to rebuild the :class:`Physics` (``header['m4']``)."""
+    m = physics.model
+    return {
+        "groups": list(m.groups),
+        "screen_guess": physics.guess.to_dict(),
+        "settings": {k: getattr(m.settings, k) for k in ("noise_mm", "plane_weight", "robust")},
+        "press_m": physics.press_m,
+        "iterations": physics.iterations,
+        "n_touches": int(n_touches),
+        "hidden": HIDDEN,
+    }
+
+
+def skeleton(header: dict, dtype) -> M4:
+    """An M4 of the file's shapes (values to be read from the file's leaves)."""
+    h = header["m4"]
+    guess = ScreenFrame.from_dict(h["screen_guess"])
+    model = TouchModel(
+        load_nico(), guess, groups=h["groups"], settings=ResidualSettings(**h["settings"])
+    )
+    physics = Physics(model, guess, press_m=h["press_m"], iterations=h["iterations"])
+    theta = {g: jnp.zeros(s, dtype) for g, s in model.shapes.items()}
+    p = sum(int(np.prod(model.shapes[g])) for g in model.groups)
+    z = jnp.zeros((), dtype)
+    return M4(
+        theta=theta,
+        cov=jnp.zeros((p, p), dtype),
+        scatter_mm=z,
+        mlp=residual_mlp(jax.random.PRNGKey(0), dtype),
+        in_mean=jnp.zeros(2, dtype),
+        in_std=jnp.ones(2, dtype),
+        out_scale=jnp.ones(3, dtype),
+        touch_px=jnp.zeros((h["n_touches"], 2), dtype),
+        offset_m=jnp.zeros(3, dtype),
+        length_px=z,
+        cv_mm=z,
+        physics=physics,
+    )
+
+
+def residual_mlp(key, dtype) -> eqx.nn.MLP:
+    return eqx.nn.MLP(2, 3, HIDDEN, depth=1, activation=jnp.tanh, key=key, dtype=dtype)

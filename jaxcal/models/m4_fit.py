@@ -1,0 +1,220 @@
+"""Training M4 from a calibration dataset: refine, invert the physics, learn its residual.
+
+1. The kinematic refinement (:func:`jaxcal.refine.job.fit_with_noise`) on the dataset's touches
+   as functions of the joint *goals* by default (M4 aims from goals: what a controller knows
+   before the move), with its posterior covariance (:func:`jaxcal.refine.observe.observe`) and
+   the scatter it leaves (:func:`jaxcal.refine.errormap.fit_scatter_mm`).
+2. The physics' target ``C_phys(px)`` at every touch (:meth:`M4Physics.invert`), and the residual
+   ``r = C_S - C_phys`` against the target that produced the touch.
+3. The residual network: MLP 2-16-3 (tanh), full-batch Adam with decoupled weight decay toward
+   zero (Optax ``adamw``), outputs in units of the residual's rms per axis; its error ``e`` from a
+   5-fold cross-validation (every fold in one vmapped, jitted run).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from scipy.spatial import cKDTree
+
+from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.errors import InvalidValueError
+from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
+from jaxcal.models.train import fold_of
+from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
+from jaxcal.refine.errormap import fit_scatter_mm
+from jaxcal.refine.job import fit_with_noise
+from jaxcal.refine.model import ResidualSettings
+from jaxcal.refine.observe import observe
+from jaxcal.refine.params import DEFAULT_GROUPS
+from jaxcal.robot import load_nico
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualConfig:
+    """The residual network's training: ``steps`` full-batch Adam steps at ``lr`` with
+    decoupled weight decay (toward zero), the decay chosen among ``weight_decays`` by a
+    ``folds``-fold cross-validation (all of it one vmapped run)."""
+
+    steps: int = 1000
+    lr: float = 3e-3
+    weight_decays: tuple[float, ...] = (0.1, 1.0, 3.0, 10.0)
+    folds: int = 5
+
+    def __post_init__(self):
+        bad_wd = not self.weight_decays or min(self.weight_decays) < 0
+        if self.steps < 1 or self.folds < 2 or self.lr <= 0 or bad_wd:
+            raise InvalidValueError(
+                f"ResidualConfig: steps >= 1, folds >= 2, lr > 0, weight_decay >= 0; got {self}"
+            )
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
+    """One residual network per task: keys (T, 2), inputs Xn (n, 2), outputs Yn (n, 3) (both
+    normalised), masks (T, n) of the rows each task trains on, decays (T,) its weight decay.
+    Returns the stacked networks' parameters."""
+    dtype = Xn.dtype
+    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
+
+    def task(key, mask, decay):
+        opt = optax.adamw(cfg.lr, weight_decay=decay)
+        params = eqx.partition(residual_mlp(key, dtype), eqx.is_array)[0]
+        # start from zero output: the last layer's weights and bias at zero (the physics alone)
+        params = eqx.tree_at(
+            lambda p: (p.layers[-1].weight, p.layers[-1].bias),
+            params,
+            replace_fn=jnp.zeros_like,
+        )
+
+        def loss(p):
+            pred = jax.vmap(eqx.combine(p, static))(Xn)
+            return jnp.sum(mask[:, None] * (pred - Yn) ** 2) / jnp.maximum(mask.sum(), 1.0)
+
+        def step(carry, _):
+            p, s = carry
+            g = eqx.filter_grad(loss)(p)
+            u, s = opt.update(g, s, p)
+            return (eqx.apply_updates(p, u), s), None
+
+        (params, _), _ = jax.lax.scan(step, (params, opt.init(params)), None, length=cfg.steps)
+        return params
+
+    return jax.vmap(task)(keys, masks, decays)
+
+
+def _rows(ds: CalibrationDataset) -> np.ndarray:
+    """Touched rows with a pixel and a full target (the residual's training rows)."""
+    return (
+        (ds.status == "touch")
+        & np.all(np.isfinite(ds.c_r), axis=1)
+        & np.all(np.isfinite(ds.c_s), axis=1)
+    )
+
+
+def fit_m4(
+    ds: CalibrationDataset,
+    *,
+    groups=None,
+    joints: str = "goal",
+    seed: int = 0,
+    press_m: float = 0.006,
+    cfg: ResidualConfig = ResidualConfig(),
+    print_fn=None,
+) -> tuple[M4, dict]:
+    """(the M4 model, a report) from a calibration dataset with read-back joints (a jaxcal
+    collection, or the real NICO 2-s runs through :func:`jaxcal.data.dataset.from_nico`)."""
+    if not jax.config.jax_enable_x64:
+        jax.config.update("jax_enable_x64", True)
+    rows = _rows(ds) & usable_rows(ds)
+    if rows.sum() < 10:
+        raise InvalidValueError(
+            f"m4 needs >= 10 touches with pixels, targets and read-back joints; these data have "
+            f"{int(rows.sum())}"
+        )
+    robot = load_nico()
+    guess = screen_guess_of(ds)
+    groups = tuple(groups or DEFAULT_GROUPS)
+    if joints == "goal":
+        groups = tuple(g for g in groups if g != "servo_blend")
+    data = touches_of(ds, usable_rows(ds), robot=robot, joints=joints)
+    ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings())
+    theta = {g: jnp.asarray(v) for g, v in fit.theta.items()}
+    obs = observe(ref, theta, data)
+    scatter = fit_scatter_mm(ref, theta, data)
+    physics = Physics(ref.model, guess, press_m=press_m)
+
+    px = jnp.asarray(ds.c_r[rows], jnp.float64)
+    target = np.asarray(ds.c_s[rows], float)
+    P = physics.points(theta, px)
+    invert = jax.jit(physics.invert)
+    C0, _, miss0, _ = invert(theta, P, jnp.zeros(3))
+    settled = np.asarray(miss0) < 1e-4
+    offset = np.median(np.asarray(C0 - P)[settled], axis=0) if settled.any() else np.zeros(3)
+    C, _, miss, _ = invert(theta, P, jnp.asarray(offset))
+    r = target - np.asarray(C)
+
+    n = len(r)
+    in_mean, in_std = np.asarray(px).mean(0), np.maximum(np.asarray(px).std(0), 1.0)
+    out_scale = np.maximum(np.sqrt((r**2).mean(0)), 1e-4)
+    Xn = (np.asarray(px) - in_mean) / in_std
+    Yn = r / out_scale
+    folds = fold_of(n, cfg.folds, seed)
+    wds = np.asarray(cfg.weight_decays, float)
+    one = [folds != f for f in range(cfg.folds)] + [np.ones(n, bool)]  # the folds, then all
+    masks = np.array([m for _ in wds for m in one], float)
+    decays = np.repeat(wds, len(one))
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(masks))
+    params = _train(cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays)
+    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype), eqx.is_array)[1]
+
+    def net(k):
+        return eqx.combine(jax.tree.map(lambda a: a[k], params), static)
+
+    cv_err = []
+    for i in range(len(wds)):
+        held = np.zeros_like(r)
+        for f in range(cfg.folds):
+            sel = folds == f
+            k = i * len(one) + f
+            held[sel] = np.asarray(jax.vmap(net(k))(jnp.asarray(Xn[sel]))) * out_scale
+        cv_err.append(r[:, :2] - held[:, :2])
+    scores = [float(np.linalg.norm(e, axis=1).mean()) for e in cv_err]
+    best = int(np.argmin(scores))
+    cv_xy = cv_err[best]
+    final = net(best * len(one) + cfg.folds)
+    cv_mm = float(np.sqrt((cv_xy**2).mean()) * 1e3)  # per-axis rms
+    tree = cKDTree(np.asarray(px))
+    d, _ = tree.query(np.asarray(px), k=2)
+    length_px = float(np.median(d[:, 1]))
+
+    model = M4(
+        theta=theta,
+        cov=jnp.asarray(obs.covariance),
+        scatter_mm=jnp.asarray(scatter),
+        mlp=final,
+        in_mean=jnp.asarray(in_mean),
+        in_std=jnp.asarray(in_std),
+        out_scale=jnp.asarray(out_scale),
+        touch_px=px,
+        offset_m=jnp.asarray(offset),
+        length_px=jnp.asarray(length_px),
+        cv_mm=jnp.asarray(cv_mm),
+        physics=physics,
+    )
+    phys_xy = np.linalg.norm(r[:, :2], axis=1) * 1e3
+    report = {
+        "kind": "m4",
+        "n_train": int(n),
+        "refinement": {
+            "groups": list(ref.model.groups),
+            "joints": joints,
+            "converged": bool(fit.converged),
+            "noise_mm": ref.model.settings.noise_mm,
+            "scatter_mm": scatter,
+            "condition_number": obs.condition_number,
+        },
+        "physics_xy_error_mm": float(phys_xy.mean()),
+        "physics_unsettled": int((np.asarray(miss) > 1e-3).sum()),
+        "residual_cv_xy_error_mm": float(np.linalg.norm(cv_xy, axis=1).mean() * 1e3),
+        "residual_cv_mm_per_axis": cv_mm,
+        "length_px": length_px,
+        "offset_mm": (np.asarray(offset) * 1e3).tolist(),
+        "weight_decay": float(wds[best]),
+        "residual_cv_xy_error_mm_per_decay": dict(
+            zip([f"{w:g}" for w in wds], [x * 1e3 for x in scores], strict=True)
+        ),
+        "hyper": {**dataclasses.asdict(cfg), "hidden": HIDDEN, "activation": "tanh"},
+    }
+    if print_fn:
+        print_fn(
+            f"m4: physics {report['physics_xy_error_mm']:.2f} mm on its touches, residual "
+            f"cross-validated {report['residual_cv_xy_error_mm']:.2f} mm"
+        )
+    return model, report

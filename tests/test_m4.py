@@ -1,0 +1,184 @@
+"""M4: the physics inversion (known answer, implicit derivative against finite differences), the
+whole model from synthetic touches (where its targets land on the true robot, its predicted
+error, its file round trip, inside the user's jit/vmap/grad), and bad input."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from refine_synth import DEG, truth_theta
+
+import jaxcal
+from jaxcal.cli import main as cli
+from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.errors import InvalidValueError
+from jaxcal.models.io import load_predictor, save_model
+from jaxcal.models.m4 import Physics
+from jaxcal.models.m4_fit import ResidualConfig, fit_m4
+from jaxcal.refine import TouchModel
+from jaxcal.refine.targets import GlassTargets
+from jaxcal.robot.scene import nominal_screen_frame
+
+PX = np.array([[960.0, 540.0], [700.0, 650.0], [1200.0, 450.0]])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return jaxcal.load_nico()
+
+
+@pytest.fixture(scope="module")
+def elbow(robot):
+    """A robot whose elbow is 2 deg off, its screen where the guess says."""
+    guess = nominal_screen_frame()
+    model = TouchModel(robot, guess)
+    theta = {g: jnp.zeros(s) for g, s in model.shapes.items()}
+    theta["joint_offset"] = jnp.zeros(6).at[3].set(2 * DEG)
+    return Physics(model, guess), theta
+
+
+def test_physics_targets_land_the_refined_finger_on_the_point(elbow):
+    physics, theta = elbow
+    P = np.asarray(physics.points(theta, jnp.asarray(PX)))
+    glass = GlassTargets(physics.model.screen_frame(theta), physics.model.pad_radius_m, 0.006)
+    np.testing.assert_allclose(P, glass(PX), atol=1e-12)
+    C, q, miss = jax.jit(physics.target)(theta, jnp.asarray(PX), jnp.zeros(3))
+    # the nominal IK the user runs, on the returned targets, puts the refined fingertip on P
+    q_user = physics.solver.solve(C).q
+    np.testing.assert_allclose(q_user, q, atol=1e-9)
+    tip = np.asarray(physics.model.fingertip(theta, q_user))
+    np.testing.assert_allclose(tip, P, atol=2e-5)
+    assert np.asarray(miss).max() < 2e-5
+    assert np.linalg.norm(np.asarray(C) - P, axis=1).min() > 3e-3  # it did correct
+
+
+def test_physics_target_derivative_matches_finite_differences(elbow):
+    physics, theta = elbow
+    px = jnp.asarray(PX[:1])
+
+    def c_of(p, off):
+        th = {**theta, "joint_offset": theta["joint_offset"].at[3].add(off)}
+        return physics.target(th, p, jnp.zeros(3))[0][0]
+
+    d_px, d_off = jax.jit(jax.jacfwd(c_of, argnums=(0, 1)))(px, 0.0)
+    d_px = d_px[:, 0, :]  # (3, 2)
+
+    @jax.jit
+    def rows(p, off):  # the targets of several pixels at once (one compiled function)
+        th = {**theta, "joint_offset": theta["joint_offset"].at[3].add(off)}
+        return physics.target(th, p, jnp.zeros(3))[0]
+
+    h = 0.5
+    steps = jnp.array([[h, 0], [-h, 0], [0, h], [0, -h]])
+    c = rows(px + steps, 0.0)
+    fd = jnp.stack([c[0] - c[1], c[2] - c[3]], axis=1) / (2 * h)
+    # the IK converges to 1e-5 m: finite differences are good to about 1e-3 of the column
+    np.testing.assert_allclose(d_px, fd, atol=2e-3 * float(jnp.abs(fd).max()))
+    h = 1e-4
+    fd = (rows(px, h) - rows(px, -h))[0] / (2 * h)
+    np.testing.assert_allclose(d_off, fd, atol=2e-3 * float(jnp.abs(fd).max()))
+    assert np.abs(np.asarray(d_off)).max() > 1e-2  # the elbow offset moves the target
+
+
+def test_physics_refuses_host_only_groups(robot):
+    model = TouchModel(robot, nominal_screen_frame(), groups=("joint_offset", "gravity_compliance"))
+    with pytest.raises(InvalidValueError, match="gravity_compliance"):
+        Physics(model, nominal_screen_frame())
+
+
+def _procedure_touches(model, guess, truth, n, seed):
+    """Touches as the procedure makes them on a robot whose truth is ``truth``: targets whose
+    nominal IK puts the true pad on the true glass (the true physics' own targets), those
+    goals, read-backs equal to them and the true screen's pixels (0.3 px noise)."""
+    rng = np.random.default_rng(seed)
+    frame = model.screen_frame(truth)
+    xy = np.c_[rng.uniform(0.30, 0.46, 2 * n), rng.uniform(-0.20, 0.08, 2 * n)]
+    up = frame.normal
+    z = frame.origin[2] - ((xy - frame.origin[:2]) @ up[:2]) / up[2]
+    px = frame.to_px(np.c_[xy, z])
+    true_physics = Physics(model, guess, press_m=0.0)
+    c_s, q, miss = jax.jit(true_physics.target)(truth, jnp.asarray(px), jnp.zeros(3))
+    keep = np.flatnonzero(np.asarray(miss) < 1e-5)[:n]
+    assert len(keep) == n, f"only {len(keep)} of {n} synthetic touches settled"
+    c_s, q, px = np.asarray(c_s)[keep], np.asarray(q)[keep], px[keep]
+    seen = px + rng.normal(0, 0.3, px.shape)
+    recs = [
+        {"index": i, "set": "spread", "status": "touch", "target_px": px[i].tolist(),
+         "c_s": c_s[i].tolist(), "j_s": q[i].tolist(), "j_r": q[i].tolist(),
+         "c_r": seen[i].tolist()}
+        for i in range(n)
+    ]  # fmt: skip
+    meta = {"screen": guess.to_dict(), "resolution_px": [1920, 1080]}
+    return CalibrationDataset.from_records(meta, recs)
+
+
+@pytest.fixture(scope="module")
+def fitted(robot):
+    guess = nominal_screen_frame()
+    model = TouchModel(robot, guess)
+    truth = truth_theta(model, seed=4)
+    ds = _procedure_touches(model, guess, truth, 30, 5)
+    m4, report = fit_m4(ds, press_m=0.0, cfg=ResidualConfig(steps=300, weight_decays=(1.0, 10.0)))
+    return model, truth, ds, m4, report
+
+
+def test_m4_targets_land_on_the_true_robot(fitted):
+    """Known answer: targets for new pixels, given to the nominal IK, land the *true* finger
+    within a millimetre of the wanted pixel; the physics alone did most of the work."""
+    model, truth, ds, m4, report = fitted
+    assert report["refinement"]["converged"]
+    assert report["physics_xy_error_mm"] < 1.0
+    px = np.asarray(ds.c_r[:3]) + 40.0  # new pixels amid the touches
+    c = jax.jit(lambda p: m4(p))(jnp.asarray(px))
+    q = m4.physics.solver.solve(c).q
+    frame = model.screen_frame(truth)
+    landed, _ = model.predict(truth, q)
+    err_mm = np.linalg.norm((np.asarray(landed) - px) * frame.pitch_mm, axis=1)
+    assert err_mm.max() < 1.0, err_mm
+    # without correction (the wanted point handed to the nominal IK) it misses by much more
+    q0 = m4.physics.solver.solve(jnp.asarray(frame.to_sim(px))).q
+    raw, _ = model.predict(truth, q0)
+    assert np.linalg.norm((np.asarray(raw) - px) * frame.pitch_mm, axis=1).min() > 3.0
+
+
+def test_m4_predicted_error_and_blend(fitted):
+    _, _, ds, m4, _ = fitted
+    near = jnp.asarray(ds.c_r[:3])
+    far = jnp.asarray([[40.0, 40.0], [1880.0, 1040.0]])  # corners, far from every touch
+    _, std_near, w_near = jax.jit(lambda p: m4.predict(p, return_std=True))(near)
+    _, std_far, w_far = jax.jit(lambda p: m4.predict(p, return_std=True))(far)
+    assert np.all(np.asarray(std_near) > 0) and np.all(np.asarray(std_far) > np.max(std_near))
+    assert np.all(np.asarray(w_far) < 0.01) and np.all(np.asarray(w_near) > 0.05)
+    assert np.all((np.asarray(w_near) <= 1) & (np.asarray(w_near) >= 0))
+
+
+def test_m4_file_round_trip_composes_in_user_jit_vmap_grad(fitted, tmp_path):
+    _, _, ds, m4, report = fitted
+    path = save_model(tmp_path / "m4.eqx", m4, extra={"training": report})
+    predict = load_predictor(path, "m4")
+    px = jnp.asarray(ds.c_r[:4])
+    np.testing.assert_allclose(predict(px), eqx.filter_jit(m4)(px), atol=1e-12)
+
+    @jax.jit
+    def controller(p):  # a user's function: a cost on the targets, differentiated
+        return jnp.sum(jax.vmap(lambda x: predict(x[None])[0])(p) ** 2)
+
+    g = jax.grad(controller)(px)
+    h = 0.5
+    e = jnp.zeros_like(px).at[1, 0].set(h)
+    fd = (controller(px + e) - controller(px - e)) / (2 * h)
+    np.testing.assert_allclose(g[1, 0], fd, rtol=5e-3)
+
+
+def test_train_m4_refuses_data_without_joints(tmp_path, capsys):
+    recs = [
+        {"index": i, "set": "s", "status": "touch", "target_px": [100.0 + i, 200.0],
+         "c_s": [0.3, 0.0, 0.0], "j_s": [0.0] * 6, "c_r": [100.0 + i, 200.0]}
+        for i in range(12)
+    ]  # fmt: skip
+    meta = {"resolution_px": [1920, 1080]}
+    path = CalibrationDataset.from_records(meta, recs).save(tmp_path / "d.parquet")
+    rc = cli(["train", "--model", "m4", "--data", str(path), "--out", str(tmp_path / "m.eqx")])
+    assert rc == 2
+    assert "read-back joints" in capsys.readouterr().err
