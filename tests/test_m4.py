@@ -149,8 +149,10 @@ def test_m4_predicted_error_and_blend(fitted):
     _, std_near, w_near = jax.jit(lambda p: m4.predict(p, return_std=True))(near)
     _, std_far, w_far = jax.jit(lambda p: m4.predict(p, return_std=True))(far)
     assert np.all(np.asarray(std_near) > 0) and np.all(np.asarray(std_far) > np.max(std_near))
-    assert np.all(np.asarray(w_far) < 0.01) and np.all(np.asarray(w_near) > 0.05)
-    assert np.all((np.asarray(w_near) <= 1) & (np.asarray(w_near) >= 0))
+    # at a calibration touch the residual counts fully and the error is its cross-validated one
+    np.testing.assert_allclose(w_near, 1.0, atol=1e-9)
+    np.testing.assert_allclose(std_near, float(m4.cv_mm) * 1e-3, rtol=0.05)
+    assert np.all(np.asarray(w_far) < 0.01)  # far from them, the physics alone
 
 
 def test_m4_file_round_trip_composes_in_user_jit_vmap_grad(fitted, tmp_path):

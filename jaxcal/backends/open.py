@@ -4,8 +4,9 @@ and touchscreen.
 
 Specs (a dict; unused keys may be None):
 
-- ``{"backend": "twin", "profile": PATH | None, "seed": INT | None}``: the NICO digital twin
-  (:func:`jaxcal.backends.twin.make_twin`; no profile: the default fitted one).
+- ``{"backend": "twin", "profile": PATH | None, "seed": INT | None, "session": INT}``: the NICO
+  digital twin (:func:`jaxcal.backends.twin.make_twin`; no profile: the default fitted one;
+  ``session``, default 1: which session of the profile's screen moves this run is).
 - ``{"backend": "dynamixel", "port": DEVICE, "config": MOTOR_JSON, "touch": EVDEV_DEVICE,
   "protocol": 1.0 | 2.0}``: the real arm on a Dynamixel bus and an evdev touchscreen.
 """
@@ -17,6 +18,7 @@ import dataclasses
 from jaxcal.backends.base import Arm, Touchscreen
 from jaxcal.backends.dynamixel import DynamixelArm
 from jaxcal.backends.twin import default_profile, make_twin
+from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
@@ -43,13 +45,28 @@ class OpenBackend:
         self.screen.close()
 
 
+def check_backend_session(backend: str, session) -> int:
+    """The session a run of ``backend`` is (None: 1); only the twin has others."""
+    if session is None:
+        return 1
+    if backend != "twin" and session != 1:
+        raise InvalidValueError(
+            f"session {session!r}: only the twin backend has sessions (its screen moves); "
+            f"backend {backend!r} is whatever the hardware is"
+        )
+    return check_session(session)
+
+
 def open_backend(spec: dict) -> OpenBackend:
     """Open the backend ``spec`` names (see the module docstring)."""
     check_choice("backend", spec.get("backend"), BACKENDS)
+    session = check_backend_session(spec["backend"], spec.get("session"))
     if spec["backend"] == "twin":
         profile = TwinProfile.load(spec["profile"]) if spec.get("profile") else default_profile()
-        arm, screen = make_twin(profile, seed=spec.get("seed"))
+        arm, screen = make_twin(profile, seed=spec.get("seed"), session=session)
         meta = {"twin_profile_id": profile.id, "twin_seed": spec.get("seed")}
+        if session != 1:  # (session 1: the metadata every run had before sessions existed)
+            meta["twin_session"] = session
         return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
     for key in ("port", "config", "touch"):
         if not spec.get(key):

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 
+from jaxcal.calib.checks import CHECK_MM
 from jaxcal.errors import InvalidValueError, check_choice
 
 
@@ -54,6 +55,12 @@ class CalibrationConfig:
     approach: str = "vertical"
     workspace_step_px: float = 40.0
     margin_px: float = 60.0  # targets keep this far inside the workspace and the panel
+    #: the screen-moved check (jaxcal.calib.checks): after every check_every target touches a
+    #: descent at the first target's pixel, compared with one made before the targets; 0: off
+    check_every: int = 0
+    #: ... the collection stops when a check touches farther than this from the reference [mm,
+    #: located screen] (CHECK_MM: the twin repeats such a descent within 3.6 mm)
+    check_mm: float = CHECK_MM
 
     def __post_init__(self):
         check_choice("reference mode", self.reference, ("auto", "teach"))
@@ -85,6 +92,15 @@ class CalibrationConfig:
         if self.n_reference < 3:
             raise InvalidValueError(f"n_reference must be >= 3, got {self.n_reference}")
         check_choice("approach", self.approach, ("direct", "vertical"))
+        if not isinstance(self.check_every, int) or isinstance(self.check_every, bool):
+            raise InvalidValueError(f"check_every must be an integer, got {self.check_every!r}")
+        if self.check_every < 0:
+            raise InvalidValueError(
+                f"check_every must be >= 0 (touches between screen checks; 0: no checks), "
+                f"got {self.check_every}"
+            )
+        if not (np.isfinite(self.check_mm) and self.check_mm > 0):
+            raise InvalidValueError(f"check_mm must be > 0 mm, got {self.check_mm}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

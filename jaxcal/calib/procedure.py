@@ -7,7 +7,9 @@ targets (step 4) and the touches (step 5), aimed by the target map the caller pa
 paper) built from the located screen and the grid.
 
 Every exchange with the hardware goes through :class:`jaxcal.calib.journal.JournaledIO`: the
-run folder's journal holds all of it, so a killed run resumes exactly (see that module).
+run folder's journal holds all of it, so a killed run resumes exactly (see that module). With
+``check_every`` the touches repeat a reference touch to notice a screen that moved
+(:mod:`jaxcal.calib.checks`).
 Goals and speeds are checked by the ``Arm`` before anything moves (joint limits, speed limits);
 IK solutions respect the arm's own limits, and the finger comes down onto the screen from
 ``hover_m`` above the target.
@@ -23,6 +25,7 @@ import numpy as np
 
 from jaxcal.backends.base import Arm, Touchscreen
 from jaxcal.calib import targets as T
+from jaxcal.calib.checks import ScreenCheck
 from jaxcal.calib.config import CalibrationConfig as CalibrationConfig
 from jaxcal.calib.journal import JournaledIO
 from jaxcal.calib.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
@@ -224,15 +227,22 @@ class Calibration:
 
     # -- step 5 -----------------------------------------------------------------------------------
     def touch_all(self, model, sets) -> list[dict]:
-        """Touch every target of ``sets`` with ``model`` (pixels -> simulator target)."""
+        """Touch every target of ``sets`` with ``model`` (pixels -> simulator target); with
+        ``check_every``, the screen-moved checks of :mod:`jaxcal.calib.checks` in between."""
         names = np.concatenate([[name] * len(px) for name, px in sets])
         px = np.concatenate([px for _, px in sets]).astype(float)
         c_s = np.asarray(model(px), float)
         j_s, res = self.aim.solve_glass(c_s)
         q_above, _ = self.aim.solve(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
+        check = None
+        if self.cfg.check_every and len(px):  # at the target nearest the targets' middle
+            check = ScreenCheck(self, px[np.argmin(np.linalg.norm(px - px.mean(0), axis=1))])
+            check.start()  # the reference descent, before the first target
         records = []
         for i in range(len(px)):
             records.append(self.touch_one(i, names[i], px[i], c_s[i], j_s[i], q_above[i], res[i]))
+            if check is not None:
+                check.after_touch(i + 1)
             self.progress("touch", i + 1, len(px))
         return records
 

@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from jaxcal._version import __version__
-from jaxcal.backends.open import BACKENDS, open_backend
+from jaxcal.backends.open import BACKENDS, check_backend_session, open_backend
 from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
 from jaxcal.calib.procedure import (
@@ -134,14 +134,17 @@ def _session(
         backend.close()
 
 
-def _backend_opts(profile, seed, port, motor_config, touch) -> dict:
-    return {
+def _backend_opts(profile, seed, port, motor_config, touch, session=None) -> dict:
+    opts = {
         "profile": str(profile) if profile else None,
         "seed": seed,
         "port": port,
         "config": motor_config,
         "touch": touch,
     }
+    if session is not None:  # the twin's session (its screen moves); none: 1, as before
+        opts["session"] = session
+    return opts
 
 
 def _name_of(fn) -> str:
@@ -158,6 +161,7 @@ def calibrate(
     target_map: TargetMap,
     profile: str | None = None,
     seed: int | None = None,
+    session: int | None = None,
     port: str | None = None,
     motor_config: str | None = None,
     touch: str | None = None,
@@ -168,16 +172,20 @@ def calibrate(
 ) -> CalibrationResult:
     """Run (or with ``resume`` continue) the procedure into the run folder ``out``; the touches
     aim with ``target_map(screen, heights)`` (the paper's: ``jaxcal.models.m1.M1.from_calibration``;
-    see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map."""
+    see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map.
+    ``session``: the twin's session (its profile's screen moves; default 1).
+    ``config.check_every`` (and ``check_mm``): the screen-moved checks of
+    :mod:`jaxcal.calib.checks`; a stop raises ``ScreenMovedError``, ``resume`` goes on from it."""
     out = Path(out)
     check_target_map(target_map, "calibrate")  # before the run folder is made
+    check_backend_session(backend, session)
     name = _name_of(target_map)
     opts, config, task = _prepare(
         out,
         resume,
         backend,
         config,
-        _backend_opts(profile, seed, port, motor_config, touch),
+        _backend_opts(profile, seed, port, motor_config, touch, session),
         {"kind": "calibrate", "target_map": name},
     )
     if task.get("target_map", name) != name:
@@ -205,6 +213,7 @@ def evaluate(
     targets_seed: int = 1,
     profile: str | None = None,
     seed: int | None = None,
+    session: int | None = None,
     port: str | None = None,
     motor_config: str | None = None,
     touch: str | None = None,
@@ -240,7 +249,12 @@ def evaluate(
             "aim_robot": None if aim_robot_xml is None else str(Path(aim_robot_xml).resolve()),
         }
     opts, config, task = _prepare(
-        out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch), task
+        out,
+        resume,
+        backend,
+        config,
+        _backend_opts(profile, seed, port, motor_config, touch, session),
+        task,
     )
     model, header = load_model(task["model"])
     frame = ScreenFrame.from_dict(task["screen"])
@@ -286,6 +300,7 @@ def collect_spread(
     n_touches: int = 40,
     profile: str | None = None,
     seed: int | None = None,
+    session: int | None = None,
     port: str | None = None,
     motor_config: str | None = None,
     touch: str | None = None,
@@ -307,7 +322,7 @@ def collect_spread(
         resume,
         backend,
         config,
-        _backend_opts(profile, seed, port, motor_config, touch),
+        _backend_opts(profile, seed, port, motor_config, touch, session),
         {"kind": "collect_spread", "n_touches": int(n_touches)},
     )
 
@@ -346,6 +361,7 @@ def summarize(result: CalibrationResult, wall_s: float) -> dict:
         "hits": int(hit.sum()),
         "misses": int((ds.status == "miss").sum()),
         "timeouts": int((ds.status == "timeout").sum()),
+        "check_touches": len(ds.meta.get("checks", [])),  # not in the dataset: journal "check"
         "height_misses": result.height_misses,
         "m1_error_mm": {
             "mean": float(err.mean()) if len(err) else None,

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -26,7 +27,7 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.calib.run import collect_spread
+from jaxcal.calib.run import collect_spread, evaluate
 from jaxcal.data.dataset import from_nico
 from jaxcal.errors import JaxcalError
 from jaxcal.experiments.common import default_out, evaluate_on_twin
@@ -42,7 +43,13 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.fitting import training_data
 from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.m4_fit import fit_m4
+from jaxcal.models.relocate import relocate_model
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+
+
+@eqx.filter_jit
+def _predict_std(model, px):  # one compilation for every fold's model (same structure)
+    return model.predict(px, return_std=True)
 
 
 def _load(path):
@@ -59,17 +66,26 @@ def run_twin(
     record: bool = True,
     n_random: int = 200,
     n_edge: int = 50,
+    move=None,
     log=print,
 ) -> dict:
+    """``move`` = (dx [mm], dy [mm], yaw [deg]): the twin's screen moves by it after the
+    calibration (from session 2, along its pixel axes); the model is evaluated on the moved
+    screen before and after a relocation from three touches (``results['screen_move']``)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
     prof = TwinProfile.load(profile) if profile else default_profile()
+    profile_path = profile
+    if move is not None:  # from session 2 on, the screen stands elsewhere
+        dx, dy, yaw = move
+        entry = {"session": 2, "shift_m": [dx * 1e-3, dy * 1e-3], "yaw_rad": np.radians(yaw)}
+        profile_path = str(prof.replace(screen_move=[entry]).save(out / "profile_moved.toml"))
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
-        out / "collection", "twin", cfg, n_touches=n_touches, profile=profile, seed=seed,
+        out / "collection", "twin", cfg, n_touches=n_touches, profile=profile_path, seed=seed,
         record=record,
     )  # fmt: skip
     data = training_data(out / "collection" / "dataset.parquet")
@@ -81,8 +97,9 @@ def run_twin(
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)
     ev = evaluate_on_twin(
-        out / "evaluation", path, collection, cfg, _load, n_random, n_edge, seed, profile, record
-    )
+        out / "evaluation", path, collection, cfg, _load, n_random, n_edge, seed, profile_path,
+        record,
+    )  # fmt: skip
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)
     ok = np.isfinite(err)
@@ -103,12 +120,49 @@ def run_twin(
         "timeouts": int((ev.status == "timeout").sum()),
         "training": {k: v for k, v in report.items() if k != "hyper"},
     }
+    if move is not None:
+        results["screen_move"] = _moved_screen(
+            out, path, collection, cfg, profile_path, n_random, n_edge, seed, record, err, log
+        )
+        results["screen_move"]["move"] = move  # the experiment's own setting (not the twin's)
     fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r, title="M4 on the twin")
     fig_boxplot(out / "fig7_errors.png", {"M4": err[ok] / 10}, title="2-D error")
     fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error")
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
+
+
+def _moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, record, err, log):
+    """Session 2 (the screen moved): the model as it is, then re-located from three of those
+    touches (the largest triangle's, :func:`jaxcal.models.relocate.spanning_touches`), both on
+    the same targets as the first evaluation."""
+
+    def moved(name, model_path):
+        ev = evaluate(
+            out / name, model_path, collection, "twin", cfg, load_model=_load,
+            n_random=n_random, n_edge=n_edge, targets_seed=seed + 1000, profile=profile,
+            seed=seed, session=2, record=record,
+        )  # fmt: skip
+        e = screen_error_mm(ev, collection.screen)
+        return ev, e
+
+    ev, before = moved("moved-before", path)
+    hit = ev.touched & np.all(np.isfinite(ev.c_r), axis=1)
+    rows = np.flatnonzero(hit)
+    report = relocate_model(path, ev.c_r[rows], ev.c_s[rows], out / "m4_relocated.eqx")
+    used = rows[report["rows"]]
+    log(f"re-located from touches {used.tolist()}: {report['angle_deg']:.2f} deg, "
+        f"{np.round(report['shift_mm'], 1).tolist()} mm")  # fmt: skip
+    _, after = moved("moved-after", out / "m4_relocated.eqx")
+    return {
+        "session1_mean_mm": float(np.nanmean(err)),
+        "before_mean_mm": float(np.nanmean(before)),
+        "after_mean_mm": float(np.nanmean(after)),
+        "after_median_mm": float(np.nanmedian(after)),
+        "relocation_touches": used.tolist(),
+        "relocation": {k: report[k] for k in ("angle_deg", "shift_px", "shift_mm", "residual_mm")},
+    }
 
 
 def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
@@ -125,8 +179,7 @@ def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
     for f in range(cfg.folds):
         model, rep = fit_m4(ds.select(folds != f), seed=seed)
         held = folds == f
-        predict = jax.jit(lambda px, m=model: m.predict(px, return_std=True))
-        c, std, _ = predict(jnp.asarray(ds.c_r[held]))
+        c, std, _ = _predict_std(model, jnp.asarray(ds.c_r[held]))
         pred[held] = np.asarray(c)
         physics[held] = np.asarray(std)
         log(f"fold {f}: {json.dumps({k: rep[k] for k in ('physics_xy_error_mm', 'weight_decay')})}")
@@ -168,6 +221,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-random", type=int, default=200)
     ap.add_argument("--eval-edge", type=int, default=50)
     ap.add_argument("--replay", metavar="PATH", help="real NICO 2-s data instead of the twin")
+    ap.add_argument(
+        "--move-screen",
+        type=float,
+        nargs=3,
+        metavar=("DX_MM", "DY_MM", "YAW_DEG"),
+        help="after the calibration the twin's screen moves by this (along its pixel axes); "
+        "the model is evaluated there before and after re-locating it from three touches",
+    )
     ap.add_argument("--out", help="run folder (default logs/m4-<timestamp>)")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
@@ -179,11 +240,18 @@ def main(argv: list[str] | None = None) -> int:
             r = run_twin(
                 out, args.profile, args.seed, args.touches, args.duration,
                 record=not args.no_record, n_random=args.eval_random, n_edge=args.eval_edge,
+                move=args.move_screen,
             )  # fmt: skip
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)
         return 2
     print(table1({"m4": r}))
+    if "screen_move" in r:
+        m = r["screen_move"]
+        print(
+            f"moved screen: {m['before_mean_mm']:.2f} mm before, {m['after_mean_mm']:.2f} mm "
+            f"after re-locating from {len(m['relocation_touches'])} touches"
+        )
     print(f"results in {out / 'results.json'}")
     return 0
 

@@ -78,7 +78,9 @@ def save_model(
         **(extra or {}),
     }
     if kind == "m4":
-        header["m4"] = physics_header(model.physics, int(model.touch_px.shape[0]))
+        header["m4"] = physics_header(
+            model.physics, int(model.touch_px.shape[0]), model.mlp.width_size
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as f:
         f.write(json.dumps(header).encode() + b"\n")

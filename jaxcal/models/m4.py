@@ -12,16 +12,19 @@ user already runs) turns into joints that land the real finger there:
    nominal IK picks among postures by its start table, so its answer can jump between postures
    for nearby targets; where it does, the equation may have no exact root, and the best
    iterate's remaining miss (``miss_m``) counts in the predicted error;
-3. a residual ``r(px)`` (an MLP 2-16-3, tanh, trained with Optax on what the physics leaves on the
+3. a residual ``r(px)`` (an MLP 2-32-3, tanh, trained with Optax on what the physics leaves on the
    calibration touches, weight decay toward zero), blended by the physics' own uncertainty.
 
-The blend is an inverse-variance combination per pixel: the physics alone errs with variance
-``V_p = G C G' + s^2`` (``C`` the parameters' posterior covariance, ``G`` how the touch moves
-with them there, ``s`` the per-axis scatter the fit left), the residual-corrected estimate with
-``V_m = e^2 exp(d^2 / 2 l^2)`` (``e`` the residual network's cross-validated error, ``d`` the
-distance to the nearest calibration touch, ``l`` their typical spacing): the weight of the
-residual is ``V_p / (V_p + V_m)`` -- near the touches it counts, far from them the physics alone
-does -- and the predicted variance ``V_p V_m / (V_p + V_m)`` plus the squared miss.
+The blend follows the two error estimates. The physics alone errs with per-axis variance
+``V_p = G C G' / 2 + s^2`` (``C`` the parameters' posterior covariance, ``G`` how the touch
+moves with them at that pixel, ``s`` the per-axis rms of what the physics leaves on the
+calibration touches, in the targets' space). The residual network's own uncertainty grows away
+from the touches, ``V_m = e^2 (exp(d^2 / 2 l^2) - 1)`` (``e`` its cross-validated per-axis
+error, ``d`` the distance to the nearest calibration touch, ``l`` their typical spacing). The
+residual's weight is ``w = V_p / (V_p + V_m)``: 1 at the touches, falling to 0 where the network
+knows less than the physics; the predicted variance ``w e^2 + (1 - w) V_p`` runs from the
+network's cross-validated error near the touches to the physics' own far from them, plus the
+squared miss of the inversion.
 
 ``M4.__call__`` is pure JAX: jit, vmap and grad compose with it (the IK inside is the jitted
 :class:`jaxcal.kinematics.IKSolver` of the procedure's finger-down reach, without its host-side
@@ -48,8 +51,9 @@ from jaxcal.models.inputs import check_px_shape
 from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.robot import load_nico
 
-#: the residual network: 2 -> HIDDEN -> 3, tanh
-HIDDEN = 16
+#: the residual network's default width: 2 -> HIDDEN -> 3, tanh (real NICO 2-s rows, 5-fold held
+#: out: 4.81 mm at 32 wide and 1000 steps, 4.9 mm at 64 and 2000)
+HIDDEN = 32
 #: Newton iterations of the physics inversion (each one nominal IK solve and its Jacobian)
 ITERATIONS = 5
 #: a Newton step is cut to this length [m] (the refined and nominal arms differ by centimetres)
@@ -199,15 +203,15 @@ class M4(eqx.Module):
     """Touch pixels (..., 2) -> simulator targets (..., 3) [m] (see the module docstring).
 
     Leaves: ``theta`` (the refined parameters, every group), ``cov`` (their posterior covariance
-    over the fitted groups, in the refinement's flatten order), ``scatter_mm`` (the fit's
-    per-axis scatter), the residual network with its input normalisation and output scale,
-    ``touch_px`` (the calibration touches), ``offset_m`` (the second Newton start),
-    ``length_px`` and ``cv_mm``. Static: the
-    :class:`Physics` (rebuilt from the file's header on loading)."""
+    over the fitted groups, in the refinement's flatten order), ``physics_mm`` (the per-axis rms
+    of what the physics leaves on the calibration touches), the residual network with its input
+    normalisation and output scale, ``touch_px`` (the calibration touches), ``offset_m`` (the
+    second Newton start), ``length_px`` and ``cv_mm``. Static: the :class:`Physics` (rebuilt
+    from the file's header on loading)."""
 
     theta: dict
     cov: Float[Array, "p p"]
-    scatter_mm: Float[Array, ""]
+    physics_mm: Float[Array, ""]
     mlp: eqx.nn.MLP
     in_mean: Float[Array, " 2"]
     in_std: Float[Array, " 2"]
@@ -236,7 +240,7 @@ class M4(eqx.Module):
 
     def physics_variance(self, q):
         """Per-axis variance [mm^2] (n,) of the physics' touch at joints ``q`` (n, 6): the
-        parameters' posterior propagated to the glass, plus the fit's scatter."""
+        parameters' posterior propagated to the glass, plus what it leaves on the touches."""
         theta = jax.lax.stop_gradient(self.theta)
 
         def glass(x, qi):
@@ -245,7 +249,7 @@ class M4(eqx.Module):
 
         G = jax.vmap(jax.jacfwd(glass), in_axes=(None, 0))(self._flat(theta), q)  # (n, 2, p)
         cov_glass = jnp.einsum("nip,pq,niq->n", G, self.cov, G) / 2.0
-        return cov_glass + self.scatter_mm**2
+        return cov_glass + self.physics_mm**2
 
     def predict(self, px, return_std: bool = False):
         """``C_S`` (..., 3) [m]; with ``return_std``, also the predicted per-axis standard
@@ -257,12 +261,12 @@ class M4(eqx.Module):
         C, q, miss = self.physics.target(self.theta, flat, self.offset_m)
         Vp = self.physics_variance(jax.lax.stop_gradient(q))
         d2 = jnp.min(jnp.sum((flat[:, None, :] - self.touch_px[None]) ** 2, axis=-1), axis=1)
-        Vm = self.cv_mm**2 * jnp.exp(jnp.minimum(d2 / (2.0 * self.length_px**2), 50.0))
+        Vm = self.cv_mm**2 * jnp.expm1(jnp.minimum(d2 / (2.0 * self.length_px**2), 50.0))
         w = Vp / (Vp + Vm)
         out = C + w[:, None] * self.residual(flat)
         if not return_std:
             return out.reshape(*lead, 3)
-        var_mm2 = Vp * Vm / (Vp + Vm) + (jax.lax.stop_gradient(miss) * 1e3) ** 2 / 2.0
+        var_mm2 = w * self.cv_mm**2 + (1 - w) * Vp + (jax.lax.stop_gradient(miss) * 1e3) ** 2 / 2
         std_m = jnp.sqrt(var_mm2) * 1e-3
         return out.reshape(*lead, 3), std_m.reshape(lead), w.reshape(lead)
 
@@ -275,7 +279,7 @@ class M4(eqx.Module):
         return self.physics.model.screen_frame(self.theta)
 
 
-def physics_header(physics: Physics, n_touches: int) -> dict:
+def physics_header(physics: Physics, n_touches: int, hidden: int) -> dict:
     """What a model file records to rebuild the :class:`Physics` (``header['m4']``)."""
     m = physics.model
     return {
@@ -285,7 +289,7 @@ def physics_header(physics: Physics, n_touches: int) -> dict:
         "press_m": physics.press_m,
         "iterations": physics.iterations,
         "n_touches": int(n_touches),
-        "hidden": HIDDEN,
+        "hidden": int(hidden),
     }
 
 
@@ -303,8 +307,8 @@ def skeleton(header: dict, dtype) -> M4:
     return M4(
         theta=theta,
         cov=jnp.zeros((p, p), dtype),
-        scatter_mm=z,
-        mlp=residual_mlp(jax.random.PRNGKey(0), dtype),
+        physics_mm=z,
+        mlp=residual_mlp(jax.random.PRNGKey(0), dtype, h["hidden"]),
         in_mean=jnp.zeros(2, dtype),
         in_std=jnp.ones(2, dtype),
         out_scale=jnp.ones(3, dtype),
@@ -316,5 +320,5 @@ def skeleton(header: dict, dtype) -> M4:
     )
 
 
-def residual_mlp(key, dtype) -> eqx.nn.MLP:
-    return eqx.nn.MLP(2, 3, HIDDEN, depth=1, activation=jnp.tanh, key=key, dtype=dtype)
+def residual_mlp(key, dtype, hidden: int = HIDDEN) -> eqx.nn.MLP:
+    return eqx.nn.MLP(2, 3, int(hidden), depth=1, activation=jnp.tanh, key=key, dtype=dtype)

@@ -6,7 +6,7 @@
    the scatter it leaves (:func:`jaxcal.refine.errormap.fit_scatter_mm`).
 2. The physics' target ``C_phys(px)`` at every touch (:meth:`M4Physics.invert`), and the residual
    ``r = C_S - C_phys`` against the target that produced the touch.
-3. The residual network: MLP 2-16-3 (tanh), full-batch Adam with decoupled weight decay toward
+3. The residual network: MLP 2-32-3 (tanh), full-batch Adam with decoupled weight decay toward
    zero (Optax ``adamw``), outputs in units of the residual's rms per axis; its error ``e`` from a
    5-fold cross-validation (every fold in one vmapped, jitted run).
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 
 import equinox as eqx
 import jax
@@ -25,12 +26,13 @@ from scipy.spatial import cKDTree
 
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError
+from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
 from jaxcal.refine.job import fit_with_noise
-from jaxcal.refine.model import ResidualSettings
+from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.observe import observe
 from jaxcal.refine.params import DEFAULT_GROUPS
 from jaxcal.robot import load_nico
@@ -38,14 +40,16 @@ from jaxcal.robot import load_nico
 
 @dataclasses.dataclass(frozen=True)
 class ResidualConfig:
-    """The residual network's training: ``steps`` full-batch Adam steps at ``lr`` with
+    """The residual network (2 -> ``hidden`` -> 3, tanh) and its training: ``steps`` full-batch
+    Adam steps at ``lr`` with
     decoupled weight decay (toward zero), the decay chosen among ``weight_decays`` by a
     ``folds``-fold cross-validation (all of it one vmapped run)."""
 
     steps: int = 1000
     lr: float = 3e-3
-    weight_decays: tuple[float, ...] = (0.1, 1.0, 3.0, 10.0)
+    weight_decays: tuple[float, ...] = (0.01, 0.1, 1.0, 10.0)
     folds: int = 5
+    hidden: int = HIDDEN
 
     def __post_init__(self):
         bad_wd = not self.weight_decays or min(self.weight_decays) < 0
@@ -61,11 +65,11 @@ def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
     normalised), masks (T, n) of the rows each task trains on, decays (T,) its weight decay.
     Returns the stacked networks' parameters."""
     dtype = Xn.dtype
-    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
+    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), dtype, cfg.hidden), eqx.is_array)[1]
 
     def task(key, mask, decay):
         opt = optax.adamw(cfg.lr, weight_decay=decay)
-        params = eqx.partition(residual_mlp(key, dtype), eqx.is_array)[0]
+        params = eqx.partition(residual_mlp(key, dtype, cfg.hidden), eqx.is_array)[0]
         # start from zero output: the last layer's weights and bias at zero (the physics alone)
         params = eqx.tree_at(
             lambda p: (p.layers[-1].weight, p.layers[-1].bias),
@@ -87,6 +91,23 @@ def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
         return params
 
     return jax.vmap(task)(keys, masks, decays)
+
+
+#: the physics (and its compiled inversion) per model structure in this process: refits of the
+#: same structure (cross-validation folds, repeated collections) reuse them
+_PHYSICS: dict = {}
+
+
+def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
+    key = (
+        model.groups,
+        json.dumps(guess.to_dict(), sort_keys=True),
+        float(press_m),
+    )  # the residual settings (touch noise) do not change the physics
+    if key not in _PHYSICS:
+        physics = Physics(model, guess, press_m=press_m)
+        _PHYSICS[key] = (physics, jax.jit(physics.invert))
+    return _PHYSICS[key]
 
 
 def _rows(ds: CalibrationDataset) -> np.ndarray:
@@ -128,12 +149,11 @@ def fit_m4(
     theta = {g: jnp.asarray(v) for g, v in fit.theta.items()}
     obs = observe(ref, theta, data)
     scatter = fit_scatter_mm(ref, theta, data)
-    physics = Physics(ref.model, guess, press_m=press_m)
+    physics, invert = _physics(ref.model, guess, press_m)
 
     px = jnp.asarray(ds.c_r[rows], jnp.float64)
     target = np.asarray(ds.c_s[rows], float)
     P = physics.points(theta, px)
-    invert = jax.jit(physics.invert)
     C0, _, miss0, _ = invert(theta, P, jnp.zeros(3))
     settled = np.asarray(miss0) < 1e-4
     offset = np.median(np.asarray(C0 - P)[settled], axis=0) if settled.any() else np.zeros(3)
@@ -152,7 +172,9 @@ def fit_m4(
     decays = np.repeat(wds, len(one))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(masks))
     params = _train(cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays)
-    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype), eqx.is_array)[1]
+    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype, cfg.hidden), eqx.is_array)[
+        1
+    ]
 
     def net(k):
         return eqx.combine(jax.tree.map(lambda a: a[k], params), static)
@@ -177,7 +199,7 @@ def fit_m4(
     model = M4(
         theta=theta,
         cov=jnp.asarray(obs.covariance),
-        scatter_mm=jnp.asarray(scatter),
+        physics_mm=jnp.asarray(float(np.sqrt((r[:, :2] ** 2).mean())) * 1e3),
         mlp=final,
         in_mean=jnp.asarray(in_mean),
         in_std=jnp.asarray(in_std),
@@ -210,7 +232,7 @@ def fit_m4(
         "residual_cv_xy_error_mm_per_decay": dict(
             zip([f"{w:g}" for w in wds], [x * 1e3 for x in scores], strict=True)
         ),
-        "hyper": {**dataclasses.asdict(cfg), "hidden": HIDDEN, "activation": "tanh"},
+        "hyper": {**dataclasses.asdict(cfg), "activation": "tanh"},
     }
     if print_fn:
         print_fn(

@@ -105,17 +105,22 @@ class TwinTouchscreen(Touchscreen):
 
 
 def make_twin(
-    profile: TwinProfile | str | Path | None = None, seed: int | None = None, q_start=None
+    profile: TwinProfile | str | Path | None = None,
+    seed: int | None = None,
+    q_start=None,
+    session: int = 1,
 ) -> tuple[TwinArm, TwinTouchscreen]:
     """An arm and a touchscreen sharing one simulated reality.
 
     Args:
         profile: a profile, a TOML path, or None for the default (fitted) profile.
         seed: seed of the twin's noise (default: the profile's).
-        q_start: initial joints [rad] (default: the ``home`` keyframe)."""
+        q_start: initial joints [rad] (default: the ``home`` keyframe).
+        session: which session this is (from 1): where the profile's screen moves put the
+            screen (:mod:`jaxcal.backends.twin.moves`; no moves: the same twin in every one)."""
     if profile is None:
         profile = default_profile()
     elif not isinstance(profile, TwinProfile):
         profile = TwinProfile.load(profile)
-    reality = TwinReality(profile, q_start=q_start, seed=seed)
+    reality = TwinReality(profile, q_start=q_start, seed=seed, session=session)
     return TwinArm(reality), TwinTouchscreen(reality)

@@ -4,6 +4,10 @@ A profile is a TOML file (schema: ``docs/twin_profile.md``); every key is option
 to the nominal robot (no deviation). Unknown keys and out-of-range values are errors that name the
 key and the valid range. Only the twin reads a profile: the calibration code gets an ``Arm`` and a
 ``Touchscreen`` and nothing else.
+
+Besides the tables of the schema, a profile may list ``[[screen_move]]`` entries: the screen moves
+between sessions (:mod:`jaxcal.backends.twin.moves`). A profile without any is written without
+the key, so its ``id`` is the one it had before moves existed.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from jaxcal.backends.twin.moves import ScreenMove, as_moves, draw_move, validate_moves
 from jaxcal.errors import InvalidValueError
 from jaxcal.robot.constants import JOINT_NAMES, N_JOINTS
 
@@ -107,6 +112,9 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
     ("screen", "touch_noise_px"): ("f", None, 0.0, 20.0, 0.0, "std of touch position noise [px]"),
 }
 
+#: The profile's list of screen moves (``[[screen_move]]``, :mod:`jaxcal.backends.twin.moves`).
+MOVES = "screen_move"
+
 #: Nominal values that come from the MJCF and the scene (not zero / one).
 NOMINAL_KP = (100.0, 100.0, 100.0, 100.0, 30.0, 30.0)
 NOMINAL_SCREEN_CENTER = (0.40, -0.02, 0.065)
@@ -147,8 +155,13 @@ class TwinProfile:
         values = {s: {} for s, _ in _SCHEMA}
         for section, key in _SCHEMA:
             values[section][key] = _default(section, key)
-        sections = {s for s, _ in _SCHEMA}
+        sections = {s for s, _ in _SCHEMA} | {MOVES}
         for section, table in data.items():
+            if section == MOVES:
+                moves = validate_moves(table, source)
+                if moves:  # none: no key, so the id of a profile without moves stays as it was
+                    values[MOVES] = moves
+                continue
             if section not in sections:
                 raise InvalidValueError(
                     f"{source}: unknown section [{section}]; valid sections: {sorted(sections)}"
@@ -187,6 +200,9 @@ class TwinProfile:
         """A copy with some keys changed: ``replace(joints={"offset_rad": [...]})``."""
         data = json.loads(json.dumps(self.values))
         for section, table in sections.items():
+            if section == MOVES:  # a list: replaced as a whole
+                data[MOVES] = list(table)
+                continue
             data.setdefault(section, {}).update(table)
         return TwinProfile.from_dict(data)
 
@@ -196,6 +212,10 @@ class TwinProfile:
         return hashlib.sha256(self.to_toml().encode()).hexdigest()[:12]
 
     # -- typed access ---------------------------------------------------------------------------
+    def screen_moves(self) -> tuple[ScreenMove, ...]:
+        """The ``[[screen_move]]`` entries, in the order they apply (none: an empty tuple)."""
+        return as_moves(self.values.get(MOVES, []))
+
     def get(self, section: str, key: str):
         value = self.values[section][key]
         kind = _SCHEMA[(section, key)][0]
@@ -251,14 +271,22 @@ def _check_range(name, values, lo, hi):
 
 
 def random_profile(
-    seed: int, severity: float = 1.0, base: TwinProfile | None = None
+    seed: int,
+    severity: float = 1.0,
+    base: TwinProfile | None = None,
+    move_session: int | None = None,
 ) -> TwinProfile:
     """A random plausible NICO: deviations drawn around ``base`` (default: the nominal robot)
     with spreads scaled by ``severity`` (0 = base itself, 1 = typical, 2 = bad; at most 3).
 
     Spreads at severity 1 (our estimates of a hand-assembled NICO): joint offsets 1.5 deg, gains
     2 % (wrists 5 %), link origins 2 mm, fingertip 2 mm, servo stiffness and margin 20 %, gear
-    play up to 0.3 deg, overshoot 0-0.04 s, screen 1 cm / 3 deg / 1 deg tilt, pixel pitch 2 %."""
+    play up to 0.3 deg, overshoot 0-0.04 s, screen 1 cm / 3 deg / 1 deg tilt, pixel pitch 2 %.
+
+    ``move_session``: also draw a screen move that sessions from this one on see
+    (:func:`jaxcal.backends.twin.moves.draw_move`: at severity 1 a shift of 4 cm per axis, about
+    the real data's 200 px between sessions, and 2 deg of yaw), added to ``base``'s moves; the
+    other values are the same as without it. Default: no move."""
     if not 0 <= severity <= 3:
         raise InvalidValueError(f"severity must be in [0, 3], got {severity}")
     base = base or TwinProfile.nominal()
@@ -276,11 +304,17 @@ def random_profile(
         "pixel_pitch_mm": list(g("screen", "pixel_pitch_mm") * (1 + rng.normal(0, 0.02, 2) * s)),
         "touch_noise_px": float(min(20.0, g("screen", "touch_noise_px") + 1.0 * s)),
     }
+    description = f"random_profile(seed={seed}, severity={severity})"
+    moves = {}
+    if move_session is not None:
+        description = description[:-1] + f", move_session={move_session})"
+        moves = {MOVES: base.values.get(MOVES, []) + [draw_move(seed, s, move_session)]}
     return base.replace(
+        **moves,
         profile={
             "name": f"random-{seed}-s{severity:g}",
             "seed": int(seed),
-            "description": f"random_profile(seed={seed}, severity={severity})",
+            "description": description,
         },
         joints={
             "offset_rad": _clip(g("joints", "offset_rad") + rng.normal(0, 0.026, 6) * s, 0.2),

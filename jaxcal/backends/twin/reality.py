@@ -10,7 +10,8 @@ band), driving the links under gravity; contacts with the table and the screen s
 The screen reports a touch at the first contact of the finger with its surface, converted to
 pixels through the screen's true pose and pixel pitch (noise, rounding, clamped to the panel;
 contacts on the bezel report nothing). Encoders read ``(q_true - offset) / gain`` quantised to
-4096 ticks per motor turn, plus noise.
+4096 ticks per motor turn, plus noise. The screen stands where the profile's moves for this
+session put it, and moves during the session where one says so (:mod:`.moves`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from jaxcal.backends.base import Touch
+from jaxcal.backends.twin.moves import ScreenMove, check_session, moved_pose, split_moves
 from jaxcal.backends.twin.profile import BODIES, TwinProfile
 from jaxcal.robot.constants import JOINT_NAMES, NICO_SCENE_XML, TICK_RAD
 
@@ -43,13 +45,19 @@ class MoveReport:
 
 
 class TwinReality:
-    """MuJoCo model + data of one NICO with its profile. Not part of any public interface: the
-    twin's ``Arm`` and ``Touchscreen`` wrap it."""
+    """MuJoCo model + data of one NICO with its profile, in session ``session`` (which of the
+    profile's screen moves apply, :mod:`.moves`). Not part of any public interface: the twin's
+    ``Arm`` and ``Touchscreen`` wrap it."""
 
     def __init__(
-        self, profile: TwinProfile, q_start: np.ndarray | None = None, seed: int | None = None
+        self,
+        profile: TwinProfile,
+        q_start: np.ndarray | None = None,
+        seed: int | None = None,
+        session: int = 1,
     ):
         self.profile = profile
+        self.session = check_session(session)
         self.model = self._build(profile)
         self.data = mujoco.MjData(self.model)
         p = profile.get
@@ -79,6 +87,11 @@ class TwinReality:
         self.finger = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS}
         self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
         self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")
+        self.screen_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "touchscreen")
+        self.n_touches = 0  # touches the panel reported in this session
+        start_moves, self._pending_moves = split_moves(profile.screen_moves(), self.session)
+        for move in start_moves:
+            self.move_screen(move)
         self.kp = m.actuator_gainprm[:, 0].copy()
         self.bias = m.actuator_biasprm[:, :3].copy()
         self.torque_on = True
@@ -149,6 +162,26 @@ class TwinReality:
             act.biasprm[2] = zeta[i]  # positive: damping ratio (MuJoCo's dampratio convention)
             act.forcerange = act.forcerange  # unchanged: motor torque limits
         return spec.compile()
+
+    # -- the screen's place -----------------------------------------------------------------------
+    def move_screen(self, move: ScreenMove) -> None:
+        """Move the panel now (``move``'s session and touch count are not looked at): for tests,
+        and for the profile's moves (at the start of a session, or after its touches)."""
+        m, b = self.model, self.screen_body
+        R_body = Rotation.from_quat(m.body_quat[b], scalar_first=True).as_matrix()
+        R_site = Rotation.from_quat(m.site_quat[self.px_site], scalar_first=True).as_matrix()
+        R_new, p_new = moved_pose(R_body, m.body_pos[b], R_site, move, _SURFACE_Z)
+        m.body_pos[b] = p_new
+        m.body_quat[b] = Rotation.from_matrix(R_new).as_quat(scalar_first=True)
+        mujoco.mj_kinematics(m, self.data)  # the pixel frame where the panel now is
+
+    def _due_move(self) -> bool:
+        """A move of this session is due: its touches have been made and the finger has been
+        off the glass for the debounce time."""
+        return (
+            self.n_touches >= self._pending_moves[0].after_touches
+            and self.data.time - self.last_contact_t > DEBOUNCE_S
+        )
 
     # -- joint spaces ---------------------------------------------------------------------------
     def to_true(self, q_cmd: np.ndarray) -> np.ndarray:
@@ -267,7 +300,10 @@ class TwinReality:
                 targets = self.to_true(self._ramp(steps)[0])
         qpos, ctrl, lo, hi, qsl = d.qpos, d.ctrl, -self.band, self.band, self._qsl
         k = 0
+        pending = self._pending_moves
         while d.time < t_end - 1e-12:
+            if pending and self._due_move():  # checked every step: whatever the chunks of time
+                self.move_screen(pending.pop(0))
             if self.torque_on:
                 target = targets[k]
                 # deadband: no proportional torque inside it, shifted outside (continuous)
@@ -325,6 +361,7 @@ class TwinReality:
         px = np.clip(np.round(px), 0, [w - 1, h - 1])
         touch = Touch(float(px[0]), float(px[1]), float(d.time))
         self.touches.append(touch)
+        self.n_touches += 1
         if self._move_log is not None:
             self._move_log.append((touch, (d.qpos[self.qadr] - self.offset) / self.gain))
 

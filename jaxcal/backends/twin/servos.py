@@ -50,6 +50,7 @@ import numpy as np
 from jaxcal.backends.base import Touch
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel import motor_config as mc
+from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
 from jaxcal.errors import HardwareError
@@ -178,6 +179,7 @@ class TwinServos:
         config: MotorConfig (default NICO's right arm); its joints must be JOINT_NAMES.
         touch_sink: where touches go: an object with ``press(px, py, t)`` and ``release(t)``
             (e.g. :class:`FifoTouchSink`), or None (kept in :meth:`touch_log` only).
+        session: the twin's session (from 1): where the profile's screen moves put the screen.
     """
 
     def __init__(
@@ -190,6 +192,7 @@ class TwinServos:
         config=None,
         touch_sink=None,
         run_moves: bool = False,
+        session: int = 1,
     ):
         from jaxcal.backends.twin import default_profile  # cycle: twin/__init__ imports this module
 
@@ -198,6 +201,7 @@ class TwinServos:
         self.profile_toml = profile.to_toml() if isinstance(profile, TwinProfile) else str(profile)
         TwinProfile.from_dict(_loads(self.profile_toml))  # fail here, not in the bus process
         self.seed = seed
+        self.session = check_session(session)
         self.protocol = float(protocol)
         self.q_start = None if q_start is None else np.asarray(q_start, dtype=float)
         self.config = config or mc.MotorConfig.default()
@@ -233,7 +237,9 @@ class TwinServos:
         """The TwinReality (built on first use)."""
         if self._reality is None:
             profile = TwinProfile.from_dict(_loads(self.profile_toml))
-            self._reality = TwinReality(profile, q_start=self.q_start, seed=self.seed)
+            self._reality = TwinReality(
+                profile, q_start=self.q_start, seed=self.seed, session=self.session
+            )
             self._t_goal = float(self._reality.data.time)
             if self.touch_sink is not None and hasattr(self.touch_sink, "open"):
                 self.touch_sink.open()

@@ -5,181 +5,27 @@ jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibrat
 jaxcal twin serve [--protocol 2]           the twin as hardware: a Dynamixel bus + touch events
 jaxcal calibrate --backend twin --out DIR  the calibration procedure into a run folder
 jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded touches
+jaxcal relocate --model M.eqx --data SESSION --out M2.eqx   the model for a moved screen
 jaxcal refine --data PATH --out DIR        identify the arm and the screen from the touches
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import signal
 import sys
-from pathlib import Path
 
-import jax
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-from jaxcal.backends.twin import default_profile, random_profile
-from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.backends.twin.serve import serve_twin
-from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import calibrate
+from jaxcal.cli.commands import (
+    cmd_calibrate,
+    cmd_convert,
+    cmd_lint,
+    cmd_refine,
+    cmd_relocate,
+    cmd_train,
+    cmd_twin_profile,
+    cmd_twin_serve,
+)
 from jaxcal.errors import JaxcalError
-from jaxcal.models.fitting import train_model, training_data
-from jaxcal.models.io import save_model
-from jaxcal.models.m1 import M1
-from jaxcal.refine.job import run_refinement
-from jaxcal.refine.params import ALIASES, GROUPS, parse_groups
-
-
-def _convert(args: argparse.Namespace) -> int:
-    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
-    from jaxcal.modelio import convert_urdf
-
-    out = Path(args.output) if args.output else Path(args.model).with_suffix(".xml")
-    if out.resolve() == Path(args.model).resolve():
-        raise JaxcalError(f"output {out} would overwrite the input; give -o OUT.xml")
-    report = convert_urdf(
-        args.model,
-        out,
-        mesh_dir=args.mesh_dir,
-        min_mass=args.min_mass,
-        min_inertia=args.min_inertia,
-        keep_frames=not args.no_sites,
-    )
-    print(f"wrote {report.out_path}")
-    if report.sites:
-        print(f"frames kept as sites: {', '.join(report.sites)}")
-    for link, what, old, new in report.bounded:
-        print(f"bounded {what} of {link}: {old:g} -> {new:g}")
-    for mesh in report.unresolved_meshes:
-        print(f"unresolved mesh (skipped): {mesh}")
-    for warning in report.warnings:
-        print(f"warning: {warning}")
-    return 0
-
-
-def _lint(args: argparse.Namespace) -> int:
-    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
-    from jaxcal.modelio import lint_model
-
-    findings = lint_model(args.model)
-    for f in findings:
-        print(f"{f.severity}: [{f.code}] {f.message}")
-    errors = sum(f.severity == "error" for f in findings)
-    warnings = sum(f.severity == "warning" for f in findings)
-    print(f"{args.model}: {errors} error(s), {warnings} warning(s), {len(findings)} finding(s)")
-    return 1 if errors or (args.strict and warnings) else 0
-
-
-def _twin_profile(args: argparse.Namespace) -> int:
-    base = TwinProfile.nominal() if args.around == "nominal" else default_profile()
-    profile = random_profile(args.seed, args.severity, base=base)
-    path = profile.save(args.output)
-    print(f"wrote {path} (profile id {profile.id})")
-    return 0
-
-
-def _twin_serve(args: argparse.Namespace) -> int:
-    def _terminate(signum, frame):
-        raise KeyboardInterrupt  # clean up (FIFO, files) on SIGTERM too
-
-    signal.signal(signal.SIGTERM, _terminate)
-    serve_twin(
-        args.profile,
-        args.seed,
-        float(args.protocol),
-        args.dir,
-        announce=lambda line: print(line, flush=True),
-        time_mode=args.time,
-        time_scale=args.time_scale,
-        dt_per_packet=args.dt_per_packet,
-    )
-    return 0
-
-
-def _calibrate(args: argparse.Namespace) -> int:
-    jax.config.update("jax_enable_x64", True)  # the procedure's IK and maps in float64
-    cfg = CalibrationConfig(
-        duration_s=args.duration,
-        seed=args.targets_seed,
-        grid_shape=tuple(args.grid),
-        random_per_quadrant=args.random_per_quadrant,
-        line_counts=tuple(args.lines),
-        n_edge=args.edge,
-    )
-    columns = (
-        TextColumn("{task.description:10}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, transient=False) as bars:
-        tasks: dict[str, int] = {}
-
-        def progress(step: str, done: int, total: int) -> None:
-            if step not in tasks:
-                tasks[step] = bars.add_task(step, total=total)
-            bars.update(tasks[step], completed=done)
-
-        result = calibrate(
-            Path(args.out),
-            args.backend,
-            cfg,
-            target_map=M1.from_calibration,
-            profile=args.profile,
-            seed=args.seed,
-            port=args.port,
-            motor_config=args.config,
-            touch=args.touch,
-            resume=args.resume,
-            progress=progress,
-        )
-    summary = json.loads((Path(args.out) / "summary.json").read_text())
-    m1 = summary["m1_error_mm"]
-    print(
-        f"{len(result.dataset)} touches ({summary['misses']} misses, {summary['timeouts']} "
-        f"timeouts); M1 error mean {m1['mean']:.1f} mm, median {m1['median']:.1f} mm; "
-        f"run folder {args.out}"
-    )
-    return 0
-
-
-def _train(args: argparse.Namespace) -> int:
-    jax.config.update("jax_enable_x64", True)
-    data = training_data(args.data)
-    model, report = train_model(args.model, data, seed=args.seed)
-    path = save_model(
-        args.out,
-        model,
-        hyper=report.get("hyper"),
-        data_sha256=data.sha256,
-        domain=data.domain,
-        extra={"training": report},
-    )
-    print(json.dumps(report))
-    print(f"wrote {path}")
-    return 0
-
-
-def _refine(args: argparse.Namespace) -> int:
-    report = run_refinement(
-        args.data,
-        args.out,
-        groups=parse_groups(args.params),
-        robust=args.robust,
-        motor_config=args.motor_config,
-        record=not args.no_record,
-        joints=args.joints,
-    )
-    if report.get("export_refused"):
-        print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")
-        return 1
-    bad = report["plausible"]
-    if not bad["plausible"]:
-        names = bad["outside_range"] + [b["name"] for b in bad["beyond_3_sigma"]]
-        print(f"warning: implausible parameters (outside their range or 3 sigma): {names}")
-    return 0
+from jaxcal.refine.params import ALIASES, GROUPS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -193,12 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--min-mass", type=float, default=1e-6, help="mass floor [kg]")
     conv.add_argument("--min-inertia", type=float, default=1e-10, help="inertia floor [kg m^2]")
     conv.add_argument("--no-sites", action="store_true", help="keep frame links as bodies only")
-    conv.set_defaults(func=_convert)
+    conv.set_defaults(func=cmd_convert)
 
     lint = sub.add_parser("lint", help="check a URDF or MJCF model")
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
-    lint.set_defaults(func=_lint)
+    lint.set_defaults(func=cmd_lint)
 
     twin = sub.add_parser("twin", help="the NICO digital twin")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
@@ -211,8 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
         default="default",
         help="draw around the default (fitted) profile or the nominal MJCF",
     )
+    prof.add_argument("--move-session", type=int, help="draw a screen move from this session on")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
-    prof.set_defaults(func=_twin_profile)
+    prof.set_defaults(func=cmd_twin_profile)
     serve = twin_sub.add_parser(
         "serve",
         help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
@@ -241,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.005,
         help="simulated seconds per packet (--time packet)",
     )
-    serve.set_defaults(func=_twin_serve)
+    serve.set_defaults(func=cmd_twin_serve)
 
     cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
@@ -272,10 +119,30 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--random-per-quadrant", type=int, default=30)
     cal.add_argument("--edge", type=int, default=0, help="edge targets (default 0)")
     cal.add_argument("--targets-seed", type=int, default=0, help="seed of the random targets")
-    cal.set_defaults(func=_calibrate)
+    cal.add_argument("--session", type=int, help="twin: the session of its screen moves (1)")
+    cal.add_argument("--check-every", type=int, default=0, help="touches per screen check (0: off)")
+    cal.add_argument("--check-mm", type=float, default=5.0, help="stop: check %(default)s+ mm off")
+    cal.add_argument(
+        "--strategy",
+        choices=("paper", "spread", "active"),
+        default="paper",
+        help="paper (default: heights, lines, random, aimed by M1); for jaxcal refine: spread "
+        "(--budget targets spread out) or active (each next target where a refit learns most)",
+    )
+    cal.add_argument("--budget", type=int, help="spread / active: the number of touches")
+    cal.add_argument("--seed-touches", type=int, default=8, help="active: spread ones first")
+    cal.add_argument(
+        "--stop-mm", type=float, help="active: stop once the predicted 95 %% error is under MM"
+    )
+    cal.set_defaults(func=cmd_calibrate)
 
-    tr = sub.add_parser("train", help="train M1, M2 or M3 on recorded touches")
-    tr.add_argument("--model", required=True, choices=("m1", "m2", "m3"))
+    tr = sub.add_parser("train", help="train M1, M2, M3 or M4 on recorded touches")
+    tr.add_argument(
+        "--model",
+        required=True,
+        choices=("m1", "m2", "m3", "m4"),
+        help="m4: the refined arm and screen plus a learned residual (needs joint read-backs)",
+    )
     tr.add_argument(
         "--data",
         required=True,
@@ -283,7 +150,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
-    tr.set_defaults(func=_train)
+    tr.set_defaults(func=cmd_train)
+
+    rel = sub.add_parser("relocate", help="a model for a moved screen, from three touches")
+    rel.add_argument("--model", required=True, help="model file (NAME.eqx) to re-locate")
+    rel.add_argument("--data", required=True, help="one session: .parquet or a NICO folder")
+    rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
+    rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: largest triangle)")
+    rel.add_argument("--height", action="store_true", help="fit the height (needs targets' z)")
+    rel.set_defaults(func=cmd_relocate)
 
     ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
     ref.add_argument(
@@ -308,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
     ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
-    ref.set_defaults(func=_refine)
+    ref.set_defaults(func=cmd_refine)
     return parser
 
 
@@ -323,7 +198,3 @@ def main(argv: list[str] | None = None) -> int:
     except JaxcalError as exc:
         print(f"jaxcal {args.command}: error: {exc}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

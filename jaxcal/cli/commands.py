@@ -1,0 +1,223 @@
+"""What the ``jaxcal`` subcommands do: one handler per subcommand (parsed arguments in, an exit
+code out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+from pathlib import Path
+
+import jax
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from jaxcal.backends.twin import default_profile, random_profile
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.serve import serve_twin
+from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.run import calibrate, collect_spread
+from jaxcal.errors import InvalidValueError, JaxcalError
+from jaxcal.models.fitting import train_model, training_data
+from jaxcal.models.io import save_model
+from jaxcal.models.m1 import M1
+from jaxcal.models.relocate import read_session, relocate_model
+from jaxcal.refine.active import collect_active
+from jaxcal.refine.job import run_refinement
+from jaxcal.refine.params import parse_groups
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
+    from jaxcal.modelio import convert_urdf
+
+    out = Path(args.output) if args.output else Path(args.model).with_suffix(".xml")
+    if out.resolve() == Path(args.model).resolve():
+        raise JaxcalError(f"output {out} would overwrite the input; give -o OUT.xml")
+    report = convert_urdf(
+        args.model,
+        out,
+        mesh_dir=args.mesh_dir,
+        min_mass=args.min_mass,
+        min_inertia=args.min_inertia,
+        keep_frames=not args.no_sites,
+    )
+    print(f"wrote {report.out_path}")
+    if report.sites:
+        print(f"frames kept as sites: {', '.join(report.sites)}")
+    for link, what, old, new in report.bounded:
+        print(f"bounded {what} of {link}: {old:g} -> {new:g}")
+    for mesh in report.unresolved_meshes:
+        print(f"unresolved mesh (skipped): {mesh}")
+    for warning in report.warnings:
+        print(f"warning: {warning}")
+    return 0
+
+
+def cmd_lint(args: argparse.Namespace) -> int:
+    # lazy: jaxcal.modelio loads yourdfpy and trimesh (~1 s), which only convert and lint need
+    from jaxcal.modelio import lint_model
+
+    findings = lint_model(args.model)
+    for f in findings:
+        print(f"{f.severity}: [{f.code}] {f.message}")
+    errors = sum(f.severity == "error" for f in findings)
+    warnings = sum(f.severity == "warning" for f in findings)
+    print(f"{args.model}: {errors} error(s), {warnings} warning(s), {len(findings)} finding(s)")
+    return 1 if errors or (args.strict and warnings) else 0
+
+
+def cmd_twin_profile(args: argparse.Namespace) -> int:
+    base = TwinProfile.nominal() if args.around == "nominal" else default_profile()
+    profile = random_profile(args.seed, args.severity, base=base, move_session=args.move_session)
+    path = profile.save(args.output)
+    print(f"wrote {path} (profile id {profile.id})")
+    return 0
+
+
+def cmd_twin_serve(args: argparse.Namespace) -> int:
+    def _terminate(signum, frame):
+        raise KeyboardInterrupt  # clean up (FIFO, files) on SIGTERM too
+
+    signal.signal(signal.SIGTERM, _terminate)
+    serve_twin(
+        args.profile,
+        args.seed,
+        float(args.protocol),
+        args.dir,
+        announce=lambda line: print(line, flush=True),
+        time_mode=args.time,
+        time_scale=args.time_scale,
+        dt_per_packet=args.dt_per_packet,
+    )
+    return 0
+
+
+def _collect(args: argparse.Namespace, cfg: CalibrationConfig, progress) -> int:
+    """``--strategy spread|active``: the screen located, then ``--budget`` touches to refine."""
+    if args.budget is None and not args.resume:
+        raise InvalidValueError(f"--strategy {args.strategy} needs --budget N (touches)")
+    if args.stop_mm is not None and args.strategy != "active":
+        raise InvalidValueError("--stop-mm applies to --strategy active only")
+    out, how = Path(args.out), dict(profile=args.profile, seed=args.seed, port=args.port)
+    how.update(motor_config=args.config, touch=args.touch, resume=args.resume, progress=progress)
+    if args.strategy == "spread":
+        ds = collect_spread(out, args.backend, cfg, n_touches=args.budget or 1, **how)
+    else:
+        how.update(budget=args.budget, seed_touches=args.seed_touches, stop_mm=args.stop_mm)
+        ds = collect_active(out, args.backend, cfg, **how)
+    miss, late = (int((ds.status == k).sum()) for k in ("miss", "timeout"))
+    print(f"{len(ds)} touches ({miss} misses, {late} timeouts); next: jaxcal refine --data {out}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    jax.config.update("jax_enable_x64", True)  # the procedure's IK and maps in float64
+    if args.strategy == "paper" and (args.budget is not None or args.stop_mm is not None):
+        raise InvalidValueError("--budget and --stop-mm apply to --strategy spread or active")
+    cfg = CalibrationConfig(
+        duration_s=args.duration,
+        seed=args.targets_seed,
+        grid_shape=tuple(args.grid),
+        random_per_quadrant=args.random_per_quadrant,
+        line_counts=tuple(args.lines),
+        n_edge=args.edge,
+        check_every=args.check_every,
+        check_mm=args.check_mm,
+    )
+    columns = (
+        TextColumn("{task.description:10}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, transient=False) as bars:
+        tasks: dict[str, int] = {}
+
+        def progress(step: str, done: int, total: int) -> None:
+            if step not in tasks:
+                tasks[step] = bars.add_task(step, total=total)
+            bars.update(tasks[step], completed=done)
+
+        if args.strategy != "paper":
+            return _collect(args, cfg, progress)
+        result = calibrate(
+            Path(args.out),
+            args.backend,
+            cfg,
+            target_map=M1.from_calibration,
+            profile=args.profile,
+            seed=args.seed,
+            port=args.port,
+            motor_config=args.config,
+            touch=args.touch,
+            resume=args.resume,
+            progress=progress,
+            session=args.session,
+        )
+    summary = json.loads((Path(args.out) / "summary.json").read_text())
+    m1 = summary["m1_error_mm"]
+    checks = summary.get("check_touches", 0)
+    print(
+        f"{len(result.dataset)} touches ({summary['misses']} misses, {summary['timeouts']} "
+        f"timeouts{f', {checks} screen-check touches' if checks else ''}); "
+        f"M1 error mean {m1['mean']:.1f} mm, median {m1['median']:.1f} mm; "
+        f"run folder {args.out}"
+    )
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    jax.config.update("jax_enable_x64", True)
+    data = training_data(args.data)
+    model, report = train_model(args.model, data, seed=args.seed)
+    path = save_model(
+        args.out,
+        model,
+        hyper=report.get("hyper"),
+        data_sha256=data.sha256,
+        domain=data.domain,
+        extra={"training": report},
+    )
+    print(json.dumps(report))
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_relocate(args: argparse.Namespace) -> int:
+    jax.config.update("jax_enable_x64", True)
+    try:
+        touches = args.touches and [int(v) for v in args.touches.split(",")]
+    except ValueError:
+        raise JaxcalError(f"--touches takes row numbers like 0,8,30: {args.touches!r}") from None
+    s = read_session(args.data)
+    r = relocate_model(args.model, s.px, s.target_m, args.out, height=args.height, touches=touches)
+    how = "as given" if touches else "the three spanning the largest triangle"
+    print(f"session {s.name}: {len(s.px)} rows; touches rows {r['rows']} ({how})")
+    (sx, sy), (mx, my), dz = r["shift_px"], r["shift_mm"], r["dz_mm"]
+    print(f"shift {sx:+.1f}, {sy:+.1f} px (the centre pixel moves {mx:+.1f}, {my:+.1f} mm in x, y)")
+    print(f"angle {r['angle_deg']:+.2f} deg" + (f"; dz {dz:+.1f} mm" if args.height else ""))
+    pairs = zip(r["rows"], r["residual_mm"], r["before_mm"], strict=True)
+    print("x, y residuals [mm]:", ", ".join(f"row {i} {e:.1f} (was {b:.1f})" for i, e, b in pairs))
+    print(f"wrote {r['out']}")
+    return 0
+
+
+def cmd_refine(args: argparse.Namespace) -> int:
+    report = run_refinement(
+        args.data,
+        args.out,
+        groups=parse_groups(args.params),
+        robust=args.robust,
+        motor_config=args.motor_config,
+        record=not args.no_record,
+        joints=args.joints,
+    )
+    if report.get("export_refused"):
+        print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")
+        return 1
+    bad = report["plausible"]
+    if not bad["plausible"]:
+        names = bad["outside_range"] + [b["name"] for b in bad["beyond_3_sigma"]]
+        print(f"warning: implausible parameters (outside their range or 3 sigma): {names}")
+    return 0
