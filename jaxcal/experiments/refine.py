@@ -1,7 +1,9 @@
 """``python -m jaxcal.experiments.refine``: calibrate the twin by refinement and evaluate it.
 
 1. Collect: the reference points locate the screen, then ``--touches`` (default 40) targets
-   spread over the reachable screen (:func:`jaxcal.calib.run.collect_spread`).
+   spread over the reachable screen (:func:`jaxcal.calib.run.collect_spread`); with
+   ``--active``, as many touches chosen one by one after 8 spread ones
+   (:func:`jaxcal.refine.active.collect_active`).
 2. Refine: :func:`jaxcal.refine.job.run_refinement` on those touches (``refinement/``).
 3. Evaluate closed loop on the same 250 targets as the M1-M3 experiments (200 random, 50 near
    the edge, the same seed and located screen): each target is the refined screen's point,
@@ -32,6 +34,7 @@ from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.refine.active import collect_active
 from jaxcal.refine.job import run_refinement
 from jaxcal.refine.params import parse_groups
 from jaxcal.refine.targets import load_glass_targets, load_refined
@@ -64,6 +67,25 @@ def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) ->
     }
 
 
+def evaluate_refined(out, refinement, ds, cfg, n_random, n_edge, seed, profile, record):
+    """Step 3: the closed-loop evaluation through a refinement folder (its ``refined.json``
+    and ``refined.xml``) on the screen the collection ``ds`` located; returns its dataset."""
+    refinement = Path(refinement)
+    return evaluate_on_twin(
+        out,
+        refinement / "refined.json",
+        CalibrationResult(ScreenFrame.from_dict(ds.meta["screen"]), None, None, 0, ds),
+        cfg,
+        lambda p: load_glass_targets(p, press_m=cfg.press_m),
+        n_random,
+        n_edge,
+        seed,
+        profile,
+        record,
+        aim_robot_xml=str(refinement / "refined.xml"),
+    )
+
+
 def run(
     out: Path,
     profile: str | None = None,
@@ -75,41 +97,28 @@ def run(
     n_random: int = 200,
     n_edge: int = 50,
     log=print,
+    active: bool = False,
 ) -> dict:
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
-    log(f"collecting {n_touches} spread touches on the twin (seed {seed}, {duration:g} s) ...")
-    ds = collect_spread(
-        out / "collection",
-        "twin",
-        cfg,
-        n_touches=n_touches,
-        profile=profile,
-        seed=seed,
-        record=record,
-    )
+    how = "active" if active else "spread"
+    log(f"collecting {n_touches} {how} touches on the twin (seed {seed}, {duration:g} s) ...")
+    twin = dict(profile=profile, seed=seed, record=record)
+    if active:
+        ds = collect_active(out / "collection", "twin", cfg, budget=n_touches, **twin)
+    else:
+        ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     report = run_refinement(
         out / "collection", out / "refinement", groups=groups, record=record, print_fn=log
     )
     if report.get("export_refused"):
         raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
-    collection = CalibrationResult(frame, None, None, 0, ds)
-    ev = evaluate_on_twin(
-        out / "evaluation",
-        out / "refinement" / "refined.json",
-        collection,
-        cfg,
-        lambda p: load_glass_targets(p, press_m=cfg.press_m),
-        n_random,
-        n_edge,
-        seed,
-        profile,
-        record,
-        aim_robot_xml=str(out / "refinement" / "refined.xml"),
+    ev = evaluate_refined(
+        out / "evaluation", out / "refinement", ds, cfg, n_random, n_edge, seed, profile, record
     )
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)
@@ -120,6 +129,7 @@ def run(
     refined, _ = load_refined(out / "refinement" / "refined.json")
     results = {
         "model": "refine",
+        "collection": how,
         "backend": "twin",
         "profile": prof.id,
         "profile_path": str(profile) if profile else "default",
@@ -174,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--touches", type=int, default=40, help="spread touches to refine from")
+    ap.add_argument(
+        "--active",
+        action="store_true",
+        help="choose the touches one by one (8 spread first) instead of spreading them all",
+    )
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
     ap.add_argument("--params", default="default", help="groups to fit (see jaxcal refine)")
     ap.add_argument("--eval-random", type=int, default=200)
@@ -193,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
             record=not args.no_record,
             n_random=args.eval_random,
             n_edge=args.eval_edge,
+            active=args.active,
         )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)

@@ -57,10 +57,76 @@ class ErrorMap:
 
 def fit_scatter_mm(refinement: Refinement, theta: dict, data: TouchData) -> float:
     """Per-axis rms of the fit's own touch residuals on the glass [mm] (weighted rows)."""
-    glass, _ = refinement.model.row_residuals(theta, data)
-    w = np.asarray(data.weight) * np.asarray(data.touched)
-    g2 = (np.asarray(glass) ** 2).sum(axis=1)
-    return float(np.sqrt((w * g2).sum() / max(2.0 * w.sum(), 1.0)))
+    return float(scatter_mm(refinement.model, theta, data))
+
+
+def scatter_mm(model, theta: dict, data: TouchData) -> jax.Array:
+    """:func:`fit_scatter_mm` of a :class:`~jaxcal.refine.model.TouchModel`, pure JAX."""
+    glass, _ = model.row_residuals(theta, data)
+    w = data.weight * data.touched
+    g2 = (glass**2).sum(axis=1)
+    return jnp.sqrt((w * g2).sum() / jnp.maximum(2.0 * w.sum(), 1.0))
+
+
+def glass_postures(refinement: Refinement, theta: dict, px) -> tuple[np.ndarray, np.ndarray]:
+    """The procedure's finger-down IK (its starts, rest posture and the arm's limits) on the
+    refined kinematics of ``theta``: the joints (k, n) [rad] that put the pad on the refined
+    screen at pixels ``px`` (k, 2), and whether each was reached (within :data:`REACH_TOL_M`,
+    as the workspace counts a point reachable): the postures a calibrated robot would touch
+    these points with."""
+    m = refinement.model
+    frame = m.screen_frame(theta)
+    centre = frame.to_sim(np.asarray(px, float)) + m.pad_radius_m * frame.normal
+    robot = m.robot
+    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+    reach = FingerReach(
+        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
+    )
+    res = reach.solver.solve(centre, params=m.kinematic_params(theta))
+    q = np.asarray(res.q, float)
+    reached = np.linalg.norm(np.asarray(m.fingertip(theta, jnp.asarray(q))) - centre, axis=1)
+    return q, reached < REACH_TOL_M
+
+
+def touch_jacobian(refinement: Refinement, theta: dict, rows: TouchData) -> jax.Array:
+    """``G`` (k, 2, p): how the touch predicted at each of ``rows`` (their read-back joints,
+    goals and torques: the servo and gravity groups act through them) moves with the fitted
+    parameters (:meth:`Refinement.flatten` order, physical units), forward mode: the pixel it
+    lands on, in millimetres at the fitted pitch, as a touch row of the fit sees it (the
+    pitch's own uncertainty included: at a fixed posture a pitch off by a fraction moves the
+    pixel by that fraction of its distance from the pixel origin). Pure JAX: jit it with
+    ``refinement`` bound."""
+    m = refinement.model
+    fixed = {g: theta[g] for g in theta if g not in m.groups}
+    _, _, pitch_mm, _ = m.screen(theta)
+    pitch_mm = jax.lax.stop_gradient(pitch_mm) * 1e3
+
+    def touch_mm(x):
+        th = {**fixed, **refinement.unflatten(x)}
+        pix, _ = m.predict(th, m.joint_angles(th, rows))
+        return pix * pitch_mm
+
+    return jax.jacfwd(touch_mm)(refinement.flatten(theta))
+
+
+def posture_rows(q) -> TouchData:
+    """Rows at the joints ``q`` (k, n) [rad] as reached: no servo shortfall (goal = read-back)
+    and no gravity load (the error map's postures)."""
+    q = jnp.asarray(q, jnp.float64)
+    ones = jnp.ones(q.shape[0])
+    z = jnp.zeros(q.shape)
+    return TouchData(q=q, px=z[:, :2], touched=ones, weight=ones, q_goal=q, tau=z)
+
+
+def predicted_error(G, covariance, scatter_mm):
+    """(mean (k,), 95th percentile (k,)) of the touch error ``|e|`` [mm] where ``e`` is
+    Gaussian with covariance ``G C G' + scatter^2 I`` (``G`` (k, 2, p) from
+    :func:`touch_jacobian`, ``C`` (p, p) the parameters' covariance), from fixed draws. Pure
+    JAX."""
+    cov = jnp.einsum("kip,pq,kjq->kij", G, covariance, G) + scatter_mm**2 * jnp.eye(2)
+    L = jnp.linalg.cholesky(cov + 1e-18 * jnp.eye(2))
+    e = jnp.linalg.norm(jnp.einsum("kij,dj->kdi", L, jnp.asarray(_DRAWS)), axis=2)  # (k, draws)
+    return e.mean(axis=1), jnp.quantile(e, 0.95, axis=1)
 
 
 def error_map(
@@ -74,44 +140,17 @@ def error_map(
     """The predicted error on a ``shape`` = (gx, gy) grid over the screen (``margin`` of its
     size left free at each edge), for the fitted ``theta`` and its ``covariance`` (over the
     fitted groups, :meth:`Refinement.flatten` order)."""
-    m = refinement.model
-    frame = m.screen_frame(theta)
-    W, H = m.resolution_px
+    W, H = refinement.model.resolution_px
     gx = np.linspace(margin * W, (1 - margin) * W, shape[0])
     gy = np.linspace(margin * H, (1 - margin) * H, shape[1])
     px = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
-    centre = frame.to_sim(px) + m.pad_radius_m * frame.normal
-    kp = m.kinematic_params(theta)
-    # the procedure's finger-down IK (its starts, rest posture and the arm's limits), on the
-    # refined kinematics: the postures a calibrated robot would touch these points with
-    robot = m.robot
-    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-    reach = FingerReach(
-        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
-    )
-    res = reach.solver.solve(centre, params=kp)
-    q = np.asarray(res.q, float)
-    reached = np.linalg.norm(np.asarray(m.fingertip(theta, jnp.asarray(q))) - centre, axis=1)
-    ok = reached < REACH_TOL_M  # as the workspace counts a point reachable
-    fixed = {g: theta[g] for g in theta if g not in m.groups}
-
-    def touch_mm(x, qi):
-        th = {**fixed, **refinement.unflatten(x)}
-        pix, _ = m.predict(th, qi[None])
-        _, _, pitch, _ = m.screen(th)
-        return pix[0] * pitch * 1e3
-
-    G = jax.vmap(jax.jacfwd(touch_mm), in_axes=(None, 0))(refinement.flatten(theta), q)
-    G = np.asarray(G)  # (k, 2, p)
-    cov = np.einsum("kip,pq,kjq->kij", G, covariance, G) + scatter_mm**2 * np.eye(2)
-    L = np.linalg.cholesky(cov + 1e-18 * np.eye(2))
-    e = np.linalg.norm(np.einsum("kij,dj->kdi", L, _DRAWS), axis=2)  # (k, draws)
-    mean = np.where(ok, e.mean(axis=1), np.nan)
-    p95 = np.where(ok, np.quantile(e, 0.95, axis=1), np.nan)
+    q, ok = glass_postures(refinement, theta, px)
+    G = touch_jacobian(refinement, theta, posture_rows(q))
+    mean, p95 = (np.asarray(a) for a in predicted_error(G, jnp.asarray(covariance), scatter_mm))
     return ErrorMap(
         grid_x=gx,
         grid_y=gy,
-        mean_mm=mean.reshape(len(gy), len(gx)),
-        p95_mm=p95.reshape(len(gy), len(gx)),
+        mean_mm=np.where(ok, mean, np.nan).reshape(len(gy), len(gx)),
+        p95_mm=np.where(ok, p95, np.nan).reshape(len(gy), len(gx)),
         scatter_mm=float(scatter_mm),
     )
