@@ -27,15 +27,15 @@ def test_kinematics_benchmark_quick_runs_and_reports():
     assert ik["reported_vs_recomputed_max_mm"] < 1e-3
 
 
-def test_unknown_benchmark_lists_choices():
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxcal.bench", "nope"], capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 2
-    assert (
-        "valid choices: ['calibration', 'kinematics', 'paper', 'predictor', 'refine', 'training', "
-        "'twin_fidelity']" in proc.stderr
-    )
+def test_unknown_benchmark_lists_choices(capsys):
+    """In this process (``python -m jaxcal.bench`` itself runs in the tests around this one)."""
+    from jaxcal.bench.__main__ import BENCHMARKS, main
+
+    assert main(["nope"]) == 2
+    err = capsys.readouterr().err
+    assert f"unknown benchmark 'nope'; valid choices: {sorted(BENCHMARKS)}" in err
+    every = {"calibration", "kinematics", "paper", "predictor", "refine", "training"}
+    assert every | {"twin_fidelity"} <= set(BENCHMARKS)
 
 
 def _run(*args):

@@ -150,13 +150,22 @@ def test_killed_at_random_points_and_resumed_equals_the_uninterrupted_run(
     reference, tmp_path, monkeypatch
 ):
     ref_out, ref = reference
-    n_records = len(J.read_journal(ref_out / "journal.jsonl")[0])
+    kinds = [r.get("kind") for r in J.read_journal(ref_out / "journal.jsonl")[0]]
+    touch_at = [k for k, kind in enumerate(kinds) if kind == "touch"]
     rng = np.random.default_rng(7)
-    points = sorted(rng.choice(np.arange(1, n_records), size=4, replace=False).tolist())
-    for trial, k in enumerate(points):
+    # Each trial re-runs the whole procedure (about 20 s of twin physics), so two kill points,
+    # one per way a resume differs: killed cleanly while the screen is still being located (the
+    # resume replays the search's I/O and rebuilds every later step), and killed while writing a
+    # touch record, its line torn (the durable record that must be neither lost nor repeated).
+    # test_cli_calibrate_killed_with_sigkill_resumes kills a run in its touch phase too.
+    points = [
+        (int(rng.integers(1, kinds.index("screen"))), False),
+        (int(rng.choice(touch_at[1:-1])), True),
+    ]
+    for trial, (k, torn) in enumerate(points):
         out = tmp_path / f"trial{trial}"
         with monkeypatch.context() as mp:
-            mp.setattr(J.Journal, "append", _killing_append(k, torn=trial % 2 == 0))
+            mp.setattr(J.Journal, "append", _killing_append(k, torn=torn))
             with pytest.raises(_Killed):
                 calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
         touches_before = len(

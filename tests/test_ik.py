@@ -71,7 +71,7 @@ def test_rest_pose_pulls_redundancy_without_costing_accuracy():
 
 
 def test_compaction_off_gives_the_same_answers_on_easy_targets(solver):
-    targets = screen_targets(solver.fk, 50, seed=6)
+    targets = screen_targets(solver.fk, 64, seed=6)  # the batch size other tests compile too
     plain = IKSolver(solver.fk, IKOptions(compaction=False)).solve(targets)
     fast = solver.solve(targets)
     assert bool(np.all(plain.converged)) and bool(np.all(fast.converged))
@@ -79,7 +79,7 @@ def test_compaction_off_gives_the_same_answers_on_easy_targets(solver):
 
 
 def test_q_init_is_used_first(solver):
-    targets = screen_targets(solver.fk, 10, seed=3)
+    targets = screen_targets(solver.fk, 64, seed=3)  # the batch size other tests compile too
     first = solver.solve(targets)
     # starting at a solution converges at once, to that solution
     again = solver.solve(targets, q_init=first.q)
@@ -88,19 +88,22 @@ def test_q_init_is_used_first(solver):
 
 
 def test_jit_and_vmap_compose(solver):
-    targets = jnp.asarray(screen_targets(solver.fk, 8, seed=4)).reshape(2, 4, 3)
+    # 64 targets: the direct solve below reuses the program the other tests compiled
+    targets = jnp.asarray(screen_targets(solver.fk, 64, seed=4)).reshape(8, 8, 3)
     res = jax.jit(lambda t: solver.solve(t).q)(targets)
-    assert res.shape == (2, 4, 6)
+    assert res.shape == (8, 8, 6)
     direct = solver.solve(targets)
     np.testing.assert_allclose(np.asarray(res), np.asarray(direct.q), atol=1e-12)
 
 
 def test_other_arm_and_mjx_path():
     robot = generic_arm()
+    qs = robot.sample_configurations(20, seed=9)
+    # the targets from the chain for both paths (they agree to 1e-9 m, tests/test_kinematics.py):
+    # MJX called op by op costs seconds per new batch shape
+    targets = np.asarray(jaxcal.ForwardKinematics(robot, "tip", method="chain").position(qs))
     for method in ("chain", "mjx"):
         fk = jaxcal.ForwardKinematics(robot, "tip", method=method)
-        qs = robot.sample_configurations(20, seed=9)
-        targets = np.asarray(fk.position(qs))
         # one compiled loop (no compaction phases): MJX loops compile slowly on the CPU
         res = IKSolver(fk, IKOptions(table_size=1024, compaction=False)).solve(targets)
         assert np.mean(np.asarray(res.residual) < IK_SUCCESS_M) >= 0.95, method

@@ -105,7 +105,7 @@ def test_model_files_round_trip_and_refuse_the_wrong_thing(tmp_path):
     with pytest.raises(ModelFileError, match="not a jaxcal model"):
         load_model(tmp_path / "junk.eqx")
     with pytest.raises(Exception, match="valid choices"):
-        load_model(tmp_path / "m3.eqx", "m4")
+        load_model(tmp_path / "m3.eqx", "m9")
 
 
 def test_jaxcal_train_on_the_real_nico_folder(tmp_path, nico_dataset_path):

@@ -44,6 +44,16 @@ def offsets_ref(nico_model):
     return Refinement(model)
 
 
+@pytest.fixture(scope="module")
+def forty(nico_model):
+    """The truth (seed 0) and 40 touches of it with 0.3 mm of touch noise: the known-answer
+    tests' data, made once (the offsets-only model sees the same truth and makes the same
+    touches: its screen, fingertip and pitch come from the same theta)."""
+    theta = truth_theta(nico_model, seed=0)
+    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
+    return theta, synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+
+
 def test_residual_jacobian_matches_finite_differences(nico_model):
     model = TouchModel(
         nico_model.robot,
@@ -83,13 +93,13 @@ def test_chain_and_mjx_paths_give_the_same_jacobian(nico_model):
     np.testing.assert_allclose(J["mjx"], J["chain"], rtol=0, atol=1e-9 * np.abs(J["chain"]).max())
 
 
-def test_forty_touches_recover_the_joint_offsets_where_the_screen_and_tip_are_known(offsets_ref):
+def test_forty_touches_recover_the_joint_offsets_where_the_screen_and_tip_are_known(
+    offsets_ref, forty
+):
     """Known answer: with the screen and the fingertip known, 40 touches with 0.3 mm of touch
     noise recover all six joint offsets within 0.2 deg (measured: 0.09 deg at most)."""
     model = offsets_ref.model
-    theta = truth_theta(model, seed=0)
-    pitch_mm = float(model.pitch0.mean() * 1e3)
-    data = synthetic_touches(model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+    theta, data = forty
     known = {g: theta[g] for g in GROUPS if g not in model.groups}
     out = offsets_ref.fit(data, init=known)
     assert bool(out.converged)
@@ -97,15 +107,13 @@ def test_forty_touches_recover_the_joint_offsets_where_the_screen_and_tip_are_kn
     assert err_deg.max() < 0.2, err_deg
 
 
-def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model, nico_ref):
+def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model, nico_ref, forty):
     """Known answer with the default groups (joint offsets, fingertip, screen pose and pitch all
     unknown): the arm's middle joints come back within 0.1 deg, and new touches are predicted
     to about the noise. shoulder_z's offset and the screen's turn about the vertical, and the
     last wrist joint's offset and the fingertip, move the touches almost alike on one plane:
     those are left partly to their priors (measured: up to 0.35 and 0.9 deg off)."""
-    theta = truth_theta(nico_model, seed=0)
-    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
-    data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+    theta, data = forty
     out = nico_ref.fit(data)
     assert bool(out.converged)
     err_deg = np.abs(np.asarray(out.theta["joint_offset"] - theta["joint_offset"])) / DEG
@@ -120,7 +128,7 @@ def test_forty_touches_fit_arm_and_screen_and_predict_new_touches(nico_model, ni
 
 
 def test_forty_touches_recover_the_screen_pose_once_the_unobservable_pairs_are_pinned(
-    nico_model, nico_ref
+    nico_model, nico_ref, forty
 ):
     """Known answer for the screen: with the two directions one plane of touches cannot see
     pinned by tight priors at the truth (shoulder_z's offset, which trades against the screen's
@@ -129,9 +137,7 @@ def test_forty_touches_recover_the_screen_pose_once_the_unobservable_pairs_are_p
     and within 1.5 mm at the panel's far corners, extrapolated (measured: 1.2 mm), its normal
     within 0.5 deg (measured: 0.3 deg; the plane rests on the pad's height, weighted 0.2), and
     every joint offset within 0.2 deg."""
-    theta = truth_theta(nico_model, seed=0)
-    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
-    data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+    theta, data = forty
     priors = nico_priors()
     off = priors["joint_offset"]
     sd = np.asarray(off.sd).copy()
@@ -160,12 +166,13 @@ def test_forty_touches_recover_the_screen_pose_once_the_unobservable_pairs_are_p
 
 
 def test_one_vmapped_call_equals_separate_fits(nico_model, nico_ref):
-    """Bootstrap resamples as row weights: one jitted, vmapped call equals a fit per resample."""
+    """Bootstrap resamples as row weights: one jitted, vmapped call equals a fit per resample.
+    (40 touches, as the other tests of the default fit: the separate fits reuse its program.)"""
     theta = truth_theta(nico_model, seed=2)
-    data = synthetic_touches(nico_model, theta, 20, noise_px=0.5, seed=6)
+    data = synthetic_touches(nico_model, theta, 40, noise_px=0.5, seed=6)
     ref = nico_ref
     rng = np.random.default_rng(0)
-    weights = np.stack([np.bincount(rng.integers(0, 20, 20), minlength=20) for _ in range(3)])
+    weights = np.stack([np.bincount(rng.integers(0, 40, 40), minlength=40) for _ in range(3)])
     batch = data.with_weight(weights)
     axes = jax.tree.map(lambda _: None, data).replace(weight=0)
     out = jax.vmap(ref.pure, in_axes=(axes, None, None))(batch, ref.initial(), ref.prior_arrays())
@@ -196,15 +203,13 @@ def test_wrong_inputs_get_clear_errors(nico_model):
 
 
 def test_observability_names_what_one_plane_of_touches_cannot_separate(
-    nico_model, nico_ref, offsets_ref
+    nico_ref, offsets_ref, forty
 ):
     """Turning the arm about shoulder_z's vertical axis and turning the screen about the
     vertical move every touch alike, and so do the last wrist joint's offset and the fingertip
     offset: the report names both combinations (singular value ~0) and leaves them to the
     prior; with the screen and fingertip known, no joint offset is weak."""
-    theta = truth_theta(nico_model, seed=0)
-    pitch_mm = float(nico_model.pitch0.mean() * 1e3)
-    data = synthetic_touches(nico_model, theta, 40, noise_px=0.3 / pitch_mm, seed=5)
+    theta, data = forty
     ref = nico_ref
     obs = observe(ref, ref.fit(data).theta, data)
     combos = [{n for n, _ in w["combination"]} for w in obs.weak]
@@ -269,7 +274,7 @@ def test_a_robust_loss_discounts_planted_outliers_and_reports_them(nico_model, n
     px = np.asarray(data.px).copy()
     px[bad] += np.array([15.0, -9.0]) / pitch_mm
     dirty = data.replace(px=jnp.asarray(px))
-    new = synthetic_touches(nico_model, theta, 30, seed=12)
+    new = synthetic_touches(nico_model, theta, 40, seed=12)  # 40: programs compiled already
     err = {}
     huber = TouchModel(
         nico_model.robot,

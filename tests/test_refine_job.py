@@ -10,6 +10,7 @@ import pytest
 from refine_synth import DEG, synthetic_touches, truth_theta
 
 import jaxcal
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.calib.reach import FingerReach
 from jaxcal.calib.targets import spread_targets
 from jaxcal.calib.workspace import compute_workspace
@@ -57,7 +58,8 @@ def _dataset(model, theta, n, noise_px, seed, path):
 
 def test_iterate_is_the_jitted_fit_step_by_step(truth):
     model, theta = truth
-    data = synthetic_touches(model, theta, 30, noise_px=0.5, seed=2)
+    # 40 touches, as the dataset `jaxcal refine` fits below: its fit and steps are these programs
+    data = synthetic_touches(model, theta, 40, noise_px=0.5, seed=2)
     ref = Refinement(model)
     seen = []
     a = ref.fit(data)
@@ -174,7 +176,12 @@ def test_error_map_gaussian_arithmetic(truth):
 
 def test_spread_targets_cover_the_reachable_screen(robot):
     frame = nominal_screen_frame()
-    reach = FingerReach(robot, robot.lower, robot.upper, 0.004)
+    # within the servos' whole-tick range, as the arm and the refined targets reach (the IK
+    # built for those limits is the one the other tests here use: built and compiled once)
+    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
+    reach = FingerReach(
+        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
+    )
     ws = compute_workspace(
         reach.solver,
         frame,

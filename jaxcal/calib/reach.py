@@ -39,20 +39,25 @@ def hand_clearance(robot, q) -> np.ndarray:
     ]
     pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index_pad")
     q = np.atleast_2d(q)
-    out = np.empty(len(q))
+    # the loop only poses the model; the geometry is done on all configurations at once (per
+    # configuration in Python it cost ~7 s for the reach's 65,536-posture table)
+    z = np.empty((len(q), len(ids) + 1))  # the geoms' centre heights [m], the pad's last
+    R2 = np.empty((len(q), len(ids), 3))  # the third rows of the geoms' rotation matrices
     for k, qk in enumerate(q):
         d.qpos[robot.qpos_adr] = qk
         mujoco.mj_kinematics(m, d)
-        low = np.inf
-        for g in ids:
-            R, size = d.geom_xmat[g].reshape(3, 3), m.geom_size[g]
-            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                ext = np.abs(R[2]) @ size
-            else:  # capsule along its z
-                ext = abs(R[2, 2]) * size[1] + size[0]
-            low = min(low, d.geom_xpos[g][2] - ext)
-        out[k] = low - (d.geom_xpos[pad][2] - m.geom_size[pad][0])
-    return out
+        z[k] = d.geom_xpos[[*ids, pad], 2]
+        R2[k] = d.geom_xmat[ids, 6:9]
+    low = np.full(len(q), np.inf)
+    for j, g in enumerate(ids):
+        size = m.geom_size[g]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            a = np.abs(R2[:, j])
+            ext = a[:, 0] * size[0] + a[:, 1] * size[1] + a[:, 2] * size[2]
+        else:  # capsule along its z
+            ext = np.abs(R2[:, j, 2]) * size[1] + size[0]
+        low = np.minimum(low, z[:, j] - ext)
+    return low - (z[:, -1] - m.geom_size[pad][0])
 
 
 @dataclasses.dataclass(frozen=True)

@@ -174,7 +174,9 @@ def run(
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
     with (
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
-        _executor(workers, cache) as pool,
+        # a compilation cache the user configured (JAX_COMPILATION_CACHE_DIR) serves the workers
+        # too, so that they load what earlier runs compiled; else one for this run
+        _executor(workers, jax.config.jax_compilation_cache_dir or cache) as pool,
     ):
         futures = {}
         for d in durations:
