@@ -133,7 +133,11 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     from jaxcal.data.dataset import CalibrationDataset
     from jaxcal.experiments import paper
 
-    r = paper.run(tmp_path / "paper", workers=2, sizes=PAPER_SMALL, log=lambda *a: None)
+    # M1-M3 (M4's row is the same loop; its replay alone costs five refinements)
+    r = paper.run(
+        tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1", "m2", "m3"),
+        log=lambda *a: None,
+    )  # fmt: skip
     assert r["workers"] == 2
     assert set(r["m1_by_duration"]) == {"1s", "2s", "3s"}
     assert set(r["table1_twin_2s"]) == {"M1", "M2", "M3"}
@@ -165,3 +169,5 @@ def test_paper_experiment_refuses_unknown_sizes_and_no_workers(tmp_path):
         paper.run(tmp_path / "x", workers=1, sizes={"grid": (2, 2)})
     with pytest.raises(InvalidValueError, match="workers must be at least 1"):
         paper.run(tmp_path / "x", workers=0)
+    with pytest.raises(InvalidValueError, match=r"unknown models \['m5'\]; valid choices"):
+        paper.run(tmp_path / "x", workers=1, models=("m1", "m5"))

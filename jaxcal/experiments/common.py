@@ -70,6 +70,7 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
         str(Path(collection_dir) / "dataset.parquet"),
         ds.set[hit],
         collection.screen.resolution_px,
+        ds,  # M4 refines the arm from the whole collection's joints
     )
     model, report = train_model(kind, data, seed=seed)
     path = save_model(

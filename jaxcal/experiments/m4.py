@@ -31,9 +31,16 @@ from jaxcal.calib.run import collect_spread, evaluate
 from jaxcal.data.dataset import from_nico
 from jaxcal.errors import JaxcalError
 from jaxcal.experiments.common import default_out, evaluate_on_twin
-from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
+from jaxcal.experiments.figures import (
+    fig_boxplot,
+    fig_contour,
+    fig_deviations,
+    fig_joints,
+    fig_sim_deviations,
+)
 from jaxcal.experiments.metrics import (
     error_stats,
+    joint_diffs_deg,
     nico_quadrants,
     quadrants_of,
     screen_error_mm,
@@ -204,6 +211,11 @@ def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
         out / "fig7_errors.png", {"M3": m3_err / 10, "M4": err / 10}, title="real NICO, held out"
     )
     fig_contour(out / "fig8_contour.png", ds.c_r, err, title="M4 held-out error at the touches")
+    fig_sim_deviations(
+        out / "fig4_deviations.png", ds.c_s[:, :2], pred[:, :2],
+        "M4: commanded targets and held-out predictions",
+    )  # fmt: skip
+    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)}, title="real NICO")
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results

@@ -4,13 +4,14 @@ NICO twin, plus the replay numbers on the real NICO data.
 - M1 at 1, 2 and 3 s: a full collection each (36 height-grid points, 130 patterned + 120 random
   touches); its touches' 2-D errors per quadrant (the paper's Fig. 5) and joint deviations
   (Fig. 6); grid deviations at 1 and 2 s (Fig. 4).
-- M2 and M3 at 2 s, trained on the 2-s M1 collection, and M1 itself, each evaluated closed-loop on
-  the same 250 new targets (200 random, 50 near the edge): Table 1, Fig. 7 (boxplots), Fig. 8
-  (M3's error over the screen).
-- The real data: 5-fold held-out errors of M1, M2, M3 on the 245 two-second rows.
-The six twin runs are independent simulations (each its own twin and seed): they run in worker
-processes, one per CPU core (``--workers``), sharing one XLA compilation cache, and give the same
-results as one process. Writes ``results.json`` and the figures into the run folder (default
+- M2, M3 and M4 (the refined physics with its residual) at 2 s, trained on the 2-s M1 collection,
+  and M1 itself, each evaluated closed-loop on the same 250 new targets (200 random, 50 near the
+  edge): Table 1, Fig. 7 (boxplots), Fig. 8 (M3's error over the screen).
+- The real data: 5-fold held-out errors of every model on the 245 two-second rows.
+``--models`` picks the models of Table 1 and the replay (default all four). The twin runs are
+independent simulations (each its own twin and seed): they run in worker processes, one per CPU
+core (``--workers``), sharing one XLA compilation cache, and give the same results as one
+process. Writes ``results.json`` and the figures into the run folder (default
 ``logs/paper-<time>``).
 """
 
@@ -34,7 +35,8 @@ from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError
 from jaxcal.experiments import common, figures, metrics
-from jaxcal.models.io import load_model
+from jaxcal.experiments import m4 as m4_experiment
+from jaxcal.models.io import KINDS, load_model
 from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
 
@@ -129,8 +131,8 @@ def _executor(workers: int, cache_dir: str):
 
 
 def default_workers() -> int:
-    """Worker processes for the twin runs: one per CPU core, at most three (three collections
-    and three evaluations, the evaluations waiting on the 2-s collection)."""
+    """Worker processes for the twin runs: one per CPU core, at most three (three collections,
+    then the evaluations, which wait on the 2-s collection)."""
     return max(1, min(3, os.cpu_count() or 1))
 
 
@@ -143,11 +145,13 @@ def run(
     log=print,
     workers: int | None = None,
     sizes: dict | None = None,
+    models: tuple[str, ...] = KINDS,
 ) -> dict:
-    """The whole experiment into ``out``. The six twin runs (three collections, three
-    evaluations) are independent simulations, each with its own twin and seed, so ``workers``
-    processes (default :func:`default_workers`) run them side by side; the results do not
-    depend on ``workers``. ``sizes`` overrides :data:`PAPER_SIZES` (smaller runs for tests)."""
+    """The whole experiment into ``out``. The twin runs (three collections, an evaluation per
+    model of ``models``) are independent simulations, each with its own twin and seed, so
+    ``workers`` processes (default :func:`default_workers`) run them side by side; the results
+    do not depend on ``workers``. ``sizes`` overrides :data:`PAPER_SIZES` (smaller runs for
+    tests)."""
     import tempfile
 
     jax.config.update("jax_enable_x64", True)
@@ -163,12 +167,17 @@ def run(
     if unknown:
         raise InvalidValueError(f"unknown sizes {sorted(unknown)}; valid: {sorted(PAPER_SIZES)}")
     sizes = {**PAPER_SIZES, **(sizes or {})}
+    models = tuple(models)
+    wrong = [m for m in models if m not in KINDS]
+    if wrong or not models:
+        raise InvalidValueError(f"unknown models {wrong or '(none)'}; valid choices: {list(KINDS)}")
     results: dict = {
         "backend": "twin",
         "profile": prof.id,
         "seed": seed,
         "workers": workers,
         "sizes": {k: list(v) if isinstance(v, tuple) else v for k, v in sizes.items()},
+        "models": list(models),
         "m1_by_duration": {},
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
@@ -184,9 +193,10 @@ def run(
             futures[d] = pool.submit(_collect, out / f"m1-{d:g}s", d, profile, seed, record, sizes)
         col = futures[2.0].result()
         evals, reports = {}, {}
-        for kind in ("m1", "m2", "m3"):
+        for kind in models:
             path, reports[kind] = common.train_on_collection(kind, col, out / "m1-2s", out, seed)
-            log(f"evaluating {kind} on 250 new targets ...")
+            n_eval = sizes["eval_random"] + sizes["eval_edge"]
+            log(f"evaluating {kind} on {n_eval} new targets ...")
             evals[kind] = pool.submit(
                 _evaluate, out / f"eval-{kind}", path, col, profile, seed, record, sizes
             )
@@ -242,8 +252,11 @@ def run(
     results["paper_table1"] = metrics.PAPER_TABLE1
     real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
     results["replay_real_2s"] = {}
-    for kind in ("m1", "m2", "m3"):
-        r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
+    for kind in models:
+        if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
+            r = m4_experiment.run_replay(real, out / "replay-m4", seed, log=log)
+        else:
+            r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
         results["replay_real_2s"][kind] = {
             k: r[k] for k in ("mean_cm", "std_cm", "median_cm", "per_quadrant", "n_eval")
         }
@@ -287,13 +300,23 @@ def main(argv: list[str] | None = None) -> int:
         "--workers",
         type=int,
         default=default_workers(),
-        help="processes for the six twin runs (default: %(default)s, one per core, at most 3)",
+        help="processes for the twin runs (default: %(default)s, one per core, at most 3)",
+    )
+    ap.add_argument(
+        "--models",
+        nargs="+",
+        default=list(KINDS),
+        choices=KINDS,
+        help="the models of Table 1 and the replay (default: all)",
     )
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error(f"--workers must be at least 1, not {args.workers}")
     out = Path(args.out) if args.out else common.default_out("paper")
-    r = run(out, args.profile, args.seed, args.record, args.replay, workers=args.workers)
+    r = run(
+        out, args.profile, args.seed, args.record, args.replay, workers=args.workers,
+        models=tuple(args.models),
+    )  # fmt: skip
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
         print(
