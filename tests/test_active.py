@@ -94,6 +94,27 @@ def test_candidates_near_earlier_touches_are_left_out():
     np.testing.assert_array_equal(everywhere, valid)
 
 
+def test_the_spread_rule_keeps_only_candidates_far_from_the_touches():
+    """``spread``: a candidate stays only if its distance to the nearest touch is at least that
+    fraction of the farthest valid candidate's; 0 keeps all (no gap given), 1 only the
+    farthest."""
+    frame = nominal_screen_frame()
+    px = S.candidate_pixels(frame.resolution_px, (7, 4), 60.0)
+    valid = np.ones(len(px), bool)
+    touched = [{"target_px": px[0].tolist()}, {"target_px": px[9].tolist()}]
+    done = frame.to_sim(np.array([t["target_px"] for t in touched]))
+    d = np.linalg.norm(frame.to_sim(px)[:, None] - done[None], axis=2).min(axis=1)
+    half = A._apart(frame, px, valid, touched, 0.0, 0.5)
+    np.testing.assert_array_equal(half, d >= 0.5 * d.max())
+    assert 1 < half.sum() < len(px) - 2
+    np.testing.assert_array_equal(A._apart(frame, px, valid, touched, 0.0, 1.0), d == d.max())
+    np.testing.assert_array_equal(A._apart(frame, px, valid, touched, 0.0, 0.0), valid)
+    # the farthest counts among the valid candidates only
+    valid[np.argmax(d)] = False
+    far = A._apart(frame, px, valid, touched, 0.0, 1.0)
+    assert far.sum() >= 1 and not far[np.argmax(d)]
+
+
 def _rows(robot, q, px, goal_shift):
     q = np.asarray(q, float)
     return TouchData.from_arrays(q, px, q_goal=q + goal_shift, robot=robot)
@@ -260,6 +281,8 @@ def test_bad_settings_are_refused_with_the_valid_choices(tmp_path, capsys):
         collect_active(tmp_path / "b", budget=10, candidates=(1, 5))
     with pytest.raises(InvalidValueError, match="min_gap_mm"):
         collect_active(tmp_path / "b", budget=10, min_gap_mm=-2.0)
+    with pytest.raises(InvalidValueError, match=r"spread must be in \[0, 1\]"):
+        collect_active(tmp_path / "b", budget=10, spread=1.5)
     with pytest.raises(InvalidValueError, match="needs a budget"):
         collect_active(tmp_path / "b")
     spread = tmp_path / "spread"

@@ -42,7 +42,7 @@ from jaxcal.experiments.figures import pyplot
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.experiments.refine import evaluate_refined
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.refine.active import MIN_GAP_MM, collect_active
+from jaxcal.refine.active import MIN_GAP_MM, SPREAD, collect_active
 from jaxcal.refine.job import run_refinement
 from jaxcal.refine.selection import CRITERIA
 
@@ -113,6 +113,7 @@ def run(
     criterion: str = "d_optimal",
     candidates=(24, 15),
     min_gap_mm: float = MIN_GAP_MM,
+    spread: float = SPREAD,
     n_random: int = 200,
     n_edge: int = 50,
     duration: float = 2.0,
@@ -131,7 +132,9 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
     twin = dict(profile=profile, seed=seed, record=record)
-    active = dict(criterion=criterion, candidates=tuple(candidates), min_gap_mm=min_gap_mm)
+    active = dict(
+        criterion=criterion, candidates=tuple(candidates), min_gap_mm=min_gap_mm, spread=spread
+    )
     results: dict = {}
     targets: dict = {}
     for s in strategies:
@@ -174,6 +177,7 @@ def run(
         "criterion": criterion,
         "candidates": list(candidates),
         "min_gap_mm": min_gap_mm,
+        "spread": spread,
         "n_random": n_random,
         "n_edge": n_edge,
         "results": results,
@@ -241,6 +245,13 @@ def main(argv: list[str] | None = None) -> int:
         default=MIN_GAP_MM,
         help="active: leave out candidates this near an earlier touch (default %(default)s)",
     )
+    ap.add_argument(
+        "--spread",
+        type=float,
+        default=SPREAD,
+        help="active: leave out candidates nearer to the touches than this fraction of the "
+        "farthest one's distance (0: none; default %(default)s)",
+    )
     ap.add_argument("--eval-random", type=int, default=200)
     ap.add_argument("--eval-edge", type=int, default=50)
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
@@ -259,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
             args.criterion,
             tuple(args.candidates),
             args.min_gap_mm,
+            args.spread,
             args.eval_random,
             args.eval_edge,
             args.duration,

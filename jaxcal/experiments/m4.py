@@ -74,11 +74,14 @@ def run_twin(
     n_random: int = 200,
     n_edge: int = 50,
     move=None,
+    repeat: bool = False,
     log=print,
 ) -> dict:
     """``move`` = (dx [mm], dy [mm], yaw [deg]): the twin's screen moves by it after the
     calibration (from session 2, along its pixel axes); the model is evaluated on the moved
-    screen before and after a relocation from three touches (``results['screen_move']``)."""
+    screen before and after a relocation from three touches (``results['screen_move']``).
+    ``repeat``: the evaluation again with another twin noise seed, the same targets and
+    simulator targets (``results['repeatability']``, :func:`_repeatability`)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
     out = Path(out)
@@ -132,12 +135,38 @@ def run_twin(
             out, path, collection, cfg, profile_path, n_random, n_edge, seed, record, err, log
         )
         results["screen_move"]["move"] = move  # the experiment's own setting (not the twin's)
+    if repeat:
+        results["repeatability"] = _repeatability(out, path, collection, cfg, ev, n_random,
+                                                  n_edge, seed, profile_path)  # fmt: skip
     fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r, title="M4 on the twin")
     fig_boxplot(out / "fig7_errors.png", {"M4": err[ok] / 10}, title="2-D error")
     fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error")
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
+
+
+def _repeatability(out, path, collection, cfg, first, n_random, n_edge, seed, profile) -> dict:
+    """How far the twin itself repeats: the evaluation's targets given again, with the same
+    simulator targets (the same model) and another twin noise seed. The mean distance between
+    the two touches of a target over sqrt(2) is the mean error that the twin's own scatter
+    alone leaves to any model (for a scatter alike on both axes and in both runs)."""
+    again = evaluate(
+        out / "repeat", path, collection, "twin", cfg, load_model=_load, n_random=n_random,
+        n_edge=n_edge, targets_seed=seed + 1000, profile=profile, seed=seed + 1, record=False,
+    )  # fmt: skip
+    same = np.allclose(again.c_s, first.c_s, atol=1e-12, equal_nan=True)
+    ok = first.touched & again.touched
+    d = np.linalg.norm((again.c_r[ok] - first.c_r[ok]) * collection.screen.pitch_mm, axis=1)
+    return {
+        "same_simulator_targets": bool(same),
+        "n": int(ok.sum()),
+        "distance_mean_mm": float(d.mean()),
+        "distance_median_mm": float(np.median(d)),
+        "over_3mm": float((d > 3.0).mean()),
+        "floor_mean_mm": float(d.mean() / np.sqrt(2)),
+        "repeat_error_mean_mm": float(np.nanmean(screen_error_mm(again, collection.screen))),
+    }
 
 
 def _moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, record, err, log):
@@ -241,6 +270,11 @@ def main(argv: list[str] | None = None) -> int:
         help="after the calibration the twin's screen moves by this (along its pixel axes); "
         "the model is evaluated there before and after re-locating it from three touches",
     )
+    ap.add_argument(
+        "--repeat",
+        action="store_true",
+        help="evaluate again with another twin noise seed: how far the twin repeats itself",
+    )
     ap.add_argument("--out", help="run folder (default logs/m4-<timestamp>)")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
@@ -252,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             r = run_twin(
                 out, args.profile, args.seed, args.touches, args.duration,
                 record=not args.no_record, n_random=args.eval_random, n_edge=args.eval_edge,
-                move=args.move_screen,
+                move=args.move_screen, repeat=args.repeat,
             )  # fmt: skip
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)
@@ -263,6 +297,13 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"moved screen: {m['before_mean_mm']:.2f} mm before, {m['after_mean_mm']:.2f} mm "
             f"after re-locating from {len(m['relocation_touches'])} touches"
+        )
+    if "repeatability" in r:
+        rp = r["repeatability"]
+        print(
+            f"the twin repeats the same targets within {rp['distance_mean_mm']:.2f} mm mean "
+            f"(median {rp['distance_median_mm']:.2f}): no model comes under about "
+            f"{rp['floor_mean_mm']:.2f} mm mean here"
         )
     print(f"results in {out / 'results.json'}")
     return 0

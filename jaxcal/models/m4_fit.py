@@ -98,6 +98,14 @@ def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
 _PHYSICS: dict = {}
 
 
+#: what M4's physics fits unless told otherwise: the refinement's groups, and the joints' gains
+#: and the links' origins too. A calibrated robot's own errors include both, and the twin's
+#: profiles draw them: with them, M4 on 40 touches of the default twin measured 3.05 mm
+#: against 3.38 mm without, and 5.08 / 7.24 mm against 5.54 / 8.48 mm on two severity-2
+#: profiles (seeds 12, 13), closed loop on 250 new targets.
+M4_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
+
+
 def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
     key = (
         model.groups,
@@ -141,7 +149,7 @@ def fit_m4(
         )
     robot = load_nico()
     guess = screen_guess_of(ds)
-    groups = tuple(groups or DEFAULT_GROUPS)
+    groups = tuple(groups or M4_GROUPS)
     if joints == "goal":
         groups = tuple(g for g in groups if g != "servo_blend")
     data = touches_of(ds, usable_rows(ds), robot=robot, joints=joints)

@@ -57,6 +57,9 @@ SEED_TARGETS = ("spread", "random")
 #: :mod:`jaxcal.refine.selection`): less than the 24 x 15 grid's spacing (17-19 mm on
 #: NICO's panel), so that only a touched point itself and its close surroundings go
 MIN_GAP_MM = 15.0
+#: candidates nearer to the earlier touches than this fraction of the farthest candidate's
+#: distance are left out (see :func:`_apart`)
+SPREAD = 0.5
 
 
 def random_targets(ws, frame, n: int, margin_px: float, rng: np.random.Generator) -> np.ndarray:
@@ -73,7 +76,14 @@ def random_targets(ws, frame, n: int, margin_px: float, rng: np.random.Generator
 
 
 def check_settings(
-    budget, seed_touches, stop_mm, candidates, criterion, seed_targets, min_gap_mm=MIN_GAP_MM
+    budget,
+    seed_touches,
+    stop_mm,
+    candidates,
+    criterion,
+    seed_targets,
+    min_gap_mm=MIN_GAP_MM,
+    spread=SPREAD,
 ) -> dict:
     """The collection's settings, validated (before a run folder is made), as ``run.json``
     keeps them."""
@@ -93,6 +103,8 @@ def check_settings(
     check_choice("seed targets", seed_targets, SEED_TARGETS)
     if not (np.isfinite(min_gap_mm) and min_gap_mm >= 0):
         raise InvalidValueError(f"min_gap_mm must be >= 0 [mm], got {min_gap_mm}")
+    if not (np.isfinite(spread) and 0 <= spread <= 1):
+        raise InvalidValueError(f"spread must be in [0, 1] (0: no spacing rule), got {spread}")
     shape = [int(n) for n in candidates]
     if len(shape) != 2 or min(shape) < 2:
         raise InvalidValueError(f"candidates is a grid shape (gx, gy), each >= 2; got {candidates}")
@@ -105,6 +117,7 @@ def check_settings(
         "criterion": criterion,
         "seed_targets": seed_targets,
         "min_gap_mm": float(min_gap_mm),
+        "spread": float(spread),
     }
 
 
@@ -120,6 +133,7 @@ def collect_active(
     criterion: str = "d_optimal",
     seed_targets: str = "spread",
     min_gap_mm: float = MIN_GAP_MM,
+    spread: float = SPREAD,
     groups=None,
     profile: str | None = None,
     seed: int | None = None,
@@ -138,17 +152,18 @@ def collect_active(
     ``seed_targets``: ``'spread'`` (:func:`jaxcal.calib.targets.spread_targets`) or
     ``'random'`` (uniform over the reachable screen); with ``budget == seed_touches`` nothing
     is chosen (a plain spread or random collection). ``min_gap_mm``: candidates nearer than
-    this to an earlier touch are left out. ``groups``: what the refits fit (default:
-    the refinement's). Journaled and resumable like :func:`jaxcal.calib.run.calibrate` (a
-    resumed run takes its settings from ``run.json``); returns the dataset (also
-    ``out/dataset.parquet``)."""
+    this to an earlier touch are left out, and so are those nearer than ``spread`` times the
+    farthest candidate's distance to its nearest touch (:func:`_apart`). ``groups``: what the
+    refits fit (default: the refinement's). Journaled and resumable like
+    :func:`jaxcal.calib.run.calibrate` (a resumed run takes its settings from ``run.json``);
+    returns the dataset (also ``out/dataset.parquet``)."""
     out = Path(out)
     task = None
     if not resume:
         if budget is None:
             raise InvalidValueError("collect_active needs a budget (the number of touches)")
         task = check_settings(
-            budget, seed_touches, stop_mm, candidates, criterion, seed_targets, min_gap_mm
+            budget, seed_touches, stop_mm, candidates, criterion, seed_targets, min_gap_mm, spread
         )
         task["groups"] = None if groups is None else list(check_groups(groups))
     opts, config, task = _prepare(
@@ -224,7 +239,9 @@ def _choose_and_touch(cal: Calibration, task, meta, seed_records, ws, frame, aim
                     task["criterion"],
                 )
             entry = {"step": step, "touch": len(records), "candidates_sha256": sha}
-            allowed = _apart(frame, px, valid, records, task.get("min_gap_mm", 0.0))
+            allowed = _apart(
+                frame, px, valid, records, task.get("min_gap_mm", 0.0), task.get("spread", 0.0)
+            )
             entry.update(selector.step(touches_of(ds, robot=cal.robot), allowed))
             worst = entry["p95_before_mm"]["worst"]
             kind = "stop" if stop_mm is not None and worst < stop_mm else "choice"
@@ -239,12 +256,21 @@ def _choose_and_touch(cal: Calibration, task, meta, seed_records, ws, frame, aim
     return records[len(seed_records) :]
 
 
-def _apart(frame, px, valid, records, gap_mm: float) -> np.ndarray:
+def _apart(frame, px, valid, records, gap_mm: float, spread: float = 0.0) -> np.ndarray:
     """The valid candidates at least ``gap_mm`` from every target touched so far (on the
-    located screen); all valid ones where that leaves none."""
+    located screen), and at least ``spread`` times as far from them as the farthest valid
+    candidate is; all valid ones where that leaves none.
+
+    The ``spread`` rule keeps the chosen touches spread over the screen while they pick the
+    most informative point among the far ones. Information criteria assume that the model is
+    right; where it is not (on the twin, what the refinement cannot explain is as large as the
+    touch noise), their choices go to the few points of most leverage, and the fit follows
+    the model's error there: spread designs bound that bias (Box and Draper, "A basis for the
+    selection of a response surface design", JASA 1959)."""
     done = frame.to_sim(np.array([r["target_px"] for r in records], float))
     d = np.linalg.norm(frame.to_sim(px)[:, None] - done[None], axis=2).min(axis=1)
-    apart = valid & (d * 1e3 >= gap_mm)
+    far = spread * d[valid].max() if valid.any() else 0.0
+    apart = valid & (d * 1e3 >= gap_mm) & (d >= far)
     return apart if apart.any() else valid
 
 
