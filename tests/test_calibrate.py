@@ -396,3 +396,46 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     np.testing.assert_array_equal(q[plain_ok], q_plain[plain_ok])
     journal.close()
     arm.close()
+
+
+def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(tmp_path):
+    """Once the screen is located, a goal whose fingertip would go more than ``max_depth_m``
+    under its plane (say a model's target far below the glass) is refused with LimitError, and
+    neither the arm nor the journal sees it; goals as deep as the descents go are allowed."""
+    import jaxcal
+    from jaxcal.backends.twin import make_twin
+    from jaxcal.calib.journal import Journal, JournaledIO
+    from jaxcal.calib.procedure import Calibration
+    from jaxcal.errors import LimitError
+    from jaxcal.robot.scene import nominal_screen_frame
+
+    arm, screen = make_twin()
+    robot = jaxcal.load_nico()
+    frame = nominal_screen_frame()
+    journal = Journal(tmp_path / "j.jsonl")
+    io = JournaledIO(arm, screen, journal, reenact=True)
+    cfg = CalibrationConfig()
+    cal = Calibration(io, robot, cfg, {}, frame)
+    on_glass = frame.to_sim(np.array([[960.0, 540.0]]))[0]
+    depths = np.array([0.0, cfg.max_press_m, cfg.max_depth_m + 0.005, 0.06])
+    q, res = cal.reach.solve(on_glass - depths[:, None] * frame.normal)
+    assert np.all(np.asarray(res) < 1e-4)
+    cal.check_depth(q[3])  # before the screen is located there is nothing to check against
+    cal._frame = frame
+    for k in (0, 1):
+        cal.check_depth(q[k])
+    sent = []
+    arm.move_to = lambda goal, duration: sent.append(goal)  # what would reach the arm
+    n_records = len(J.read_journal(journal.path)[0])
+    for k in (2, 3):
+        with pytest.raises(LimitError, match=r"mm under the located screen plane.*max_depth_m"):
+            cal._move(q[k], 2.0)
+    with pytest.raises(InvalidValueError, match="NaN"):
+        cal.check_depth(np.full(6, np.nan))
+    assert sent == [] and len(J.read_journal(journal.path)[0]) == n_records
+    cal._move(q[1], 2.0)  # as deep as a descent goes: sent
+    assert len(sent) == 1
+    with pytest.raises(InvalidValueError, match="max_depth_m must be more than max_press_m"):
+        CalibrationConfig(max_depth_m=0.01)
+    journal.close()
+    arm.close()

@@ -17,6 +17,7 @@ from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.m4 import Physics
 from jaxcal.models.m4_fit import ResidualConfig, fit_m4
 from jaxcal.refine import TouchModel
+from jaxcal.refine.params import DEFAULT_GROUPS
 from jaxcal.refine.targets import GlassTargets
 from jaxcal.robot.scene import nominal_screen_frame
 
@@ -119,7 +120,14 @@ def fitted(robot):
     model = TouchModel(robot, guess)
     truth = truth_theta(model, seed=4)
     ds = _procedure_touches(model, guess, truth, 30, 5)
-    m4, report = fit_m4(ds, press_m=0.0, cfg=ResidualConfig(steps=300, weight_decays=(1.0, 10.0)))
+    # the refinement's groups (what the truth draws) rather than M4's default, which adds the
+    # gains and links (tests/test_m4_experiment.py runs that on the twin): a smaller compile
+    m4, report = fit_m4(
+        ds,
+        groups=DEFAULT_GROUPS,
+        press_m=0.0,
+        cfg=ResidualConfig(steps=300, weight_decays=(1.0, 10.0)),
+    )
     return model, truth, ds, m4, report
 
 
@@ -152,8 +160,7 @@ def test_m4_predicted_error_and_blend(fitted):
     # at a calibration touch the residual counts fully and the error is its cross-validated one
     np.testing.assert_allclose(w_near, 1.0, atol=1e-9)
     np.testing.assert_allclose(std_near, float(m4.cv_mm) * 1e-3, rtol=0.05)
-    # far from them, the physics almost alone (measured: 6e-13 and 0.03 at the two corners)
-    assert np.all(np.asarray(w_far) < 0.05)
+    assert np.all(np.asarray(w_far) < 0.01)  # far from them, the physics alone
 
 
 def test_m4_file_round_trip_composes_in_user_jit_vmap_grad(fitted, tmp_path):

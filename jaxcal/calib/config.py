@@ -25,6 +25,9 @@ class CalibrationConfig:
     step_m: float = 0.001  # height-grid descent step
     start_above_m: float = 0.01  # descents start this far above the located plane
     max_press_m: float = 0.015  # ... and end this far below it (a miss if still no touch)
+    #: no goal is sent whose fingertip lies deeper than this under the located screen plane
+    #: (a model's target or a wrong pose; refused before it reaches the arm) [m]
+    max_depth_m: float = 0.025
     #: a node's height is the contact z minus this: gear play makes the contact height of one
     #: descent reproducible only to about +-2 mm (twin), so a target exactly at it can miss
     press_m: float = 0.006
@@ -87,6 +90,11 @@ class CalibrationConfig:
             )
         if self.max_press_m < 0 or self.start_above_m < 0 or self.press_m < 0:
             raise InvalidValueError("start_above_m, max_press_m and press_m must be >= 0")
+        if not (np.isfinite(self.max_depth_m) and self.max_depth_m > self.max_press_m):
+            raise InvalidValueError(
+                f"max_depth_m must be more than max_press_m ({self.max_press_m} m: the descents "
+                f"go that deep), got {self.max_depth_m}"
+            )
         if self.reference_px and len(self.reference_px) < 3:
             raise InvalidValueError("reference_px needs at least 3 pixels (or none: edge points)")
         if self.n_reference < 3:

@@ -26,6 +26,7 @@ import numpy as np
 
 from jaxcal.backends.base import Arm, Touch, Touchscreen
 from jaxcal.errors import HardwareError, JaxcalError
+from jaxcal.fileio import describe
 
 JOURNAL_NAME = "journal.jsonl"
 
@@ -76,10 +77,19 @@ class Journal:
         self._f = open(self.path, "a", encoding="utf-8")
 
     def append(self, record: dict, durable: bool = False) -> None:
-        self._f.write(json.dumps(record, default=_jsonable, allow_nan=False) + "\n")
-        self._f.flush()
-        if durable:
-            os.fsync(self._f.fileno())
+        line = json.dumps(record, default=_jsonable, allow_nan=False) + "\n"
+        try:
+            self._f.write(line)
+            self._f.flush()
+            if durable:
+                os.fsync(self._f.fileno())
+        except OSError as exc:
+            # what the line got onto the disk is a torn tail, which a resume drops; every
+            # record before it is whole
+            raise JournalError(
+                f"cannot append to the journal {self.path}: {describe(exc)}. The records "
+                "before are kept; make room, then resume the run (--resume)"
+            ) from exc
 
     def close(self) -> None:
         self._f.close()

@@ -32,7 +32,7 @@ from jaxcal.calib.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
 from jaxcal.calib.search import ReferenceSearch, taught_points
 from jaxcal.calib.workspace import Workspace, compute_workspace, largest_triangle
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import HardwareError, InvalidValueError
+from jaxcal.errors import HardwareError, InvalidValueError, LimitError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 
@@ -93,6 +93,7 @@ class Calibration:
         self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, config.min_clearance_m)
         self.solver = self.reach.solver
         self.fk = self.reach.fk
+        self._frame: ScreenFrame | None = None  # the located screen, once step 2 has run
         self.aim = self.reach
         if aim_robot is not None:
             self.aim = FingerReach(
@@ -121,10 +122,28 @@ class Calibration:
 
     def _move(self, q, duration):
         """A move whose duration is stretched to respect the speed limits from where the arm is
-        (the first move of a run or after a lift)."""
+        (the first move of a run or after a lift). Once the screen is located, a goal whose
+        fingertip would lie more than ``max_depth_m`` under its plane is refused (LimitError)
+        before anything is sent."""
+        self.check_depth(q)
         q_now = self.io.read_joints()
         need = float(np.max(np.abs(q - q_now) / self.arm.max_speed)) * 1.05
         self.io.move_to(q, max(duration, need))
+
+    def check_depth(self, q) -> None:
+        """Raise :class:`LimitError` if the joint goal ``q`` puts the fingertip more than the
+        configured ``max_depth_m`` under the located screen plane (no check before the screen
+        is located: the reference search's descents are bounded by ``search_max_m``)."""
+        if self._frame is None:
+            return
+        tip = np.asarray(self.fk.position(np.asarray(q, float)), float)
+        depth = -float((tip - self._frame.origin) @ self._frame.normal)
+        if not depth <= self.cfg.max_depth_m:  # NaN refused too
+            raise LimitError(
+                f"refused the goal {np.round(np.asarray(q, float), 4).tolist()} [rad]: its "
+                f"fingertip would be {depth * 1e3:.1f} mm under the located screen plane, more "
+                f"than max_depth_m = {self.cfg.max_depth_m * 1e3:.1f} mm; nothing was sent"
+            )
 
     def _descend(
         self, point: np.ndarray, normal: np.ndarray, above_m: float, below_m: float, step_m: float

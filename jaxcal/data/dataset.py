@@ -16,6 +16,7 @@ import numpy as np
 
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.errors import InvalidValueError
+from jaxcal.fileio import atomic_write
 from jaxcal.paths import nico_dataset
 
 STATUSES = ("touch", "miss", "timeout")
@@ -132,8 +133,12 @@ class CalibrationDataset:
                 arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), shape[0])
             else:
                 arrays[k] = pa.array(a.tolist() if dtype == "str" else a)
-        pq.write_table(pa.table(arrays), path)
-        path.with_suffix(".json").write_text(json.dumps(self.meta, indent=2, sort_keys=True))
+        # each file whole or not at all (a failed write keeps the old one): the journal the
+        # dataset comes from stays the record
+        with atomic_write(path, "dataset") as f:
+            pq.write_table(pa.table(arrays), f)
+        with atomic_write(path.with_suffix(".json"), "dataset metadata") as f:
+            f.write(json.dumps(self.meta, indent=2, sort_keys=True).encode())
         return path
 
     @classmethod

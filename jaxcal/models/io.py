@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxcal._version import __version__
 from jaxcal.errors import InvalidValueError, ModelError, check_choice
+from jaxcal.fileio import atomic_write
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.inputs import InputDomain, check_px_shape
 from jaxcal.models.m1 import M1
@@ -81,8 +82,7 @@ def save_model(
         header["m4"] = physics_header(
             model.physics, int(model.touch_px.shape[0]), model.mlp.width_size
         )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as f:
+    with atomic_write(path, "model file") as f:  # a failed write keeps the old file
         f.write(json.dumps(header).encode() + b"\n")
         eqx.tree_serialise_leaves(f, model)
     return path
