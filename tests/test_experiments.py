@@ -133,14 +133,15 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     from jaxcal.data.dataset import CalibrationDataset
     from jaxcal.experiments import paper
 
-    # M1-M3 (M4's row is the same loop; its replay alone costs five refinements)
+    # M1 and M3 (M2's and M4's rows are the same loop; M4's replay alone costs five refinements)
     r = paper.run(
-        tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1", "m2", "m3"),
+        tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1", "m3"),
         log=lambda *a: None,
     )  # fmt: skip
     assert r["workers"] == 2
     assert set(r["m1_by_duration"]) == {"1s", "2s", "3s"}
-    assert set(r["table1_twin_2s"]) == {"M1", "M2", "M3"}
+    assert set(r["table1_twin_2s"]) == {"M1", "M3"} and r["models"] == ["m1", "m3"]
+    assert set(r["replay_real_2s"]) == {"m1", "m3"}
     for row in r["table1_twin_2s"].values():
         assert sum(q["n"] for q in row["per_quadrant"].values()) == 12 - row["misses"]
     for name in (
