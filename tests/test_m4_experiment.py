@@ -14,7 +14,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     out = tmp_path / "m4"
     rc = experiment.main(
         [
-            "--touches", "12", "--eval-random", "6", "--eval-edge", "2", "--no-record",
+            "--touches", "12", "--eval-random", "8", "--eval-edge", "2", "--no-record",
             "--repeat", "--out", str(out),
         ]
     )  # fmt: skip
@@ -22,7 +22,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     r = json.loads((out / "results.json").read_text())
     assert r["model"] == "m4" and r["backend"] == "twin"
     assert r["n_train"] == 12 + r["reference_points"] and r["reference_points"] > 0
-    assert r["n_eval"] == 8 and r["misses"] <= 2
+    assert r["n_eval"] == 10 and r["misses"] <= 2  # random targets come a quarter per quadrant
     assert 0 < r["mean_cm"] < 2.0  # 12 touches: well above the 40-touch figure, far below 2 cm
     for name in ("m4.eqx", "fig4_deviations.png", "fig7_errors.png", "fig8_contour.png"):
         assert (out / name).stat().st_size > 0, name
