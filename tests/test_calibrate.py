@@ -439,3 +439,12 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
         CalibrationConfig(max_depth_m=0.01)
     journal.close()
     arm.close()
+
+
+def test_evaluation_target_counts_are_checked_before_anything_runs(tmp_path):
+    from jaxcal.calib.run import evaluate
+
+    for bad in (6, -4, 2.0):
+        with pytest.raises(InvalidValueError, match=r"n_random must be a multiple of 4.*quadrant"):
+            evaluate(tmp_path / "e", "m.eqx", object(), load_model=lambda p: None, n_random=bad)
+    assert not (tmp_path / "e").exists()

@@ -239,6 +239,11 @@ def evaluate(
     if not resume:
         if model_path is None or collection is None:
             raise InvalidValueError("evaluate needs model_path and the collection's result")
+        if not (isinstance(n_random, int) and n_random >= 0 and n_random % 4 == 0):
+            raise InvalidValueError(
+                f"n_random must be a multiple of 4 (the random targets come a quarter per "
+                f"quadrant), got {n_random!r}"
+            )
         task = {
             "kind": "evaluate",
             "model": str(Path(model_path).resolve()),
