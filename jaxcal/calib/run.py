@@ -239,7 +239,7 @@ def evaluate(
     if not resume:
         if model_path is None or collection is None:
             raise InvalidValueError("evaluate needs model_path and the collection's result")
-        if not (isinstance(n_random, int) and n_random >= 0 and n_random % 4 == 0):
+        if not (isinstance(n_random, (int, np.integer)) and n_random >= 0 and n_random % 4 == 0):
             raise InvalidValueError(
                 f"n_random must be a multiple of 4 (the random targets come a quarter per "
                 f"quadrant), got {n_random!r}"
@@ -248,7 +248,7 @@ def evaluate(
             "kind": "evaluate",
             "model": str(Path(model_path).resolve()),
             "screen": collection.screen.to_dict(),
-            "n_random": n_random,
+            "n_random": int(n_random),
             "n_edge": n_edge,
             "targets_seed": targets_seed,
             "aim_robot": None if aim_robot_xml is None else str(Path(aim_robot_xml).resolve()),
