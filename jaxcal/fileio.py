@@ -6,6 +6,7 @@ file and the cause, with the old file, if any, untouched."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
@@ -15,6 +16,15 @@ from typing import BinaryIO
 from jaxcal.errors import JaxcalError
 
 
+def _umask() -> int:
+    mask = os.umask(0)  # the only way to read it; read once, at import (one thread then)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _umask()
+
+
 class WriteError(JaxcalError, OSError):
     """A file could not be written (full disk, no permission, ...). Nothing it replaces is lost."""
 
@@ -22,7 +32,7 @@ class WriteError(JaxcalError, OSError):
 def describe(exc: OSError) -> str:
     """An OSError's cause in words (with a hint where one helps)."""
     what = exc.strerror or str(exc)
-    if exc.errno in (28, 122):  # ENOSPC, EDQUOT
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         what += " (the disk is full: free some space)"
     return what
 
@@ -44,13 +54,13 @@ def atomic_write(path, what: str = "file") -> Iterator[BinaryIO]:
             yield f
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # as open() would make it (mkstemp's is 0600)
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if not isinstance(exc, OSError):
+            raise
         kept = "it keeps what it held" if path.exists() else "nothing was written there"
         raise WriteError(f"cannot write the {what} {path}: {describe(exc)}; {kept}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+

@@ -430,8 +430,11 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
     for k in (2, 3):
         with pytest.raises(LimitError, match=r"mm under the located screen plane.*max_depth_m"):
             cal._move(q[k], 2.0)
-    with pytest.raises(InvalidValueError, match="NaN"):
+    with pytest.raises(LimitError, match="NaN"):
         cal.check_depth(np.full(6, np.nan))
+    # the host fingertip is the JAX FK's
+    tip = np.asarray(cal.fk.position(q[2]))
+    np.testing.assert_allclose(-(tip - frame.origin) @ frame.normal, depths[2], atol=1e-4)
     assert sent == [] and len(J.read_journal(journal.path)[0]) == n_records
     cal._move(q[1], 2.0)  # as deep as a descent goes: sent
     assert len(sent) == 1

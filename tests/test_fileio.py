@@ -27,6 +27,10 @@ def test_atomic_write_replaces_whole_or_keeps_the_old_file(tmp_path):
     with atomic_write(p) as f:
         f.write(b"first")
     assert p.read_bytes() == b"first"
+    plain = tmp_path / "plain.bin"
+    plain.write_bytes(b"")  # the permissions open() gives a new file here
+    assert p.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777
+    plain.unlink()
     with pytest.raises(WriteError, match=r"a\.bin: No space left on device \(the disk is full"):
         with atomic_write(p) as f:
             f.write(b"second, half of it")

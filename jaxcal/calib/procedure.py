@@ -21,6 +21,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 
+import mujoco
 import numpy as np
 
 from jaxcal.backends.base import Arm, Touchscreen
@@ -94,6 +95,7 @@ class Calibration:
         self.solver = self.reach.solver
         self.fk = self.reach.fk
         self._frame: ScreenFrame | None = None  # the located screen, once step 2 has run
+        self._mj_data = mujoco.MjData(robot.mj_model)  # for check_depth's fingertip
         self.aim = self.reach
         if aim_robot is not None:
             self.aim = FingerReach(
@@ -136,11 +138,20 @@ class Calibration:
         is located: the reference search's descents are bounded by ``search_max_m``)."""
         if self._frame is None:
             return
-        tip = np.asarray(self.fk.position(np.asarray(q, float)), float)
+        q = np.asarray(q, float)
+        if not np.all(np.isfinite(q)):
+            raise LimitError(f"refused the goal {q.tolist()} [rad]: it contains NaN or inf")
+        # MuJoCo on the host: microseconds per move (an eager JAX FK call costs ~80 ms)
+        m, d = self.robot.mj_model, self._mj_data
+        d.qpos[:] = m.qpos0
+        d.qpos[self.robot.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        i = self.fk.frame_id
+        tip = d.site_xpos[i] if self.fk.frame_kind == "site" else d.xpos[i]
         depth = -float((tip - self._frame.origin) @ self._frame.normal)
         if not depth <= self.cfg.max_depth_m:  # NaN refused too
             raise LimitError(
-                f"refused the goal {np.round(np.asarray(q, float), 4).tolist()} [rad]: its "
+                f"refused the goal {np.round(q, 4).tolist()} [rad]: its "
                 f"fingertip would be {depth * 1e3:.1f} mm under the located screen plane, more "
                 f"than max_depth_m = {self.cfg.max_depth_m * 1e3:.1f} mm; nothing was sent"
             )
