@@ -63,4 +63,3 @@ def atomic_write(path, what: str = "file") -> Iterator[BinaryIO]:
             raise
         kept = "it keeps what it held" if path.exists() else "nothing was written there"
         raise WriteError(f"cannot write the {what} {path}: {describe(exc)}; {kept}") from exc
-

@@ -22,7 +22,7 @@ def test_kinematics_benchmark_quick_runs_and_reports():
     for method in ("chain", "mjx"):
         assert record["fk"][method]["fk_batch1_us_per_config"] > 0
     ik = record["ik"]
-    assert ik["n_targets"] == 1000 and 0 <= ik["success_rate"] <= 1
+    assert ik["n_targets"] == 200 and 0 <= ik["success_rate"] <= 1
     assert ik["limit_violations"] == 0.0  # a correctness figure, not a timing
     assert ik["reported_vs_recomputed_max_mm"] < 1e-3
 
@@ -34,7 +34,7 @@ def test_unknown_benchmark_lists_choices(capsys):
     assert main(["nope"]) == 2
     err = capsys.readouterr().err
     assert f"unknown benchmark 'nope'; valid choices: {sorted(BENCHMARKS)}" in err
-    every = {"calibration", "kinematics", "paper", "predictor", "refine", "training"}
+    every = {"calibration", "kinematics", "paper", "predictor", "refine", "training", "faults"}
     assert every | {"twin_fidelity"} <= set(BENCHMARKS)
 
 
@@ -95,3 +95,38 @@ def test_paper_style_m1_of_an_arm_that_goes_where_commanded_is_exact():
     px = (xy - [0.4, 0.0]) @ A.T + [960.0, 540.0]
     assert _paper_m1_mm(px, q, xy) < 0.01
     assert abs(_paper_m1_mm(px, q, xy + [0.003, 0.004]) - 5.0) < 0.01
+
+
+def test_fault_matrix_reports_its_rows():
+    """Two fast rows of ``python -m jaxcal.bench faults`` (a model file onto a full disk; the
+    bus and touch rows each run whole calibrations, minutes: run by hand, BENCHMARKS.md)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxcal.bench", "faults", "--only", "disk/model", "--trials", "2"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    record = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert record["benchmark"] == "faults" and record["all_survived"]
+    (row,) = record["rows"]
+    assert row["row"] == "disk/model-full" and row["trials"] == row["survived"] == 2
+    assert "No space left on device" in row["notes"][0] and "keeps what it held" in row["notes"][0]
+    assert "disk/model-full" in proc.stdout and "survived" in proc.stdout
+
+
+def test_a_fault_row_counts_lost_data_failures_and_hangs():
+    import time
+
+    from jaxcal.bench.faults import run_row
+
+    rng = np.random.default_rng(0)
+    ok = run_row("ok", lambda k: {"survived": True, "lost": 0}, 2, 5.0, rng)
+    assert (ok["trials"], ok["survived"], ok["lost"], ok["hangs"]) == (2, 2, 0, 0)
+    lost = run_row("lost", lambda k: {"survived": True, "lost": 1}, 2, 5.0, rng)
+    assert (lost["survived"], lost["lost"]) == (0, 2)
+
+    def broken(k):
+        raise RuntimeError("no")
+
+    assert run_row("broken", broken, 1, 5.0, rng)["survived"] == 0
+    hung = run_row("hung", lambda k: time.sleep(30), 1, 0.5, rng)
+    assert (hung["survived"], hung["hangs"]) == (0, 1)

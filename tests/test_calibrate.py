@@ -451,3 +451,61 @@ def test_evaluation_target_counts_are_checked_before_anything_runs(tmp_path):
         with pytest.raises(InvalidValueError, match=r"n_random must be a multiple of 4.*quadrant"):
             evaluate(tmp_path / "e", "m.eqx", object(), load_model=lambda p: None, n_random=bad)
     assert not (tmp_path / "e").exists()
+
+
+def test_a_hardware_failure_ends_the_run_and_resume_goes_on_from_the_failed_call(
+    reference, tmp_path
+):
+    from jaxcal.backends.open import open_backend
+    from jaxcal.errors import HardwareError
+
+    _, ref = reference
+    out, moves = tmp_path / "run", {"n": 0}
+
+    def open_with(spec):  # the twin, its 6th move failing as an overheating servo would
+        backend = open_backend(spec)
+        move = backend.arm._move
+
+        def failing(*args):
+            moves["n"] += 1
+            if moves["n"] == 6:
+                raise HardwareError("servo id 3 (r_arm_x) reports overheating (during a move)")
+            return move(*args)
+
+        backend.arm._move = failing
+        return backend
+
+    with pytest.raises(HardwareError, match="overheating"):
+        calibrate(out, "twin", SMALL, target_map=M1.from_calibration, open_with=open_with)
+    records = J.read_journal(out / "journal.jsonl")[0]
+    assert [r["op"] for r in records if r["kind"] == "fault"] == ["move"]
+    resumed = calibrate(out, resume=True, target_map=M1.from_calibration)  # the fault is gone
+    assert resumed.dataset.equals(ref.dataset)
+    touches = [r for r in J.read_journal(out / "journal.jsonl")[0] if r["kind"] == "touch"]
+    assert len(touches) == N_SMALL
+
+
+def test_touch_faults_through_evdev_are_skipped_or_pressed_again(reference, tmp_path):
+    """The twin's touches through evdev's reader, with a fault on five touches' presses: a
+    double touch and a lost lift change nothing, a ghost is skipped, and the presses whose
+    touch-down was lost (SYN_DROPPED, the panel unplugged and back) are pressed again."""
+    from jaxcal.bench._fault_rigs import MATCH_PX, evdev_rig
+
+    _, ref = reference
+    rig = evdev_rig(tmp_path)
+    faults = {1: "double", 2: "ghost", 3: "lost_up", 5: "syn_dropped", 8: "unplug"}
+
+    def progress(step, done, total):  # ``done`` touches made: the next press is touch ``done``'s
+        if step == "touch" and done in faults:
+            rig.screen.sink.faults[rig.screen.sink.presses] = faults[done]
+
+    ds = calibrate(
+        tmp_path / "run", "twin", SMALL, target_map=M1.from_calibration, progress=progress,
+        open_with=rig,
+    ).dataset  # fmt: skip
+    assert [g["touch"] for g in ds.meta["ghosts"]] == [2] and ds.meta["repressed"] == [5, 8]
+    assert list(ds.status) == list(ref.dataset.status)
+    np.testing.assert_array_equal(ds.c_r[:2], ref.dataset.c_r[:2])  # before the first change
+    hit = ref.dataset.touched
+    shift = np.linalg.norm(ds.c_r[hit] - ref.dataset.c_r[hit], axis=1)
+    assert shift.max() <= MATCH_PX, shift

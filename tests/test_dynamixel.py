@@ -329,7 +329,7 @@ def test_persistent_corruption_names_the_servo_and_the_port_closes(bench):
     assert not arm.bus.is_open and not bench.bus.slave_held()
 
 
-def test_overload_raises_and_cuts_only_that_servo(bench):
+def test_overload_raises_and_the_arm_holds_where_it_is(bench):
     with bench.arm() as arm:
         arm.set_torque(True)
         _, q1 = _target(arm)
@@ -339,10 +339,32 @@ def test_overload_raises_and_cuts_only_that_servo(bench):
             arm.move_to(q1, 1.0)
         assert err.value.dxl_id == 3 and err.value.shutdown
         torque = {i: bench.register(i, "torque_enable") for i in CFG.ids}
-        assert torque == {i: int(i != 3) for i in CFG.ids}  # the rest of the arm keeps holding
+        assert torque == {i: int(i != 3) for i in CFG.ids}  # its alarm cut it; the rest hold
+        writes = bench.writes()
+        on = [w for w in writes if w.name == "WRITE" and w.id == 3]
+        assert on and on[-1].params[-1] == 1  # the driver asks it to hold again
+        assert writes[-2].name == "SYNC_WRITE"  # then every servo's goal = where it is
+        present = {i: bench.register(i, "present_position") for i in CFG.ids}
+        goal = {i: bench.register(i, "goal_position") for i in CFG.ids}
+        assert all(abs(goal[i] - present[i]) <= 2 for i in CFG.ids), (goal, present)
+        assert not arm._torque  # the next move re-enables every servo first
+        bench.bus.set_error_bits(3, 0)
+        arm.move_to(q1, 1.0)
+        assert bench.register(3, "torque_enable") == 1
+
+
+def test_overheating_servo_goes_limp_and_the_others_hold(bench):
+    with bench.arm() as arm:
+        arm.set_torque(True)
+        _, q1 = _target(arm)
+        bench.bus.set_error_bits(3, ServoFault.OVERHEATING)
+        bench.bus.clear_log()
+        with pytest.raises(ServoError, match=r"servo id 3 \(r_arm_x\).*overheating"):
+            arm.move_to(q1, 1.0)
+        torque = {i: bench.register(i, "torque_enable") for i in CFG.ids}
+        assert torque == {i: int(i != 3) for i in CFG.ids}
         off = [w for w in bench.writes() if w.name == "WRITE" and w.id == 3]
         assert off and off[-1].params[-1] == 0  # the driver's own torque-off write
-        assert not arm._torque  # the next move re-enables every servo first
         bench.bus.set_error_bits(3, 0)
         arm.move_to(q1, 1.0)
         assert bench.register(3, "torque_enable") == 1
@@ -382,6 +404,14 @@ def test_missing_servo_is_named_and_releases_the_port(p1):
     with pytest.raises(CommError, match=r"servo id 77 \(r_wrist_x\).*ping.*no status packet"):
         p1.arm(extra, retries=1)
     assert not p1.bus.slave_held()
+
+
+def test_a_port_another_driver_holds_is_busy(p1):
+    with p1.arm():
+        with pytest.raises(CommError, match=r"port /dev/pts/\d+ is busy: another program holds"):
+            p1.arm()
+    with p1.arm():  # the first one let it go
+        pass
 
 
 @pytest.mark.parametrize("level", [0, 1])  # 0: PING only, 1: PING and reads

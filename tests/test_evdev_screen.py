@@ -303,8 +303,20 @@ def test_socketpair_and_fifo_sources(tmp_path):
         with TouchEventWriter(os.open(fifo, os.O_WRONLY), ABS, RES, close_fd=True) as writer:
             writer.tap(10, 20, 4.0)
             assert screen.wait_touch(1.0) == Touch(*screen.to_px(72, 143), 4.0)
-        with pytest.raises(HardwareError, match="ended"):  # the writer has gone
-            screen.wait_touch(1.0)
+        # the writer has gone and the node with it (unplugged): a source at a path is looked
+        # for there again within the wait
+        fifo.unlink()
+        with pytest.raises(HardwareError, match=r"unplugged, and not back within the 0.2 s"):
+            screen.wait_touch(0.2)
+        assert screen.events_lost() == 1
+        os.mkfifo(fifo)  # plugged in again: a new node at the path
+        with TouchEventWriter(os.open(fifo, os.O_RDWR), ABS, RES, close_fd=True) as writer:
+            writer.tap(30, 40, 5.0)
+            back = screen.wait_touch(1.0)
+            assert back.t == 5.0 and abs(back.px - 30) < 0.5 and abs(back.py - 40) < 0.5
+            assert screen.events_lost() == 1  # until the next flush
+        screen.flush()
+        assert screen.events_lost() == 0
         fd = screen.fileno()
     with pytest.raises(OSError):
         os.fstat(fd)  # closed with the screen

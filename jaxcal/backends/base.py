@@ -183,6 +183,12 @@ class Touchscreen(abc.ABC):
     def flush(self) -> None:
         """Drop touches that are pending."""
 
+    def events_lost(self) -> int:
+        """How many times since the last :meth:`flush` the screen may have lost a press
+        (events dropped by the kernel, the device unplugged and back): 0 when it cannot have.
+        The procedure presses again after a miss that this says may be a lost touch."""
+        return 0
+
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
 

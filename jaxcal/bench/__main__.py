@@ -15,6 +15,8 @@ BENCHMARKS = {
     "paper": "jaxcal.bench.paper",
     "refine": "jaxcal.bench.refine",
     "relocate": "jaxcal.bench.relocate",
+    "faults": "jaxcal.bench.faults",
+    "load": "jaxcal.bench.load",
 }
 
 

@@ -26,6 +26,7 @@ from jaxcal.paths import SharedDataMissing, nico_urdf
 from jaxcal.robot.constants import NICO_SCENE_XML
 
 SUCCESS_M = 1e-4
+QUICK_TARGETS = 200  # --quick: a smoke test of every figure, at small sizes
 
 
 def screen_box(z_margin: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -211,13 +212,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-pybullet", action="store_true", help="leave the baseline out")
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     args = ap.parse_args(argv)
-    n = 1000 if args.quick else args.targets
+    n = QUICK_TARGETS if args.quick else args.targets
     robot = jaxcal.load_nico()
     fk = jaxcal.ForwardKinematics(robot)
-    figures: dict = {"fk": bench_fk(robot, (1, 100, 1000) if args.quick else (1, 100, 10_000))}
+    figures: dict = {"fk": bench_fk(robot, (1,) if args.quick else (1, 100, 10_000))}
     targets = screen_targets(fk, n, seed=11)
     batches = tuple(min(int(b), n) for b in args.ik_batches.split(","))
-    figures["ik"] = bench_ik(fk, targets, batches, n_single=20 if args.quick else 200)
+    figures["ik"] = bench_ik(fk, targets, batches, n_single=10 if args.quick else 200)
     n_pb = min(n, args.pybullet_targets or n)
     try:
         if args.skip_pybullet:

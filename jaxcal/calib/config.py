@@ -46,6 +46,11 @@ class CalibrationConfig:
     #: did before in that descent (the finger rests on something that reports no touch)
     search_block_m: float = 0.005
     touch_wait_s: float = 0.5  # wait for the touch after a move has ended
+    #: a touch farther than this from where the read-back joints put the fingertip on the
+    #: located screen is a ghost (an event while the finger was elsewhere): skipped, noted in
+    #: the dataset's metadata, and the wait goes on [mm]; None: every touch is taken. The real
+    #: NICO lands 1-3 cm from where the simulator puts it (the paper)
+    ghost_mm: float | None = 50.0
     reference: str = "auto"  # how the finger reaches the reference points: auto | teach
     #: reference points (auto mode aims at these pixels of the screen guess); empty: three edge
     #: points of the guessed reachable area, as the paper did (the largest triangle in it)
@@ -107,6 +112,8 @@ class CalibrationConfig:
                 f"check_every must be >= 0 (touches between screen checks; 0: no checks), "
                 f"got {self.check_every}"
             )
+        if self.ghost_mm is not None and not (np.isfinite(self.ghost_mm) and self.ghost_mm > 0):
+            raise InvalidValueError(f"ghost_mm must be > 0 mm or None (off), got {self.ghost_mm}")
         if not (np.isfinite(self.check_mm) and self.check_mm > 0):
             raise InvalidValueError(f"check_mm must be > 0 mm, got {self.check_mm}")
 

@@ -12,6 +12,10 @@ the journal is replayed (it is wherever it was left; the next live move starts f
 except on a backend that restarts from scratch, the twin, which is *re-enacted*: every logged
 command is sent to it again and its answers are checked against the journal, so the twin is in
 the state it had when the run was killed.
+
+A hardware failure (a servo that stops answering, an error bit, an unplugged screen) ends the
+run: the failed call is journaled as a ``fault`` record outside the sequence, and a resumed run
+makes that call again live, so the run goes on once the cause is fixed.
 """
 
 from __future__ import annotations
@@ -92,7 +96,10 @@ class Journal:
             ) from exc
 
     def close(self) -> None:
-        self._f.close()
+        try:
+            self._f.close()
+        except OSError:  # what a failed append left buffered: a torn tail, dropped on resume
+            pass
 
     def of_kind(self, kind: str) -> list[dict]:
         return [r for r in self.records if r.get("kind") == kind]
@@ -105,7 +112,7 @@ class JournaledIO:
     def __init__(self, arm: Arm, screen: Touchscreen, journal: Journal, reenact: bool):
         self.arm, self.screen, self.journal, self.reenact = arm, screen, journal, reenact
         # every record after the run's header is in the sequence: I/O and results alike
-        self._backlog = [r for r in journal.records if r.get("kind") != "start"]
+        self._backlog = [r for r in journal.records if r.get("kind") not in ("start", "fault")]
         self._seq = 0
 
     @property
@@ -142,21 +149,18 @@ class JournaledIO:
                         f"{again if error is None else error}, the journal says "
                         f"{logged.get('error') or logged['result']} (another profile or seed?)"
                     )
-            if logged.get("error") is not None:
+            if logged.get("error") is not None:  # a journal written before faults ended runs
                 raise HardwareError(logged["error"])
             return logged["result"]
         try:
             result = live()
-        except HardwareError as exc:  # logged too: the resumed run meets the same failure
+        except HardwareError as exc:
+            # the run ends here. The failure is journaled for the record, outside the sequence:
+            # a resumed run makes this call again, live (the fault may have been cleared)
+            self._seq = seq
             self.journal.append(
-                {
-                    "kind": "io",
-                    "seq": seq,
-                    "op": op,
-                    "args": args,
-                    "result": None,
-                    "error": str(exc),
-                }
+                {"kind": "fault", "seq": seq, "op": op, "args": args, "error": str(exc)},
+                durable=True,
             )
             raise
         self.journal.append({"kind": "io", "seq": seq, "op": op, "args": args, "result": result})
@@ -183,6 +187,11 @@ class JournaledIO:
 
     def flush(self) -> None:
         self._call("flush", {}, self.screen.flush)
+
+    def events_lost(self) -> int:
+        """Presses the screen may have lost since the last flush (see
+        :meth:`Touchscreen.events_lost`)."""
+        return int(self._call("lost", {}, lambda: int(self.screen.events_lost())))
 
     def set_torque(self, on: bool) -> None:
         self._call("torque", {"on": bool(on)}, lambda: self.arm.set_torque(on))

@@ -18,6 +18,7 @@ IK solutions respect the arm's own limits, and the finger comes down onto the sc
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from collections.abc import Callable
 
@@ -33,7 +34,7 @@ from jaxcal.calib.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
 from jaxcal.calib.search import ReferenceSearch, taught_points
 from jaxcal.calib.workspace import Workspace, compute_workspace, largest_triangle
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import HardwareError, InvalidValueError, LimitError
+from jaxcal.errors import InvalidValueError, LimitError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 
@@ -41,6 +42,11 @@ from jaxcal.geometry.screen import ScreenFrame, locate_screen
 #: screen and the measured height grid: ``target_map(screen, heights)`` returns a function
 #: pixels (n, 2) -> simulator targets (n, 3) [m]. The paper's procedure uses M1
 #: (``jaxcal.models.m1.M1.from_calibration``).
+#: a target the IK misses by more than this is out of reach (noted in the dataset) [m]
+UNREACHABLE_M = 0.005
+
+log = logging.getLogger(__name__)
+
 TargetMap = Callable[[ScreenFrame, HeightGrid], Callable[[np.ndarray], np.ndarray]]
 
 
@@ -132,6 +138,16 @@ class Calibration:
         need = float(np.max(np.abs(q - q_now) / self.arm.max_speed)) * 1.05
         self.io.move_to(q, max(duration, need))
 
+    def _fingertip(self, q) -> np.ndarray:
+        """The simulator's fingertip [m] at joints ``q``: MuJoCo on the host (microseconds; an
+        eager JAX FK call costs ~80 ms)."""
+        m, d = self.robot.mj_model, self._mj_data
+        d.qpos[:] = m.qpos0
+        d.qpos[self.robot.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        i = self.fk.frame_id
+        return (d.site_xpos[i] if self.fk.frame_kind == "site" else d.xpos[i]).copy()
+
     def check_depth(self, q) -> None:
         """Raise :class:`LimitError` if the joint goal ``q`` puts the fingertip more than the
         configured ``max_depth_m`` under the located screen plane (no check before the screen
@@ -141,14 +157,7 @@ class Calibration:
         q = np.asarray(q, float)
         if not np.all(np.isfinite(q)):
             raise LimitError(f"refused the goal {q.tolist()} [rad]: it contains NaN or inf")
-        # MuJoCo on the host: microseconds per move (an eager JAX FK call costs ~80 ms)
-        m, d = self.robot.mj_model, self._mj_data
-        d.qpos[:] = m.qpos0
-        d.qpos[self.robot.qpos_adr] = q
-        mujoco.mj_kinematics(m, d)
-        i = self.fk.frame_id
-        tip = d.site_xpos[i] if self.fk.frame_kind == "site" else d.xpos[i]
-        depth = -float((tip - self._frame.origin) @ self._frame.normal)
+        depth = -float((self._fingertip(q) - self._frame.origin) @ self._frame.normal)
         if not depth <= self.cfg.max_depth_m:  # NaN refused too
             raise LimitError(
                 f"refused the goal {np.round(q, 4).tolist()} [rad]: its "
@@ -263,6 +272,17 @@ class Calibration:
         px = np.concatenate([px for _, px in sets]).astype(float)
         c_s = np.asarray(model(px), float)
         j_s, res = self.aim.solve_glass(c_s)
+        far = np.flatnonzero(~(np.asarray(res) <= UNREACHABLE_M))
+        if len(far):  # touched at the nearest pose the arm reaches; noted, not silent
+            self.meta["unreachable"] = [
+                {"touch": int(i), "ik_residual_mm": float(res[i]) * 1e3} for i in far
+            ]
+            log.warning(
+                "%d of %d targets are out of the arm's reach (IK residual over %.0f mm, up to "
+                "%.0f mm): touched at the nearest pose it reaches; the dataset's metadata lists "
+                "them (unreachable)", len(far), len(px), UNREACHABLE_M * 1e3,
+                float(np.nanmax(res[far])) * 1e3,
+            )  # fmt: skip
         q_above, _ = self.aim.solve(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
         check = None
         if self.cfg.check_every and len(px):  # at the target nearest the targets' middle
@@ -277,22 +297,22 @@ class Calibration:
         return records
 
     def touch_one(self, index, name, target_px, c_s, j_s, q_above, ik_res) -> dict:
+        """One touch of step 5: above the target, flush, down onto it, the touch and the
+        joints, lift. A touch farther than ``ghost_mm`` from where the read-back joints put
+        the fingertip is a ghost (noted in the metadata; the wait goes on); a press whose
+        events the screen lost (SYN_DROPPED, the device replugged) is pressed once more. A
+        hardware error ends the run (the journal keeps every earlier touch; resume)."""
         c = self.cfg
         wall_start = time.time()
-        status, touch, j_r = "touch", None, np.full(6, np.nan)
-        try:
-            if c.approach == "vertical":
-                self._move(q_above, c.duration_s)
-            self.io.flush()
-            self._move(j_s, c.duration_s)  # the touch: down onto the screen
-            touch = self.io.wait_touch(c.touch_wait_s)
-            j_r = self.io.read_joints()
-            self._move(q_above, c.step_duration_s * 3)  # lift off
-        except HardwareError as e:
-            status = "timeout"
-            self.meta.setdefault("errors", []).append(f"touch {index}: {e}")
-        if status == "touch" and touch is None:
-            status = "miss"
+        if c.approach == "vertical":
+            self._move(q_above, c.duration_s)
+        touch, j_r = self._press(index, j_s)
+        if touch is None and self.io.events_lost():
+            self.meta.setdefault("repressed", []).append(int(index))
+            self._move(q_above, c.step_duration_s * 3)
+            touch, j_r = self._press(index, j_s)
+        self._move(q_above, c.step_duration_s * 3)  # lift off
+        status = "miss" if touch is None else "touch"
         record = {
             "index": int(index),
             "set": str(name),
@@ -312,6 +332,29 @@ class Calibration:
         if self.rec:
             self.rec.touch(record, self._frame)
         return record
+
+    def _press(self, index, j_s):
+        """Flush, move down onto the glass, wait for the touch: ``(touch or None, joints read
+        back)``. Ghosts (see :meth:`touch_one`) are skipped, at most three per press."""
+        self.io.flush()
+        self._move(j_s, self.cfg.duration_s)
+        for _ in range(4):
+            touch = self.io.wait_touch(self.cfg.touch_wait_s)
+            j_r = self.io.read_joints()
+            if touch is None or self._plausible(touch, j_r):
+                return touch, j_r
+            self.meta.setdefault("ghosts", []).append(
+                {"touch": int(index), "px": [touch.px, touch.py]}
+            )
+        return None, j_r
+
+    def _plausible(self, touch, j_r) -> bool:
+        """Whether ``touch`` lies within ``ghost_mm`` of the fingertip that the joints ``j_r``
+        pose on the located screen (always, before it is located or with ``ghost_mm`` None)."""
+        if self._frame is None or self.cfg.ghost_mm is None:
+            return True
+        at = self._frame.to_sim(np.array([touch.px, touch.py]))
+        return bool(np.linalg.norm(at - self._fingertip(j_r)) <= self.cfg.ghost_mm * 1e-3)
 
     # -- all --------------------------------------------------------------------------------------
     def run(self, target_map: TargetMap) -> CalibrationResult:

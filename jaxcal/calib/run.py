@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from jaxcal._version import __version__
-from jaxcal.backends.open import BACKENDS, check_backend_session, open_backend
+from jaxcal.backends.open import BACKENDS, OpenBackend, check_backend_session, open_backend
 from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
 from jaxcal.calib.procedure import (
@@ -92,10 +92,11 @@ def _session(
     confirm,
     work: Callable[[Calibration], object],
     aim_robot=None,
+    open_with=None,
 ):
     """Open the backend, the journal and the recording; ``work(calibration)``; close all."""
     journal_path = out / JOURNAL_NAME
-    backend = open_backend(opts)
+    backend = (open_with or open_backend)(opts)
     journal = Journal(journal_path)
     try:
         header = journal.of_kind("start")
@@ -169,13 +170,17 @@ def calibrate(
     record: bool = True,
     progress: Callable[[str, int, int], None] | None = None,
     confirm: Callable[[str], None] | None = None,
+    open_with: Callable[[dict], OpenBackend] | None = None,
 ) -> CalibrationResult:
     """Run (or with ``resume`` continue) the procedure into the run folder ``out``; the touches
     aim with ``target_map(screen, heights)`` (the paper's: ``jaxcal.models.m1.M1.from_calibration``;
     see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map.
     ``session``: the twin's session (its profile's screen moves; default 1).
     ``config.check_every`` (and ``check_mm``): the screen-moved checks of
-    :mod:`jaxcal.calib.checks`; a stop raises ``ScreenMovedError``, ``resume`` goes on from it."""
+    :mod:`jaxcal.calib.checks`; a stop raises ``ScreenMovedError``, ``resume`` goes on from it.
+    ``open_with(spec)``: opens the backend instead of :func:`jaxcal.backends.open.open_backend`
+    (a composition of one's own, e.g. the twin served over a virtual bus; a resume needs it too).
+    A hardware failure ends the run with its error; ``resume`` goes on from the failed call."""
     out = Path(out)
     check_target_map(target_map, "calibrate")  # before the run folder is made
     check_backend_session(backend, session)
@@ -194,7 +199,10 @@ def calibrate(
             f"one, not {name}"
         )
     t0 = time.time()
-    result = _session(out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map))
+    result = _session(
+        out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map),
+        open_with=open_with,
+    )  # fmt: skip
     result.dataset.save(out / "dataset.parquet")
     (out / "summary.json").write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
     return result
@@ -262,6 +270,13 @@ def evaluate(
         task,
     )
     model, header = load_model(task["model"])
+    robot = file_sha256(NICO_ARM_XML)
+    if header.get("robot_mjcf_sha256") not in (None, robot):
+        raise InvalidValueError(
+            f"{task['model']}: trained on touches of another robot model (MJCF sha256 "
+            f"{header['robot_mjcf_sha256'][:12]}...), this run's is {NICO_ARM_XML.name} "
+            f"({robot[:12]}...); train the model on this robot's touches"
+        )
     frame = ScreenFrame.from_dict(task["screen"])
     aim_robot = None
     if task.get("aim_robot"):
@@ -367,6 +382,8 @@ def summarize(result: CalibrationResult, wall_s: float) -> dict:
         "misses": int((ds.status == "miss").sum()),
         "timeouts": int((ds.status == "timeout").sum()),
         "check_touches": len(ds.meta.get("checks", [])),  # not in the dataset: journal "check"
+        # faults met on the way (see Calibration.touch_one) and targets out of reach
+        **{k: len(ds.meta.get(k, [])) for k in ("ghosts", "repressed", "unreachable")},
         "height_misses": result.height_misses,
         "m1_error_mm": {
             "mean": float(err.mean()) if len(err) else None,

@@ -24,7 +24,7 @@ from jaxcal.cli.commands import (
     cmd_twin_profile,
     cmd_twin_serve,
 )
-from jaxcal.errors import JaxcalError
+from jaxcal.errors import HardwareError, JaxcalError
 from jaxcal.refine.params import ALIASES, GROUPS
 
 
@@ -197,4 +197,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except JaxcalError as exc:
         print(f"jaxcal {args.command}: error: {exc}", file=sys.stderr)
+        if isinstance(exc, HardwareError) and hasattr(args, "resume") and args.out:
+            print(
+                f"jaxcal {args.command}: the run stopped; {args.out} keeps every touch so far. "
+                "Fix the cause, then run the same command with --resume",
+                file=sys.stderr,
+            )
         return 2

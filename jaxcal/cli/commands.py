@@ -178,6 +178,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         data_sha256=data.sha256,
         domain=data.domain,
         extra={"training": report},
+        robot_sha256=data.robot_sha256,
     )
     print(json.dumps(report))
     print(f"wrote {path}")

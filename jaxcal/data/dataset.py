@@ -69,6 +69,14 @@ class CalibrationDataset:
         bad = set(self.columns["status"]) - set(STATUSES)
         if bad:
             raise InvalidValueError(f"dataset status {sorted(bad)}; valid: {list(STATUSES)}")
+        touch = self.columns["status"] == "touch"
+        rows = np.flatnonzero(touch & ~np.isfinite(self.columns["c_r"]).all(axis=1))
+        if len(rows):
+            raise InvalidValueError(
+                f"dataset rows {rows[:10].tolist()}{' ...' * (len(rows) > 10)} have status "
+                "'touch' but NaN or inf in 'c_r': a touch needs its pixels (a miss has status "
+                "'miss')"
+            )
 
     def __len__(self) -> int:
         return len(self.columns["index"])
@@ -148,18 +156,45 @@ class CalibrationDataset:
         path = Path(path)
         if path.suffix not in (".parquet", ".json", ""):
             raise InvalidValueError(f"{path}: a dataset is a .parquet file with a .json sidecar")
-        table = pq.read_table(path.with_suffix(".parquet"))
-        meta = json.loads(path.with_suffix(".json").read_text())
+        data, side = path.with_suffix(".parquet"), path.with_suffix(".json")
+        for f in (data, side):
+            if not f.is_file():
+                raise InvalidValueError(
+                    f"{f}: no such file; a dataset is NAME.parquet (the touches) with NAME.json "
+                    "(its metadata) beside it"
+                )
+        try:
+            table = pq.read_table(data)
+        except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+            raise InvalidValueError(f"{data}: not a readable Parquet file ({exc})") from None
+        try:
+            meta = json.loads(side.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InvalidValueError(f"{side}: the dataset's metadata is not JSON ({exc})") from None
+        extra = sorted(set(table.column_names) - set(COLUMNS))
+        missing = [k for k in COLUMNS if k not in table.column_names]
+        if extra or missing:
+            raise InvalidValueError(
+                f"{data}: columns missing {missing}, unknown {extra}; a jaxcal dataset has "
+                f"exactly {list(COLUMNS)}"
+            )
         cols = {}
         for k, (shape, dtype) in COLUMNS.items():
-            if k not in table.column_names:
-                raise InvalidValueError(f"{path}: no column {k!r}; is it a jaxcal dataset?")
             c = table.column(k)
-            if shape:
-                cols[k] = np.asarray(c.combine_chunks().flatten(), float).reshape(len(c), *shape)
-            else:
-                cols[k] = np.asarray(c.to_pylist(), dtype=object if dtype == "str" else dtype)
-        return cls(meta, cols)
+            try:
+                if shape:
+                    flat = np.asarray(c.combine_chunks().flatten(), float)
+                    cols[k] = flat.reshape(len(c), *shape)
+                else:
+                    cols[k] = np.asarray(c.to_pylist(), dtype=object if dtype == "str" else dtype)
+            except (TypeError, ValueError) as exc:
+                raise InvalidValueError(
+                    f"{data}: column {k!r} is not {dtype}{list(shape) if shape else ''} ({exc})"
+                ) from None
+        try:
+            return cls(meta, cols)
+        except InvalidValueError as exc:
+            raise InvalidValueError(f"{data}: {exc}") from None
 
 
 def file_sha256(path) -> str:

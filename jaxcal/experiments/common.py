@@ -80,6 +80,7 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
         data_sha256=data.sha256,
         domain=data.domain,
         extra={"training": report},
+        robot_sha256=data.robot_sha256,
     )
     return path, report
 

@@ -102,7 +102,7 @@ def run_twin(
     model, report = fit_m4(data.dataset, seed=seed, print_fn=log)
     path = save_model(
         out / "m4.eqx", model, hyper=report.get("hyper"), data_sha256=data.sha256,
-        domain=data.domain, extra={"training": report},
+        domain=data.domain, extra={"training": report}, robot_sha256=data.robot_sha256,
     )  # fmt: skip
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import xml.etree.ElementTree as ET
 from collections import Counter
 from pathlib import Path
 
@@ -26,6 +27,10 @@ def load_urdf(path: str | Path) -> yourdfpy.URDF:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"URDF file not found: {path}")
+    try:  # strict first: yourdfpy's parser (lxml) recovers from broken XML without a word
+        ET.parse(path)
+    except ET.ParseError as exc:
+        raise ModelError(f"cannot parse URDF {path}: not well-formed XML ({exc})") from None
     try:
         return yourdfpy.URDF.load(
             str(path), load_meshes=False, build_scene_graph=False, build_collision_scene_graph=False

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,8 @@ from jaxcal.models.m1 import M1
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.models.mlp import HIDDEN
 from jaxcal.models.train import TrainConfig, cross_validate, fit_final
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -42,6 +45,11 @@ class TrainingData:
     def domain(self) -> InputDomain:
         """Where a model trained on these data is valid: the screen and the hull of the touches."""
         return InputDomain.from_touches(self.px, self.resolution_px)
+
+    @property
+    def robot_sha256(self) -> str | None:
+        """The MJCF hash of the robot whose simulator targets these are (None: not recorded)."""
+        return None if self.dataset is None else self.dataset.meta.get("mjcf_sha256")
 
     @property
     def sha256(self) -> str:
@@ -78,8 +86,12 @@ def training_data(path) -> TrainingData:
     else:
         raise InvalidValueError(f"{path}: training data is a .parquet dataset or a NICO folder")
     hit = ds.touched & np.all(np.isfinite(ds.c_r), axis=1) & np.all(np.isfinite(ds.c_s[:, :2]), 1)
+    untargeted = int((ds.touched & ~hit).sum())
+    why = f" ({untargeted} touches have no simulator target: c_s x, y NaN)" if untargeted else ""
     if hit.sum() < 10:
-        raise InvalidValueError(f"{path}: {int(hit.sum())} touched rows; training needs >= 10")
+        raise InvalidValueError(f"{path}: {int(hit.sum())} touched rows{why}; training needs >= 10")
+    if untargeted:
+        log.warning("%s: %s; left out", path, why.strip(" ()"))
     res = tuple(ds.meta.get("resolution_px") or (screen.resolution_px if screen else ()))
     if len(res) != 2:
         raise InvalidValueError(f"{path}: the data do not record the screen's resolution")

@@ -59,10 +59,12 @@ def save_model(
     data_sha256: str | None = None,
     domain: InputDomain | None = None,
     extra: dict | None = None,
+    robot_sha256: str | None = None,
 ) -> Path:
     """Write ``model`` to ``path``; ``domain`` (the screen and the calibrated area, e.g.
     ``InputDomain.from_touches(training_px, resolution)``) lets the loaded predictor check its
-    inputs (``load_predictor(path, checked=True)``)."""
+    inputs (``load_predictor(path, checked=True)``); ``robot_sha256``: the MJCF hash of the robot
+    whose simulator targets the model gives (a calibration run refuses a model of another)."""
     path = Path(path)
     kind = kind_of(model)
     grid = getattr(model, "z", None)
@@ -76,6 +78,7 @@ def save_model(
         "normalisation": _normalisation(model),
         "data_sha256": data_sha256,
         "input_domain": None if domain is None else domain.to_dict(),
+        "robot_mjcf_sha256": robot_sha256,
         **(extra or {}),
     }
     if kind == "m4":
@@ -135,7 +138,8 @@ def load_model(path, kind: str | None = None):
     header = read_header(path)
     if header["format"] != FORMAT:
         raise ModelFileError(
-            f"{path}: file format {header['format']!r}, this jaxcal reads {FORMAT!r}"
+            f"{path}: file format {header['format']!r}, this jaxcal reads only {FORMAT!r} "
+            f"(jaxcal {__version__}): load it with the jaxcal that wrote it, or retrain it"
         )
     if header.get("jaxcal_version") != __version__:
         raise ModelFileError(
@@ -149,7 +153,14 @@ def load_model(path, kind: str | None = None):
             raise ModelFileError(f"{path} holds a {header['kind']} model, not {kind}")
     with open(path, "rb") as f:
         f.readline()
-        model = eqx.tree_deserialise_leaves(f, _skeleton(header))
+        try:
+            model = eqx.tree_deserialise_leaves(f, _skeleton(header))
+        except Exception as exc:  # numpy/equinox raise several kinds on short or foreign data
+            raise ModelFileError(
+                f"{path}: its {header['kind']} parameters are truncated or corrupt "
+                f"({type(exc).__name__}); the header is whole, the data after it is not. "
+                "Write the file again (jaxcal train)"
+            ) from None
     return model, header
 
 

@@ -10,6 +10,7 @@ error bit in a status packet raises :class:`ServoError` at once.
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import os
 import time
@@ -136,6 +137,14 @@ class DxlClient:
             raise CommError(f"cannot open Dynamixel port {self.port_name}: {exc}") from exc
         if not ok:
             raise CommError(f"cannot open {self.port_name} at {self.baudrate} baud")
+        try:  # one driver per bus: the lock pyserial's exclusive=True takes too
+            fcntl.flock(self.port.ser.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            self.port.closePort()
+            raise CommError(
+                f"Dynamixel port {self.port_name} is busy: another program holds it "
+                f"({exc.strerror}); close that program (another jaxcal run, a servo tool)"
+            ) from None
         _check_latency_timer(self.port_name)
 
     def close(self) -> None:

@@ -16,12 +16,14 @@ Behaviour worth knowing:
   duration has passed and nothing moved for ``settle_s``; at ``duration + timeout_margin_s`` the
   move ends regardless. Neither is an error: ``read_joints`` tells where the arm is.
 - Errors: communication failures are retried (every call is idempotent), then raise
-  ``CommError``; error bits raise ``ServoError``. On overload or overheating the driver writes
-  torque off to *that* servo only (what its alarm shutdown does anyway; keeping the others
-  holding keeps the arm from dropping onto the screen) and marks torque as off, so the next
-  ``move_to`` first re-enables all servos holding their present position. The port stays open
-  after a runtime error (to inspect or recover); it is closed by ``close()`` / the context manager,
-  and on any failure while opening.
+  ``CommError``; error bits raise ``ServoError``. After a servo error the arm holds where it is:
+  every servo's goal becomes its last read position (nothing pushes on towards the old goal), and
+  torque stays on -- an arm with its torque off falls onto the screen. Two exceptions: an
+  overheating servo gets its torque off (it must cool; the others keep holding), and a servo
+  whose overload alarm cut its torque gets it back on, holding. After either the next
+  ``move_to`` first re-enables every servo holding its present position. The port stays open
+  after a runtime error (to inspect or recover); it is closed by ``close()`` / the context
+  manager, and on any failure while opening.
 - ``close()`` leaves the torque as it is (the arm keeps holding).
 """
 
@@ -140,6 +142,7 @@ class DynamixelArm(Arm):
         self.bus = DxlClient(
             port, protocol, baudrate, retries, {m.id: m.joint for m in self.config.motors}
         )
+        self._last_ticks = None  # the present positions last read [ticks]
         self.bus.open()
         try:
             self._setup(return_delay_us)
@@ -220,24 +223,41 @@ class DynamixelArm(Arm):
                 (pos, data[t.moving.address - start], data[t.present_temperature.address - start])
             )
         ticks, moving, temp = (np.array(c) for c in zip(*rows))
+        self._last_ticks = ticks.astype(np.int64)
         return ServoState(ticks.astype(np.int64), moving.astype(bool), temp.astype(float))
 
     def _guard(self, fn):
         try:
             return fn()
         except ServoError as exc:
-            if exc.shutdown:
-                self._torque = False
-                try:
-                    self.bus.write(exc.dxl_id, self.table.torque_enable, 0)
-                except HardwareError as inner:
-                    log.error(
-                        "%s: torque off after %s failed: %s",
-                        self.bus.who(exc.dxl_id),
-                        ", ".join(exc.conditions),
-                        inner,
-                    )
+            self._stop_on_error(exc)
             raise
+
+    def _stop_on_error(self, exc: ServoError) -> None:
+        """What a servo error leaves the arm doing (see the module docstring): holding where it
+        is; an overheating servo limp."""
+        bus, t = self.bus, self.table
+        try:
+            if self._last_ticks is not None:  # nothing pushes on towards the old goal
+                lo, hi = self.config.tick_limits()
+                hold = np.clip(self._last_ticks, lo, hi)
+                self._send_goals(hold, self._speed_units(self.max_speed / 4))
+            if exc.shutdown:  # the next move_to enables every servo again, holding
+                self._torque = False
+            if "overheating" in exc.conditions:
+                self._write_through_error(exc.dxl_id, t.torque_enable, 0)
+            elif exc.shutdown:  # overload: its alarm cut the torque; hold the arm up
+                self._write_through_error(exc.dxl_id, t.torque_enable, 1)
+        except HardwareError as inner:
+            log.error("%s: holding after %s failed: %s", bus.who(exc.dxl_id), exc, inner)
+
+    def _write_through_error(self, dxl_id: int, reg, value: int) -> None:
+        """A write to a servo that reports an error: it executes the instruction and answers
+        with the standing error bits, which are no news here."""
+        try:
+            self.bus.write(dxl_id, reg, value)
+        except ServoError:
+            pass
 
     # -- Arm hooks ------------------------------------------------------------------------------
     def _read(self) -> np.ndarray:

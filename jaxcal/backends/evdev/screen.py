@@ -18,6 +18,9 @@ single-touch device). If a finger is down then, nothing is reported until every 
 that press either was reported already or its touch-down was lost. Per-slot MT positions cannot be
 re-read (python-evdev has no EVIOCGMTSLOTS); they are unknown until the next frame sends them. From
 a fd every finger is assumed lifted and positions unknown until a new tracking id appears.
+
+Unplugged (a read fails, or a FIFO's writer is gone): a source opened by path is opened again
+there until it is back (within a wait, else HardwareError); it counts in :meth:`events_lost`.
 """
 
 from __future__ import annotations
@@ -35,14 +38,13 @@ from evdev import ecodes as e
 from evdev.eventio import EventIO
 
 from jaxcal.backends.base import Touch, Touchscreen
+from jaxcal.backends.evdev.caps import ST_XY, touch_axes_of
 from jaxcal.backends.evdev.events import axis_to_px
 from jaxcal.backends.evdev.tracker import TouchTracker, TrackerStats
 from jaxcal.errors import HardwareError, InvalidValueError
 
 log = logging.getLogger(__name__)
-
-_MT_XY = (e.ABS_MT_POSITION_X, e.ABS_MT_POSITION_Y)
-_ST_XY = (e.ABS_X, e.ABS_Y)
+REPLUG_POLL_S = 0.05  # how often an unplugged source's path is tried again [s]
 
 
 class FdEventReader(EventIO):
@@ -50,14 +52,6 @@ class FdEventReader(EventIO):
 
     def __init__(self, fd: int):
         self.fd = fd
-
-
-def _names(table: dict, codes) -> list[str]:
-    out = []
-    for c in sorted(codes):
-        n = table.get(c, str(c))
-        out.append(n[0] if isinstance(n, list) else n)
-    return out
 
 
 class EvdevTouchscreen(Touchscreen):
@@ -110,6 +104,10 @@ class EvdevTouchscreen(Touchscreen):
         self._queue: collections.deque[Touch] = collections.deque()
         self._eof = self._closed = False
         self._grabbed = False
+        #: reopens the source after an unplug (set by open/from_path): () -> (reader, device)
+        self._reopen = None
+        self._unplugged = False
+        self._lost = 0  # possible lost presses since the last flush
         os.set_blocking(reader.fd, False)
         if device is not None:
             self._resync()
@@ -135,10 +133,17 @@ class EvdevTouchscreen(Touchscreen):
         except OSError as exc:
             raise HardwareError(f"touchscreen {path}: not an input event device ({exc})") from None
         try:
-            return cls.from_device(device, grab, resolution_px, debounce_s=debounce_s)
+            screen = cls.from_device(device, grab, resolution_px, debounce_s=debounce_s)
         except BaseException:
             device.close()
             raise
+
+        def reopen():
+            dev = evdev.InputDevice(path)
+            return dev, dev
+
+        screen._reopen = reopen
+        return screen
 
     @classmethod
     def from_device(cls, device, grab: bool = True, resolution_px=(1920, 1080), *, debounce_s=0.05):
@@ -146,26 +151,7 @@ class EvdevTouchscreen(Touchscreen):
         closes it. Needs ABS_MT_POSITION_X/Y and ABS_MT_SLOT (protocol B), else ABS_X/ABS_Y and
         BTN_TOUCH (single touch, also used for protocol-A devices); a device without
         INPUT_PROP_DIRECT (e.g. a touchpad) is accepted with a warning."""
-        caps = device.capabilities(absinfo=False)
-        axes, keys = set(caps.get(e.EV_ABS, ())), set(caps.get(e.EV_KEY, ()))
-        props = set(device.input_props())
-        if set(_MT_XY) <= axes and e.ABS_MT_SLOT in axes:
-            multitouch, codes = True, _MT_XY
-        elif set(_ST_XY) <= axes and e.BTN_TOUCH in keys:  # also protocol A: its pointer emulation
-            multitouch, codes = False, _ST_XY
-        else:
-            proto_a = " (MT protocol A without ABS_MT_SLOT is not supported)" * (
-                set(_MT_XY) <= axes
-            )
-            raise HardwareError(
-                f"{device.path} ({device.name!r}) is not a touchscreen: it has no "
-                "ABS_MT_POSITION_X/Y axes with ABS_MT_SLOT (nor ABS_X/ABS_Y with BTN_TOUCH)"
-                f"{proto_a}. It has properties {_names(e.INPUT_PROP, props)}, axes "
-                f"{_names(e.ABS, axes)}, keys {_names(e.KEY, keys)[:20]}, event types "
-                f"{_names(e.EV, caps)}"
-            )
-        if e.INPUT_PROP_DIRECT not in props:
-            log.warning("%s (%r) lacks INPUT_PROP_DIRECT: a touchpad?", device.path, device.name)
+        multitouch, codes = touch_axes_of(device)
         ax, ay = (device.absinfo(c) for c in codes)
         screen = cls(
             device,
@@ -224,9 +210,11 @@ class EvdevTouchscreen(Touchscreen):
             fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
         except OSError as exc:
             raise HardwareError(f"touch event path {path}: cannot open it ({exc})") from None
-        return cls.from_fd(
+        screen = cls.from_fd(
             fd, absinfo_x, absinfo_y, resolution_px, owns_fd=True, name=str(path), **kw
         )
+        screen._reopen = lambda: (FdEventReader(os.open(path, os.O_RDONLY | os.O_NONBLOCK)), None)
+        return screen
 
     # -- mapping ---------------------------------------------------------------------------------
     @property
@@ -280,7 +268,7 @@ class EvdevTouchscreen(Touchscreen):
             if self.multitouch:
                 self.tracker.resync(touching, slot=max(dev.absinfo(e.ABS_MT_SLOT).value, 0))
             else:
-                x, y = (dev.absinfo(c).value for c in _ST_XY)
+                x, y = (dev.absinfo(c).value for c in ST_XY)
                 self.tracker.resync(touching, x=x, y=y)
         except OSError as exc:
             raise HardwareError(f"{self.name}: cannot re-read the device state ({exc})") from None
@@ -292,9 +280,15 @@ class EvdevTouchscreen(Touchscreen):
         except BlockingIOError:
             return False
         except OSError as exc:
-            raise HardwareError(f"{self.name}: read failed ({exc}); unplugged?") from None
+            if self._reopen is None:
+                raise HardwareError(f"{self.name}: read failed ({exc}); unplugged?") from None
+            self._unplug(f"read failed ({exc})")
+            return False
         if not events:
-            self._eof = True
+            if self._reopen is None:
+                self._eof = True
+            else:  # a path's source ended: unplugged (a new one may appear at the path)
+                self._unplug("the event source ended")
             return False
         for ev in events:
             dropping = self.tracker.needs_resync
@@ -303,6 +297,7 @@ class EvdevTouchscreen(Touchscreen):
                 log.warning(
                     "%s: SYN_DROPPED (events lost, reader too slow); resynchronised", self.name
                 )
+                self._lost += 1
                 self._resync()
             if raw is not None:
                 self._queue.append(self._touch(raw.x, raw.y, raw.t))
@@ -322,28 +317,73 @@ class EvdevTouchscreen(Touchscreen):
             if self._eof:
                 raise HardwareError(f"{self.name}: the event source has ended (writer closed)")
             left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+            if self._unplugged and not self._reconnect():
+                if left == 0.0:
+                    raise HardwareError(
+                        f"{self.name}: unplugged, and not back within the {timeout:g} s wait; "
+                        "plug it in again and resume"
+                    )
+                time.sleep(REPLUG_POLL_S if left is None else min(REPLUG_POLL_S, left))
+                continue
             if select.select([self._reader.fd], [], [], left)[0]:
                 self._read()
             elif left == 0.0:
                 return None
         return self._queue.popleft()
 
+    def events_lost(self) -> int:
+        """SYN_DROPPED recoveries and unplugs since the last :meth:`flush`: each may have cost
+        a press."""
+        return self._lost
+
+    def _unplug(self, why: str) -> None:
+        if not self._unplugged:
+            log.warning("%s: %s: unplugged? waiting for it to come back", self.name, why)
+            self._unplugged = True
+            self._lost += 1
+
+    def _reconnect(self) -> bool:
+        """Reopen an unplugged source at its path: True once it is back."""
+        try:
+            reader, device = self._reopen()
+        except OSError:
+            return False
+        self._release()
+        self._reader, self._device = reader, device
+        os.set_blocking(reader.fd, False)
+        if device is not None and self._grabbed:
+            try:
+                device.grab()
+            except OSError as exc:
+                log.warning("%s: back, but cannot grab it (%s)", self.name, exc)
+        self._unplugged = False
+        self._resync()  # what was down while it was away is not known
+        log.warning("%s: back", self.name)
+        return True
+
     def flush(self) -> None:
         """Drop pending touches and the events waiting to be read, including the touch-down of a
         press in progress (the events still update the state, so its lift is recognised)."""
         self._check_open()
-        while not self._eof and select.select([self._reader.fd], [], [], 0)[0]:
+        if self._unplugged:
+            self._reconnect()
+        while not (self._eof or self._unplugged) and select.select([self._reader.fd], [], [], 0)[0]:
             if not self._read():
                 break
         self.tracker.suppress_pending()
         self.stats.suppressed += len(self._queue)
         self._queue.clear()
+        self._lost = 0
 
     def close(self) -> None:
         """Ungrab and close (idempotent)."""
         if self._closed:
             return
         self._closed = True
+        self._release()
+
+    def _release(self) -> None:
+        """Ungrab and close the present source."""
         if self._device is not None:
             try:
                 if self._grabbed:

@@ -8,7 +8,8 @@ Rules (multitouch protocol B, with single-touch devices as slot 0):
 * Its touch-down is reported at the end of the first frame in which both its x and y are known
   (a slot keeps its last values, as the kernel does, which sends only changed values); ``t`` is the
   time of the frame in which the contact appeared [s].
-* Lift: its tracking id becomes -1 (or another id) or ``BTN_TOUCH 0`` (every finger up).
+* Lift: its tracking id becomes -1 or ``BTN_TOUCH 0`` (every finger up); or another id (its
+  lift frame was lost): then it lifted after the frame before, which times the debounce.
 * Debounce: a first contact less than ``debounce_s`` [s, event time] after the last lift is the same
   press bouncing, and is not reported.
 * ``SYN_DROPPED``: events up to and including the next ``SYN_REPORT`` are dropped, then the state is
@@ -19,6 +20,7 @@ Rules (multitouch protocol B, with single-touch devices as slot 0):
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from evdev import ecodes as e
 
@@ -77,6 +79,7 @@ class TouchTracker:
         self._last_up: float | None = None
         self._blocked = False  # after a resync with a finger down: wait until all are up
         self._st_tid = 0
+        self._frame_t = -math.inf  # time of the last frame [s]
 
     def _s(self, slot: int) -> _Slot:
         return self.slots.setdefault(slot, _Slot())
@@ -129,6 +132,7 @@ class TouchTracker:
 
     def _apply(self, frame, t: float) -> RawTouch | None:
         appeared, all_up = [], False
+        prev_t, self._frame_t = self._frame_t, t
         for type, code, value in frame:
             if type == e.EV_KEY and code == e.BTN_TOUCH:
                 if value == 0:
@@ -147,7 +151,9 @@ class TouchTracker:
             elif code == e.ABS_MT_TRACKING_ID:
                 s = self._s(self.slot)
                 if s.tid >= 0 and value != s.tid:
-                    self._lift(self.slot, t)
+                    # replaced by a new id: its lift frame never came; it was last seen down
+                    # in the frame before (a bounce only if that was within the debounce time)
+                    self._lift(self.slot, t if value < 0 else prev_t)
                     if self.slot in appeared:
                         appeared.remove(self.slot)
                 if value >= 0 and value != s.tid:

@@ -141,17 +141,14 @@ class _Files:
             shutil.rmtree(self.dir, ignore_errors=True)
             return
         for p in (self.touch_path, self.absinfo_path):
-            try:
-                p.unlink()
-            except FileNotFoundError:
-                pass
+            p.unlink(missing_ok=True)
 
 
-def _make_servos(profile, seed, protocol, q_start, files, time_mode) -> BackgroundServos:
+def _make_servos(profile, seed, protocol, q_start, files, time_mode, sink) -> BackgroundServos:
     """The twin's servos, their physics in a worker thread of the bus process (the bus answers
     every packet at once, however long the physics of a move takes)."""
     resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
-    sink = FifoTouchSink(files.touch_path, files.absinfo, resolution)
+    sink = sink(files.touch_path, files.absinfo, resolution)
     servos = TwinServos(
         profile,
         seed,
@@ -202,6 +199,9 @@ class TwinServer:
             by :meth:`stop`).
         time_mode, time_scale, dt_per_packet: see the module docstring.
         q_start: initial joints [rad] (default: the ``home`` keyframe).
+        touch_sink: what writes the touches into the FIFO, called as ``touch_sink(path,
+            absinfo, resolution_px)`` in the bus process (picklable; default FifoTouchSink;
+            :class:`~jaxcal.backends.twin.faults.FaultyTouchSink` injects touchscreen faults).
 
     Attributes (after :meth:`start`): serial_port, touch_path, absinfo_path, resolution_px, bus
     (the :class:`~jaxcal.backends.dynamixel.VirtualBus`; prefer the methods here while a wall-mode
@@ -219,8 +219,10 @@ class TwinServer:
         time_scale: float = 1.0,
         dt_per_packet: float | None = 0.005,
         q_start=None,
+        touch_sink=FifoTouchSink,
     ):
         self.profile = _load_profile(profile)
+        self._sink = touch_sink
         self.seed, self.protocol, self.workdir = seed, float(protocol), workdir
         self.q_start = q_start
         self.time_mode = time_mode
@@ -235,9 +237,8 @@ class TwinServer:
             return self
         self._files = _Files(self.workdir, self.resolution_px)
         try:
-            servos = _make_servos(
-                self.profile, self.seed, self.protocol, self.q_start, self._files, self.time_mode
-            )
+            twin = (self.profile, self.seed, self.protocol, self.q_start)
+            servos = _make_servos(*twin, self._files, self.time_mode, self._sink)
             bus = VirtualBus(
                 servos, self.protocol, time_scale=self._time_scale, dt_per_packet=self._dt
             )
@@ -350,7 +351,7 @@ def serve_twin(
     bus = servos = ticker = None
     done = threading.Event()
     try:
-        servos = _make_servos(profile, seed, protocol, q_start, files, time_mode)
+        servos = _make_servos(profile, seed, protocol, q_start, files, time_mode, FifoTouchSink)
         bus = PtyBus(BusServer(servos, protocol, scale, dt))
         t = bus.server.table
         for name, value in _power_on_registers(protocol):

@@ -1,0 +1,209 @@
+"""``python -m jaxcal.bench faults``: the fault matrix. Each row injects one fault into a small
+calibration (:data:`jaxcal.bench._fault_rigs.SMALL`, 13 touches) at a random touch, and counts
+per row: ``trials``; ``survived`` (the run finished, at once or after one ``--resume`` where
+the fault ended it, with the policy's torque and a closed port after a hardware error); ``lost``
+(touches of the fault-free reference run missing, repeated, or landing elsewhere; see
+:func:`~jaxcal.bench._fault_rigs.score`); ``hangs`` (a trial that ran past its bound).
+
+Rows:
+
+- ``bus/*`` on the twin served as hardware (real ``dynamixel_sdk``, virtual bus): replies lost
+  (timeouts) or corrupted and instructions corrupted (two packets each: retried); a servo that
+  stops answering; overload, overheating, input-voltage and angle-limit error bits. The last
+  five end the run; the fault is cleared and the run resumed.
+- ``touch/*`` on the in-process twin read through evdev: ghost, double touch, lost touch-up,
+  ``SYN_DROPPED``, a miss (the panel reports nothing: recorded as a miss, as the paper does;
+  ``lost`` counts every other touch), unplugged and plugged in again.
+- ``process/kill-9``: ``jaxcal calibrate`` killed with SIGKILL after a random number of
+  journal records (any phase, a journal write included), then ``--resume``; the dataset must
+  equal the uninterrupted run's. ``process/torn-line``: killed while writing a touch record.
+- ``disk/journal-full``: the journal's next write meets a full disk (``/dev/full``: the
+  kernel's ENOSPC); then resumed. ``disk/model-full``: a model file written to a full disk.
+
+The last line of stdout is the JSON record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import jax
+import numpy as np
+
+from jaxcal.backends.dynamixel import MotorConfig
+from jaxcal.bench import _fault_process as P
+from jaxcal.bench import _fault_rigs as R
+from jaxcal.bench._common import emit
+from jaxcal.calib.run import calibrate
+from jaxcal.errors import HardwareError
+from jaxcal.models.m1 import M1
+
+BUS_FAULTS = {
+    "reply-lost": {"drop": 2},
+    "reply-corrupt": {"corrupt": 2},
+    "instruction-corrupt": {"reject": 2},
+    "servo-silent": {"drop": 10**9, "ids": [3]},
+    "overload": {"bits": 32},
+    "overheating": {"bits": 4},
+    "input-voltage": {"bits": 1},
+    "angle-limit": {"limit": 21},
+}
+#: the bus faults that end the run (the rest are retried)
+ENDING = ("servo-silent", "overload", "overheating", "input-voltage", "angle-limit")
+TOUCH_FAULTS = ("ghost", "double", "lost_up", "syn_dropped", "miss", "unplug")
+
+
+def _collect(out, open_with, progress=None, resume=False):
+    if resume:
+        return calibrate(
+            out, resume=True, target_map=M1.from_calibration, record=False, open_with=open_with
+        )
+    return calibrate(
+        out, "twin", R.SMALL, target_map=M1.from_calibration, record=False,
+        progress=progress, open_with=open_with,
+    )  # fmt: skip
+
+
+def _at_touch(k: int, action):
+    """A progress callback that runs ``action()`` once, when ``k`` touches are done."""
+    done = {"fired": False}
+
+    def progress(step, n, total):
+        if step == "touch" and n == k and not done["fired"]:
+            done["fired"] = True
+            action()
+
+    return progress
+
+
+def touch_trial(kind: str, k: int, ref) -> dict:
+    with R.scratch("touch") as tmp:
+        rig = R.evdev_rig(tmp)
+
+        def arm_fault():
+            sink = rig.screen.sink
+            sink.faults[sink.presses] = kind  # the next press: touch k's
+
+        res = _collect(f"{tmp}/run", rig, _at_touch(k, arm_fault))
+        s = R.score(res.dataset, ref, expect_miss=k if kind == "miss" else None)
+        meta = res.dataset.meta
+        note = f"ghosts {len(meta.get('ghosts', []))}, pressed again {meta.get('repressed', [])}"
+        return {"survived": True, **s, "note": note}
+
+
+def _inject(bus, kind: str, undo: bool = False) -> None:
+    f = BUS_FAULTS[kind]
+    if "bits" in f:
+        bus.set_error_bits(3, 0 if undo else f["bits"])
+    elif "limit" in f:
+        dxl = f["limit"]
+        if undo:
+            bus.write_register(dxl, "min_position", 0)
+            bus.write_register(dxl, "max_position", 4095)
+        else:  # the servo's own limits shut around where it is: the next goal is refused
+            at = bus.read_register(dxl, "present_position")
+            bus.write_register(dxl, "min_position", at - 1)
+            bus.write_register(dxl, "max_position", at + 1)
+    else:
+        bus.inject(**({} if undo else f))
+
+
+def _policy_holds(bus, kind: str) -> bool:
+    """Torque right after the run ended: every servo on, but an overheating one (off) and an
+    overloaded one (its alarm holds it off while the overload stands)."""
+    torque = {i: bus.read_register(i, "torque_enable") for i in MotorConfig.default().ids}
+    limp = {3} if kind in ("overheating", "overload") else set()
+    return all(v == int(i not in limp) for i, v in torque.items())
+
+
+def bus_trial(kind: str, k: int, ref) -> dict:
+    with R.scratch("bus") as tmp, R.BusRig() as rig:
+        out = f"{tmp}/run"
+        try:
+            res = _collect(out, rig.open_with, _at_touch(k, lambda: _inject(rig.bus, kind)))
+            ended = None
+        except HardwareError as exc:
+            ended = exc
+        ok = (ended is not None) == (kind in ENDING)
+        note = "retried" if ended is None else f"ended: {str(ended)[:90]}"
+        if ended is not None:
+            named = ("id 3" in str(ended)) or ("id 21" in str(ended))
+            closed = not rig.bus.slave_held()
+            policy = _policy_holds(rig.bus, kind)
+            ok = ok and named and closed and policy
+            note += f" | servo named {named}, port closed {closed}, torque policy {policy}"
+            _inject(rig.bus, kind, undo=True)
+            res = _collect(out, rig.open_with, resume=True)
+        return {"survived": ok, **R.score(res.dataset, ref), "note": note}
+
+
+def run_row(name: str, trial, trials: int, bound_s: float, rng) -> dict:
+    row = {"row": name, "trials": trials, "survived": 0, "lost": 0, "hangs": 0, "notes": []}
+    for _ in range(trials):
+        k = int(rng.integers(1, 12))  # after touch 1 .. 11 of 13
+        t0 = time.perf_counter()
+        try:
+            with R.bounded(bound_s):
+                r = trial(k)
+        except R.Hang as exc:
+            row["hangs"] += 1
+            row["notes"].append(f"touch {k}: {exc}")
+            continue
+        except Exception as exc:  # noqa: BLE001 - a trial that fails is a row that did not survive
+            row["notes"].append(f"touch {k}: {type(exc).__name__}: {exc}"[:200])
+            continue
+        row["survived"] += int(r["survived"] and r["lost"] == 0)
+        row["lost"] += r["lost"]
+        row["max_shift_px"] = max(row.get("max_shift_px", 0.0), r.get("max_shift_px", 0.0))
+        row["notes"].append(f"touch {k}: {r.get('note', '')} ({time.perf_counter() - t0:.0f} s)")
+    return row
+
+
+def print_table(rows: list[dict]) -> None:
+    print(f"{'fault':28s} {'trials':>6s} {'survived':>8s} {'lost':>5s} {'hangs':>5s}")
+    for r in rows:
+        print(f"{r['row']:28s} {r['trials']:6d} {r['survived']:8d} {r['lost']:5d} {r['hangs']:5d}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench faults")
+    ap.add_argument("--trials", type=int, default=2, help="trials per bus/touch/disk row")
+    ap.add_argument("--kill-trials", type=int, default=20, help="kill -9 trials (default 20)")
+    ap.add_argument("--only", nargs="*", default=None, help="rows to run (prefixes: bus, touch)")
+    ap.add_argument("--seed", type=int, default=0, help="where the faults fall")
+    args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # as jaxcal calibrate runs
+    rng = np.random.default_rng(args.seed)
+    t0 = time.perf_counter()
+    refs: dict = {}
+
+    def ref(rig: str):
+        if rig not in refs:
+            print(f"reference run on the {rig} rig ...", file=sys.stderr, flush=True)
+            refs[rig] = P.reference(rig)
+        return refs[rig]
+
+    plan = []
+    for kind in BUS_FAULTS:
+        plan.append((f"bus/{kind}", "bus", lambda k, kind=kind: bus_trial(kind, k, ref("bus"))))
+    for kind in TOUCH_FAULTS:
+        fn = lambda k, kind=kind: touch_trial(kind, k, ref("evdev"))  # noqa: E731
+        plan.append((f"touch/{kind}", "evdev", fn))
+    plan += P.rows(lambda: ref("twin"), rng)
+    rows = []
+    for name, _, fn in plan:
+        if args.only is not None and not any(name.startswith(o) for o in args.only):
+            continue
+        trials = args.kill_trials if name == "process/kill-9" else args.trials
+        print(f"{name} x {trials} ...", file=sys.stderr, flush=True)
+        rows.append(run_row(name, fn, trials, P.BOUND_S, rng))
+    print_table(rows)
+    ok = all(r["survived"] == r["trials"] and r["lost"] == 0 and r["hangs"] == 0 for r in rows)
+    emit(
+        "faults",
+        {"rows": rows, "all_survived": ok, "wall_s": time.perf_counter() - t0,
+         "reference_touches": {k: int(len(v)) for k, v in refs.items()}},
+    )  # fmt: skip
+    return 0 if ok else 1
