@@ -55,7 +55,7 @@ def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
 
 
 def test_predictor_benchmark_reports_latencies(nico_dataset_path):
-    record = _run("predictor")
+    record = _run("predictor", "--quick")
     assert {"m1", "m2", "m3"} <= set(record)
     assert all(record[k]["jit_batch1000_us"] > 0 for k in ("m1", "m2", "m3"))
     assert all(record[k]["checked_batch_n"] > 100 for k in ("m1", "m2", "m3"))

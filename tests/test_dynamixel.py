@@ -341,9 +341,8 @@ def test_overload_raises_and_the_arm_holds_where_it_is(bench):
         torque = {i: bench.register(i, "torque_enable") for i in CFG.ids}
         assert torque == {i: int(i != 3) for i in CFG.ids}  # its alarm cut it; the rest hold
         writes = bench.writes()
-        on = [w for w in writes if w.name == "WRITE" and w.id == 3]
-        assert on and on[-1].params[-1] == 1  # the driver asks it to hold again
-        assert writes[-2].name == "SYNC_WRITE"  # then every servo's goal = where it is
+        assert writes[-1].name == "SYNC_WRITE"  # then every servo's goal = where it is
+        assert not [w for w in writes if w.name == "WRITE"]  # no torque switched by the driver
         present = {i: bench.register(i, "present_position") for i in CFG.ids}
         goal = {i: bench.register(i, "goal_position") for i in CFG.ids}
         assert all(abs(goal[i] - present[i]) <= 2 for i in CFG.ids), (goal, present)

@@ -3,6 +3,7 @@
 The test machines have no uinput, so every stream is written by ``jaxcal.backends.evdev.events``
 and parsed by evdev's own C reader (``EventIO.read``), as on a real screen."""
 
+import errno
 import logging
 import os
 import socket
@@ -497,3 +498,45 @@ def test_from_device_reads_grabs_resyncs_and_closes(pipe, caplog):
         with EvdevTouchscreen.from_device(st, grab=False) as screen:
             assert screen.multitouch is False and st.grabbed == 0
     assert "INPUT_PROP_DIRECT" in caplog.text
+
+
+def test_a_device_grabbed_by_another_program_is_busy(pipe):
+    class Grabbed(FakeDevice):
+        def grab(self):
+            raise OSError(errno.EBUSY, os.strerror(errno.EBUSY))
+
+    dev = Grabbed(pipe[0], {e.EV_ABS: list(ABS), e.EV_KEY: [e.BTN_TOUCH]}, [], ABS)
+    with pytest.raises(HardwareError, match=r"event99.*cannot grab it.*another program grabbing"):
+        EvdevTouchscreen.from_device(dev)
+
+
+def test_a_device_unplugged_and_plugged_in_again_is_opened_again(monkeypatch):
+    """``open(path)``: the node's reads end (unplugged); a new device at the same path is opened
+    and grabbed within the wait, and the touches go on; the lost press is counted."""
+    from jaxcal.backends.evdev import screen as screen_module
+
+    caps = {e.EV_ABS: list(ABS), e.EV_KEY: [e.BTN_TOUCH]}
+    pipes, devices = [os.pipe(), os.pipe()], []
+
+    def plug(path):
+        if len(devices) == 2:
+            raise FileNotFoundError(path)
+        devices.append(FakeDevice(pipes[len(devices)][0], caps, [e.INPUT_PROP_DIRECT], ABS))
+        return devices[-1]
+
+    monkeypatch.setattr(screen_module.evdev, "InputDevice", plug)
+    screen = EvdevTouchscreen.open("/dev/input/event99", resolution_px=RES)
+    try:
+        send(pipes[0], down(1.0, 1, 100, 100), up(1.1))
+        assert drain(screen) == [Touch(*px(100, 100), 1.0)] and screen.events_lost() == 0
+        os.close(pipes[0][1])  # unplugged: the old node's reads end
+        send(pipes[1], down(3.0, 2, 200, 300), up(3.1))  # the new node's first press
+        assert screen.wait_touch(1.0) == Touch(*px(200, 300), 3.0)
+        assert devices[0].closed == 1 and devices[1].grabbed == 1 and screen.events_lost() == 1
+        os.close(pipes[1][1])  # unplugged for good: not back within the wait
+        with pytest.raises(HardwareError, match="unplugged, and not back within the 0.2 s wait"):
+            screen.wait_touch(0.2)
+    finally:
+        screen.close()
+        for r, _ in pipes:
+            os.close(r)

@@ -133,15 +133,16 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     from jaxcal.data.dataset import CalibrationDataset
     from jaxcal.experiments import paper
 
-    # M1 and M3 (M2's and M4's rows are the same loop; M4's replay alone costs five refinements)
+    # M1 (the other models' rows are the same loop, each a training, an evaluation in a worker
+    # and a replay; their figure, M3's error contour, is test_m3_experiment's fig8_contour)
     r = paper.run(
-        tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1", "m3"),
+        tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1",),
         log=lambda *a: None,
     )  # fmt: skip
     assert r["workers"] == 2
     assert set(r["m1_by_duration"]) == {"1s", "2s", "3s"}
-    assert set(r["table1_twin_2s"]) == {"M1", "M3"} and r["models"] == ["m1", "m3"]
-    assert set(r["replay_real_2s"]) == {"m1", "m3"}
+    assert set(r["table1_twin_2s"]) == {"M1"} and r["models"] == ["m1"]
+    assert set(r["replay_real_2s"]) == {"m1"}
     for row in r["table1_twin_2s"].values():
         assert sum(q["n"] for q in row["per_quadrant"].values()) == 12 - row["misses"]
     for name in (
@@ -150,10 +151,10 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
         "fig5_quadrants.png",
         "fig6_joints.png",
         "fig7_models.png",
-        "fig8_m3_contour.png",
         "results.json",
     ):
         assert (tmp_path / "paper" / name).stat().st_size > 0, name
+    assert not (tmp_path / "paper" / "fig8_m3_contour.png").exists()  # M3 was not asked for
     paper._worker_setup(None)
     alone = paper._collect(tmp_path / "alone", 2.0, None, 0, False, paper.PAPER_SIZES | PAPER_SMALL)
     worker = CalibrationDataset.load(tmp_path / "paper" / "m1-2s" / "dataset.parquet")

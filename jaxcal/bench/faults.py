@@ -118,6 +118,17 @@ def _policy_holds(bus, kind: str) -> bool:
     return all(v == int(i not in limp) for i, v in torque.items())
 
 
+def _released(bus, within_s: float = 5.0) -> bool:
+    """Whether the driver closed the port (the bus process notices a close within a poll of its
+    pty, later on a busy machine)."""
+    end = time.monotonic() + within_s
+    while bus.slave_held():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    return True
+
+
 def bus_trial(kind: str, k: int, ref) -> dict:
     with R.scratch("bus") as tmp, R.BusRig() as rig:
         out = f"{tmp}/run"
@@ -130,7 +141,7 @@ def bus_trial(kind: str, k: int, ref) -> dict:
         note = "retried" if ended is None else f"ended: {str(ended)[:90]}"
         if ended is not None:
             named = ("id 3" in str(ended)) or ("id 21" in str(ended))
-            closed = not rig.bus.slave_held()
+            closed = _released(rig.bus)
             policy = _policy_holds(rig.bus, kind)
             ok = ok and named and closed and policy
             note += f" | servo named {named}, port closed {closed}, torque policy {policy}"

@@ -7,7 +7,9 @@ Three processes, one after the other, on one run folder:
 2. ``--resume`` of it: the time the replay takes to catch up with the first touches, memory
    (resident set and its peak, ``/proc/self/status``) at touch ``--first`` and at the last
    touch, and the total; it finishes the run;
-3. ``--resume`` of the finished run: the replay of the whole journal (every touch), timed.
+3. ``--resume`` of the finished run: the replay of the whole journal (every touch), timed at
+   touch ``--first`` and at the last (the growth ratio: seconds per touch over all touches
+   divided by seconds per touch over the first ones; 1 is linear).
 
 Then the journal, the dataset and the Rerun recording are read back and counted. The touches
 are random targets aimed by M1 (``duration_s`` 1, direct approach: the move onto each target
@@ -132,14 +134,18 @@ def main(argv: list[str] | None = None) -> int:
         again = _run_child("again", out, args)
         files = _read_back(out)
     # replay time per journaled touch, from the first touch on (what comes before it -- the
-    # screen's location, the heights, the targets' IK -- is the same in every resume)
-    slope_first = (resumed["at_first"]["t_s"] - resumed["first_touch_s"]) / (args.first - 1)
-    slope_all = (again["at_last"]["t_s"] - again["first_touch_s"]) / (args.touches - 1)
+    # screen's location, the heights, the targets' IK -- is the same in every resume), over the
+    # first touches and over all of them, in the one process that replays the whole journal
+    t1, tk, tn = (again[k] if k == "first_touch_s" else again[k]["t_s"] for k in (
+        "first_touch_s", "at_first", "at_last"))  # fmt: skip
+    slope_first = (tk - t1) / (args.first - 1)
+    slope_all = (tn - t1) / (args.touches - 1)
     replay = {
-        "before_first_touch_s": again["first_touch_s"],
-        f"s_per_touch_over_{args.first}": slope_first,
-        f"s_per_touch_over_{args.touches}": slope_all,
+        "before_first_touch_s": t1,
+        f"s_per_touch_over_first_{args.first}": slope_first,
+        f"s_per_touch_over_all_{args.touches}": slope_all,
         "growth_ratio": slope_all / slope_first,
+        "resume_of_the_killed_run_catch_up_s": resumed["at_first"]["t_s"],
     }
     print(
         f"memory at touch {args.first}: {resumed['at_first']['rss_mib']:.0f} MiB (peak "

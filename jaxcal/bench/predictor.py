@@ -2,7 +2,8 @@
 (``jaxcal.load_predictor``), one touch and a batch of 1,000, for M1, M2 and M3 trained on the real
 NICO 2-s rows; float32 (as a controller runs it). Beside it, the same models called without
 ``jax.jit`` (Equinox's eager call) and the host-checked predictor (``checked=True``), in the
-same run."""
+same run. The latencies do not depend on how long the models trained: ``--quick`` trains 10
+epochs."""
 
 from __future__ import annotations
 
@@ -16,18 +17,24 @@ import numpy as np
 from jaxcal.bench._common import emit, timeit
 from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import load_predictor, save_model
+from jaxcal.models.train import TrainConfig
 from jaxcal.paths import nico_dataset
 
 
 def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(prog="python -m jaxcal.bench predictor").parse_args(argv)
+    ap = argparse.ArgumentParser(prog="python -m jaxcal.bench predictor")
+    ap.add_argument(
+        "--quick", action="store_true", help="M2/M3 trained 10 epochs (a smoke run: same shapes)"
+    )
+    args = ap.parse_args(argv)
+    cfg = TrainConfig(epochs=10) if args.quick else None
     data = training_data(nico_dataset() / "model1" / "2seconds")
     one = np.array([960.0, 540.0], np.float32)
     batch = np.random.default_rng(0).uniform([100, 100], [1800, 1000], (1000, 2)).astype(np.float32)
     figures = {}
     with tempfile.TemporaryDirectory() as tmp:
         for kind in ("m1", "m2", "m3"):
-            model, _ = train_model(kind, data, cv=False)
+            model, _ = train_model(kind, data, cv=False, config=cfg)
             path = save_model(Path(tmp) / f"{kind}.eqx", model, domain=data.domain)
             predict = load_predictor(path)
             checked = load_predictor(path, checked=True)

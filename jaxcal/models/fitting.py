@@ -98,9 +98,12 @@ def training_data(path) -> TrainingData:
     return TrainingData(ds.c_r[hit], ds.c_s[hit], grid, screen, str(path), ds.set[hit], res, ds)
 
 
-def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):
+def train_model(
+    kind: str, data: TrainingData, seed: int = 0, cv: bool = True, config: TrainConfig | None = None
+):
     """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
-    report, then on every row); M4 refined and its residual trained (:func:`fit_m4`)."""
+    report, then on every row; ``config``: the training settings, default the paper's); M4
+    refined and its residual trained (:func:`fit_m4`)."""
     check_choice("model", kind, KINDS)
     report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
     if kind == "m4":
@@ -123,7 +126,7 @@ def train_model(kind: str, data: TrainingData, seed: int = 0, cv: bool = True):
     if kind == "m3" and not np.all(np.isfinite(data.c_s)):
         raise InvalidValueError("m3 needs the targets' z: these data did not record it")
     Y = data.c_s[:, :2] if kind == "m2" else data.c_s
-    cfg = TrainConfig()
+    cfg = config or TrainConfig()
     report["hyper"] = {
         **dataclasses.asdict(cfg),
         "hidden": HIDDEN[kind],

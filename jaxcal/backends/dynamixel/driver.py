@@ -18,10 +18,10 @@ Behaviour worth knowing:
 - Errors: communication failures are retried (every call is idempotent), then raise
   ``CommError``; error bits raise ``ServoError``. After a servo error the arm holds where it is:
   every servo's goal becomes its last read position (nothing pushes on towards the old goal), and
-  torque stays on -- an arm with its torque off falls onto the screen. Two exceptions: an
-  overheating servo gets its torque off (it must cool; the others keep holding), and a servo
-  whose overload alarm cut its torque gets it back on, holding. After either the next
-  ``move_to`` first re-enables every servo holding its present position. The port stays open
+  torque stays on -- an arm with its torque off falls onto the screen. The exception: an
+  overheating servo gets its torque off (it must cool; the others keep holding). An overloaded
+  servo's own alarm shutdown (the MX default) cuts its torque; the others keep holding. After
+  either, the next ``move_to`` first re-enables every servo holding its present position. The port stays open
   after a runtime error (to inspect or recover); it is closed by ``close()`` / the context
   manager, and on any failure while opening.
 - ``close()`` leaves the torque as it is (the arm keeps holding).
@@ -244,10 +244,10 @@ class DynamixelArm(Arm):
                 self._send_goals(hold, self._speed_units(self.max_speed / 4))
             if exc.shutdown:  # the next move_to enables every servo again, holding
                 self._torque = False
+            # overheating: off, to cool. (An overload's alarm shutdown cuts that servo's torque
+            # itself; switching it back on while the overload stands would only trip it again.)
             if "overheating" in exc.conditions:
                 self._write_through_error(exc.dxl_id, t.torque_enable, 0)
-            elif exc.shutdown:  # overload: its alarm cut the torque; hold the arm up
-                self._write_through_error(exc.dxl_id, t.torque_enable, 1)
         except HardwareError as inner:
             log.error("%s: holding after %s failed: %s", bus.who(exc.dxl_id), exc, inner)
 
