@@ -306,7 +306,10 @@ def test_serve_in_process_announces_a_working_port():
         port = sdk.PortHandler(paths[0])
         assert port.openPort()
         try:
-            assert packet_handler(1.0).ping(port, 5)[:2] == (29, sdk.COMM_SUCCESS)
+            # a working port, not its latency: on a busy machine one reply can miss the SDK's
+            # fixed timeout (the serving thread shares this process's interpreter)
+            answers = [packet_handler(1.0).ping(port, 5)[:2] for _ in range(5)]
+            assert (29, sdk.COMM_SUCCESS) in answers, answers
         finally:
             port.closePort()
     finally:
