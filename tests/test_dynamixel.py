@@ -329,41 +329,31 @@ def test_persistent_corruption_names_the_servo_and_the_port_closes(bench):
     assert not arm.bus.is_open and not bench.bus.slave_held()
 
 
-def test_overload_raises_and_the_arm_holds_where_it_is(bench):
+@pytest.mark.parametrize(
+    "fault, name", [(ServoFault.OVERLOAD, "overload"), (ServoFault.OVERHEATING, "overheating")]
+)
+def test_a_shutdown_fault_leaves_that_servo_limp_and_the_others_holding(bench, fault, name):
+    """Overload: its own alarm cut its torque (the driver writes none); overheating: the driver
+    switches it off to cool. Either way every goal becomes where the servo is."""
     with bench.arm() as arm:
         arm.set_torque(True)
         _, q1 = _target(arm)
-        bench.bus.set_error_bits(3, ServoFault.OVERLOAD)
+        bench.bus.set_error_bits(3, fault)
         bench.bus.clear_log()
-        with pytest.raises(ServoError, match=r"servo id 3 \(r_arm_x\).*overload") as err:
+        with pytest.raises(ServoError, match=rf"servo id 3 \(r_arm_x\).*{name}") as err:
             arm.move_to(q1, 1.0)
         assert err.value.dxl_id == 3 and err.value.shutdown
         torque = {i: bench.register(i, "torque_enable") for i in CFG.ids}
-        assert torque == {i: int(i != 3) for i in CFG.ids}  # its alarm cut it; the rest hold
+        assert torque == {i: int(i != 3) for i in CFG.ids}  # the rest of the arm holds
         writes = bench.writes()
-        assert writes[-1].name == "SYNC_WRITE"  # then every servo's goal = where it is
-        assert not [w for w in writes if w.name == "WRITE"]  # no torque switched by the driver
+        holds = [w for w in writes if w.name == "SYNC_WRITE"]
+        assert holds and writes.index(holds[-1]) >= len(writes) - 2  # goals = where it is
         present = {i: bench.register(i, "present_position") for i in CFG.ids}
         goal = {i: bench.register(i, "goal_position") for i in CFG.ids}
         assert all(abs(goal[i] - present[i]) <= 2 for i in CFG.ids), (goal, present)
+        torque_writes = [w.params[-1] for w in writes if w.name == "WRITE" and w.id == 3]
+        assert torque_writes == ([0] if fault == ServoFault.OVERHEATING else [])
         assert not arm._torque  # the next move re-enables every servo first
-        bench.bus.set_error_bits(3, 0)
-        arm.move_to(q1, 1.0)
-        assert bench.register(3, "torque_enable") == 1
-
-
-def test_overheating_servo_goes_limp_and_the_others_hold(bench):
-    with bench.arm() as arm:
-        arm.set_torque(True)
-        _, q1 = _target(arm)
-        bench.bus.set_error_bits(3, ServoFault.OVERHEATING)
-        bench.bus.clear_log()
-        with pytest.raises(ServoError, match=r"servo id 3 \(r_arm_x\).*overheating"):
-            arm.move_to(q1, 1.0)
-        torque = {i: bench.register(i, "torque_enable") for i in CFG.ids}
-        assert torque == {i: int(i != 3) for i in CFG.ids}
-        off = [w for w in bench.writes() if w.name == "WRITE" and w.id == 3]
-        assert off and off[-1].params[-1] == 0  # the driver's own torque-off write
         bench.bus.set_error_bits(3, 0)
         arm.move_to(q1, 1.0)
         assert bench.register(3, "torque_enable") == 1
