@@ -3,6 +3,7 @@ the valid options."""
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable
 
 
@@ -53,3 +54,25 @@ class LimitError(InvalidValueError):
 class HardwareError(JaxcalError):
     """A device did not answer, answered garbage, or reported an error (overload, overheating,
     angle limit, ...). The message names the device, the servo id or path, and what happened."""
+
+
+def run_command(prog: str, fn, interrupted=None) -> int:
+    """Run a command-line entry point ``fn()`` (its exit code): a user's mistake or a problem
+    of the machine (a :class:`JaxcalError`, a file that is missing or unreadable) prints one
+    line, ``PROG: error: ...``, and exits with 2; Ctrl-C prints ``PROG: interrupted`` and
+    ``interrupted()``'s advice (e.g. how to resume) and exits with 130. Anything else is a
+    defect of jaxcal and keeps its traceback."""
+    try:
+        return fn()
+    except KeyboardInterrupt:
+        advice = interrupted() if interrupted else None
+        print(f"\n{prog}: interrupted" + (f" {advice}" if advice else ""), file=sys.stderr)
+        return 130
+    except JaxcalError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        what = exc.strerror or str(exc)
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"{prog}: error: {what}{where}", file=sys.stderr)
+        return 2

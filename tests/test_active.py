@@ -197,8 +197,8 @@ def test_the_budget_is_spent_on_chosen_targets_journaled_and_recorded(reference)
     for chunk in rr.chunk.RrdReader(str(out / "recording.rrd")).stream().to_chunks():
         found.setdefault(chunk.entity_path, []).append(chunk)
     for entity in (
-        "/px/active/candidates",
-        "/px/active/chosen",
+        "/px/collection/active/candidates",
+        "/px/collection/active/chosen",
         "/errors/predicted_p95_mm/worst_before",
         "/errors/predicted_p95_mm/worst_after",
     ):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import jaxcal
 from jaxcal.calib import journal as J
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import calibrate
@@ -210,45 +211,48 @@ def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):
 
 
 def test_recording_holds_the_steps_and_values(reference):
-    import rerun as rr
+    from jaxcal.calib.recording import read_recording
 
     out, result = reference
-    reader = rr.chunk.RrdReader(str(out / "recording.rrd"))
-    found: dict[str, list] = {}
-    for chunk in reader.stream().to_chunks():
-        batch = chunk.to_record_batch()
-        for name in batch.schema.names:
-            if ":" in name:
-                found.setdefault(f"{chunk.entity_path}|{name}", []).extend(
-                    batch.column(name).to_pylist()
-                )
+    got = read_recording(out / "recording.rrd")
+    found = got["entities"]
+    assert got["id"].startswith("calibrate-") and "/" not in got["id"]  # no path as the id
     for entity in (
         "/world/screen/plane",
         "/world/screen/axes",
         "/world/reference",
         "/world/heights",
         "/px/workspace",
-        "/px/targets",
+        "/px/collection/targets",
         "/world/arm",
-        "/px/touches",
-        "/world/deviation",
-        "/errors/touch_mm",
+        "/px/collection/touch",
+        "/world/collection/error",
+        "/errors/collection",
+        "/px/collection/all/errors",
+        "/world/collection/all/touches",
     ):
-        assert any(k.startswith(entity + "|") for k in found), entity
+        assert entity in found, entity
+    for entity, columns in found.items():  # nothing empty
+        assert any(v for k, v in columns.items() if ":" in k), entity
     ds = result.dataset
-    errs = np.array([v[0] for v in found["/errors/touch_mm|Scalars:scalars"]])
+    errs = np.array([v[0] for v in found["/errors/collection"]["Scalars:scalars"]])
     frame = result.screen
     hit = ds.touched
     expect = np.linalg.norm(frame.to_sim(ds.c_r) - frame.to_sim(ds.target_px), axis=1)[hit] * 1e3
     np.testing.assert_allclose(np.sort(errs), np.sort(expect), rtol=1e-5)
-    touches = np.array([v[0] for v in found["/px/touches|Points2D:positions"]])
+    touches = np.array([v[0] for v in found["/px/collection/touch"]["Points2D:positions"]])
     np.testing.assert_allclose(np.sort(touches[:, 0]), np.sort(ds.c_r[hit, 0]), rtol=1e-6)
-    misses = [v[0] for v in found.get("/px/misses|Points2D:positions", [])]
+    every = np.array(found["/px/collection/all/touches"]["Points2D:positions"][0])
+    np.testing.assert_allclose(np.sort(every[:, 0]), np.sort(ds.c_r[hit, 0]), rtol=1e-6)
+    misses = [v[0] for v in found.get("/px/collection/miss", {}).get("Points2D:positions", [])]
     assert len(misses) == (~hit).sum()
-    heights = np.array(found["/world/heights|Mesh3D:vertex_positions"][0])
+    heights = np.array(found["/world/heights"]["Mesh3D:vertex_positions"][0])
     np.testing.assert_allclose(heights[:, 2], result.heights.z.ravel(), rtol=1e-6)
-    caps = found["/world/arm|Capsules3D:lengths"]
-    assert len(caps) == N_SMALL  # one posed arm per touch
+    assert len(found["/world/arm"]["Capsules3D:lengths"]) == N_SMALL  # one posed arm per touch
+    goal_minus_read = np.degrees(ds.j_s - ds.j_r)
+    elbow = np.array([v[0] for v in found["/joints/collection/r_elbow_y"]["Scalars:scalars"]])
+    col = list(jaxcal.load_nico().joint_names).index("r_elbow_y")
+    np.testing.assert_allclose(elbow, goal_minus_read[:, col], rtol=1e-6, atol=1e-9)
 
 
 def test_cli_calibrate_killed_with_sigkill_resumes(reference, tmp_path):
@@ -509,3 +513,15 @@ def test_touch_faults_through_evdev_are_skipped_or_pressed_again(reference, tmp_
     hit = ref.dataset.touched
     shift = np.linalg.norm(ds.c_r[hit] - ref.dataset.c_r[hit], axis=1)
     assert shift.max() <= MATCH_PX, shift
+
+
+def test_a_resume_names_the_setting_that_differs(tmp_path):
+    from jaxcal.calib.journal import check_same_meta
+
+    saved = {"float64": True, "software_version": "0.1.0", "backend": "twin"}
+    check_same_meta(tmp_path / "j", saved, dict(saved))  # the same: nothing raised
+    with pytest.raises(J.JournalError) as exc:
+        check_same_meta(tmp_path / "j", saved, {**saved, "float64": False})
+    msg = str(exc.value)
+    assert "float64: True in the run, False now" in msg and "jax_enable_x64" in msg
+    assert "software_version" not in msg  # only what differs

@@ -52,3 +52,41 @@ def test_python_dash_m_jaxcal_is_the_same_command():
         [sys.executable, "-m", "jaxcal", "--help"], capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0 and "calibrate" in proc.stdout and "usage: jaxcal" in proc.stdout
+
+
+def test_user_errors_are_one_line_and_nothing_is_left_behind(tmp_path, capsys):
+    """Every missing option named at once, no run folder made; a missing or bad file, a bad
+    profile: one line each, no traceback; --version."""
+    out = tmp_path / "run"
+    assert main(["calibrate", "--backend", "dynamixel", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert all(f"--{k}" in err for k in ("port", "config", "touch")) and "Traceback" not in err
+    assert not out.exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[screen\n")
+    assert main(["calibrate", "--out", str(out), "--profile", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "not valid TOML" in err and len(err.strip().splitlines()) == 1 and not out.exists()
+    assert (
+        main(["train", "--model", "m3", "--data", str(tmp_path / "no.parquet"), "--out", "m"]) == 2
+    )
+    assert "no such file" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.startswith("jaxcal ")
+
+
+def test_ctrl_c_during_calibrate_says_where_and_how_to_go_on(tmp_path, capsys, monkeypatch):
+    import jaxcal.cli.commands as commands
+
+    def interrupted_run(out, *args, progress, **kwargs):  # stands in for a run at touch 41
+        progress("touch", 41, 250)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(commands, "calibrate", interrupted_run)
+    argv = ["calibrate", "--backend", "twin", "--out", str(tmp_path / "r")]
+    assert main(argv) == 130
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert "interrupted at touch 41/250" in err
+    assert f"continue with: jaxcal calibrate --backend twin --out {tmp_path / 'r'} --resume" in err

@@ -17,11 +17,11 @@ SCHEMA = {
     "duration_s",
     "n_train",
     "n_eval",
-    "mean_cm",
-    "std_cm",
-    "median_cm",
-    "p95_cm",
-    "max_cm",
+    "mean_mm",
+    "std_mm",
+    "median_mm",
+    "p95_mm",
+    "max_mm",
     "per_quadrant",
     "misses",
     "wall_s",
@@ -35,35 +35,87 @@ def _check_results(r: dict, n_eval: int):
     assert r["n_eval"] == n_eval
     assert set(r["per_quadrant"]) == {"Q1", "Q2", "Q3", "Q4"}
     assert sum(q["n"] for q in r["per_quadrant"].values()) == n_eval - r["misses"]
-    assert 0 < r["median_cm"] <= r["p95_cm"] <= r["max_cm"]
+    assert 0 < r["median_mm"] <= r["p95_mm"] <= r["max_mm"]
     for q in r["per_quadrant"].values():
-        assert set(q) == {"mean_cm", "std_cm", "n"}
+        assert set(q) == {"mean_mm", "std_mm", "n"}
 
 
-def test_m3_experiment_runs_end_to_end_on_the_twin(tmp_path, capsys):
-    out = tmp_path / "m3"
-    rc = main("m3", ["--out", str(out), "--config", str(SMOKE)])
+@pytest.fixture(scope="module")
+def m3_run(tmp_path_factory):
+    import contextlib
+    import io
+
+    from jaxcal.cli import main as cli
+
+    tmp = tmp_path_factory.mktemp("m3")
+    profile = tmp / "p.toml"  # a generated robot and another seed, not the defaults
+    assert cli(["twin", "profile", "--seed", "7", "--severity", "2", "-o", str(profile)]) == 0
+    out = tmp / "m3"
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        argv = ["--out", str(out), "--config", str(SMOKE), "--profile", str(profile)]
+        rc = main("m3", [*argv, "--seed", "3"])
+    return out, rc, text.getvalue(), profile
+
+
+def test_m3_experiment_runs_end_to_end_on_the_twin(m3_run):
+    from jaxcal.backends.twin import default_profile
+    from jaxcal.backends.twin.profile import TwinProfile
+
+    out, rc, text, profile = m3_run
     assert rc == 0
     r = json.loads((out / "results.json").read_text())
     _check_results(r, 12)
+    assert r["seed"] == 3 and r["profile"] == TwinProfile.load(profile).id
+    assert r["profile"] != default_profile().id
     from jaxcal.data.dataset import CalibrationDataset
 
     collected = CalibrationDataset.load(out / "collection" / "dataset.parquet")
     assert len(collected) == 6 + 6 + 8
     assert r["model"] == "m3" and r["backend"] == "twin" and r["n_train"] == collected.touched.sum()
-    assert r["mean_cm"] < 5.0  # a network trained on 20 touches still lands within cm
+    assert r["mean_mm"] < 50.0  # a network trained on 20 touches still lands within cm
     for f in FIGURES:
         assert (out / f).stat().st_size > 1000, f
-    for f in (
-        "m3.eqx",
-        "collection/dataset.parquet",
-        "collection/recording.rrd",
-        "evaluation/dataset.parquet",
-        "evaluation/recording.rrd",
-    ):
+    for f in ("m3.eqx", "collection/dataset.parquet", "evaluation/dataset.parquet"):
         assert (out / f).exists(), f
-    text = capsys.readouterr().out
-    assert "Q1" in text and "mean" in text
+    assert not list(out.rglob("*/recording.rrd"))  # one recording for the whole run
+    assert "Q1" in text and "[mm]" in text and "M3 paper, real" in text  # ours beside the paper
+
+
+def test_m3_experiment_recording_shows_every_view(m3_run):
+    """One recording: collection, training and evaluation, each view of its blueprint with
+    data, its id the experiment's name and time, no empty entity."""
+    from jaxcal.calib.recording import read_recording
+    from jaxcal.data.dataset import CalibrationDataset
+
+    out = m3_run[0]
+    got = read_recording(out / "recording.rrd")
+    assert got["id"].startswith("m3-") and len(got["id"]) == len("m3-20261217-103000")
+    found = got["entities"]
+    for entity, columns in found.items():
+        assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
+    views = dict((origin, kind) for kind, origin in got["views"])
+    for origin in ("/world", "/px", "/errors", "/joints", "/training"):
+        assert origin in views, (origin, views)
+        assert any(e.startswith(origin + "/") for e in found), f"no data under {origin}"
+    col = CalibrationDataset.load(out / "collection" / "dataset.parquet")
+    ev = CalibrationDataset.load(out / "evaluation" / "dataset.parquet")
+    for phase, ds in (("collection", col), ("evaluation", ev)):
+        hit = ds.touched
+        for e in (f"/px/{phase}/all/errors", f"/world/{phase}/all/errors"):
+            arrows = found[e]
+            assert len(arrows[next(k for k in arrows if k.endswith(":vectors"))][0]) == hit.sum()
+            assert arrows[next(k for k in arrows if k.endswith(":colors"))], e  # by magnitude
+        assert len(found[f"/errors/{phase}"]["Scalars:scalars"]) == hit.sum()
+        assert f"/joints/{phase}/r_elbow_y" in found
+    # the evaluation's touches follow the collection's on the one touch timeline
+    steps = {p: found[f"/errors/{p}"]["@touch"] for p in ("collection", "evaluation")}
+    assert len(steps["evaluation"]) == ev.touched.sum()
+    assert max(steps["collection"]) < min(steps["evaluation"])
+    curves = [e for e in found if e.startswith("/training/M3/")]
+    assert {"/training/M3/fold 1", "/training/M3/all rows"} <= set(curves) or len(curves) >= 6
+    loss = [v[0] for v in found[curves[0]]["Scalars:scalars"]]
+    assert "epoch" in found[curves[0]]["timelines"] and len(loss) > 1 and loss[-1] < loss[0]
 
 
 @pytest.mark.parametrize(
@@ -75,9 +127,9 @@ def test_replay_on_the_real_data(tmp_path, kind, band_mm, nico_dataset_path):
     assert rc == 0
     r = json.loads((out / "results.json").read_text())
     _check_results(r, 245)
-    assert band_mm[0] < r["mean_cm"] * 10 < band_mm[1]  # issue 5's orientation figures
+    assert band_mm[0] < r["mean_mm"] * 10 < band_mm[1]  # issue 5's orientation figures
     assert r["per_quadrant"]["Q4"]["n"] >= 30
-    assert np.isfinite(r["std_cm"])
+    assert np.isfinite(r["std_mm"])
 
 
 def test_settings_file_with_an_unknown_key_is_refused(tmp_path):
@@ -85,36 +137,6 @@ def test_settings_file_with_an_unknown_key_is_refused(tmp_path):
     bad.write_text("grids = [2, 3]\n")
     with pytest.raises(SystemExit, match="unknown settings \\['grids'\\]"):
         main("m3", ["--config", str(bad), "--out", str(tmp_path / "x")])
-
-
-def test_any_seed_and_generated_profile_runs(tmp_path):
-    from jaxcal.cli import main as cli
-
-    profile = tmp_path / "p.toml"
-    assert cli(["twin", "profile", "--seed", "7", "--severity", "2", "-o", str(profile)]) == 0
-    out = tmp_path / "run"
-    rc = main(
-        "m2",
-        [
-            "--config",
-            str(SMOKE),
-            "--profile",
-            str(profile),
-            "--seed",
-            "3",
-            "--out",
-            str(out),
-            "--no-record",
-        ],
-    )
-    assert rc == 0
-    r = json.loads((out / "results.json").read_text())
-    _check_results(r, 12)
-    from jaxcal.backends.twin import default_profile
-    from jaxcal.backends.twin.profile import TwinProfile
-
-    assert r["seed"] == 3 and r["profile"] == TwinProfile.load(profile).id
-    assert r["profile"] != default_profile().id
 
 
 PAPER_SMALL = {

@@ -23,7 +23,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     assert r["model"] == "m4" and r["backend"] == "twin"
     assert r["n_train"] == 12 + r["reference_points"] and r["reference_points"] > 0
     assert r["n_eval"] == 10 and r["misses"] <= 2  # random targets come a quarter per quadrant
-    assert 0 < r["mean_cm"] < 2.0  # 12 touches: well above the 40-touch figure, far below 2 cm
+    assert 0 < r["mean_mm"] < 20.0  # 12 touches: well above the 40-touch figure, far below 2 cm
     for name in ("m4.eqx", "fig4_deviations.png", "fig7_errors.png", "fig8_contour.png"):
         assert (out / name).stat().st_size > 0, name
     rp = r["repeatability"]

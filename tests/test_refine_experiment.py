@@ -25,7 +25,6 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
             "0",
             "--out",
             str(out),
-            "--no-record",
         ]
     )
     assert rc == 0
@@ -37,8 +36,21 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
     ref = r["refinement"]
     assert ref["converged"] and ref["forward_mm"] < 0.6 * ref["forward_mm_before"]
     # closed loop through the refined model: well under the centimetres of the nominal model
-    assert r["mean_cm"] < 0.8, r["mean_cm"]
+    assert r["mean_mm"] < 8.0, r["mean_mm"]
     hidden = r["hidden_profile"]
     assert len(hidden["joint_offset_error_deg"]) == 6 and hidden["screen_centre_error_mm"] >= 0
     for name in ("refined.json", "params.json", "report.json", "refined.xml"):
         assert (out / "refinement" / name).is_file(), name
+    # one recording: the collection, the refinement (cost, parameters, residuals before and
+    # after) and the evaluation, the refinement's series in the blueprint
+    from jaxcal.calib.recording import read_recording
+
+    got = read_recording(out / "recording.rrd")
+    assert got["id"].startswith("refine-")
+    found = got["entities"]
+    assert not list(out.rglob("*/*.rrd"))
+    for e in ("/errors/collection", "/errors/evaluation", "/refinement/cost",
+              "/px/refinement/after/residual", "/world/refinement/arm/refined"):  # fmt: skip
+        assert e in found, (e, sorted(found))
+    assert len(found["/refinement/cost"]["Scalars:scalars"]) > 1
+    assert ("TimeSeries", "/refinement/cost") in got["views"], got["views"]

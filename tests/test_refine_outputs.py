@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxcal
+from jaxcal.calib.recording import read_recording
 from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.refine.figures import error_map_figure, residual_figure, spectrum_figure
 from jaxcal.refine.recording import TIMELINE, RefineRecorder, error_colors
@@ -32,29 +33,9 @@ def touches(rng, shift_px):
 
 
 def read_back(path):
-    """{entity path: {column: non-null values}} of the recording and the blueprint's views."""
-    import rerun as rr
-
-    reader = rr.chunk.RrdReader(str(path))
-    found: dict[str, dict[str, list]] = {}
-    for chunk in reader.stream().to_chunks():
-        batch = chunk.to_record_batch()
-        found.setdefault(chunk.entity_path, {}).setdefault("timelines", []).extend(
-            chunk.timeline_names
-        )
-        for name in batch.schema.names:
-            if ":" in name:
-                values = [v for v in batch.column(name).to_pylist() if v is not None]
-                found.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(values)
-    views = []
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store).to_chunks():
-            batch = chunk.to_record_batch()
-            if "ViewBlueprint:class_identifier" in batch.schema.names:
-                kind = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
-                origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
-                views.append((kind, origin))
-    return reader, found, views
+    """(id, {entity path: {column: non-null values}}, the blueprint's views) of a recording."""
+    got = read_recording(path)
+    return got["id"], got["entities"], got["views"]
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +71,8 @@ def recording(tmp_path_factory):
 
 
 def test_the_recording_names_its_run(recording):
-    path, _, reader, _, _ = recording
-    (entry,) = reader.recordings()
-    assert entry.recording_id == "test-refine-outputs"
+    path, _, rid, _, _ = recording
+    assert rid == "test-refine-outputs"
     assert path.stat().st_size > 0
 
 

@@ -14,6 +14,7 @@ Specs (a dict; unused keys may be None):
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 from jaxcal.backends.base import Arm, Touchscreen
 from jaxcal.backends.dynamixel import DynamixelArm
@@ -57,9 +58,34 @@ def check_backend_session(backend: str, session) -> int:
     return check_session(session)
 
 
+#: what each option of the dynamixel backend is
+DYNAMIXEL_OPTIONS = {
+    "port": "the serial port, e.g. /dev/ttyUSB0",
+    "config": "NICO's motor-config JSON",
+    "touch": "the touchscreen's event device, /dev/input/eventN",
+}
+
+
+def check_spec(spec: dict) -> None:
+    """What can be checked before anything is opened or a run folder made: the backend, its
+    session, every option it needs (all the missing ones at once), the files it names."""
+    check_choice("backend", spec.get("backend"), BACKENDS)
+    check_backend_session(spec["backend"], spec.get("session"))
+    if spec["backend"] == "twin":
+        if spec.get("profile"):
+            TwinProfile.load(spec["profile"])
+        return
+    missing = [f"--{k} ({what})" for k, what in DYNAMIXEL_OPTIONS.items() if not spec.get(k)]
+    if missing:
+        raise InvalidValueError(f"backend 'dynamixel' needs {'; '.join(missing)}")
+    absent = [f"--{k} {spec[k]}" for k in DYNAMIXEL_OPTIONS if not Path(spec[k]).exists()]
+    if absent:
+        raise InvalidValueError(f"no such file or device: {'; '.join(absent)}")
+
+
 def open_backend(spec: dict) -> OpenBackend:
     """Open the backend ``spec`` names (see the module docstring)."""
-    check_choice("backend", spec.get("backend"), BACKENDS)
+    check_spec(spec)
     session = check_backend_session(spec["backend"], spec.get("session"))
     if spec["backend"] == "twin":
         profile = TwinProfile.load(spec["profile"]) if spec.get("profile") else default_profile()
@@ -68,9 +94,6 @@ def open_backend(spec: dict) -> OpenBackend:
         if session != 1:  # (session 1: the metadata every run had before sessions existed)
             meta["twin_session"] = session
         return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
-    for key in ("port", "config", "touch"):
-        if not spec.get(key):
-            raise InvalidValueError(f"backend 'dynamixel' needs --{key}")
     from jaxcal.backends.evdev.screen import EvdevTouchscreen  # evdev: Linux only
 
     arm = DynamixelArm(spec["port"], spec["config"], protocol=float(spec.get("protocol", 1.0)))

@@ -24,19 +24,14 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import calibrate
-from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm
+from jaxcal.experiments.metrics import PAPER_TABLE1, error_stats, quadrants_of, screen_error_mm
 from jaxcal.models.m1 import M1
 
 PAPER_M1 = {
     "source": "Gavura et al., Table 1 (2 s, random targets per quadrant) and Sec. 4.1 (grid)",
-    "per_quadrant_2s_cm": {
-        "Q1": [0.78, 0.45],
-        "Q2": [1.00, 0.27],
-        "Q3": [1.46, 0.53],
-        "Q4": [1.34, 0.66],
-    },
-    "mean_2s_cm": [1.15, 0.58],
-    "grid_mean_cm": {"1": 2.16, "2": 1.17},
+    "per_quadrant_2s_mm": {q: list(v) for q, v in PAPER_TABLE1["m1"].items() if q != "mean"},
+    "mean_2s_mm": list(PAPER_TABLE1["m1"]["mean"]),
+    "grid_mean_mm": {"1": 21.6, "2": 11.7},  # Sec. 4.1: 2.16 and 1.17 cm
 }
 
 
@@ -59,7 +54,7 @@ def figures_of(result, profile) -> dict:
         out[name] = {
             "all": error_stats(err[hit], quad[hit]),
             "random": error_stats(err[rnd], quad[rnd]),  # per quadrant as the paper's Fig. 5
-            "grid": {"mean_cm": float(err[grid].mean() / 10), "n": int(grid.sum())},
+            "grid": {"mean_mm": float(err[grid].mean()), "n": int(grid.sum())},
         }
     return out
 
@@ -92,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     for key, r in runs.items():
         a, g = r["true_metric"]["all"], r["true_metric"]["grid"]
         print(
-            f"# {key}: M1 error {a['mean_cm']:.2f} +- {a['std_cm']:.2f} cm "
-            f"(grid {g['mean_cm']:.2f}), misses {r['misses']}, {r['wall_s']} s",
+            f"# {key}: M1 error {a['mean_mm']:.1f} +- {a['std_mm']:.1f} mm "
+            f"(grid {g['mean_mm']:.1f} mm), misses {r['misses']}, {r['wall_s']} s",
             flush=True,
         )
     emit("calibration", {"profile_id": profile.id, "m1_on_twin": runs, "paper_m1": PAPER_M1})

@@ -30,11 +30,11 @@ import time
 from pathlib import Path
 
 import jax
-import rerun as rr
 
 from jaxcal.bench._common import emit
 from jaxcal.calib.journal import JOURNAL_NAME, read_journal
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.recording import read_recording
 from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.models.m1 import M1
@@ -98,10 +98,10 @@ def _read_back(out: Path) -> dict:
     records, _ = read_journal(out / JOURNAL_NAME)
     journal_s = time.perf_counter() - t0
     ds = CalibrationDataset.load(out / "dataset.parquet")
-    touches = 0
-    for chunk in rr.chunk.RrdReader(str(out / "recording.rrd")).stream().to_chunks():
-        if chunk.entity_path == "/px/touches":
-            touches += chunk.to_record_batch().num_rows
+    found = read_recording(out / "recording.rrd")["entities"]
+    rows = {
+        k: len(found.get(f"/px/collection/{k}", {}).get("@touch", [])) for k in ("touch", "miss")
+    }
     return {
         "journal_records": len(records),
         "journal_touch_records": sum(r.get("kind") == "touch" for r in records),
@@ -109,7 +109,9 @@ def _read_back(out: Path) -> dict:
         "journal_read_s": journal_s,
         "dataset_rows": len(ds),
         "recording_mib": (out / "recording.rrd").stat().st_size / 2**20,
-        "recording_touch_rows": touches,
+        "recording_touch_rows": rows["touch"],
+        "recording_miss_rows": rows["miss"],
+        "recording_rows": rows["touch"] + rows["miss"],  # one per touch: dataset_rows
     }
 
 

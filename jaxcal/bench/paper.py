@@ -28,9 +28,9 @@ def _timed(workers: int) -> tuple[float, dict]:
 def _headline(r: dict) -> dict:
     t1 = r["table1_twin_2s"]
     return {
-        "twin_mean_cm": {k: v["mean_cm"] for k, v in t1.items()},
-        "twin_m1_by_duration_cm": {d: v["all"]["mean_cm"] for d, v in r["m1_by_duration"].items()},
-        "replay_mean_cm": {k: v["mean_cm"] for k, v in r["replay_real_2s"].items()},
+        "twin_mean_mm": {k: v["mean_mm"] for k, v in t1.items()},
+        "twin_m1_by_duration_mm": {d: v["all"]["mean_mm"] for d, v in r["m1_by_duration"].items()},
+        "replay_mean_mm": {k: v["mean_mm"] for k, v in r["replay_real_2s"].items()},
     }
 
 

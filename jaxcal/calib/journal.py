@@ -223,3 +223,23 @@ class JournaledIO:
                 )
             return
         self.journal.append({"kind": kind, "seq": seq, **fields}, durable=durable)
+
+
+#: what to do when a metadata field differs on resume
+_META_FIX = {
+    "float64": "enable float64 as the run did: jax.config.update('jax_enable_x64', True) "
+    "before calibrate (jaxcal calibrate always does)",
+    "software_version": "resume with the jaxcal version that started the run",
+    "mjcf_sha256": "resume with the robot model that started the run",
+}
+
+
+def check_same_meta(path, saved: dict, now: dict) -> None:
+    """Raise :class:`JournalError` naming every metadata field in which this process (``now``)
+    differs from the run's journal ``path`` (``saved``), and how to match it."""
+    fields = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+    if not fields:
+        return
+    diffs = "; ".join(f"{k}: {saved.get(k)!r} in the run, {now.get(k)!r} now" for k in fields)
+    fixes = " ".join(_META_FIX[k] + "." for k in fields if k in _META_FIX)
+    raise JournalError(f"{path} was written with other settings: {diffs}. {fixes}".rstrip())

@@ -1,13 +1,24 @@
-"""Rerun recording of a calibration run: a ``.rrd`` file sink, never a viewer or a network
-connection. Entities (simulator frame under ``world/``, screen pixels under ``px/``):
+"""Rerun recordings: ``.rrd`` file sinks, never a viewer or a network connection.
 
-- ``world/screen/plane`` (mesh), ``world/screen/axes`` (pixel x / y axes), ``world/reference``;
-- ``world/workspace`` and ``px/workspace`` (the reachable polygon);
-- ``world/heights`` (the height grid as a surface; unmeasured nodes in ``world/heights/missed``);
-- ``world/targets`` / ``px/targets`` (all targets, static), and per touch (timeline ``touch``):
-  ``world/arm`` (the MJCF's capsules posed by the read-back joints), ``world/touches`` and
-  ``px/touches``, ``world/deviation`` and ``px/deviation`` (arrows target -> touch),
-  ``px/misses``, ``errors/touch_mm`` (the 2-D error in the located screen's metric).
+One :class:`Recording` per run: a ``jaxcal calibrate`` run folder's ``recording.rrd``, or an
+experiment's (collection, training, refinement, evaluation, relocation in one file). Its
+recording id is the run's name and start time (``m3-20261217-103000``), never a path. Entities
+(simulator frame under ``world/``, screen pixels under ``px/``; ``PHASE``: ``collection``,
+``evaluation``, ...):
+
+- static: ``world/screen/plane`` (mesh) and ``world/screen/axes`` (pixel x / y axes),
+  ``world/reference`` (when the phase touched reference points), ``world/workspace`` and
+  ``px/workspace`` (the reachable polygon), ``world/heights`` (the height grid as a surface;
+  unmeasured nodes in ``world/heights/missed``), ``{world,px}/PHASE/targets``;
+- per touch, on the ``touch`` timeline (counted over the whole run, so that one phase's touches
+  follow the other's): ``world/arm`` (the MJCF's capsules posed by the read-back joints),
+  ``{world,px}/PHASE/touch`` and ``.../error`` (the arrow target -> touch, coloured by the error
+  on the fixed scale 0 .. :data:`ERROR_SCALE_MM`), ``{world,px}/PHASE/miss`` (the target of a
+  touch that never came), ``errors/PHASE`` (the 2-D error [mm] in the located screen's metric),
+  ``joints/PHASE/JOINT`` (goal minus read-back [deg of the joint]);
+- static summaries, written when the phase ends: ``{world,px}/PHASE/all/touches``,
+  ``.../all/errors`` and ``.../all/misses``: every touch at once, whatever the time cursor;
+- ``training/MODEL/FOLD``: the training loss per epoch (the ``epoch`` timeline).
 
 Per-touch data are buffered and sent with ``send_columns`` every ``batch`` touches and at the end.
 """
@@ -19,105 +30,128 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-TIMELINE = "touch"
+from jaxcal.calib.rerun_parts import (  # noqa: F401  (the recording's API, in one place)
+    EPOCH,
+    ERROR_SCALE_MM,
+    PHASES,
+    TIMELINE,
+    arm_capsules,
+    error_colors,
+    log_screen,
+    recording_id,
+    run_blueprint,
+)
 
 
-def _blueprint():
-    import rerun.blueprint as rrb
+class Recording:
+    """One run's recording, written to ``path`` (``run_id``: see :func:`recording_id`).
+    ``phases``: those the run will log (they shape the blueprint); ``extra_series``: more
+    time-series views for the blueprint (see :func:`run_blueprint`). Phases log through
+    :meth:`phase`; the touch timeline runs on from one phase to the next."""
 
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="simulator frame"),
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="/px", name="screen pixels"),
-                rrb.TimeSeriesView(origin="/errors", name="touch error [mm]"),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
-
-
-def log_screen(rr, rec, origin, u, v, resolution_px) -> None:
-    """Log the screen (static) to ``rec``: its plane as a mesh and its pixel axes under
-    ``world/screen``, from the pixel origin ``origin`` [m] and pixel axes ``u``, ``v`` [m/px]."""
-    origin, u, v = (np.asarray(a, float) for a in (origin, u, v))
-    w, h = resolution_px
-    px = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-    corners = origin + px[:, :1] * u + px[:, 1:] * v
-    rec.log(
-        "world/screen/plane",
-        rr.Mesh3D(
-            vertex_positions=corners,
-            triangle_indices=[[0, 1, 2], [0, 2, 3]],
-            albedo_factor=[40, 60, 110, 160],
-        ),
-        static=True,
-    )
-    rec.log(
-        "world/screen/axes",
-        rr.Arrows3D(
-            origins=[origin] * 2,
-            vectors=[u * w, v * h],
-            labels=["px_x", "px_y"],
-            colors=[[230, 60, 60], [60, 200, 60]],
-        ),
-        static=True,
-    )
-
-
-def arm_capsules(model, data, qpos_adr, q, caps=None):
-    """The capsule geoms of ``model`` posed at joints ``q`` (the others at ``qpos0``; ``data``
-    is overwritten): (start points (k, 3), quaternions xyzw (k, 4), lengths (k,), radii (k,))."""
-    if caps is None:
-        caps = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)
-    data.qpos[:] = model.qpos0
-    data.qpos[qpos_adr] = q
-    mujoco.mj_kinematics(model, data)
-    R = data.geom_xmat[caps].reshape(-1, 3, 3)
-    half = model.geom_size[caps, 1]
-    start = data.geom_xpos[caps] - R[:, :, 2] * half[:, None]
-    quat = np.empty((len(caps), 4))
-    for k, Rk in enumerate(R):
-        mujoco.mju_mat2Quat(quat[k], Rk.ravel())
-    return start, quat[:, [1, 2, 3, 0]], 2 * half, model.geom_size[caps, 0]
-
-
-class Recorder:
-    """Writes the run's recording to ``path``."""
-
-    def __init__(self, path: Path, recording_id: str, robot, batch: int = 25):
+    def __init__(self, path, run_id: str, phases=("collection",), extra_series=()):
         import rerun as rr
 
         self.rr = rr
         self.path = Path(path)
-        self.rec = rr.RecordingStream("jaxcal-calibrate", recording_id=recording_id)
-        self.rec.save(str(self.path), default_blueprint=_blueprint())
+        self.id = run_id
+        self.phases = tuple(phases)
+        self.rec = rr.RecordingStream("jaxcal", recording_id=run_id)
+        self.rec.save(str(self.path), default_blueprint=run_blueprint(phases, extra_series))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.next_touch = 0  # the first touch step of the next phase
+        self._closed = False
+
+    def phase(self, name: str, robot, batch: int = 25) -> Recorder:
+        """A :class:`Recorder` of phase ``name`` whose touches follow the ones logged so far."""
+        return Recorder(self, name, robot, self.next_touch, batch)
+
+    def training(self, model: str, curves: dict) -> None:
+        """Training curves of ``model``: ``{name: loss per epoch}`` (e.g. ``"fold 1"`` ..
+        ``"all rows"``), on the ``epoch`` timeline, under ``training/MODEL/NAME``."""
+        rr, rec = self.rr, self.rec
+        esc = rr.escape_entity_path_part
+        colors = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189]]
+        for k, (name, loss) in enumerate(curves.items()):
+            loss = np.asarray(loss, float).reshape(-1)
+            entity = f"training/{esc(model)}/{esc(str(name))}"
+            last = name == "all rows"
+            rec.log(
+                entity,
+                rr.SeriesLines(
+                    names=f"{model} {name} (loss)",
+                    colors=[240, 240, 240] if last else colors[k % len(colors)],
+                    widths=3 if last else 1.5,
+                ),
+                static=True,
+            )
+            rec.send_columns(
+                entity,
+                indexes=[rr.TimeColumn(EPOCH, sequence=np.arange(1, len(loss) + 1))],
+                columns=rr.Scalars.columns(scalars=loss),
+            )
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+class Recorder:
+    """One phase of a :class:`Recording` (what the procedure logs through): the screen, the
+    workspace, the heights, the targets, and the touches, their touch steps shifted by
+    ``offset`` (the touches logged before this phase)."""
+
+    def __init__(self, recording: Recording, phase: str, robot, offset: int = 0, batch: int = 25):
+        self.recording = recording
+        self.rr, self.rec = recording.rr, recording.rec
+        self.phase = phase
+        self.offset = int(offset)
         self.robot = robot
         self.model = robot.mj_model
         self.data = mujoco.MjData(self.model)
         self.caps = np.flatnonzero(self.model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)
         self.batch = batch
         self._buf: list[dict] = []
+        self._seen: dict[int, tuple] = {}  # touch index -> (target px, touch px or NaN)
         self._frame = None
+        esc = self.rr.escape_entity_path_part
+        self._joints = [f"joints/{phase}/{esc(n)}" for n in robot.joint_names]
+        for e, n in zip(self._joints, robot.joint_names):
+            self.rec.log(e, self.rr.SeriesLines(names=f"{phase} {n} [deg]"), static=True)
+        self.rec.log(
+            f"errors/{phase}",
+            self.rr.SeriesPoints(names=f"{phase} [mm]", markers="circle"),
+            static=True,
+        )
+
+    def entity(self, space: str, name: str) -> str:
+        """This phase's entity ``name`` in ``space`` (``world`` or ``px``)."""
+        return f"{space}/{self.phase}/{name}"
+
+    def step(self, index: int) -> int:
+        """The touch timeline's step of this phase's touch ``index``."""
+        return self.offset + int(index)
 
     # -- static -----------------------------------------------------------------------------------
     def screen(self, frame, ref_px, ref_m) -> None:
         rr, rec = self.rr, self.rec
         self._frame = frame
         log_screen(rr, rec, frame.origin, frame.u, frame.v, frame.resolution_px)
-        rec.log(
-            "world/reference",
-            rr.Points3D(
-                ref_m,
-                radii=0.004,
-                colors=[255, 200, 0],
-                labels=[f"ref {i + 1}" for i in range(len(ref_m))],
-            ),
-            static=True,
-        )
-        rec.log("px/reference", rr.Points2D(ref_px, radii=8, colors=[255, 200, 0]), static=True)
+        if len(ref_m):
+            labels = [f"ref {i + 1}" for i in range(len(ref_m))]
+            rec.log(
+                "world/reference",
+                rr.Points3D(ref_m, radii=0.004, colors=[255, 200, 0], labels=labels),
+                static=True,
+            )
+            rec.log(
+                "px/reference",
+                rr.Points2D(ref_px, radii=8, colors=[255, 200, 0], labels=labels),
+                static=True,
+            )
 
     def workspace(self, ws, frame) -> None:
         rr, rec = self.rr, self.rec
@@ -134,16 +168,8 @@ class Recorder:
         nx, ny = grid.shape
         verts = np.c_[grid.nodes(), grid.z.ravel()]
         idx = np.arange(nx * ny).reshape(nx, ny)
-        tris = [
-            [idx[i, j], idx[i + 1, j], idx[i + 1, j + 1]]
-            for i in range(nx - 1)
-            for j in range(ny - 1)
-        ]
-        tris += [
-            [idx[i, j], idx[i + 1, j + 1], idx[i, j + 1]]
-            for i in range(nx - 1)
-            for j in range(ny - 1)
-        ]
+        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+        tris = np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()], np.c_[a.ravel(), c.ravel(), d.ravel()]]
         rec.log(
             "world/heights",
             rr.Mesh3D(
@@ -168,13 +194,13 @@ class Recorder:
         px = np.concatenate([p for _, p in sets])
         labels = np.concatenate([[n] * len(p) for n, p in sets]).tolist()
         rec.log(
-            "px/targets",
-            rr.Points2D(px, radii=5, colors=[230, 50, 50], labels=labels, show_labels=False),
+            self.entity("px", "targets"),
+            rr.Points2D(px, radii=4, colors=[230, 50, 50], labels=labels, show_labels=False),
             static=True,
         )
         rec.log(
-            "world/targets",
-            rr.Points3D(frame.to_sim(px), radii=0.002, colors=[230, 50, 50]),
+            self.entity("world", "targets"),
+            rr.Points3D(frame.to_sim(px), radii=0.0015, colors=[230, 50, 50]),
             static=True,
         )
 
@@ -194,57 +220,142 @@ class Recorder:
         rr, rec, frame = self.rr, self.rec, self._frame
         recs, self._buf = self._buf, []
         idx = np.array([r["index"] for r in recs])
+        steps = self.offset + idx
+        self.recording.next_touch = max(self.recording.next_touch, int(steps.max()) + 1)
         target = np.array([r["target_px"] for r in recs], float)
         touch = np.array(
             [r["c_r"] if r["c_r"] is not None else [np.nan, np.nan] for r in recs], float
         )
+        for i, t, c in zip(idx, target, touch):
+            self._seen[int(i)] = (t, c)
         hit = np.all(np.isfinite(touch), axis=1)
-        time = [rr.TimeColumn(TIMELINE, sequence=idx[hit])]
         if np.any(hit):
-            t3, p3 = frame.to_sim(target[hit]), frame.to_sim(touch[hit])
-            err = np.linalg.norm(p3 - t3, axis=1) * 1e3
-            rec.send_columns(
-                "errors/touch_mm", indexes=time, columns=rr.Scalars.columns(scalars=err)
-            )
-            rec.send_columns(
-                "px/touches", indexes=time, columns=rr.Points2D.columns(positions=touch[hit])
-            )
-            rec.send_columns(
-                "px/deviation",
-                indexes=time,
-                columns=rr.Arrows2D.columns(origins=target[hit], vectors=touch[hit] - target[hit]),
-            )
-            rec.send_columns(
-                "world/touches", indexes=time, columns=rr.Points3D.columns(positions=p3)
-            )
-            rec.send_columns(
-                "world/deviation",
-                indexes=time,
-                columns=rr.Arrows3D.columns(origins=t3, vectors=p3 - t3),
-            )
+            self._send_hits(steps[hit], target[hit], touch[hit], frame)
         if np.any(~hit):
+            time = [rr.TimeColumn(TIMELINE, sequence=steps[~hit])]
             rec.send_columns(
-                "px/misses",
-                indexes=[rr.TimeColumn(TIMELINE, sequence=idx[~hit])],
+                self.entity("px", "miss"),
+                indexes=time,
                 columns=rr.Points2D.columns(positions=target[~hit]),
             )
-        posed = [
-            (r["index"], self._arm_capsules(np.asarray(r["j_r"], float)))
-            for r in recs
-            if r["j_r"] and all(x is not None for x in r["j_r"])
-        ]
-        if posed:
-            n = len(self.caps)
-            cols = [np.concatenate([p[1][k] for p in posed]) for k in range(4)]
             rec.send_columns(
-                "world/arm",
-                indexes=[rr.TimeColumn(TIMELINE, sequence=[p[0] for p in posed])],
-                columns=rr.Capsules3D.columns(
-                    translations=cols[0], quaternions=cols[1], lengths=cols[2], radii=cols[3]
-                ).partition([n] * len(posed)),
+                self.entity("world", "miss"),
+                indexes=time,
+                columns=rr.Points3D.columns(positions=frame.to_sim(target[~hit])),
+            )
+        self._send_joints(recs)
+
+    def _send_hits(self, steps, target, touch, frame) -> None:
+        rr, rec = self.rr, self.rec
+        time = [rr.TimeColumn(TIMELINE, sequence=steps)]
+        t3, p3 = frame.to_sim(target), frame.to_sim(touch)
+        err = np.linalg.norm(p3 - t3, axis=1) * 1e3
+        col = error_colors(err)
+        rec.send_columns(
+            f"errors/{self.phase}", indexes=time, columns=rr.Scalars.columns(scalars=err)
+        )
+        for space, tgt, hit, points, arrows in (
+            ("px", target, touch, rr.Points2D, rr.Arrows2D),
+            ("world", t3, p3, rr.Points3D, rr.Arrows3D),
+        ):
+            rec.send_columns(
+                self.entity(space, "touch"),
+                indexes=time,
+                columns=points.columns(positions=hit, colors=col),
+            )
+            rec.send_columns(
+                self.entity(space, "error"),
+                indexes=time,
+                columns=arrows.columns(origins=tgt, vectors=hit - tgt, colors=col),
             )
 
+    def _send_joints(self, recs) -> None:
+        rr, rec = self.rr, self.rec
+        rows = [
+            r for r in recs if r.get("j_r") and all(x is not None for x in r["j_r"]) and r["j_s"]
+        ]
+        if not rows:
+            return
+        time = [rr.TimeColumn(TIMELINE, sequence=[self.step(r["index"]) for r in rows])]
+        q = np.array([r["j_r"] for r in rows], float)
+        diff = np.degrees(np.array([r["j_s"] for r in rows], float) - q)
+        for j, e in enumerate(self._joints):
+            rec.send_columns(e, indexes=time, columns=rr.Scalars.columns(scalars=diff[:, j]))
+        posed = [self._arm_capsules(qk) for qk in q]
+        n = len(self.caps)
+        cols = [np.concatenate([p[k] for p in posed]) for k in range(4)]
+        rec.send_columns(
+            "world/arm",
+            indexes=time,
+            columns=rr.Capsules3D.columns(
+                translations=cols[0], quaternions=cols[1], lengths=cols[2], radii=cols[3]
+            ).partition([n] * len(posed)),
+        )
+
+    def _summary(self) -> None:
+        """Every touch of the phase at once (static), whatever the time cursor."""
+        if not self._seen or self._frame is None:
+            return
+        rr, rec, frame = self.rr, self.rec, self._frame
+        target, touch = (np.array([v[k] for v in self._seen.values()], float) for k in (0, 1))
+        hit = np.all(np.isfinite(touch), axis=1)
+        t3, p3 = frame.to_sim(target), frame.to_sim(np.where(hit[:, None], touch, target))
+        err = np.linalg.norm(p3 - t3, axis=1)[hit] * 1e3
+        col = error_colors(err)
+        labels = [f"{e:.1f} mm" for e in err]
+        for space, tgt, got, points, arrows, radius in (
+            ("px", target, touch, rr.Points2D, rr.Arrows2D, 3.0),
+            ("world", t3, p3, rr.Points3D, rr.Arrows3D, 1e-3),
+        ):
+            if np.any(hit):
+                rec.log(
+                    self.entity(space, "all/touches"),
+                    points(got[hit], radii=radius, colors=col, labels=labels, show_labels=False),
+                    static=True,
+                )
+                rec.log(
+                    self.entity(space, "all/errors"),
+                    arrows(origins=tgt[hit], vectors=got[hit] - tgt[hit], colors=col),
+                    static=True,
+                )
+            if np.any(~hit):
+                rec.log(
+                    self.entity(space, "all/misses"),
+                    points(tgt[~hit], radii=3 * radius, colors=[255, 0, 255]),
+                    static=True,
+                )
+
     def close(self) -> None:
+        """End the phase: send what is buffered and the summaries (the recording stays open
+        for the next phase)."""
         self.flush()
-        self.rec.flush()
-        self.rec.disconnect()
+        self._summary()
+
+
+def read_recording(path) -> dict:
+    """What a ``.rrd`` file holds, for checks and tests: ``{"id": recording id, "entities":
+    {entity path: {"timelines": [...], "COMPONENT": [non-null values, one per row],
+    "@TIMELINE": [its steps]}},
+    "views": [(view class, origin), ...]}`` (the views of its blueprint)."""
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    entities: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream().to_chunks():
+        batch = chunk.to_record_batch()
+        found = entities.setdefault(chunk.entity_path, {"timelines": []})
+        found["timelines"].extend(t for t in chunk.timeline_names if t not in found["timelines"])
+        for name in batch.schema.names:
+            if ":" in name or name in chunk.timeline_names:  # a component, or "@TIMELINE"
+                values = [v for v in batch.column(name).to_pylist() if v is not None]
+                found.setdefault(name if ":" in name else f"@{name}", []).extend(values)
+    views = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:class_identifier" in batch.schema.names:
+                kind = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
+                origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
+                views.append((kind, origin))
+    ids = [getattr(s, "recording_id", None) for s in reader.recordings()]
+    return {"id": ids[0] if ids else None, "entities": entities, "views": views}

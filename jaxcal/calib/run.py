@@ -3,7 +3,7 @@
 ``DIR/run.json`` (backend and options, procedure settings), ``DIR/journal.jsonl`` (append-only,
 see :mod:`jaxcal.calib.journal`), ``DIR/dataset.parquet`` + ``dataset.json``, ``DIR/recording.rrd``
 and ``DIR/summary.json``. ``resume=True`` continues a killed run from its journal with the
-settings in ``run.json``.
+settings in ``run.json``. A run computes in float64 (it enables ``jax_enable_x64``).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import jax
 import numpy as np
 
 from jaxcal._version import __version__
-from jaxcal.backends.open import BACKENDS, OpenBackend, check_backend_session, open_backend
+from jaxcal.backends.open import OpenBackend, check_backend_session, check_spec, open_backend
 from jaxcal.calib import targets as T
-from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, JournalError
+from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, check_same_meta
 from jaxcal.calib.procedure import (
     Calibration,
     CalibrationConfig,
@@ -27,9 +27,9 @@ from jaxcal.calib.procedure import (
     TargetMap,
     check_target_map,
 )
-from jaxcal.calib.recording import Recorder
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
-from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.robot import RobotModel, load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
@@ -67,7 +67,7 @@ def _prepare(
         saved = json.loads(run_file.read_text())
         config = CalibrationConfig.from_dict(saved["procedure"])
         return saved["backend"], config, saved.get("task") or {}
-    check_choice("backend", backend, BACKENDS)
+    check_spec({"backend": backend, **opts})  # before the run folder is made
     if journal_path.exists() and journal_path.stat().st_size:
         raise InvalidValueError(
             f"{out} already holds a run; continue it with --resume or give another --out"
@@ -77,9 +77,9 @@ def _prepare(
         config = CalibrationConfig.from_dict({**config.to_dict(), "reference": "teach"})
     opts = {"backend": backend, **opts}
     out.mkdir(parents=True, exist_ok=True)
-    run_file.write_text(
-        json.dumps({"backend": opts, "procedure": config.to_dict(), "task": task}, indent=2)
-    )
+    saved = {"backend": opts, "procedure": config.to_dict(), "task": task}
+    saved["recording_id"] = recording_id((task or {}).get("kind", "run"))
+    run_file.write_text(json.dumps(saved, indent=2))
     return opts, config, task or {}
 
 
@@ -87,33 +87,36 @@ def _session(
     out: Path,
     opts: dict,
     config: CalibrationConfig,
-    record: bool,
+    record,
     progress,
     confirm,
     work: Callable[[Calibration], object],
     aim_robot=None,
     open_with=None,
+    phase: str = "collection",
 ):
-    """Open the backend, the journal and the recording; ``work(calibration)``; close all."""
+    """Open the backend, the journal and the recording (``record``: True, False, or a run's
+    :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
     journal_path = out / JOURNAL_NAME
+    jax.config.update("jax_enable_x64", True)  # IK and maps in float64, from scripts as the CLI
     backend = (open_with or open_backend)(opts)
     journal = Journal(journal_path)
     try:
         header = journal.of_kind("start")
         meta = _meta(opts, backend.screen, backend.meta)
         if header:
-            if header[0]["meta"] != json.loads(json.dumps(meta)):
-                raise JournalError(
-                    f"{journal_path} was written with other metadata ({header[0]['meta']}), "
-                    f"not {meta}: another profile, robot model or software version"
-                )
+            check_same_meta(journal_path, header[0]["meta"], json.loads(json.dumps(meta)))
         else:
             header = {"kind": "start", "meta": meta, "config": config.to_dict()}
             journal.append(header, durable=True)
         io = JournaledIO(backend.arm, backend.screen, journal, reenact=backend.reenact)
-        recorder = None
-        if record:
-            recorder = Recorder(out / "recording.rrd", str(out.resolve()), load_nico())
+        recorder, own = None, None
+        if isinstance(record, Recording):  # one phase of the caller's recording
+            recorder = record.phase(phase, load_nico())
+        elif record:
+            rid = json.loads((out / "run.json").read_text()).get("recording_id")
+            own = Recording(out / "recording.rrd", rid or recording_id(out.name), (phase,))
+            recorder = own.phase(phase, load_nico())
         try:
             cal = Calibration(
                 io,
@@ -130,19 +133,16 @@ def _session(
         finally:
             if recorder:
                 recorder.close()
+            if own:
+                own.close()
     finally:
         journal.close()
         backend.close()
 
 
 def _backend_opts(profile, seed, port, motor_config, touch, session=None) -> dict:
-    opts = {
-        "profile": str(profile) if profile else None,
-        "seed": seed,
-        "port": port,
-        "config": motor_config,
-        "touch": touch,
-    }
+    opts = dict(profile=str(profile) if profile else None, seed=seed, port=port, touch=touch)
+    opts["config"] = motor_config
     if session is not None:  # the twin's session (its screen moves); none: 1, as before
         opts["session"] = session
     return opts
@@ -167,7 +167,7 @@ def calibrate(
     motor_config: str | None = None,
     touch: str | None = None,
     resume: bool = False,
-    record: bool = True,
+    record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
     confirm: Callable[[str], None] | None = None,
     open_with: Callable[[dict], OpenBackend] | None = None,
@@ -226,9 +226,10 @@ def evaluate(
     motor_config: str | None = None,
     touch: str | None = None,
     resume: bool = False,
-    record: bool = True,
+    record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
     aim_robot_xml: str | None = None,
+    phase: str = "evaluation",
 ):
     """Closed-loop evaluation of a saved model (``model_path``) on new targets: ``n_random``
     random ones (a quarter per quadrant) and ``n_edge`` near the workspace edge, on the screen
@@ -237,7 +238,7 @@ def evaluate(
     a resumed run loads the model again with it. ``aim_robot_xml``: an MJCF of the robot whose
     IK aims the touches (e.g. a refinement's ``refined.xml``, the model then mapping pixels to
     its fingertip targets); the targets are drawn with the nominal robot either way, so they
-    are the same as other models'. Returns the dataset of the evaluation touches."""
+    are the same as other models'. ``phase``: its name in ``record``. Returns the dataset."""
     if not callable(load_model):
         raise InvalidValueError(
             f"evaluate needs load_model(path) -> (model, header); got {load_model!r}"
@@ -291,7 +292,7 @@ def evaluate(
         if task["n_edge"]:
             sets.append(("edge", T.edge_targets(area, task["n_edge"], rng)))
         if cal.rec:
-            cal.rec.screen(frame, np.zeros((0, 2)), np.zeros((0, 3)))
+            cal.rec.screen(frame, np.zeros((0, 2)), np.zeros((0, 3)))  # no reference touches
             cal.rec.workspace(ws, frame)
             cal.rec.targets(sets, frame)
         records = cal.touch_all(model, sets)
@@ -307,7 +308,7 @@ def evaluate(
             meta["aim_robot_sha256"] = file_sha256(task["aim_robot"])
         return CalibrationDataset.from_records(meta, records)
 
-    ds = _session(out, opts, config, record, progress, None, work, aim_robot)
+    ds = _session(out, opts, config, record, progress, None, work, aim_robot, phase=phase)
     ds.save(out / "dataset.parquet")
     return ds
 
@@ -325,7 +326,7 @@ def collect_spread(
     motor_config: str | None = None,
     touch: str | None = None,
     resume: bool = False,
-    record: bool = True,
+    record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
     confirm: Callable[[str], None] | None = None,
 ):

@@ -12,8 +12,10 @@ jaxcal refine --data PATH --out DIR        identify the arm and the screen from 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
+from jaxcal._version import __version__
 from jaxcal.cli.commands import (
     cmd_calibrate,
     cmd_convert,
@@ -24,12 +26,13 @@ from jaxcal.cli.commands import (
     cmd_twin_profile,
     cmd_twin_serve,
 )
-from jaxcal.errors import HardwareError, JaxcalError
+from jaxcal.errors import HardwareError, run_command
 from jaxcal.refine.params import ALIASES, GROUPS
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"jaxcal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     conv = sub.add_parser("convert", help="convert a URDF to MJCF (fixed frames kept as sites)")
@@ -189,18 +192,38 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
-    try:
-        return args.func(args)
-    except JaxcalError as exc:
-        print(f"jaxcal {args.command}: error: {exc}", file=sys.stderr)
-        if isinstance(exc, HardwareError) and hasattr(args, "resume") and args.out:
-            print(
-                f"jaxcal {args.command}: the run stopped; {args.out} keeps every touch so far. "
-                "Fix the cause, then run the same command with --resume",
-                file=sys.stderr,
-            )
-        return 2
+    prog = f"jaxcal {args.command}"
+
+    def run() -> int:
+        try:
+            return args.func(args)
+        except HardwareError:
+            if hasattr(args, "resume") and args.out:
+                print(
+                    f"{prog}: the run stopped; {args.out} keeps every touch so far. Fix the "
+                    f"cause, then continue with: {resume_command(argv)}",
+                    file=sys.stderr,
+                )
+            raise
+
+    def interrupted() -> str | None:
+        if not hasattr(args, "resume"):
+            return None
+        done = getattr(getattr(args, "progress", None), "last", {}).get("touch")
+        where = f"at touch {done[0]}/{done[1]}" if done else "before the first touch"
+        return (
+            f"{where}; {args.out} keeps every touch so far; continue with: {resume_command(argv)}"
+        )
+
+    return run_command(prog, run, interrupted)
+
+
+def resume_command(argv: list[str]) -> str:
+    """The command line that continues a run: the same one, with ``--resume``."""
+    args = list(argv) if "--resume" in argv else [*argv, "--resume"]
+    return shlex.join(["jaxcal", *args])

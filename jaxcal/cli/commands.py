@@ -10,12 +10,13 @@ import signal
 from pathlib import Path
 
 import jax
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from jaxcal.backends.open import check_spec
 from jaxcal.backends.twin import default_profile, random_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.serve import serve_twin
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.run import calibrate, collect_spread
 from jaxcal.errors import InvalidValueError, JaxcalError
 from jaxcal.models.fitting import train_model, training_data
@@ -125,20 +126,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         check_every=args.check_every,
         check_mm=args.check_mm,
     )
-    columns = (
-        TextColumn("{task.description:10}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, transient=False) as bars:
-        tasks: dict[str, int] = {}
-
-        def progress(step: str, done: int, total: int) -> None:
-            if step not in tasks:
-                tasks[step] = bars.add_task(step, total=total)
-            bars.update(tasks[step], completed=done)
-
+    if not args.resume:  # a missing option or file: said before the progress display starts
+        check_spec(dict(backend=args.backend, session=args.session, profile=args.profile,
+                        port=args.port, config=args.config, touch=args.touch))  # fmt: skip
+    with progress_bars() as progress:
+        args.progress = progress  # what the run reached, for the message on Ctrl-C
         if args.strategy != "paper":
             return _collect(args, cfg, progress)
         result = calibrate(
@@ -170,7 +162,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", True)
     data = training_data(args.data)
-    model, report = train_model(args.model, data, seed=args.seed)
+    with progress_bars() as bars, bars.task(f"training {args.model.upper()}"):
+        model, report = train_model(args.model, data, seed=args.seed)
     path = save_model(
         args.out,
         model,
@@ -205,15 +198,17 @@ def cmd_relocate(args: argparse.Namespace) -> int:
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
-    report = run_refinement(
-        args.data,
-        args.out,
-        groups=parse_groups(args.params),
-        robust=args.robust,
-        motor_config=args.motor_config,
-        record=not args.no_record,
-        joints=args.joints,
-    )
+    groups = parse_groups(args.params)
+    with progress_bars() as bars, bars.task("refining the arm and the screen"):
+        report = run_refinement(
+            args.data,
+            args.out,
+            groups=groups,
+            robust=args.robust,
+            motor_config=args.motor_config,
+            record=not args.no_record,
+            joints=args.joints,
+        )
     if report.get("export_refused"):
         print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")
         return 1

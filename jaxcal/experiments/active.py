@@ -36,7 +36,7 @@ import numpy as np
 
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
-from jaxcal.errors import InvalidValueError, JaxcalError, check_choice
+from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import default_out
 from jaxcal.experiments.figures import pyplot
 from jaxcal.experiments.metrics import screen_error_mm
@@ -292,4 +292,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_command("python -m jaxcal.experiments.active", main))

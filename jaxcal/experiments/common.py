@@ -15,6 +15,7 @@ pixel -> simulator map: x, y error [mm] against the commanded targets.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from datetime import UTC, datetime
@@ -26,6 +27,8 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.progress import progress_bars
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate, evaluate
 from jaxcal.data.dataset import from_nico
 from jaxcal.experiments.figures import (
@@ -56,9 +59,11 @@ def default_out(name: str) -> Path:
 
 
 # -- the twin experiment ----------------------------------------------------------------------
-def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, seed: int):
+def train_on_collection(
+    kind: str, collection, collection_dir: Path, out: Path, seed: int, recording=None
+):
     """Train ``kind`` on a collection's touches and save it as ``out/KIND.eqx``; returns
-    (path, training report)."""
+    (path, training report). ``recording``: the run's, which gets the training curves."""
 
     ds = collection.dataset
     hit = ds.touched
@@ -72,7 +77,10 @@ def train_on_collection(kind: str, collection, collection_dir: Path, out: Path, 
         collection.screen.resolution_px,
         ds,  # M4 refines the arm from the whole collection's joints
     )
-    model, report = train_model(kind, data, seed=seed)
+    curves: dict = {}
+    model, report = train_model(kind, data, seed=seed, curves=curves)
+    if recording is not None and curves:
+        recording.training(kind.upper(), curves)
     path = save_model(
         Path(out) / f"{kind}.eqx",
         model,
@@ -97,6 +105,7 @@ def evaluate_on_twin(
     profile,
     record,
     aim_robot_xml=None,
+    progress=None,
 ):
     """The closed-loop evaluation every twin experiment shares: ``n_random`` + ``n_edge`` new
     targets drawn with seed ``seed + 1000`` on the collection's located screen, so that models
@@ -115,6 +124,7 @@ def evaluate_on_twin(
         seed=seed,
         record=record,
         aim_robot_xml=aim_robot_xml,
+        progress=progress,
     )
 
 
@@ -130,43 +140,58 @@ def run_twin(
     n_edge: int = 50,
     collection=None,
     log=print,
+    progress: bool = True,
 ) -> dict:
     """Collect with M1 (unless ``collection`` is given), train ``kind``, evaluate; returns the
-    results dictionary (also written to ``out/results.json``)."""
+    results dictionary (also written to ``out/results.json``). ``progress``: show progress bars
+    (on stderr)."""
     jax.config.update("jax_enable_x64", True)
 
     t0 = time.perf_counter()
+    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = collect_config or CalibrationConfig(duration_s=duration, seed=seed)
-    prof = TwinProfile.load(profile) if profile else default_profile()
-    if collection is None:
-        log(f"collecting with M1 on the twin (profile {prof.id}, seed {seed}, {duration:g} s) ...")
-        collection = calibrate(
-            out / "collection",
-            "twin",
+    rec = None
+    if record:
+        phases = ("collection",) * (collection is None) + ("training", "evaluation")
+        rec = Recording(out / "recording.rrd", recording_id(kind), phases)
+    with contextlib.ExitStack() as stack:
+        bars = stack.enter_context(progress_bars(progress))
+        if rec is not None:
+            stack.callback(rec.close)
+        if collection is None:
+            log(f"collecting with M1 on the twin (profile {prof.id}, seed {seed}, {duration:g} s)")
+            collection = calibrate(
+                out / "collection",
+                "twin",
+                cfg,
+                target_map=M1.from_calibration,
+                profile=profile,
+                seed=seed,
+                record=rec or False,
+                progress=bars.prefixed("collection"),
+            )
+        ds = collection.dataset
+        hit = ds.touched
+        with bars.task(f"training {kind.upper()}"):
+            model_path, report = train_on_collection(
+                kind, collection, out / "collection", out, seed, rec
+            )
+        log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
+        ev = evaluate_on_twin(
+            out / "evaluation",
+            model_path,
+            collection,
             cfg,
-            target_map=M1.from_calibration,
-            profile=profile,
-            seed=seed,
-            record=record,
+            load_model,
+            n_random,
+            n_edge,
+            seed,
+            profile,
+            rec or False,
+            progress=bars.prefixed("evaluation"),
         )
-    ds = collection.dataset
-    hit = ds.touched
-    model_path, report = train_on_collection(kind, collection, out / "collection", out, seed)
-    log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
-    ev = evaluate_on_twin(
-        out / "evaluation",
-        model_path,
-        collection,
-        cfg,
-        load_model,
-        n_random,
-        n_edge,
-        seed,
-        profile,
-        record,
-    )
     err = screen_error_mm(ev, collection.screen)
     quad = quadrants_of(ev, collection.screen)
     ok = np.isfinite(err)
@@ -183,29 +208,19 @@ def run_twin(
         "misses": int((ev.status == "miss").sum()),
         "timeouts": int((ev.status == "timeout").sum()),
         "training": {k: v for k, v in report.items() if k != "hyper"},
-        "collection_m1_mean_cm": float(np.nanmean(screen_error_mm(ds, collection.screen)) / 10),
+        # M1's error on the collection's own targets (other targets than the evaluation's)
+        "collection_m1_mean_mm": float(np.nanmean(screen_error_mm(ds, collection.screen))),
         "paper_table1": PAPER_TABLE1.get(kind),
     }
-    fig_deviations(
-        out / "fig4_deviations.png",
-        ev.target_px,
-        ev.c_r,
-        title=f"{kind.upper()} on the twin: targets and hits ({duration:g} s)",
-    )
-    fig_boxplot(
-        out / "fig7_errors.png",
-        {
-            "M1 (collection)": screen_error_mm(ds, collection.screen)[hit] / 10,
-            kind.upper(): err[ok] / 10,
-        },
-        title="2-D error",
-    )
-    fig_contour(out / "fig8_contour.png", ev.target_px, err, title=f"{kind.upper()} error")
-    fig_joints(
-        out / "fig6_joints.png",
-        {f"{duration:g} s": joint_diffs_deg(ev)},
-        title="joint deviation, evaluation touches",
-    )
+    which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
+    name = kind.upper()
+    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
+                   title=f"{name} on the twin: targets and touches", subtitle=which)  # fmt: skip
+    fig_boxplot(out / "fig7_errors.png", {name: err[ok]}, title="2-D error", subtitle=which)
+    fig_contour(out / "fig8_contour.png", ev.target_px, err, title=f"{name} error over the screen",
+                subtitle=which)  # fmt: skip
+    fig_joints(out / "fig6_joints.png", {f"{duration:g} s": joint_diffs_deg(ev)},
+               title="joint deviation", subtitle=which)  # fmt: skip
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
@@ -252,26 +267,15 @@ def run_replay(kind: str, path: Path, out: Path, seed: int, log=print) -> dict:
         "misses": 0,
         "evaluation": "5-fold held-out x, y error against the commanded targets",
     }
-    fig_boxplot(
-        out / "fig7_errors.png", {kind.upper(): err / 10}, title="real NICO, 5-fold held out"
-    )
-    fig_contour(
-        out / "fig8_contour.png",
-        ds.c_r,
-        err,
-        title=f"{kind.upper()} held-out error at the real touches",
-    )
-    fig_joints(
-        out / "fig6_joints.png",
-        {"2 s (real)": joint_diffs_deg(ds)},
-        title="real NICO joint deviation",
-    )
-    fig_sim_deviations(
-        out / "fig4_deviations.png",
-        ds.c_s[:, :2],
-        pred_xy,
-        f"{kind.upper()}: commanded targets and held-out predictions",
-    )
+    which = f"real NICO, {len(ds)} touches of the 2-s sessions, 5-fold held out"
+    name = kind.upper()
+    fig_boxplot(out / "fig7_errors.png", {name: err}, title="x, y error", subtitle=which)
+    fig_contour(out / "fig8_contour.png", ds.c_r, err, title=f"{name} error at the real touches",
+                subtitle=which)  # fmt: skip
+    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)},
+               title="real NICO joint deviation", subtitle=f"{len(ds)} touches")  # fmt: skip
+    fig_sim_deviations(out / "fig4_deviations.png", ds.c_s[:, :2], pred_xy,
+                       f"{name}: commanded targets and held-out predictions", which)  # fmt: skip
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results

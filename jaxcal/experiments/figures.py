@@ -1,6 +1,7 @@
 """The experiments' figures, numbered as in the paper: Fig. 4 deviations on the screen (or in the
 simulator's plane for recorded data), Fig. 6 joint deviations, Fig. 7 error box plots, Fig. 8
-the error over the screen."""
+the error over the screen. Every axis names its quantity and unit; lengths are in millimetres,
+joint angles in degrees of the joint; each figure's subtitle says which targets it shows."""
 
 from __future__ import annotations
 
@@ -9,6 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.robot.constants import JOINT_NAMES
+
+#: the error colour scale of Fig. 8 ends at this percentile of the errors (one outlier does not
+#: wash out the rest; the worst error is printed beside the scale)
+CLIP_PERCENTILE = 95.0
 
 
 def pyplot():
@@ -22,63 +27,95 @@ def pyplot():
     return pyplot
 
 
-def fig_deviations(path: Path, target_px, touch_px, resolution=(1920, 1080), title=""):
-    """Fig. 4: targets (red), hits (blue) and their deviation on the screen."""
+def _titles(ax, title, subtitle):
+    ax.set_title(f"{title}\n{subtitle}" if subtitle else title, fontsize=10)
+
+
+def _screen_axes(ax, resolution):
+    ax.set_xlim(0, resolution[0])
+    ax.set_ylim(resolution[1], 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("screen x [px]")
+    ax.set_ylabel("screen y [px]")
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)
+
+
+def fig_deviations(path: Path, target_px, touch_px, resolution=(1920, 1080), title="", subtitle=""):
+    """Fig. 4: targets (red), touches (blue) and their deviation on the screen [px]."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.8))
+    fig, ax = plt.subplots(figsize=(8, 5))
+    target_px, touch_px = np.asarray(target_px, float), np.asarray(touch_px, float)
     ok = np.all(np.isfinite(touch_px), axis=1)
     for t, h in zip(target_px[ok], touch_px[ok]):
         ax.plot([t[0], h[0]], [t[1], h[1]], color="0.6", lw=0.8)
     ax.scatter(*target_px.T, s=10, c="tab:red", label="target")
-    ax.scatter(*touch_px[ok].T, s=10, c="tab:blue", label="hit")
+    ax.scatter(*touch_px[ok].T, s=10, c="tab:blue", label="touch")
     if (~ok).any():
-        ax.scatter(*target_px[~ok].T, s=30, marker="x", c="k", label="miss")
-    ax.set_xlim(0, resolution[0])
-    ax.set_ylim(resolution[1], 0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("px_x")
-    ax.set_ylabel("px_y")
-    ax.set_title(title)
+        ax.scatter(*target_px[~ok].T, s=30, marker="x", c="k", label=f"miss ({(~ok).sum()})")
+    _screen_axes(ax, resolution)
+    _titles(ax, title, subtitle)
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
-def fig_boxplot(path: Path, errors_cm: dict[str, np.ndarray], title=""):
-    """Fig. 7: 2-D error per model [cm]."""
+def fig_boxplot(path: Path, errors_mm: dict[str, np.ndarray], title="", subtitle=""):
+    """Fig. 7: 2-D error per model [mm] (each box: its model's errors on the targets the
+    subtitle names; give models only the same targets)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 4))
-    ax.boxplot(list(errors_cm.values()), tick_labels=list(errors_cm))
-    ax.set_ylabel("2-D error [cm]")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    labels = [f"{k}\n(n = {np.isfinite(v).sum()})" for k, v in errors_mm.items()]
+    ax.boxplot([np.asarray(v)[np.isfinite(v)] for v in errors_mm.values()], tick_labels=labels)
+    ax.set_ylabel("2-D error [mm]")
+    _titles(ax, title, subtitle)
+    _save(fig, path)
 
 
-def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title=""):
-    """Fig. 8: error over the screen (interpolated between targets)."""
+def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title="", subtitle=""):
+    """Fig. 8: the error over the screen [mm]: linear interpolation between the targets on a
+    grid (their convex hull), contour lines labelled, the targets drawn on it coloured by their
+    own error; the colour scale ends at the :data:`CLIP_PERCENTILE` th percentile."""
+    from scipy.interpolate import griddata
+
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.8))
-    ok = np.isfinite(err_mm)
-    if ok.sum() >= 3:
-        cs = ax.tricontourf(
-            target_px[ok, 0], target_px[ok, 1], err_mm[ok] / 10.0, levels=12, cmap="viridis"
+    fig, ax = plt.subplots(figsize=(8, 5))
+    target_px, err = np.asarray(target_px, float), np.asarray(err_mm, float)
+    ok = np.isfinite(err) & np.all(np.isfinite(target_px), axis=1)
+    if ok.sum() >= 4:
+        top = float(np.percentile(err[ok], CLIP_PERCENTILE))
+        levels = np.linspace(0.0, max(top, 1e-6), 11)
+        gx, gy = np.meshgrid(np.linspace(0, resolution[0], 193), np.linspace(0, resolution[1], 109))
+        try:
+            grid = griddata(target_px[ok], np.minimum(err[ok], top), (gx, gy), method="linear")
+        except Exception:  # noqa: BLE001  (collinear targets: no triangulation; points only)
+            grid = None
+        if grid is not None and np.isfinite(grid).any():
+            ax.contourf(gx, gy, grid, levels=levels, cmap="viridis", extend="max", alpha=0.85)
+            lines = ax.contour(gx, gy, grid, levels=levels[1::2], colors="w", linewidths=0.6)
+            ax.clabel(lines, fmt="%.1f mm", fontsize=7)
+        sc = ax.scatter(*target_px[ok].T, c=np.minimum(err[ok], top), s=14, cmap="viridis",
+                        vmin=0, vmax=levels[-1], edgecolors="k", linewidths=0.3)  # fmt: skip
+        bar = fig.colorbar(sc, ax=ax, extend="max")
+        bar.set_label(
+            f"2-D error [mm] (scale to the {CLIP_PERCENTILE:g}th percentile; "
+            f"worst {err[ok].max():.1f} mm)"
         )
-        fig.colorbar(cs, ax=ax, label="2-D error [cm]")
-    ax.scatter(*target_px[ok].T, s=4, c="w")
-    ax.set_xlim(0, resolution[0])
-    ax.set_ylim(resolution[1], 0)
-    ax.set_aspect("equal")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    miss = ~np.isfinite(err) & np.all(np.isfinite(target_px), axis=1)
+    if miss.any():
+        ax.scatter(*target_px[miss].T, s=30, marker="x", c="r", label=f"miss ({miss.sum()})")
+        ax.legend(loc="upper right", fontsize=8)
+    _screen_axes(ax, resolution)
+    _titles(ax, title, subtitle)
+    _save(fig, path)
 
 
-def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], title=""):
-    """Fig. 6: joint deviation (goal - read-back) per joint [NICO deg], one box per duration."""
+def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], title="", subtitle=""):
+    """Fig. 6: joint deviation (goal - read-back) per joint [deg of the joint], one box per
+    duration."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
     n = len(diffs_deg)
@@ -97,30 +134,28 @@ def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], title=""):
             patch.set_facecolor(f"C{k}")
         ax.plot([], [], color=f"C{k}", lw=6, label=label)
     ax.set_xticks(np.arange(6), [j.removeprefix("r_") for j in JOINT_NAMES])
-    ax.set_ylabel("goal - read-back [NICO deg]")
+    ax.set_xlabel("joint")
+    ax.set_ylabel("goal - read-back [deg of the joint]")
     ax.axhline(0, color="0.5", lw=0.5)
     ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _titles(ax, title, subtitle)
+    _save(fig, path)
 
 
-def fig_sim_deviations(path: Path, target_xy, pred_xy, title):
+def fig_sim_deviations(path: Path, target_xy, pred_xy, title, subtitle=""):
     """Fig. 4 for recorded data (no target pixels): commanded target vs the model's held-out
-    prediction for the real touch, in the simulator's x-y plane [m]."""
+    prediction for the real touch, in the simulator's x-y plane [mm]."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 5))
-    for t, h in zip(target_xy, pred_xy):
-        ax.plot([t[1], h[1]], [t[0], h[0]], color="0.6", lw=0.8)
-    ax.scatter(target_xy[:, 1], target_xy[:, 0], s=8, c="tab:red", label="commanded target")
-    ax.scatter(pred_xy[:, 1], pred_xy[:, 0], s=8, c="tab:blue", label="model, held out")
+    t, h = np.asarray(target_xy, float) * 1e3, np.asarray(pred_xy, float) * 1e3
+    for a, b in zip(t, h):
+        ax.plot([a[1], b[1]], [a[0], b[0]], color="0.6", lw=0.8)
+    ax.scatter(t[:, 1], t[:, 0], s=8, c="tab:red", label="commanded target")
+    ax.scatter(h[:, 1], h[:, 0], s=8, c="tab:blue", label="model, held out")
     ax.invert_xaxis()
-    ax.set_xlabel("simulator y [m]")
-    ax.set_ylabel("simulator x [m]")
+    ax.set_xlabel("simulator y [mm]")
+    ax.set_ylabel("simulator x [mm]")
     ax.set_aspect("equal")
-    ax.set_title(title)
+    _titles(ax, title, subtitle)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)

@@ -6,7 +6,8 @@ from __future__ import annotations
 import sys
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
+from jaxcal.errors import run_command
 from jaxcal.experiments.common import main
 
 if __name__ == "__main__":
-    sys.exit(main("m2"))
+    sys.exit(run_command("python -m jaxcal.experiments.m2", lambda: main("m2")))

@@ -27,9 +27,10 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread, evaluate
 from jaxcal.data.dataset import from_nico
-from jaxcal.errors import JaxcalError
+from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
     fig_boxplot,
@@ -84,15 +85,30 @@ def run_twin(
     simulator targets (``results['repeatability']``, :func:`_repeatability`)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
+    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
-    prof = TwinProfile.load(profile) if profile else default_profile()
     profile_path = profile
     if move is not None:  # from session 2 on, the screen stands elsewhere
         dx, dy, yaw = move
         entry = {"session": 2, "shift_m": [dx * 1e-3, dy * 1e-3], "yaw_rad": np.radians(yaw)}
         profile_path = str(prof.replace(screen_move=[entry]).save(out / "profile_moved.toml"))
+    phases = ("collection", "evaluation") + ("relocation",) * (move is not None)
+    rec = Recording(out / "recording.rrd", recording_id("m4"), phases) if record else None
+    try:
+        results = _run(out, prof, profile, profile_path, seed, n_touches, duration, rec or False,
+                       n_random, n_edge, move, repeat, cfg, log)  # fmt: skip
+    finally:
+        if rec is not None:
+            rec.close()
+    results["wall_s"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def _run(out, prof, profile, profile_path, seed, n_touches, duration, record, n_random, n_edge,
+         move, repeat, cfg, log) -> dict:  # fmt: skip
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
         out / "collection", "twin", cfg, n_touches=n_touches, profile=profile_path, seed=seed,
@@ -138,11 +154,12 @@ def run_twin(
     if repeat:
         results["repeatability"] = _repeatability(out, path, collection, cfg, ev, n_random,
                                                   n_edge, seed, profile_path)  # fmt: skip
-    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r, title="M4 on the twin")
-    fig_boxplot(out / "fig7_errors.png", {"M4": err[ok] / 10}, title="2-D error")
-    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error")
-    results["wall_s"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
+    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
+                   title="M4 on the twin: targets and touches", subtitle=which)  # fmt: skip
+    fig_boxplot(out / "fig7_errors.png", {"M4": err[ok]}, title="2-D error", subtitle=which)
+    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error over the screen",
+                subtitle=which)  # fmt: skip
     return results
 
 
@@ -178,7 +195,7 @@ def _moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, r
         ev = evaluate(
             out / name, model_path, collection, "twin", cfg, load_model=_load,
             n_random=n_random, n_edge=n_edge, targets_seed=seed + 1000, profile=profile,
-            seed=seed, session=2, record=record,
+            seed=seed, session=2, record=record, phase=f"relocation/{name}",
         )  # fmt: skip
         e = screen_error_mm(ev, collection.screen)
         return ev, e
@@ -231,20 +248,20 @@ def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
         "n_eval": int(len(ds)),
         **error_stats(err, quad),
         "m3_same_folds_mean_mm": float(m3_err.mean()),
-        "mean_mm": float(err.mean()),
-        "median_mm": float(np.median(err)),
         "predicted_std_mm_median": float(np.median(physics) * 1e3),
         "evaluation": "5-fold held-out x, y error against the commanded targets",
     }
-    fig_boxplot(
-        out / "fig7_errors.png", {"M3": m3_err / 10, "M4": err / 10}, title="real NICO, held out"
-    )
-    fig_contour(out / "fig8_contour.png", ds.c_r, err, title="M4 held-out error at the touches")
+    which = f"real NICO, {len(ds)} touches of the 2-s sessions, the same 5 held-out folds"
+    fig_boxplot(out / "fig7_errors.png", {"M3": m3_err, "M4": err}, title="x, y error",
+                subtitle=which)  # fmt: skip
+    fig_contour(out / "fig8_contour.png", ds.c_r, err, title="M4 held-out error at the touches",
+                subtitle=which)  # fmt: skip
     fig_sim_deviations(
         out / "fig4_deviations.png", ds.c_s[:, :2], pred[:, :2],
-        "M4: commanded targets and held-out predictions",
+        "M4: commanded targets and held-out predictions", which,
     )  # fmt: skip
-    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)}, title="real NICO")
+    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)}, title="real NICO",
+               subtitle=f"{len(ds)} touches")  # fmt: skip
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
@@ -310,4 +327,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_command("python -m jaxcal.experiments.m4", main))

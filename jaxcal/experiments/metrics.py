@@ -1,15 +1,17 @@
 """The experiments' numbers: 2-D errors on the screen, their statistics per quadrant, the paper's
 Table 1 (for comparison, quoted from the paper, not measured here) and its layout, joint
-deviations, the real NICO sessions' quadrants."""
+deviations, the real NICO sessions' quadrants.
+
+Every length the experiments report (results.json, the printed tables, the figures) is in
+millimetres; the paper's Table 1, quoted in centimetres, is converted."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from jaxcal.calib.targets import QUADRANTS, quadrant_of
-from jaxcal.robot.constants import rad_to_nico_deg
 
-PAPER_TABLE1 = {  # Gavura et al., Table 1: mean +- std [cm], 2-s moves, per quadrant
+PAPER_TABLE1_CM = {  # Gavura et al., Table 1: mean +- std [cm], 2-s moves, per quadrant
     "m1": {
         "Q1": (0.78, 0.45),
         "Q2": (1.00, 0.27),
@@ -32,44 +34,60 @@ PAPER_TABLE1 = {  # Gavura et al., Table 1: mean +- std [cm], 2-s moves, per qua
         "mean": (0.58, 0.46),
     },
 }
+#: the same in millimetres, the unit of every number the experiments report
+PAPER_TABLE1 = {
+    m: {k: (round(a * 10, 2), round(b * 10, 2)) for k, (a, b) in t.items()}
+    for m, t in PAPER_TABLE1_CM.items()
+}
 #: the real NICO sessions' quadrants (our convention, jaxcal.calib.targets: Q1 near-left,
 #: Q2 near-right, Q3 far-right, Q4 far-left; the data's "n" is near, "e" is +y)
 NICO_QUADRANT = {"random_ne": "Q1", "random_nw": "Q2", "random_sw": "Q3", "random_se": "Q4"}
 
 
 def error_stats(err_mm: np.ndarray, quadrant: np.ndarray) -> dict:
-    e = np.asarray(err_mm, float) / 10.0  # cm
+    """Mean, standard deviation, median, 95 % point and maximum of 2-D errors [mm], overall and
+    per quadrant (mean, standard deviation, count)."""
+    e = np.asarray(err_mm, float)
     out = {
-        "mean_cm": float(e.mean()),
-        "std_cm": float(e.std()),
-        "median_cm": float(np.median(e)),
-        "p95_cm": float(np.percentile(e, 95)),
-        "max_cm": float(e.max()),
+        "mean_mm": float(e.mean()),
+        "std_mm": float(e.std()),
+        "median_mm": float(np.median(e)),
+        "p95_mm": float(np.percentile(e, 95)),
+        "max_mm": float(e.max()),
         "per_quadrant": {},
     }
     for q in QUADRANTS:
         k = quadrant == q
         out["per_quadrant"][q] = {
-            "mean_cm": float(e[k].mean()) if k.any() else None,
-            "std_cm": float(e[k].std()) if k.any() else None,
+            "mean_mm": float(e[k].mean()) if k.any() else None,
+            "std_mm": float(e[k].std()) if k.any() else None,
             "n": int(k.sum()),
         }
     return out
 
 
-def table1(rows: dict[str, dict]) -> str:
-    """The paper's Table 1 layout: per quadrant mean +- std [cm] and the overall mean."""
-    head = f"{'model':<10}" + "".join(f"{q:>15}" for q in QUADRANTS) + f"{'mean':>15}"
+def table1(rows: dict[str, dict], paper: bool = True) -> str:
+    """The paper's Table 1 layout: 2-D error per quadrant, mean +- std [mm], and overall; with
+    ``paper``, each model's row is followed by the paper's for it on the real NICO (Gavura et
+    al., Table 1, converted from cm)."""
+    width = 16
+    head = f"{'[mm]':<18}" + "".join(f"{q:>{width}}" for q in (*QUADRANTS, "all")) + f"{'n':>6}"
     lines = [head, "-" * len(head)]
+
+    def cell(m, s):
+        return "-" if m is None else f"{m:.1f} +- {s:.1f}"
+
     for name, r in rows.items():
-        cells = []
-        for q in QUADRANTS:
-            c = r["per_quadrant"][q]
-            cells.append(
-                "-" if c["mean_cm"] is None else f"{c['mean_cm']:.2f} +- {c['std_cm']:.2f}"
-            )
-        cells.append(f"{r['mean_cm']:.2f} +- {r['std_cm']:.2f}")
-        lines.append(f"{name:<10}" + "".join(f"{c:>15}" for c in cells))
+        cells = [cell(r["per_quadrant"][q]["mean_mm"], r["per_quadrant"][q]["std_mm"])
+                 for q in QUADRANTS]  # fmt: skip
+        cells.append(cell(r["mean_mm"], r["std_mm"]))
+        n = r.get("n_eval", "")
+        lines.append(f"{name:<18}" + "".join(f"{c:>{width}}" for c in cells) + f"{n:>6}")
+        ref = PAPER_TABLE1.get(str(name).lower()) if paper else None
+        if ref:
+            cells = [cell(*ref[q]) for q in (*QUADRANTS, "mean")]
+            label = f"{name} paper, real"
+            lines.append(f"{label:<18}" + "".join(f"{c:>{width}}" for c in cells) + f"{'':>6}")
     return "\n".join(lines)
 
 
@@ -84,8 +102,8 @@ def quadrants_of(ds, frame) -> np.ndarray:
 
 
 def joint_diffs_deg(ds) -> np.ndarray:
-    """Goal - read-back per row and joint [NICO deg]."""
-    return rad_to_nico_deg(ds.j_s) - rad_to_nico_deg(ds.j_r)
+    """Goal - read-back per row and joint [deg of the joint, not NICO's motor degrees]."""
+    return np.degrees(np.asarray(ds.j_s, float) - np.asarray(ds.j_r, float))
 
 
 def nico_quadrants(ds) -> np.ndarray:

@@ -31,9 +31,10 @@ import jaxcal  # noqa: F401  (XLA workaround before jax starts)
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments import m4 as m4_experiment
 from jaxcal.models.io import KINDS, load_model
@@ -146,12 +147,13 @@ def run(
     workers: int | None = None,
     sizes: dict | None = None,
     models: tuple[str, ...] = KINDS,
+    progress: bool = True,
 ) -> dict:
-    """The whole experiment into ``out``. The twin runs (three collections, an evaluation per
-    model of ``models``) are independent simulations, each with its own twin and seed, so
-    ``workers`` processes (default :func:`default_workers`) run them side by side; the results
-    do not depend on ``workers``. ``sizes`` overrides :data:`PAPER_SIZES` (smaller runs for
-    tests)."""
+    """The whole experiment into ``out`` (``progress``: progress bars on stderr). The twin runs
+    (three collections, an evaluation per model of ``models``) are independent simulations,
+    each with its own twin and seed, so ``workers`` processes (default :func:`default_workers`)
+    run them side by side; the results do not depend on ``workers``. ``sizes`` overrides
+    :data:`PAPER_SIZES` (smaller runs for tests)."""
     import tempfile
 
     jax.config.update("jax_enable_x64", True)
@@ -181,25 +183,39 @@ def run(
         "m1_by_duration": {},
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
+    runs = len(durations) + len(models)
+    done = []
     with (
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
         # a compilation cache the user configured (JAX_COMPILATION_CACHE_DIR) serves the workers
         # too, so that they load what earlier runs compiled; else one for this run
         _executor(workers, jax.config.jax_compilation_cache_dir or cache) as pool,
+        progress_bars(progress) as bars,
     ):
+
+        def finished(_future) -> None:  # a twin run ended (in whichever process)
+            done.append(1)
+            bars("twin runs (collect, evaluate)", len(done), runs)
+
+        bars("twin runs (collect, evaluate)", 0, runs)
         futures = {}
         for d in durations:
             log(f"M1 collection at {d:g} s ...")
             futures[d] = pool.submit(_collect, out / f"m1-{d:g}s", d, profile, seed, record, sizes)
+            futures[d].add_done_callback(finished)
         col = futures[2.0].result()
         evals, reports = {}, {}
         for kind in models:
-            path, reports[kind] = common.train_on_collection(kind, col, out / "m1-2s", out, seed)
+            with bars.task(f"training {kind.upper()}"):
+                path, reports[kind] = common.train_on_collection(
+                    kind, col, out / "m1-2s", out, seed
+                )
             n_eval = sizes["eval_random"] + sizes["eval_edge"]
             log(f"evaluating {kind} on {n_eval} new targets ...")
             evals[kind] = pool.submit(
                 _evaluate, out / f"eval-{kind}", path, col, profile, seed, record, sizes
             )
+            evals[kind].add_done_callback(finished)
         collections = {d: futures[d].result() for d in sorted(durations)}
         evals = {kind: f.result() for kind, f in evals.items()}
     diffs, grid_dev = {}, {}
@@ -212,7 +228,7 @@ def run(
         results["m1_by_duration"][f"{d:g}s"] = {
             "all": metrics.error_stats(err[ok], quad[ok]),
             "random": metrics.error_stats(err[rnd], quad[rnd]),
-            "grid_mean_cm": float(np.nanmean(err[ds.set == "grid"]) / 10),
+            "grid_mean_mm": float(np.nanmean(err[ds.set == "grid"])),
             "misses": int((ds.status == "miss").sum()),
         }
         diffs[f"{d:g} s"] = metrics.joint_diffs_deg(ds)
@@ -223,13 +239,18 @@ def run(
             out / f"fig4_grid_{d:g}s.png",
             *grid_dev[d],
             title=f"M1, grid targets, {d:g}-s moves (twin)",
+            subtitle=f"the {len(grid_dev[d][0])} height-grid targets of the collection",
         )
     figures.fig_joints(
-        out / "fig6_joints.png", diffs, title="joint deviation by movement duration (M1)"
+        out / "fig6_joints.png",
+        diffs,
+        title="joint deviation by movement duration (M1)",
+        subtitle="every touch of each duration's collection (their targets differ in number)",
     )
     _fig_quadrants(out / "fig5_quadrants.png", collections)
 
     table, errs = {}, {}
+    same = "every model on the same new evaluation targets"
     for kind, ev in evals.items():
         err = metrics.screen_error_mm(ev, col.screen)
         quad = metrics.quadrants_of(ev, col.screen)
@@ -239,26 +260,29 @@ def run(
             "misses": int((ev.status == "miss").sum()),
             "training": {k: v for k, v in reports[kind].items() if k != "hyper"},
         }
-        errs[kind.upper()] = err[ok] / 10
+        errs[kind.upper()] = err[ok]
         if kind == "m3":
             figures.fig_contour(
                 out / "fig8_m3_contour.png",
                 ev.target_px,
                 err,
                 title="M3 error over the screen (twin, 2 s)",
+                subtitle=same,
             )
-    figures.fig_boxplot(out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)")
+    figures.fig_boxplot(out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)",
+                        subtitle=same)  # fmt: skip
     results["table1_twin_2s"] = table
     results["paper_table1"] = metrics.PAPER_TABLE1
     real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
     results["replay_real_2s"] = {}
     for kind in models:
-        if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
-            r = m4_experiment.run_replay(real, out / "replay-m4", seed, log=log)
-        else:
-            r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
+        with progress_bars(progress) as bars, bars.task(f"real-data replay, {kind.upper()}"):
+            if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
+                r = m4_experiment.run_replay(real, out / "replay-m4", seed, log=log)
+            else:
+                r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
         results["replay_real_2s"][kind] = {
-            k: r[k] for k in ("mean_cm", "std_cm", "median_cm", "per_quadrant", "n_eval")
+            k: r[k] for k in ("mean_mm", "std_mm", "median_mm", "per_quadrant", "n_eval")
         }
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
@@ -273,7 +297,7 @@ def _fig_quadrants(path: Path, collections: dict) -> None:
     n = len(collections)
     for k, (d, col) in enumerate(collections.items()):
         ds = col.dataset
-        err = metrics.screen_error_mm(ds, col.screen) / 10
+        err = metrics.screen_error_mm(ds, col.screen)
         data = [err[(ds.set == f"random_{q}") & np.isfinite(err)] for q in QUADRANTS]
         pos = np.arange(4) + (k - (n - 1) / 2) * 0.25
         b = ax.boxplot(data, positions=pos, widths=0.22, patch_artist=True, manage_ticks=False)
@@ -281,8 +305,9 @@ def _fig_quadrants(path: Path, collections: dict) -> None:
             patch.set_facecolor(f"C{k}")
         ax.plot([], [], color=f"C{k}", lw=6, label=f"{d:g} s")
     ax.set_xticks(np.arange(4), QUADRANTS)
-    ax.set_ylabel("2-D error [cm]")
-    ax.set_title("M1, random targets per quadrant (twin)")
+    ax.set_xlabel("quadrant of the target")
+    ax.set_ylabel("2-D error [mm]")
+    ax.set_title("M1, random targets per quadrant (twin)\neach duration's own random targets")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -320,23 +345,17 @@ def main(argv: list[str] | None = None) -> int:
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
         print(
-            f"  {d}: {v['all']['mean_cm']:.2f} +- {v['all']['std_cm']:.2f} cm "
-            f"(grid {v['grid_mean_cm']:.2f}, misses {v['misses']})"
+            f"  {d}: {v['all']['mean_mm']:.1f} +- {v['all']['std_mm']:.1f} mm "
+            f"(grid {v['grid_mean_mm']:.1f} mm, misses {v['misses']})"
         )
-    print("Table 1 (twin, 2 s, 250 new targets incl. edge points):")
+    print("Table 1 (twin, 2 s, the same new targets for every model, incl. edge points; the")
+    print("paper's rows: the real NICO, Gavura et al. Table 1):")
     print(metrics.table1(r["table1_twin_2s"]))
-    print("Paper:")
-    print(
-        "\n".join(
-            f"  {k.upper()}: mean {v['mean'][0]} +- {v['mean'][1]} cm"
-            for k, v in metrics.PAPER_TABLE1.items()
-        )
-    )
-    print("Real NICO 2-s data, 5-fold held out:")
-    print(metrics.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}))
+    print("Real NICO 2-s data, 5-fold held out (x, y error against the commanded targets):")
+    print(metrics.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}, paper=False))
     print(f"wall {r['wall_s']:.0f} s; results in {out / 'results.json'}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_command("python -m jaxcal.experiments.paper", main))

@@ -28,19 +28,21 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
-from jaxcal.errors import JaxcalError
+from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.active import collect_active
 from jaxcal.refine.job import run_refinement
-from jaxcal.refine.params import parse_groups
+from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parse_groups
+from jaxcal.refine.recording import refine_series
 from jaxcal.refine.targets import load_glass_targets, load_refined
 
 #: M3's row of the twin table (2-s moves, default twin; BENCHMARKS.md), for the side-by-side
-M3_TWIN_MEAN_CM = 0.32
+M3_TWIN_MEAN_MM = 3.2
 
 
 def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) -> dict:
@@ -101,30 +103,42 @@ def run(
 ) -> dict:
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
+    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
     how = "active" if active else "spread"
     log(f"collecting {n_touches} {how} touches on the twin (seed {seed}, {duration:g} s) ...")
-    twin = dict(profile=profile, seed=seed, record=record)
-    if active:
-        ds = collect_active(out / "collection", "twin", cfg, budget=n_touches, **twin)
-    else:
-        ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
+    rec = None
+    if record:
+        shown = [(g, UNITS[g]) for g in (groups or DEFAULT_GROUPS)]
+        phases = ("collection", "refinement", "evaluation")
+        views = refine_series(shown, "/refinement")
+        rec = Recording(out / "recording.rrd", recording_id("refine"), phases, views)
+    twin = dict(profile=profile, seed=seed, record=rec or False)
+    try:
+        if active:
+            ds = collect_active(out / "collection", "twin", cfg, budget=n_touches, **twin)
+        else:
+            ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
+        report = run_refinement(
+            out / "collection", out / "refinement", groups=groups, record=rec or False,
+            print_fn=log,
+        )  # fmt: skip
+        if report.get("export_refused"):
+            raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
+        ev = evaluate_refined(
+            out / "evaluation", out / "refinement", ds, cfg, n_random, n_edge, seed, profile,
+            rec or False,
+        )  # fmt: skip
+    finally:
+        if rec is not None:
+            rec.close()
     frame = ScreenFrame.from_dict(ds.meta["screen"])
-    report = run_refinement(
-        out / "collection", out / "refinement", groups=groups, record=record, print_fn=log
-    )
-    if report.get("export_refused"):
-        raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
-    ev = evaluate_refined(
-        out / "evaluation", out / "refinement", ds, cfg, n_random, n_edge, seed, profile, record
-    )
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)
     ok = np.isfinite(err)
     hit = ds.touched
-    prof = TwinProfile.load(profile) if profile else default_profile()
     params = json.loads((out / "refinement" / "params.json").read_text())
     refined, _ = load_refined(out / "refinement" / "refined.json")
     results = {
@@ -142,7 +156,7 @@ def run(
         **error_stats(err[ok], quad[ok]),
         "misses": int((ev.status == "miss").sum()),
         "timeouts": int((ev.status == "timeout").sum()),
-        "m3_twin_mean_cm": M3_TWIN_MEAN_CM,
+        "m3_twin_mean_mm": M3_TWIN_MEAN_MM,
         "refinement": {
             k: report[k]
             for k in (
@@ -163,14 +177,12 @@ def run(
         # read after the calibration finished, for reporting only
         "hidden_profile": hidden_comparison(prof, params, refined.frame),
     }
-    fig_deviations(
-        out / "fig4_deviations.png",
-        ev.target_px,
-        ev.c_r,
-        title=f"refined model on the twin: targets and hits ({duration:g} s)",
-    )
-    fig_boxplot(out / "fig7_errors.png", {"refined": err[ok] / 10}, title="2-D error")
-    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="refined model error")
+    which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
+    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
+                   title="refined model on the twin", subtitle=which)  # fmt: skip
+    fig_boxplot(out / "fig7_errors.png", {"refined": err[ok]}, title="2-D error", subtitle=which)
+    fig_contour(out / "fig8_contour.png", ev.target_px, err,
+                title="refined model error over the screen", subtitle=which)  # fmt: skip
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
@@ -216,10 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     print(table1({"refined": r}))
     print(
         f"{r['n_train']} touches (+{r['reference_points']} reference points); misses "
-        f"{r['misses']}; M3 on the twin: {M3_TWIN_MEAN_CM} cm; results in {out / 'results.json'}"
+        f"{r['misses']}; M3 on the twin: {M3_TWIN_MEAN_MM} mm; results in {out / 'results.json'}"
     )
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_command("python -m jaxcal.experiments.refine", main))

@@ -45,7 +45,7 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
 from jaxcal.backends.twin.replay import NOISE_BASE, replay_goals, train_mask, tune_servos
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine import (
     GROUPS,
@@ -332,4 +332,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_command("python -m jaxcal.experiments.twin_fit", main))

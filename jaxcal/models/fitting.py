@@ -99,11 +99,17 @@ def training_data(path) -> TrainingData:
 
 
 def train_model(
-    kind: str, data: TrainingData, seed: int = 0, cv: bool = True, config: TrainConfig | None = None
+    kind: str,
+    data: TrainingData,
+    seed: int = 0,
+    cv: bool = True,
+    config: TrainConfig | None = None,
+    curves: dict | None = None,
 ):
     """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
     report, then on every row; ``config``: the training settings, default the paper's); M4
-    refined and its residual trained (:func:`fit_m4`)."""
+    refined and its residual trained (:func:`fit_m4`). ``curves``: a dict that M2/M3 fill with
+    their training loss per epoch (``"fold 1"`` .. and ``"all rows"``, the deployed model)."""
     check_choice("model", kind, KINDS)
     report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
     if kind == "m4":
@@ -136,6 +142,10 @@ def train_model(
     if cv:
         res = cross_validate(kind, data.px, Y, cfg, seeds=(seed,), grid=data.grid)
         report["cv_heldout_err_mm"] = float(res.mean_err_m * 1e3)
+        if curves is not None:
+            curves.update({f"fold {f + 1}": h for f, h in enumerate(res.history[0])})
     model, hist = fit_final(kind, data.px, Y, cfg, seed=seed, grid=data.grid)
+    if curves is not None:
+        curves["all rows"] = hist
     report["final_loss"] = float(hist[-1])
     return model, report

@@ -24,9 +24,9 @@ grid is the journal's) and only refits from where the journal ends, so it makes 
 choices; each step refits from the prior means on its touches alone, so that a step computed
 after a resume is the one an uninterrupted run computes.
 
-The recording adds, on the ``touch`` timeline at the chosen touch: ``px/active/candidates``
+The recording adds, on the ``touch`` timeline at the chosen touch: ``px/PHASE/active/candidates``
 (the candidate map coloured by its predicted 95 % error, the scale of
-:data:`jaxcal.refine.recording.ERROR_SCALE_MM`), ``px/active/chosen`` and
+:data:`jaxcal.refine.recording.ERROR_SCALE_MM`), ``px/PHASE/active/chosen`` and
 ``errors/predicted_p95_mm/{worst,median}_{before,after}``.
 """
 
@@ -41,6 +41,7 @@ from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JournalError
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.calib.reach import WORKSPACE_TOL_M
+from jaxcal.calib.recording import TIMELINE
 
 # the run folder's plumbing, shared with the procedure's own collections
 from jaxcal.calib.run import _backend_opts, _prepare, _session
@@ -308,11 +309,11 @@ def record_choice(recorder, kind: str, entry: dict, px, valid) -> None:
     if recorder is None:
         return
     rr, rec = recorder.rr, recorder.rec
-    rec.set_time("touch", sequence=int(entry["touch"]))
+    rec.set_time(TIMELINE, sequence=recorder.step(entry["touch"]))
     p95 = np.array([np.nan if v is None else v for v in entry["map_p95_mm"]], float)
     ok = np.isfinite(p95) & np.asarray(valid, bool)
     rec.log(
-        "px/active/candidates",
+        recorder.entity("px", "active/candidates"),
         rr.Points2D(
             np.asarray(px, float)[ok],
             radii=6,
@@ -324,7 +325,7 @@ def record_choice(recorder, kind: str, entry: dict, px, valid) -> None:
     )
     label = "stop" if kind == "stop" else f"{entry['criterion']} {entry['value']:.3g}"
     rec.log(
-        "px/active/chosen",
+        recorder.entity("px", "active/chosen"),
         rr.Points2D([entry["px"]], radii=12, colors=[255, 255, 255], labels=[label]),
     )
     for when in ("before", "after"):

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from jaxcal.backends.dynamixel.motor_config import MotorConfig
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.errors import InvalidValueError
 from jaxcal.refine import export, figures
 from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable_rows
@@ -85,7 +86,7 @@ def run_refinement(
     rows=None,
     motor_config=None,
     print_fn=print,
-    record: bool = True,
+    record=True,
     figures: bool = True,
     joints: str = "readback",
 ) -> dict:
@@ -93,7 +94,8 @@ def run_refinement(
     nico-2d-calibration folder), optionally only its ``rows``; write everything into ``out``
     and return the report (see the module docstring). ``joints``: ``'readback'`` (the touches
     as the read-back joints say) or ``'goal'`` (as the joint goals alone say: the model to aim
-    with; ``servo_blend`` then means nothing and is not fitted)."""
+    with; ``servo_blend`` then means nothing and is not fitted). ``record``: True (``refine.rrd``
+    in ``out``), False, or a run's :class:`~jaxcal.calib.recording.Recording` to log into."""
     if not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
@@ -154,7 +156,7 @@ def run_refinement(
     if figures:
         _figures(model, start, theta, data, obs, emap, out)
     if record:
-        _record(out, ref, start, theta, data, history, obs, emap)
+        _record(out, ref, start, theta, data, history, obs, emap, record)
     report["wall_s"] = time.perf_counter() - t0
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     print_fn(
@@ -251,14 +253,13 @@ def _figures(model, start, theta, data, obs, emap, out: Path) -> None:
     figures.spectrum_figure(out / "spectrum.png", obs.singular_values)
 
 
-def _record(out: Path, ref, start, theta, data, history, obs, emap) -> None:
+def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> None:
     m = ref.model
     names = parameter_names(m.groups, m.joint_names, m.bodies)
     groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
     units = [UNITS[g] for g in groups]
-    rec = RefineRecorder(
-        out / "refine.rrd", f"refine-{time.strftime('%Y%m%d-%H%M%S')}", names, units, groups
-    )
+    run = record if isinstance(record, Recording) else None
+    rec = RefineRecorder(out / "refine.rrd", recording_id("refine"), names, units, groups, run)
     try:
         frame = m.screen_frame(theta)
         rec.screen(frame.origin, frame.u, frame.v, m.resolution_px)

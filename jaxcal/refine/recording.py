@@ -22,7 +22,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jaxcal.calib.recording import arm_capsules, log_screen
+from jaxcal.calib.recording import Recording, arm_capsules, log_screen
+from jaxcal.calib.recording import error_colors as touch_error_colors
 from jaxcal.errors import ShapeError, check_choice
 from jaxcal.robot.constants import FINGERTIP_SITE, JOINT_NAMES
 
@@ -49,26 +50,32 @@ PALETTE = np.array(
     ],
     np.uint8,
 )
-#: blue -> cyan -> green -> yellow -> red, for errors 0 .. 1 of the scale
-_RAMP = np.array([[40, 70, 220], [0, 190, 220], [60, 200, 60], [240, 220, 0], [220, 30, 30]], float)
 
 
 def error_colors(err_mm, scale_mm: float = ERROR_SCALE_MM) -> np.ndarray:
-    """RGB colours (k, 3) uint8 of errors [mm] on the fixed scale 0 .. ``scale_mm``."""
-    t = np.clip(np.nan_to_num(np.asarray(err_mm, float), nan=scale_mm) / scale_mm, 0, 1)
-    x = t * (len(_RAMP) - 1)
-    i = np.minimum(x.astype(int), len(_RAMP) - 2)
-    f = (x - i)[:, None]
-    return ((1 - f) * _RAMP[i] + f * _RAMP[i + 1]).round().astype(np.uint8)
+    """RGB colours (k, 3) uint8 of errors [mm] on the fixed scale 0 .. ``scale_mm`` (the
+    refinement's scale; the touches' ramp, :func:`jaxcal.calib.recording.error_colors`)."""
+    return touch_error_colors(err_mm, scale_mm)
+
+
+def refine_series(groups, root: str = ""):
+    """The refinement's time-series views: the cost and one per parameter group (its unit in
+    the name); ``root``: where the entities lie (``/refinement`` in a run's recording)."""
+    import rerun.blueprint as rrb
+
+    params = [
+        rrb.TimeSeriesView(
+            origin=f"{root}/params/{g}", name=f"refinement: {g} [{DISPLAY.get(u, (u,))[0]}]"
+        )
+        for g, u in groups
+    ]
+    return [rrb.TimeSeriesView(origin=f"{root}/cost", name="refinement cost"), *params]
 
 
 def _blueprint(groups):
     import rerun.blueprint as rrb
 
-    params = [
-        rrb.TimeSeriesView(origin=f"/params/{g}", name=f"{g} [{DISPLAY.get(u, (u,))[0]}]")
-        for g, u in groups
-    ]
+    cost, *params = refine_series(groups)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -76,7 +83,7 @@ def _blueprint(groups):
                 rrb.Spatial2DView(origin="/px", name="screen pixels"),
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="/cost", name="cost"),
+                cost,
                 rrb.Tabs(*params, name="parameters"),
                 rrb.TimeSeriesView(origin="/errors", name="touch error [mm]"),
                 row_shares=[1, 2, 1],
@@ -94,7 +101,15 @@ class RefineRecorder:
     (``"joint_offset[r_elbow_y]"``), its unit (``"rad"``, ``"m"``, ``"-"``) and its group.
     """
 
-    def __init__(self, path, recording_id: str, names: list[str], units: list[str], groups):
+    def __init__(
+        self,
+        path,
+        recording_id: str,
+        names: list[str],
+        units: list[str],
+        groups,
+        recording: Recording | None = None,
+    ):
         import rerun as rr
 
         if not len(names) == len(units) == len(groups):
@@ -109,19 +124,37 @@ class RefineRecorder:
         self.shown_units = [s[0] for s in shown]
         self.scale = np.array([s[1] for s in shown], float)
         esc = rr.escape_entity_path_part
-        self.entities = [f"params/{esc(g)}/{esc(n)}" for g, n in zip(self.groups, self.names)]
+        self.recording = recording  # None: a file of its own; else logs as its refinement phase
+        self.entities = [
+            self._e(f"params/{esc(g)}/{esc(n)}") for g, n in zip(self.groups, self.names)
+        ]
         rank = [self.groups[:i].count(g) for i, g in enumerate(self.groups)]
         self.colors = PALETTE[np.array(rank, int) % len(PALETTE)]
         first: dict[str, str] = {}  # each group's unit, groups in order of appearance
         for g, u in zip(self.groups, self.units):
             first.setdefault(g, u)
-        self.rec = rr.RecordingStream("jaxcal-refine", recording_id=recording_id)
-        self.rec.save(str(self.path), default_blueprint=_blueprint(first.items()))
-        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.rec.log("cost", rr.SeriesLines(names="cost", colors=[230, 230, 230]), static=True)
+        if recording is not None:
+            self.rec = recording.rec
+        else:
+            self.rec = rr.RecordingStream("jaxcal-refine", recording_id=recording_id)
+            self.rec.save(str(self.path), default_blueprint=_blueprint(first.items()))
+            self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.log(
+            self._e("cost"), rr.SeriesLines(names="cost", colors=[230, 230, 230]), static=True
+        )
         for e, n, u, c in zip(self.entities, self.names, self.shown_units, self.colors):
             self.rec.log(e, rr.SeriesLines(names=f"{n} [{u}]", colors=c, widths=2), static=True)
         self._band = False
+
+    def _e(self, path: str) -> str:
+        """The entity ``path`` of the refinement's own file, or of its phase in a run's
+        recording (``world/...`` -> ``world/refinement/...``, ``cost`` -> ``refinement/cost``)."""
+        if self.recording is None:
+            return path
+        space, _, rest = path.partition("/")
+        if space in ("world", "px", "errors") and rest:
+            return f"{space}/refinement/{rest}"
+        return f"refinement/{path}"
 
     # -- static -----------------------------------------------------------------------------------
     def screen(self, origin, u, v, resolution_px) -> None:
@@ -132,7 +165,9 @@ class RefineRecorder:
         w, h = resolution_px
         px = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
         rec.log(
-            "px/screen", rr.LineStrips2D([np.r_[px, px[:1]]], colors=[200, 200, 200]), static=True
+            self._e("px/screen"),
+            rr.LineStrips2D([np.r_[px, px[:1]]], colors=[200, 200, 200]),
+            static=True,
         )
 
     def touches(
@@ -160,7 +195,7 @@ class RefineRecorder:
             meas, pred = np.asarray(meas, float), np.asarray(pred, float)
             seen = np.all(np.isfinite(pred), axis=1)
             hit = np.all(np.isfinite(meas), axis=1) & seen
-            base = f"{root}/{stage}"
+            base = self._e(f"{root}/{stage}")
             if measured_world is None and root == "world":
                 col = error_colors(err[seen])
                 rec.log(
@@ -187,7 +222,7 @@ class RefineRecorder:
                 )
         ok = np.flatnonzero(np.isfinite(err))
         rec.send_columns(
-            f"errors/{stage}_mm",
+            self._e(f"errors/{stage}_mm"),
             indexes=[rr.TimeColumn(TOUCH_TIMELINE, sequence=ok)],
             columns=rr.Scalars.columns(scalars=err[ok]),
         )
@@ -203,7 +238,7 @@ class RefineRecorder:
         ):
             start, quat, length, radius, tip = _posed_capsules(model, q)
             rec.log(
-                f"world/arm/{kind}",
+                self._e(f"world/arm/{kind}"),
                 rr.Capsules3D(
                     translations=start,
                     quaternions=quat,
@@ -215,7 +250,7 @@ class RefineRecorder:
             )
             if len(tip):
                 rec.log(
-                    f"world/arm/{kind}/fingertip",
+                    self._e(f"world/arm/{kind}/fingertip"),
                     rr.Points3D(tip, radii=3e-3, colors=color[:3]),
                     static=True,
                 )
@@ -229,7 +264,7 @@ class RefineRecorder:
         ok = np.all(np.isfinite(grid), axis=1) & np.isfinite(p95)
         labels = [f"mean {m:.2f} mm, 95 % {p:.2f} mm" for m, p in zip(mean[ok], p95[ok])]
         self.rec.log(
-            "px/error_map",
+            self._e("px/error_map"),
             rr.Points2D(
                 grid[ok],
                 radii=_spacing(grid) / 2,
@@ -261,7 +296,7 @@ class RefineRecorder:
             raise ShapeError(f"values have {values.shape[1]} columns, expected {len(self.names)}")
         values = values * self.scale
         time = [rr.TimeColumn(TIMELINE, sequence=steps)]
-        rec.send_columns("cost", indexes=time, columns=rr.Scalars.columns(scalars=costs))
+        rec.send_columns(self._e("cost"), indexes=time, columns=rr.Scalars.columns(scalars=costs))
         band = None
         if sds is not None:
             band = 1.96 * np.asarray(sds, float).reshape(values.shape) * self.scale
@@ -291,9 +326,10 @@ class RefineRecorder:
                 )
 
     def close(self) -> None:
-        """Flush everything to the file and close it."""
+        """Flush everything to the file and close it (a run's recording stays open)."""
         self.rec.flush()
-        self.rec.disconnect()
+        if self.recording is None:
+            self.rec.disconnect()
 
 
 def _posed_capsules(model, q):

@@ -21,9 +21,9 @@ Behaviour worth knowing:
   torque stays on -- an arm with its torque off falls onto the screen. The exception: an
   overheating servo gets its torque off (it must cool; the others keep holding). An overloaded
   servo's own alarm shutdown (the MX default) cuts its torque; the others keep holding. After
-  either, the next ``move_to`` first re-enables every servo holding its present position. The port stays open
-  after a runtime error (to inspect or recover); it is closed by ``close()`` / the context
-  manager, and on any failure while opening.
+  either, the next ``move_to`` first re-enables every servo holding its present position. The
+  port stays open after a runtime error (to inspect or recover); it is closed by ``close()`` /
+  the context manager, and on any failure while opening.
 - ``close()`` leaves the torque as it is (the arm keeps holding).
 """
 
