@@ -113,7 +113,9 @@ def test_m3_experiment_recording_shows_every_view(m3_run):
     assert len(steps["evaluation"]) == ev.touched.sum()
     assert max(steps["collection"]) < min(steps["evaluation"])
     curves = [e for e in found if e.startswith("/training/M3/")]
-    assert {"/training/M3/fold 1", "/training/M3/all rows"} <= set(curves) or len(curves) >= 6
+    assert {f"/training/M3/fold_{k}" for k in range(1, 6)} | {"/training/M3/all_rows"} == set(
+        curves
+    )
     loss = [v[0] for v in found[curves[0]]["Scalars:scalars"]]
     assert "epoch" in found[curves[0]]["timelines"] and len(loss) > 1 and loss[-1] < loss[0]
 
@@ -127,7 +129,7 @@ def test_replay_on_the_real_data(tmp_path, kind, band_mm, nico_dataset_path):
     assert rc == 0
     r = json.loads((out / "results.json").read_text())
     _check_results(r, 245)
-    assert band_mm[0] < r["mean_mm"] * 10 < band_mm[1]  # issue 5's orientation figures
+    assert band_mm[0] < r["mean_mm"] < band_mm[1]  # issue 5's orientation figures
     assert r["per_quadrant"]["Q4"]["n"] >= 30
     assert np.isfinite(r["std_mm"])
 

@@ -68,13 +68,14 @@ class Recording:
 
     def training(self, model: str, curves: dict) -> None:
         """Training curves of ``model``: ``{name: loss per epoch}`` (e.g. ``"fold 1"`` ..
-        ``"all rows"``), on the ``epoch`` timeline, under ``training/MODEL/NAME``."""
+        ``"all rows"``), on the ``epoch`` timeline, under ``training/MODEL/NAME`` (spaces as
+        ``_``)."""
         rr, rec = self.rr, self.rec
         esc = rr.escape_entity_path_part
         colors = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189]]
         for k, (name, loss) in enumerate(curves.items()):
             loss = np.asarray(loss, float).reshape(-1)
-            entity = f"training/{esc(model)}/{esc(str(name))}"
+            entity = f"training/{esc(model)}/{esc(str(name).replace(' ', '_'))}"
             last = name == "all rows"
             rec.log(
                 entity,

@@ -75,30 +75,51 @@ def fig_boxplot(path: Path, errors_mm: dict[str, np.ndarray], title="", subtitle
     _save(fig, path)
 
 
-def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title="", subtitle=""):
-    """Fig. 8: the error over the screen [mm]: linear interpolation between the targets on a
-    grid (their convex hull), contour lines labelled, the targets drawn on it coloured by their
-    own error; the colour scale ends at the :data:`CLIP_PERCENTILE` th percentile."""
-    from scipy.interpolate import griddata
+def smooth_error_field(points, err, gx, gy, bandwidth_px=None):
+    """The error field on the grid ``gx``, ``gy`` [px]: a Gaussian-weighted mean of the errors
+    at ``points`` (k, 2) (bandwidth: twice the median distance between neighbouring points),
+    NaN outside their convex hull. A weighted mean, unlike interpolation through every point,
+    does not make a spike of each noisy touch."""
+    from scipy.spatial import Delaunay, cKDTree
 
+    pts, err = np.asarray(points, float), np.asarray(err, float)
+    if bandwidth_px is None:
+        d, _ = cKDTree(pts).query(pts, k=2)
+        bandwidth_px = 2.0 * float(np.median(d[:, 1]))
+    grid = np.c_[gx.ravel(), gy.ravel()]
+    field = np.empty(len(grid))
+    step = max(1, 2_000_000 // len(pts))  # grid rows per chunk: memory stays ~16 MB
+    for i in range(0, len(grid), step):
+        d2 = ((grid[i : i + step, None, :] - pts[None, :, :]) ** 2).sum(-1)
+        w = np.exp(-0.5 * d2 / bandwidth_px**2)
+        field[i : i + step] = (w @ err) / np.maximum(w.sum(1), 1e-300)
+    field[Delaunay(pts).find_simplex(grid) < 0] = np.nan
+    return field.reshape(gx.shape)
+
+
+def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title="", subtitle=""):
+    """Fig. 8: the error over the screen [mm]: a smooth field of the errors at the targets
+    (:func:`smooth_error_field`, inside their convex hull), its contour lines labelled, the
+    targets drawn on it coloured by their own error; the colour scale ends at the
+    :data:`CLIP_PERCENTILE` th percentile (the worst error is printed beside it)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
     target_px, err = np.asarray(target_px, float), np.asarray(err_mm, float)
     ok = np.isfinite(err) & np.all(np.isfinite(target_px), axis=1)
     if ok.sum() >= 4:
-        top = float(np.percentile(err[ok], CLIP_PERCENTILE))
-        levels = np.linspace(0.0, max(top, 1e-6), 11)
+        top = max(float(np.percentile(err[ok], CLIP_PERCENTILE)), 1e-6)
+        levels = np.linspace(0.0, top, 11)
         gx, gy = np.meshgrid(np.linspace(0, resolution[0], 193), np.linspace(0, resolution[1], 109))
         try:
-            grid = griddata(target_px[ok], np.minimum(err[ok], top), (gx, gy), method="linear")
-        except Exception:  # noqa: BLE001  (collinear targets: no triangulation; points only)
-            grid = None
-        if grid is not None and np.isfinite(grid).any():
-            ax.contourf(gx, gy, grid, levels=levels, cmap="viridis", extend="max", alpha=0.85)
-            lines = ax.contour(gx, gy, grid, levels=levels[1::2], colors="w", linewidths=0.6)
+            field = smooth_error_field(target_px[ok], np.minimum(err[ok], top), gx, gy)
+        except Exception:  # noqa: BLE001  (collinear targets: no hull; the points alone)
+            field = None
+        if field is not None and np.isfinite(field).any():
+            ax.contourf(gx, gy, field, levels=levels, cmap="viridis", extend="max")
+            lines = ax.contour(gx, gy, field, levels=levels[2:-1:2], colors="w", linewidths=0.7)
             ax.clabel(lines, fmt="%.1f mm", fontsize=7)
         sc = ax.scatter(*target_px[ok].T, c=np.minimum(err[ok], top), s=14, cmap="viridis",
-                        vmin=0, vmax=levels[-1], edgecolors="k", linewidths=0.3)  # fmt: skip
+                        vmin=0, vmax=top, edgecolors="k", linewidths=0.3)  # fmt: skip
         bar = fig.colorbar(sc, ax=ax, extend="max")
         bar.set_label(
             f"2-D error [mm] (scale to the {CLIP_PERCENTILE:g}th percentile; "
