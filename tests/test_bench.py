@@ -51,7 +51,7 @@ def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
     for kind in ("m2", "m3"):
         r = record[kind]
         assert r["scan_vmap_cv_s"] > 0 and r["python_loop_cv_s"] > 0
-        assert np.isfinite(r["cv_heldout_err_mm"])  # 10 epochs: a smoke run, not a fit
+        assert np.isfinite(r["cv_heldout_err_mm"])  # 2 epochs: a smoke run, not a fit
 
 
 def test_predictor_benchmark_reports_latencies(nico_dataset_path):

@@ -2,7 +2,7 @@
 (``jaxcal.load_predictor``), one touch and a batch of 1,000, for M1, M2 and M3 trained on the real
 NICO 2-s rows; float32 (as a controller runs it). Beside it, the same models called without
 ``jax.jit`` (Equinox's eager call) and the host-checked predictor (``checked=True``), in the
-same run. The latencies do not depend on how long the models trained: ``--quick`` trains 10
+same run. The latencies do not depend on how long the models trained: ``--quick`` trains 2
 epochs."""
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ from jaxcal.paths import nico_dataset
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench predictor")
     ap.add_argument(
-        "--quick", action="store_true", help="M2/M3 trained 10 epochs (a smoke run: same shapes)"
+        "--quick", action="store_true", help="M2/M3 trained 2 epochs (a smoke run: same shapes)"
     )
     args = ap.parse_args(argv)
-    cfg = TrainConfig(epochs=10) if args.quick else None
+    cfg = TrainConfig(epochs=2) if args.quick else None
     data = training_data(nico_dataset() / "model1" / "2seconds")
     one = np.array([960.0, 540.0], np.float32)
     batch = np.random.default_rng(0).uniform([100, 100], [1800, 1000], (1000, 2)).astype(np.float32)

@@ -76,12 +76,12 @@ def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench training")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--quick", action="store_true", help="10 epochs, 1 repeat (a smoke run)")
+    ap.add_argument("--quick", action="store_true", help="2 epochs, 1 repeat (a smoke run)")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", False)  # float32, as a controller would run it
     ds = from_nico()
     grid = nico_grid(ds)
-    cfg = TrainConfig(epochs=10) if args.quick else TrainConfig()
+    cfg = TrainConfig(epochs=2) if args.quick else TrainConfig()
     repeats = 1 if args.quick else args.repeats
     figures = {"rows": len(ds), "config": cfg.__dict__, "quick": args.quick}
     for kind in ("m2", "m3"):
