@@ -161,7 +161,7 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     # and a replay; their figure, M3's error contour, is test_m3_experiment's fig8_contour)
     r = paper.run(
         tmp_path / "paper", workers=2, sizes=PAPER_SMALL, models=("m1",),
-        log=lambda *a: None,
+        log=lambda *a: None, record=True,
     )  # fmt: skip
     assert r["workers"] == 2
     assert set(r["m1_by_duration"]) == {"1s", "2s", "3s"}
@@ -179,6 +179,20 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
     ):
         assert (tmp_path / "paper" / name).stat().st_size > 0, name
     assert not (tmp_path / "paper" / "fig8_m3_contour.png").exists()  # M3 was not asked for
+    # one recording: the workers' parts merged, each run a phase, one touch timeline
+    from jaxcal.calib.recording import read_recording
+
+    assert not list((tmp_path / "paper").rglob("*.rrd"))[1:]  # only recording.rrd
+    got = read_recording(tmp_path / "paper" / "recording.rrd")
+    assert got["id"].startswith("paper-")
+    found = got["entities"]
+    runs = ("collection/1s", "collection/2s", "collection/3s", "evaluation/m1")
+    steps = [found[f"/errors/{run}"]["@touch"] for run in runs]
+    spans = sorted((min(st), max(st)) for st in steps)  # each run on its own stretch
+    assert all(steps) and all(a[1] < b[0] for a, b in zip(spans, spans[1:])), spans
+    assert "/px/evaluation/m1/all/errors" in found
+    for entity, columns in found.items():
+        assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
     paper._worker_setup(None)
     alone = paper._collect(tmp_path / "alone", 2.0, None, 0, False, paper.PAPER_SIZES | PAPER_SMALL)
     worker = CalibrationDataset.load(tmp_path / "paper" / "m1-2s" / "dataset.parquet")

@@ -49,7 +49,15 @@ class Recording:
     time-series views for the blueprint (see :func:`run_blueprint`). Phases log through
     :meth:`phase`; the touch timeline runs on from one phase to the next."""
 
-    def __init__(self, path, run_id: str, phases=("collection",), extra_series=()):
+    def __init__(
+        self,
+        path,
+        run_id: str,
+        phases=("collection",),
+        extra_series=(),
+        first_touch: int = 0,
+        rename: dict | None = None,
+    ):
         import rerun as rr
 
         self.rr = rr
@@ -59,12 +67,33 @@ class Recording:
         self.rec = rr.RecordingStream("jaxcal", recording_id=run_id)
         self.rec.save(str(self.path), default_blueprint=run_blueprint(phases, extra_series))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.next_touch = 0  # the first touch step of the next phase
+        self.next_touch = int(first_touch)  # the first touch step of the next phase
+        self.rename = dict(rename or {})  # phase name -> the name it is logged under
         self._closed = False
+
+    @classmethod
+    def part(cls, spec: dict) -> Recording:
+        """A part of a run's recording written by another process (``spec``: ``path``, ``id``,
+        ``phase``, ``first_touch``; what :meth:`part_spec` gives), merged back with
+        :meth:`merge`: its phase logged under ``spec["phase"]``, its touches from
+        ``first_touch`` on."""
+        names = {p: spec["phase"] for p in PHASES}
+        return cls(spec["path"], spec["id"], (spec["phase"],), (), spec["first_touch"], names)
+
+    def part_spec(self, path, phase: str, first_touch: int) -> dict:
+        """What a worker process needs to write phase ``phase`` of this recording to ``path``
+        (a plain dict: it crosses the process boundary)."""
+        return {"path": str(path), "id": self.id, "phase": phase, "first_touch": int(first_touch)}
+
+    def merge(self, part_path) -> None:
+        """Append a part's data (same recording id) to this recording and remove the part."""
+        part = Path(part_path)
+        self.rec.send_chunks(self.rr.chunk.RrdReader(str(part)).stream())
+        part.unlink()
 
     def phase(self, name: str, robot, batch: int = 25) -> Recorder:
         """A :class:`Recorder` of phase ``name`` whose touches follow the ones logged so far."""
-        return Recorder(self, name, robot, self.next_touch, batch)
+        return Recorder(self, self.rename.get(name, name), robot, self.next_touch, batch)
 
     def training(self, model: str, curves: dict) -> None:
         """Training curves of ``model``: ``{name: loss per epoch}`` (e.g. ``"fold 1"`` ..

@@ -32,6 +32,7 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.progress import progress_bars
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError, run_command
@@ -63,7 +64,19 @@ PAPER_SIZES = {
 }
 
 
-def _collect(out: Path, duration: float, profile, seed: int, record: bool, sizes: dict):
+def _part(record, fn):
+    """``fn(record)`` with ``record`` False or a part of the run's recording (a spec from
+    :meth:`jaxcal.calib.recording.Recording.part_spec`), opened and closed here."""
+    if not record:
+        return fn(False)
+    rec = Recording.part(record)
+    try:
+        return fn(rec)
+    finally:
+        rec.close()
+
+
+def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict):
     """One M1 collection (a task for a worker): the run folder and its result."""
 
     cfg = CalibrationConfig(
@@ -73,29 +86,19 @@ def _collect(out: Path, duration: float, profile, seed: int, record: bool, sizes
         line_counts=tuple(sizes["line_counts"]),
         random_per_quadrant=sizes["random_per_quadrant"],
     )
-    return calibrate(
-        out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=record
-    )
+    return _part(record, lambda rec: calibrate(
+        out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=rec
+    ))  # fmt: skip
 
 
-def _evaluate(
-    out: Path, model_path: Path, collection, profile, seed: int, record: bool, sizes: dict
-):
+def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, record, sizes: dict):
     """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
 
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
-    return common.evaluate_on_twin(
-        out,
-        model_path,
-        collection,
-        cfg,
-        load_model,
-        sizes["eval_random"],
-        sizes["eval_edge"],
-        seed,
-        profile,
-        record,
-    )
+    return _part(record, lambda rec: common.evaluate_on_twin(
+        out, model_path, collection, cfg, load_model, sizes["eval_random"], sizes["eval_edge"],
+        seed, profile, rec,
+    ))  # fmt: skip
 
 
 class _Inline:
@@ -185,6 +188,21 @@ def run(
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
     runs = len(durations) + len(models)
     done = []
+    rec, parts = None, []
+    if record:  # one recording: each worker writes its run's part, merged here at the end
+        trained = ("training",) if {"m2", "m3"} & set(models) else ()  # M1 has no curves
+        phases = ("collection", *trained, "evaluation")
+        rec = Recording(out / "recording.rrd", recording_id("paper"), phases)
+    grid = int(np.prod(sizes["grid_shape"]))  # a collection's rows: grid, lines, random
+    per_collection = grid + sum(sizes["line_counts"]) + 4 * sizes["random_per_quadrant"]
+    steps = iter(range(0, 10**9, max(per_collection, sizes["eval_random"] + sizes["eval_edge"])))
+
+    def part(name: str):  # the part spec of one twin run (its touches after the ones before)
+        if rec is None:
+            return False
+        parts.append(out / f"recording-{name.replace('/', '-')}.rrd")
+        return rec.part_spec(parts[-1], name, next(steps))
+
     with (
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
         # a compilation cache the user configured (JAX_COMPILATION_CACHE_DIR) serves the workers
@@ -201,23 +219,30 @@ def run(
         futures = {}
         for d in durations:
             log(f"M1 collection at {d:g} s ...")
-            futures[d] = pool.submit(_collect, out / f"m1-{d:g}s", d, profile, seed, record, sizes)
+            futures[d] = pool.submit(
+                _collect, out / f"m1-{d:g}s", d, profile, seed, part(f"collection/{d:g}s"), sizes
+            )
             futures[d].add_done_callback(finished)
         col = futures[2.0].result()
         evals, reports = {}, {}
         for kind in models:
             with bars.task(f"training {kind.upper()}"):
                 path, reports[kind] = common.train_on_collection(
-                    kind, col, out / "m1-2s", out, seed
+                    kind, col, out / "m1-2s", out, seed, rec
                 )
             n_eval = sizes["eval_random"] + sizes["eval_edge"]
             log(f"evaluating {kind} on {n_eval} new targets ...")
             evals[kind] = pool.submit(
-                _evaluate, out / f"eval-{kind}", path, col, profile, seed, record, sizes
-            )
+                _evaluate, out / f"eval-{kind}", path, col, profile, seed,
+                part(f"evaluation/{kind}"), sizes,
+            )  # fmt: skip
             evals[kind].add_done_callback(finished)
         collections = {d: futures[d].result() for d in sorted(durations)}
         evals = {kind: f.result() for kind, f in evals.items()}
+    if rec is not None:
+        for path in parts:
+            rec.merge(path)
+        rec.close()
     diffs, grid_dev = {}, {}
     for d, c in collections.items():
         ds = c.dataset
@@ -320,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out")
     ap.add_argument("--replay", metavar="PATH", help="real 2-s data (default: ../shared)")
-    ap.add_argument("--record", action="store_true", help="also write the Rerun recordings")
+    ap.add_argument("--record", action="store_true", help="also write the Rerun recording")
     ap.add_argument(
         "--workers",
         type=int,
