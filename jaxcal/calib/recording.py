@@ -367,6 +367,7 @@ def read_recording(path) -> dict:
     {entity path: {"timelines": [...], "COMPONENT": [non-null values, one per row],
     "@TIMELINE": [its steps]}},
     "views": [(view class, origin), ...]}`` (the views of its blueprint)."""
+    import pyarrow as pa
     import rerun as rr
 
     reader = rr.chunk.RrdReader(str(path))
@@ -377,7 +378,10 @@ def read_recording(path) -> dict:
         found["timelines"].extend(t for t in chunk.timeline_names if t not in found["timelines"])
         for name in batch.schema.names:
             if ":" in name or name in chunk.timeline_names:  # a component, or "@TIMELINE"
-                values = [v for v in batch.column(name).to_pylist() if v is not None]
+                column = batch.column(name)
+                if pa.types.is_temporal(column.type):  # log_time: nanoseconds as integers
+                    column = column.cast(pa.int64())
+                values = [v for v in column.to_pylist() if v is not None]
                 found.setdefault(name if ":" in name else f"@{name}", []).extend(values)
     views = []
     for store in reader.blueprints():

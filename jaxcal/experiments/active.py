@@ -35,6 +35,7 @@ import jax
 import numpy as np
 
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import default_out
@@ -131,42 +132,17 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
-    twin = dict(profile=profile, seed=seed, record=record)
-    active = dict(
-        criterion=criterion, candidates=tuple(candidates), min_gap_mm=min_gap_mm, spread=spread
-    )
-    results: dict = {}
-    targets: dict = {}
-    for s in strategies:
-        log(f"{s}: collecting {counts[-1]} touches on the twin (seed {seed}) ...")
-        ds = collect(s, out / s / "collection", cfg, counts[-1], seed_touches, active, twin)
-        targets[s] = ds.target_px
-        frame = ScreenFrame.from_dict(ds.meta["screen"])
-        results[s] = {}
-        for n in counts:
-            refined = out / s / f"refine-{n}"
-            report = run_refinement(
-                out / s / "collection",
-                refined,
-                rows=np.arange(n),
-                record=False,
-                figures=False,
-                print_fn=lambda *_: None,
-            )
-            row = {"touches": n, "predicted": report["error_map"], "converged": report["converged"]}
-            if report.get("export_refused"):
-                row.update(stats(np.array([])), export_refused=report["export_refused"])
-            else:
-                ev = evaluate_refined(
-                    out / s / f"eval-{n}", refined, ds, cfg, n_random, n_edge, seed, profile, record
-                )
-                err = screen_error_mm(ev, frame)
-                row.update(stats(err), misses=int((ev.status == "miss").sum()), n_eval=len(ev))
-            results[s][str(n)] = row
-            log(
-                f"{s:>6} {n:3d} touches: mean {row['mean_mm'] or float('nan'):.2f} mm, "
-                f"p95 {row['p95_mm'] or float('nan'):.2f} mm"
-            )
+    rec = None  # one recording: each strategy's collection and evaluations a phase of it
+    if record:
+        rec = Recording(out / "recording.rrd", recording_id("active"), ("collection", "evaluation"))
+    try:
+        results, targets, frame = _strategies(
+            out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
+            n_random, n_edge, seed, profile, cfg, rec, log,
+        )  # fmt: skip
+    finally:
+        if rec is not None:
+            rec.close()
     summary = {
         "backend": "twin",
         "profile_path": str(profile) if profile else "default",
@@ -187,6 +163,53 @@ def run(
     summary["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _strategies(out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
+                n_random, n_edge, seed, profile, cfg, rec, log):  # fmt: skip
+    """Each strategy's collection, refinements and evaluations: (results, targets, frame)."""
+    twin = dict(profile=profile, seed=seed, record=rec or False)
+    active = dict(
+        criterion=criterion, candidates=tuple(candidates), min_gap_mm=min_gap_mm, spread=spread
+    )
+    results: dict = {}
+    targets: dict = {}
+    for s in strategies:
+        log(f"{s}: collecting {counts[-1]} touches on the twin (seed {seed}) ...")
+        if rec is not None:
+            rec.rename = {"collection": f"collection/{s}"}
+        ds = collect(s, out / s / "collection", cfg, counts[-1], seed_touches, active, twin)
+        targets[s] = ds.target_px
+        frame = ScreenFrame.from_dict(ds.meta["screen"])
+        results[s] = {}
+        for n in counts:
+            refined = out / s / f"refine-{n}"
+            report = run_refinement(
+                out / s / "collection",
+                refined,
+                rows=np.arange(n),
+                record=False,
+                figures=False,
+                print_fn=lambda *_: None,
+            )
+            row = {"touches": n, "predicted": report["error_map"], "converged": report["converged"]}
+            if report.get("export_refused"):
+                row.update(stats(np.array([])), export_refused=report["export_refused"])
+            else:
+                if rec is not None:
+                    rec.rename = {"evaluation": f"evaluation/{s}-{n}"}
+                ev = evaluate_refined(
+                    out / s / f"eval-{n}", refined, ds, cfg, n_random, n_edge, seed, profile,
+                    rec or False,
+                )  # fmt: skip
+                err = screen_error_mm(ev, frame)
+                row.update(stats(err), misses=int((ev.status == "miss").sum()), n_eval=len(ev))
+            results[s][str(n)] = row
+            log(
+                f"{s:>6} {n:3d} touches: mean {row['mean_mm'] or float('nan'):.2f} mm, "
+                f"p95 {row['p95_mm'] or float('nan'):.2f} mm"
+            )
+    return results, targets, frame
 
 
 def figure(path: Path, results: dict, targets: dict, resolution) -> Path:
@@ -256,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-edge", type=int, default=50)
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
     ap.add_argument("--out", help="run folder (default logs/active-<timestamp>)")
-    ap.add_argument("--record", action="store_true", help="write the Rerun recordings")
+    ap.add_argument("--record", action="store_true", help="write the Rerun recording")
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else default_out("active")
     try:
