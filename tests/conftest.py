@@ -87,3 +87,19 @@ def nico_dataset_path():
     from jaxcal.paths import nico_dataset
 
     return require_shared(nico_dataset)
+
+
+@pytest.fixture
+def saved(monkeypatch):
+    """The figures each function saves, in order (their axes stay readable after closing)."""
+    from matplotlib.figure import Figure
+
+    figures = []
+    real = Figure.savefig
+
+    def spy(self, *args, **kwargs):
+        figures.append(self)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return figures

@@ -3,26 +3,8 @@ screen's aspect, the error field is smooth and stays inside the touched area, on
 not set the colour scale."""
 
 import numpy as np
-import pytest
 
 from jaxcal.experiments import figures as F
-
-
-@pytest.fixture
-def saved(monkeypatch):
-    """The figures each function saves (kept open to read their axes)."""
-    from matplotlib.figure import Figure
-
-    kept = []
-    real = Figure.savefig
-
-    def spy(self, *args, **kwargs):
-        kept.append(self)
-        return real(self, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    monkeypatch.setattr(F.pyplot(), "close", lambda fig=None: None)
-    return kept
 
 
 def test_the_error_field_is_a_weighted_mean_inside_the_touched_area():

@@ -166,22 +166,6 @@ def test_error_colours_use_a_fixed_scale():
 
 
 # -- figures ---------------------------------------------------------------------------------------
-@pytest.fixture
-def saved(monkeypatch):
-    """The figures each function saves (kept open to read their axes)."""
-    from matplotlib.figure import Figure
-
-    figures = []
-    real = Figure.savefig
-
-    def spy(self, *args, **kwargs):
-        figures.append(self)
-        return real(self, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    return figures
-
-
 def is_png(path):
     import matplotlib.image
 

@@ -195,13 +195,13 @@ def run(
         rec = Recording(out / "recording.rrd", recording_id("paper"), phases)
     grid = int(np.prod(sizes["grid_shape"]))  # a collection's rows: grid, lines, random
     per_collection = grid + sum(sizes["line_counts"]) + 4 * sizes["random_per_quadrant"]
-    steps = iter(range(0, 10**9, max(per_collection, sizes["eval_random"] + sizes["eval_edge"])))
+    stretch = max(per_collection, sizes["eval_random"] + sizes["eval_edge"])  # steps per run
 
     def part(name: str):  # the part spec of one twin run (its touches after the ones before)
         if rec is None:
             return False
         parts.append(out / f"recording-{name.replace('/', '-')}.rrd")
-        return rec.part_spec(parts[-1], name, next(steps))
+        return rec.part_spec(parts[-1], name, (len(parts) - 1) * stretch)
 
     with (
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
