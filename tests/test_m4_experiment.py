@@ -14,7 +14,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     out = tmp_path / "m4"
     rc = experiment.main(
         [
-            "--touches", "12", "--eval-random", "8", "--eval-edge", "2", "--no-record",
+            "--touches", "12", "--eval-random", "8", "--eval-edge", "2",
             "--repeat", "--out", str(out),
         ]
     )  # fmt: skip
@@ -32,3 +32,23 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     assert rp["distance_mean_mm"] > 0
     np.testing.assert_allclose(rp["floor_mean_mm"], rp["distance_mean_mm"] / np.sqrt(2))
     assert "screen_move" not in r
+    assert r["training"]["refinement"]["steps"] >= 1
+    # one recording: collection, the refinement's iterations, the residual network's training
+    # curves (the chosen decay's folds and the deployed network), the evaluation
+    from jaxcal.calib.recording import read_recording
+
+    got = read_recording(out / "recording.rrd")
+    assert got["id"].startswith("m4-")
+    found = got["entities"]
+    for entity, columns in found.items():
+        assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
+    costs = found["/refinement/cost"]["Scalars:scalars"]
+    assert len(costs) == r["training"]["refinement"]["steps"] + 1  # the start and every step
+    assert costs[-1] <= costs[0]
+    folds = [f"/training/M4_residual/fold_{f}" for f in range(1, 6)]
+    for e in (*folds, "/training/M4_residual/all_rows", "/errors/collection", "/errors/evaluation"):
+        assert e in found, (e, sorted(found))
+    loss = found["/training/M4_residual/all_rows"]["Scalars:scalars"]
+    assert len(loss) == 1000 and loss[-1] < loss[0]  # full-batch steps, loss down
+    views = got["views"]
+    assert ("TimeSeries", "/refinement/cost") in views and ("TimeSeries", "/training") in views

@@ -12,7 +12,13 @@ import pytest
 import jaxcal
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models.io import ModelFileError, load_model, read_header, save_model
-from jaxcal.models.train import TrainConfig, cross_validate, fit_final
+from jaxcal.models.train import (
+    TrainConfig,
+    cross_validate,
+    cross_validate_and_fit,
+    epoch_chunk,
+    fit_final,
+)
 
 GRID = HeightGrid(
     np.array([0.28, 0.36, 0.45]),
@@ -46,6 +52,28 @@ def test_training_is_deterministic_per_seed():
     leaves = lambda m: jax.tree.leaves(eqx.filter(m.mlp, eqx.is_array))  # noqa: E731
     assert all(np.array_equal(u, v) for u, v in zip(leaves(a), leaves(b)))
     assert not all(np.array_equal(u, v) for u, v in zip(leaves(a), leaves(c)))
+
+
+def test_folds_and_the_deployed_model_in_one_training_equal_them_apart():
+    """train_model's one vmapped run of the folds and the all-rows model gives what
+    cross_validate and fit_final give apart, and reports its epochs as it goes."""
+    px, y = _affine_data(53)  # folds of 42-43 rows: a shorter epoch than the all-rows task's
+    cfg = TrainConfig(epochs=20)
+    seen = []
+    res, model, hist = cross_validate_and_fit(
+        "m3", px, y, cfg, seed=2, progress=lambda d, t: seen.append((d, t))
+    )
+    assert seen == [(d, 20) for d in range(2, 21, 2)]
+    apart = cross_validate("m3", px, y, cfg, seeds=(2,))
+    final, final_hist = fit_final("m3", px, y, cfg, seed=2)
+    np.testing.assert_allclose(res.heldout_err_m, apart.heldout_err_m, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(res.history, apart.history, rtol=1e-9)
+    np.testing.assert_allclose(hist, final_hist, rtol=1e-9)
+    np.testing.assert_allclose(model(px[:5]), final(px[:5]), rtol=1e-9, atol=1e-12)
+
+
+def test_epoch_chunks_divide_the_epochs():
+    assert [epoch_chunk(e) for e in (1, 2, 7, 20, 200, 201, 210)] == [1, 1, 1, 2, 20, 3, 21]
 
 
 def test_scan_training_equals_a_plain_per_step_loop():

@@ -31,8 +31,9 @@ class Bars:
         self._tasks: dict[str, int] = {}
         self.last: dict[str, tuple[int, int]] = {}  # step -> (done, total), e.g. for Ctrl-C
 
-    def __call__(self, step: str, done: int, total: int) -> None:
-        self.last[step] = (int(done), int(total))
+    def __call__(self, step: str, done: int, total: int | None) -> None:
+        """``done`` of ``total`` (``None``: not known yet, e.g. a fit's iterations)."""
+        self.last[step] = (int(done), None if total is None else int(total))
         if self._progress is None:
             return
         if step not in self._tasks:

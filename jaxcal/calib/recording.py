@@ -104,7 +104,7 @@ class Recording:
         colors = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189]]
         for k, (name, loss) in enumerate(curves.items()):
             loss = np.asarray(loss, float).reshape(-1)
-            entity = f"training/{esc(model)}/{esc(str(name).replace(' ', '_'))}"
+            entity = f"training/{esc(model.replace(' ', '_'))}/{esc(str(name).replace(' ', '_'))}"
             last = name == "all rows"
             rec.log(
                 entity,

@@ -5,6 +5,7 @@ code out).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 from pathlib import Path
@@ -162,8 +163,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", True)
     data = training_data(args.data)
-    with progress_bars() as bars, bars.task(f"training {args.model.upper()}"):
-        model, report = train_model(args.model, data, seed=args.seed)
+    training = f"training {args.model.upper()}"
+    with progress_bars() as bars:
+        with bars.task(training) if args.model == "m1" else contextlib.nullcontext():
+            model, report = train_model(
+                args.model, data, seed=args.seed, progress=bars.prefixed(training)
+            )
     path = save_model(
         args.out,
         model,
@@ -199,7 +204,7 @@ def cmd_relocate(args: argparse.Namespace) -> int:
 
 def cmd_refine(args: argparse.Namespace) -> int:
     groups = parse_groups(args.params)
-    with progress_bars() as bars, bars.task("refining the arm and the screen"):
+    with progress_bars() as bars:
         report = run_refinement(
             args.data,
             args.out,
@@ -208,6 +213,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
             motor_config=args.motor_config,
             record=not args.no_record,
             joints=args.joints,
+            progress=bars,
         )
     if report.get("export_refused"):
         print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")

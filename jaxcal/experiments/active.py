@@ -26,6 +26,7 @@ most 25 (``results.json`` ``goal``)?
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -35,6 +36,7 @@ import jax
 import numpy as np
 
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
@@ -120,6 +122,7 @@ def run(
     duration: float = 2.0,
     record: bool = False,
     log=print,
+    progress: bool = True,
 ) -> dict:
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
@@ -135,14 +138,14 @@ def run(
     rec = None  # one recording: each strategy's collection and evaluations a phase of it
     if record:
         rec = Recording(out / "recording.rrd", recording_id("active"), ("collection", "evaluation"))
-    try:
+    with contextlib.ExitStack() as stack:
+        bars = stack.enter_context(progress_bars(progress))
+        if rec is not None:
+            stack.callback(rec.close)
         results, targets, frame = _strategies(
             out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
-            n_random, n_edge, seed, profile, cfg, rec, log,
+            n_random, n_edge, seed, profile, cfg, rec, log, bars,
         )  # fmt: skip
-    finally:
-        if rec is not None:
-            rec.close()
     summary = {
         "backend": "twin",
         "profile_path": str(profile) if profile else "default",
@@ -166,7 +169,7 @@ def run(
 
 
 def _strategies(out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
-                n_random, n_edge, seed, profile, cfg, rec, log):  # fmt: skip
+                n_random, n_edge, seed, profile, cfg, rec, log, bars):  # fmt: skip
     """Each strategy's collection, refinements and evaluations: (results, targets, frame)."""
     twin = dict(profile=profile, seed=seed, record=rec or False)
     active = dict(
@@ -178,6 +181,7 @@ def _strategies(out, strategies, counts, seed_touches, criterion, candidates, mi
         log(f"{s}: collecting {counts[-1]} touches on the twin (seed {seed}) ...")
         if rec is not None:
             rec.rename = {"collection": f"collection/{s}"}
+        twin["progress"] = bars.prefixed(f"{s}: collection")
         ds = collect(s, out / s / "collection", cfg, counts[-1], seed_touches, active, twin)
         targets[s] = ds.target_px
         frame = ScreenFrame.from_dict(ds.meta["screen"])
@@ -191,6 +195,7 @@ def _strategies(out, strategies, counts, seed_touches, criterion, candidates, mi
                 record=False,
                 figures=False,
                 print_fn=lambda *_: None,
+                progress=bars.prefixed(f"{s}: {n} touches"),
             )
             row = {"touches": n, "predicted": report["error_map"], "converged": report["converged"]}
             if report.get("export_refused"):
@@ -200,7 +205,7 @@ def _strategies(out, strategies, counts, seed_touches, criterion, candidates, mi
                     rec.rename = {"evaluation": f"evaluation/{s}-{n}"}
                 ev = evaluate_refined(
                     out / s / f"eval-{n}", refined, ds, cfg, n_random, n_edge, seed, profile,
-                    rec or False,
+                    rec or False, bars.prefixed(f"{s}: evaluation, {n} touches"),
                 )  # fmt: skip
                 err = screen_error_mm(ev, frame)
                 row.update(stats(err), misses=int((ev.status == "miss").sum()), n_eval=len(ev))

@@ -60,10 +60,12 @@ def default_out(name: str) -> Path:
 
 # -- the twin experiment ----------------------------------------------------------------------
 def train_on_collection(
-    kind: str, collection, collection_dir: Path, out: Path, seed: int, recording=None
-):
+    kind: str, collection, collection_dir: Path, out: Path, seed: int, recording=None,
+    progress=None,
+):  # fmt: skip
     """Train ``kind`` on a collection's touches and save it as ``out/KIND.eqx``; returns
-    (path, training report). ``recording``: the run's, which gets the training curves."""
+    (path, training report). ``recording``: the run's, which gets the training curves;
+    ``progress(step, done, total)``: told as the training goes."""
 
     ds = collection.dataset
     hit = ds.touched
@@ -78,7 +80,7 @@ def train_on_collection(
         ds,  # M4 refines the arm from the whole collection's joints
     )
     curves: dict = {}
-    model, report = train_model(kind, data, seed=seed, curves=curves)
+    model, report = train_model(kind, data, seed=seed, curves=curves, progress=progress)
     if recording is not None and curves:
         recording.training(kind.upper(), curves)
     path = save_model(
@@ -174,9 +176,10 @@ def run_twin(
             )
         ds = collection.dataset
         hit = ds.touched
-        with bars.task(f"training {kind.upper()}"):
+        training = f"training {kind.upper()}"
+        with bars.task(training) if kind == "m1" else contextlib.nullcontext():
             model_path, report = train_on_collection(
-                kind, collection, out / "collection", out, seed, rec
+                kind, collection, out / "collection", out, seed, rec, bars.prefixed(training)
             )
         log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
         ev = evaluate_on_twin(

@@ -14,6 +14,7 @@ against the commanded targets, side by side with M3 on the same folds.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -27,6 +28,7 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread, evaluate
 from jaxcal.data.dataset import from_nico
@@ -50,9 +52,12 @@ from jaxcal.experiments.metrics import (
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.fitting import training_data
 from jaxcal.models.io import load_predictor, save_model
-from jaxcal.models.m4_fit import fit_m4
+from jaxcal.models.m4_fit import fit_m4, m4_groups
 from jaxcal.models.relocate import relocate_model
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+from jaxcal.refine.job import IterationLog
+from jaxcal.refine.params import UNITS
+from jaxcal.refine.recording import refine_series
 
 
 @eqx.filter_jit
@@ -77,6 +82,7 @@ def run_twin(
     move=None,
     repeat: bool = False,
     log=print,
+    progress: bool = True,
 ) -> dict:
     """``move`` = (dx [mm], dy [mm], yaw [deg]): the twin's screen moves by it after the
     calibration (from session 2, along its pixel axes); the model is evaluated on the moved
@@ -94,28 +100,41 @@ def run_twin(
         dx, dy, yaw = move
         entry = {"session": 2, "shift_m": [dx * 1e-3, dy * 1e-3], "yaw_rad": np.radians(yaw)}
         profile_path = str(prof.replace(screen_move=[entry]).save(out / "profile_moved.toml"))
-    phases = ("collection", "evaluation") + ("relocation",) * (move is not None)
-    rec = Recording(out / "recording.rrd", recording_id("m4"), phases) if record else None
-    try:
-        results = _run(out, prof, profile, profile_path, seed, n_touches, duration, rec or False,
-                       n_random, n_edge, move, repeat, cfg, log)  # fmt: skip
-    finally:
+    phases = ("collection", "refinement", "training", "evaluation")
+    phases += ("relocation",) * (move is not None)
+    rec = None
+    if record:
+        views = refine_series([(g, UNITS[g]) for g in m4_groups("goal")], "/refinement")
+        rec = Recording(out / "recording.rrd", recording_id("m4"), phases, views)
+    with contextlib.ExitStack() as stack:
+        bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
-            rec.close()
+            stack.callback(rec.close)
+        results = _run(out, prof, profile, profile_path, seed, n_touches, duration, rec or False,
+                       n_random, n_edge, move, repeat, cfg, log, bars)  # fmt: skip
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
 
 
 def _run(out, prof, profile, profile_path, seed, n_touches, duration, record, n_random, n_edge,
-         move, repeat, cfg, log) -> dict:  # fmt: skip
+         move, repeat, cfg, log, bars) -> dict:  # fmt: skip
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
         out / "collection", "twin", cfg, n_touches=n_touches, profile=profile_path, seed=seed,
-        record=record,
+        record=record, progress=bars.prefixed("collection"),
     )  # fmt: skip
     data = training_data(out / "collection" / "dataset.parquet")
-    model, report = fit_m4(data.dataset, seed=seed, print_fn=log)
+    training = bars.prefixed("training M4")
+    iterations = IterationLog(None, progress=training)
+    curves: dict = {}
+    model, report = fit_m4(
+        data.dataset, seed=seed, print_fn=log, curves=curves, progress=training,
+        iterations=iterations,
+    )  # fmt: skip
+    if record:
+        iterations.record(None, record).close()
+        record.training("M4 residual", curves)
     path = save_model(
         out / "m4.eqx", model, hyper=report.get("hyper"), data_sha256=data.sha256,
         domain=data.domain, extra={"training": report}, robot_sha256=data.robot_sha256,
@@ -124,7 +143,7 @@ def _run(out, prof, profile, profile_path, seed, n_touches, duration, record, n_
     collection = CalibrationResult(frame, None, None, 0, ds)
     ev = evaluate_on_twin(
         out / "evaluation", path, collection, cfg, _load, n_random, n_edge, seed, profile_path,
-        record,
+        record, progress=bars.prefixed("evaluation"),
     )  # fmt: skip
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -28,6 +29,7 @@ import numpy as np
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
+from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.errors import JaxcalError, run_command
@@ -69,7 +71,9 @@ def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) ->
     }
 
 
-def evaluate_refined(out, refinement, ds, cfg, n_random, n_edge, seed, profile, record):
+def evaluate_refined(
+    out, refinement, ds, cfg, n_random, n_edge, seed, profile, record, progress=None
+):
     """Step 3: the closed-loop evaluation through a refinement folder (its ``refined.json``
     and ``refined.xml``) on the screen the collection ``ds`` located; returns its dataset."""
     refinement = Path(refinement)
@@ -85,6 +89,7 @@ def evaluate_refined(out, refinement, ds, cfg, n_random, n_edge, seed, profile, 
         profile,
         record,
         aim_robot_xml=str(refinement / "refined.xml"),
+        progress=progress,
     )
 
 
@@ -100,6 +105,7 @@ def run(
     n_edge: int = 50,
     log=print,
     active: bool = False,
+    progress: bool = True,
 ) -> dict:
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
@@ -115,25 +121,26 @@ def run(
         phases = ("collection", "refinement", "evaluation")
         views = refine_series(shown, "/refinement")
         rec = Recording(out / "recording.rrd", recording_id("refine"), phases, views)
-    twin = dict(profile=profile, seed=seed, record=rec or False)
-    try:
+    with contextlib.ExitStack() as stack:
+        bars = stack.enter_context(progress_bars(progress))
+        if rec is not None:
+            stack.callback(rec.close)
+        twin = dict(profile=profile, seed=seed, record=rec or False)
+        twin["progress"] = bars.prefixed("collection")
         if active:
             ds = collect_active(out / "collection", "twin", cfg, budget=n_touches, **twin)
         else:
             ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
         report = run_refinement(
             out / "collection", out / "refinement", groups=groups, record=rec or False,
-            print_fn=log,
+            print_fn=log, progress=bars,
         )  # fmt: skip
         if report.get("export_refused"):
             raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
         ev = evaluate_refined(
             out / "evaluation", out / "refinement", ds, cfg, n_random, n_edge, seed, profile,
-            rec or False,
+            rec or False, bars.prefixed("evaluation"),
         )  # fmt: skip
-    finally:
-        if rec is not None:
-            rec.close()
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)

@@ -25,7 +25,7 @@ from jaxcal.models.io import KINDS
 from jaxcal.models.m1 import M1
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.models.mlp import HIDDEN
-from jaxcal.models.train import TrainConfig, cross_validate, fit_final
+from jaxcal.models.train import TrainConfig, cross_validate_and_fit, fit_final
 
 log = logging.getLogger(__name__)
 
@@ -105,17 +105,19 @@ def train_model(
     cv: bool = True,
     config: TrainConfig | None = None,
     curves: dict | None = None,
+    progress=None,
 ):
     """(model, report): M1 built from the data; M2/M3 trained as in the paper (5-fold CV for the
     report, then on every row; ``config``: the training settings, default the paper's); M4
-    refined and its residual trained (:func:`fit_m4`). ``curves``: a dict that M2/M3 fill with
-    their training loss per epoch (``"fold 1"`` .. and ``"all rows"``, the deployed model)."""
+    refined and its residual trained (:func:`fit_m4`). ``curves``: a dict that M2/M3/M4 fill
+    with their training loss per epoch (``"fold 1"`` .. and ``"all rows"``, the deployed model).
+    ``progress(step, done, total)``: called as the training goes (the procedure's callback)."""
     check_choice("model", kind, KINDS)
     report: dict = {"kind": kind, "n_train": int(len(data.px)), "source": data.source, "seed": seed}
     if kind == "m4":
         if data.dataset is None:
             raise InvalidValueError("m4 needs the dataset's joints: load it with training_data")
-        model, rep = fit_m4(data.dataset, seed=seed)
+        model, rep = fit_m4(data.dataset, seed=seed, curves=curves, progress=progress)
         return model, {**report, **rep}
     if kind in ("m1", "m2") and data.grid is None:
         raise InvalidValueError(f"{kind} needs a height grid: the data have none (no grid session)")
@@ -139,12 +141,17 @@ def train_model(
         "activation": "relu",
         "loss": "mse of standardised outputs",
     }
+    step = f"{cfg.folds} folds and all rows" if cv else "all rows"
+    epochs = None if progress is None else (lambda done, total: progress(step, done, total))
     if cv:
-        res = cross_validate(kind, data.px, Y, cfg, seeds=(seed,), grid=data.grid)
+        res, model, hist = cross_validate_and_fit(
+            kind, data.px, Y, cfg, seed=seed, grid=data.grid, progress=epochs
+        )
         report["cv_heldout_err_mm"] = float(res.mean_err_m * 1e3)
         if curves is not None:
             curves.update({f"fold {f + 1}": h for f, h in enumerate(res.history[0])})
-    model, hist = fit_final(kind, data.px, Y, cfg, seed=seed, grid=data.grid)
+    else:
+        model, hist = fit_final(kind, data.px, Y, cfg, seed=seed, grid=data.grid)
     if curves is not None:
         curves["all rows"] = hist
     report["final_loss"] = float(hist[-1])

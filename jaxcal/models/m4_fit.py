@@ -31,7 +31,7 @@ from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
-from jaxcal.refine.job import fit_with_noise
+from jaxcal.refine.job import IterationLog, fit_with_noise
 from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.observe import observe
 from jaxcal.refine.params import DEFAULT_GROUPS
@@ -63,7 +63,8 @@ class ResidualConfig:
 def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
     """One residual network per task: keys (T, 2), inputs Xn (n, 2), outputs Yn (n, 3) (both
     normalised), masks (T, n) of the rows each task trains on, decays (T,) its weight decay.
-    Returns the stacked networks' parameters."""
+    Returns the stacked networks' parameters and each task's loss per step (T, steps): a
+    full-batch step is one epoch over its rows."""
     dtype = Xn.dtype
     static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), dtype, cfg.hidden), eqx.is_array)[1]
 
@@ -83,12 +84,14 @@ def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
 
         def step(carry, _):
             p, s = carry
-            g = eqx.filter_grad(loss)(p)
+            value, g = eqx.filter_value_and_grad(loss)(p)
             u, s = opt.update(g, s, p)
-            return (eqx.apply_updates(p, u), s), None
+            return (eqx.apply_updates(p, u), s), value
 
-        (params, _), _ = jax.lax.scan(step, (params, opt.init(params)), None, length=cfg.steps)
-        return params
+        (params, _), history = jax.lax.scan(
+            step, (params, opt.init(params)), None, length=cfg.steps
+        )
+        return params, history
 
     return jax.vmap(task)(keys, masks, decays)
 
@@ -104,6 +107,13 @@ _PHYSICS: dict = {}
 #: against 3.38 mm without, and 5.08 / 7.24 mm against 5.54 / 8.48 mm on two severity-2
 #: profiles (seeds 12, 13), closed loop on 250 new targets.
 M4_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
+
+
+def m4_groups(joints: str = "goal", groups=None) -> tuple[str, ...]:
+    """The groups M4's refinement fits: ``groups`` (default :data:`M4_GROUPS`), without
+    ``servo_blend`` when it aims from the joint goals (``joints="goal"``)."""
+    groups = tuple(groups or M4_GROUPS)
+    return tuple(g for g in groups if g != "servo_blend") if joints == "goal" else groups
 
 
 def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
@@ -136,9 +146,21 @@ def fit_m4(
     press_m: float = 0.006,
     cfg: ResidualConfig = ResidualConfig(),
     print_fn=None,
+    curves: dict | None = None,
+    progress=None,
+    iterations: IterationLog | None = None,
 ) -> tuple[M4, dict]:
     """(the M4 model, a report) from a calibration dataset with read-back joints (a jaxcal
-    collection, or the real NICO 2-s runs through :func:`jaxcal.data.dataset.from_nico`)."""
+    collection, or the real NICO 2-s runs through :func:`jaxcal.data.dataset.from_nico`).
+
+    ``curves``: a dict filled with the residual network's loss per step (full batch: one step
+    is one epoch) of the chosen weight decay's folds (``"fold 1"`` ..) and of the deployed
+    network (``"all rows"``). ``progress(step, done, total)``: told of the refinement's
+    iterations and the residual training. ``iterations``: an
+    :class:`~jaxcal.refine.job.IterationLog` that gets every refinement iteration (to record
+    them). With either, the refinement's second fit is driven step by step
+    (:meth:`~jaxcal.refine.solve.Refinement.iterate`, the same fit: its parameters agree with
+    the one-call fit's to 1e-6, tests/test_refine_job.py)."""
     if not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     rows = _rows(ds) & usable_rows(ds)
@@ -149,11 +171,11 @@ def fit_m4(
         )
     robot = load_nico()
     guess = screen_guess_of(ds)
-    groups = tuple(groups or M4_GROUPS)
-    if joints == "goal":
-        groups = tuple(g for g in groups if g != "servo_blend")
+    groups = m4_groups(joints, groups)
     data = touches_of(ds, usable_rows(ds), robot=robot, joints=joints)
-    ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings())
+    if iterations is None and progress is not None:
+        iterations = IterationLog(data, progress=progress)
+    ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings(), iterations)
     theta = {g: jnp.asarray(v) for g, v in fit.theta.items()}
     obs = observe(ref, theta, data)
     scatter = fit_scatter_mm(ref, theta, data)
@@ -179,7 +201,14 @@ def fit_m4(
     masks = np.array([m for _ in wds for m in one], float)
     decays = np.repeat(wds, len(one))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(masks))
-    params = _train(cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays)
+    tasks = f"residual network ({len(wds)} decays x {len(one)})"
+    if progress is not None:
+        progress(tasks, 0, 1)
+    params, history = _train(
+        cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays
+    )
+    if progress is not None:
+        progress(tasks, 1, 1)
     static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype, cfg.hidden), eqx.is_array)[
         1
     ]
@@ -199,6 +228,10 @@ def fit_m4(
     best = int(np.argmin(scores))
     cv_xy = cv_err[best]
     final = net(best * len(one) + cfg.folds)
+    if curves is not None:
+        chosen = np.asarray(history)[best * len(one) : (best + 1) * len(one)]
+        curves.update({f"fold {f + 1}": h for f, h in enumerate(chosen[:-1])})
+        curves["all rows"] = chosen[-1]
     cv_mm = float(np.sqrt((cv_xy**2).mean()) * 1e3)  # per-axis rms
     tree = cKDTree(np.asarray(px))
     d, _ = tree.query(np.asarray(px), k=2)
@@ -226,6 +259,7 @@ def fit_m4(
             "groups": list(ref.model.groups),
             "joints": joints,
             "converged": bool(fit.converged),
+            "steps": int(fit.steps),
             "noise_mm": ref.model.settings.noise_mm,
             "scatter_mm": scatter,
             "condition_number": obs.condition_number,

@@ -56,24 +56,33 @@ def _stats(X, Y, mask):
     }
 
 
+@functools.partial(jax.jit, static_argnames=("kind", "cfg"))
+def _init_tasks(kind, cfg: TrainConfig, keys, X, Y, train_mask):
+    """Each task's start: MLP parameters, optimiser state, its rows' stats, and one shuffle key
+    per epoch (T, epochs, 2)."""
+    opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
+
+    def one_task(key, mask):
+        k_init, k_shuffle = jax.random.split(key)
+        params = eqx.partition(_mlp(kind, k_init, X.dtype), eqx.is_array)[0]
+        return params, opt.init(params), _stats(X, Y, mask), jax.random.split(k_shuffle, cfg.epochs)
+
+    return jax.vmap(one_task)(keys, train_mask)
+
+
 @functools.partial(jax.jit, static_argnames=("kind", "cfg", "n_steps"))
-def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask):
-    """Train one MLP per task. keys (T, 2); X (n, 2); Y (n, k); train_mask (T, n) bool.
-    Returns (stacked MLP parameters, stacked stats, loss history (T, epochs))."""
+def _run_epochs(kind, cfg: TrainConfig, n_steps: int, params, state, st, epoch_keys, X, Y, mask):
+    """Every task on, for one epoch per key of ``epoch_keys`` (T, k, 2). Returns (parameters,
+    optimiser states, loss per epoch (T, k))."""
     dtype = X.dtype
     static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
     opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
     n = X.shape[0]
-    steps_per_epoch = n_steps
 
-    def one_task(key, mask):
-        k_init, k_shuffle = jax.random.split(key)
-        params = eqx.partition(_mlp(kind, k_init, dtype), eqx.is_array)[0]
-        st = _stats(X, Y, mask)
+    def one_task(params, state, st, keys, mask):
         Xn = (X - st["in_mean"]) / st["in_std"]
         Yn = (Y - st["out_mean"]) / st["out_std"]
         n_train = mask.sum()
-        state = opt.init(params)
 
         def loss_fn(p, idx, valid):
             net = eqx.combine(p, static)
@@ -99,18 +108,39 @@ def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask):
                 state = jax.tree.map(lambda a, b: jnp.where(run, a, b), new_state, state)
                 return (params, state), jnp.where(run, loss, 0.0)
 
-            (params, state), losses = jax.lax.scan(
-                step, (params, state), jnp.arange(steps_per_epoch)
-            )
+            (params, state), losses = jax.lax.scan(step, (params, state), jnp.arange(n_steps))
             n_run = jnp.ceil(n_train / cfg.batch)
             return (params, state), losses.sum() / n_run
 
-        (params, _), history = jax.lax.scan(
-            epoch, (params, state), jax.random.split(k_shuffle, cfg.epochs)
-        )
-        return params, st, history
+        (params, state), history = jax.lax.scan(epoch, (params, state), keys)
+        return params, state, history
 
-    return jax.vmap(one_task)(keys, train_mask)
+    return jax.vmap(one_task)(params, state, st, epoch_keys, mask)
+
+
+def epoch_chunk(epochs: int) -> int:
+    """Epochs per compiled call: the largest divisor of ``epochs`` up to a tenth of them (so a
+    progress display moves ten times; one compiled program for every call)."""
+    top = max(1, epochs // 10)
+    return max(d for d in range(1, top + 1) if epochs % d == 0)
+
+
+def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask, progress=None):
+    """Train one MLP per task. keys (T, 2); X (n, 2); Y (n, k); train_mask (T, n) bool; each
+    epoch ``ceil(n_train / batch)`` steps out of ``n_steps`` (the longest task's). Returns
+    (stacked MLP parameters, stacked stats, loss history (T, epochs)). The epochs run in
+    :func:`epoch_chunk` sized jitted calls; ``progress(epochs_done, epochs)`` after each."""
+    params, state, st, epoch_keys = _init_tasks(kind, cfg, keys, X, Y, train_mask)
+    chunk, history = epoch_chunk(cfg.epochs), []
+    for start in range(0, cfg.epochs, chunk):
+        params, state, h = _run_epochs(
+            kind, cfg, n_steps, params, state, st, epoch_keys[:, start : start + chunk], X, Y,
+            train_mask,
+        )  # fmt: skip
+        history.append(h)
+        if progress is not None:
+            progress(start + chunk, cfg.epochs)
+    return params, st, jnp.concatenate(history, axis=1)
 
 
 def _check(kind, X, Y, grid):
@@ -161,6 +191,22 @@ def _assemble(kind, static_params, st, grid, index):
     )
 
 
+def _heldout(kind, params, st, grid, X, Y, folds, seeds, cfg, hist) -> CVResult:
+    """The cross-validation's result from its tasks (seed-major, fold-minor) in ``params``."""
+    models, err = [], np.zeros((len(seeds), X.shape[0]))
+    for si in range(len(seeds)):
+        row = []
+        for f in range(cfg.folds):
+            m = _assemble(kind, params, st, grid, si * cfg.folds + f)
+            held = folds == f
+            pred = np.asarray(m(X[held]))
+            err[si, held] = np.linalg.norm(pred[:, :2] - np.asarray(Y[held])[:, :2], axis=1)
+            row.append(m)
+        models.append(row)
+    history = np.asarray(hist)[: len(seeds) * cfg.folds].reshape(len(seeds), cfg.folds, -1)
+    return CVResult(seeds, folds, err, history, models)
+
+
 def cross_validate(
     kind: str,
     X,
@@ -171,7 +217,7 @@ def cross_validate(
     fold_seed: int = 0,
 ) -> CVResult:
     """``cfg.folds``-fold cross-validation of ``kind`` on touch pixels X -> targets Y, for each
-    seed, in one jitted call."""
+    seed, every fold of every seed in one vmapped training."""
     X, Y = _check(kind, X, Y, grid)
     n = X.shape[0]
     folds = fold_of(n, cfg.folds, fold_seed)
@@ -182,17 +228,7 @@ def cross_validate(
     )
     n_steps = int(np.ceil(masks.sum(1).max() / cfg.batch))
     params, st, hist = _train_tasks(kind, cfg, n_steps, keys, X, Y, jnp.asarray(masks))
-    models, err = [], np.zeros((len(seeds), n))
-    for si in range(len(seeds)):
-        row = []
-        for f in range(cfg.folds):
-            m = _assemble(kind, params, st, grid, si * cfg.folds + f)
-            held = folds == f
-            pred = np.asarray(m(X[held]))
-            err[si, held] = np.linalg.norm(pred[:, :2] - np.asarray(Y[held])[:, :2], axis=1)
-            row.append(m)
-        models.append(row)
-    return CVResult(seeds, folds, err, np.asarray(hist).reshape(len(seeds), cfg.folds, -1), models)
+    return _heldout(kind, params, st, grid, X, Y, folds, seeds, cfg, hist)
 
 
 def fit_final(
@@ -204,3 +240,29 @@ def fit_final(
     n_steps = int(np.ceil(X.shape[0] / cfg.batch))
     params, st, hist = _train_tasks(kind, cfg, n_steps, jax.random.PRNGKey(seed)[None], X, Y, mask)
     return _assemble(kind, params, st, grid, 0), np.asarray(hist[0])
+
+
+def cross_validate_and_fit(
+    kind: str,
+    X,
+    Y,
+    cfg: TrainConfig = TrainConfig(),
+    seed: int = 0,
+    grid: HeightGrid | None = None,
+    progress=None,
+):
+    """:func:`cross_validate` (one seed, folds of seed 0) and :func:`fit_final` in one vmapped
+    training: each fold and the deployed model are the same tasks as there (a fold's steps past
+    its own epoch end are skipped, so the longer step count of the all-rows task changes
+    nothing). ``progress(epochs_done, epochs)`` as the training goes. Returns (CV result,
+    deployed model, its loss history)."""
+    X, Y = _check(kind, X, Y, grid)
+    n = X.shape[0]
+    folds = fold_of(n, cfg.folds, 0)
+    masks = np.array([folds != f for f in range(cfg.folds)] + [np.ones(n, bool)])
+    base = jax.random.PRNGKey(seed)
+    keys = jnp.stack([jax.random.fold_in(base, f) for f in range(cfg.folds)] + [base])
+    n_steps = int(np.ceil(n / cfg.batch))
+    params, st, hist = _train_tasks(kind, cfg, n_steps, keys, X, Y, jnp.asarray(masks), progress)
+    res = _heldout(kind, params, st, grid, X, Y, folds, (seed,), cfg, hist)
+    return res, _assemble(kind, params, st, grid, cfg.folds), np.asarray(hist[cfg.folds])

@@ -54,28 +54,69 @@ def forward_errors_mm(model: TouchModel, theta: dict, data: TouchData) -> np.nda
     return err[np.asarray(data.touched) > 0]
 
 
-def fit_with_noise(robot, guess, groups, data, settings: ResidualSettings, make_callback=None):
+def fit_with_noise(robot, guess, groups, data, settings: ResidualSettings, iterations=None):
     """(refinement, fit) with the touch noise set to the fit's own per-axis rms residual: a
     first fit at ``settings.noise_mm``, then the fit from there at the estimate (driven step by
-    step with ``make_callback(refinement)`` as its callback, if given)."""
+    step into ``iterations``, an :class:`IterationLog`, if given)."""
     first_ref = Refinement(TouchModel(robot, guess, groups=groups, settings=settings))
     first = first_ref.fit(data)
     noise = max(fit_scatter_mm(first_ref, first.theta, data), MIN_NOISE_MM)
     ref = first_ref.with_noise(noise)  # the same compiled fit, at the estimated noise
     model = ref.model
     init = {g: first.theta[g] for g in model.groups}
-    if make_callback is None:
+    if iterations is None:
         return ref, ref.fit(data, init=init)
-    return ref, ref.iterate(data, init=init, callback=make_callback(ref))
+    fit = ref.iterate(data, init=init, callback=iterations(ref))
+    iterations.finished(fit)
+    return ref, fit
 
 
-def _progress(print_fn, ref: Refinement, data: TouchData, history: list):
-    def callback(step, cost, theta):
-        err = forward_errors_mm(ref.model, theta, data)
-        history.append((step, cost, np.asarray(ref.flatten(theta), float)))
-        print_fn(f"iteration {step:3d}  cost {cost:12.4f}  touch error {err.mean():6.2f} mm")
+class IterationLog:
+    """Every Levenberg-Marquardt iteration of a fit: ``(step, cost, flattened parameters)`` in
+    :attr:`rows`. Given to :func:`fit_with_noise` (``log(refinement)`` is the step callback of
+    :meth:`~jaxcal.refine.solve.Refinement.iterate`); each iteration is
+    printed with ``print_fn`` (its touch error on ``data``) and reported to ``progress(step,
+    done, total)`` (total ``None``: the step count is not known before the fit ends)."""
 
-    return callback
+    def __init__(self, data: TouchData, print_fn=None, progress=None, step: str = "refinement"):
+        self.data, self.print_fn, self.progress, self.step = data, print_fn, progress, step
+        self.rows: list = []
+        self.refinement: Refinement | None = None
+
+    def __call__(self, ref: Refinement):
+        self.refinement = ref
+
+        def callback(step, cost, theta):
+            self.rows.append((step, cost, np.asarray(ref.flatten(theta), float)))
+            if self.print_fn is not None:
+                err = forward_errors_mm(ref.model, theta, self.data)
+                self.print_fn(
+                    f"iteration {step:3d}  cost {cost:12.4f}  touch error {err.mean():6.2f} mm"
+                )
+            if self.progress is not None:
+                self.progress(self.step, step, None)
+
+        return callback
+
+    def finished(self, fit) -> None:
+        """The fit ended (after ``fit.steps`` steps): the progress display says so."""
+        if self.progress is not None:
+            self.progress(self.step, int(fit.steps), int(fit.steps))
+
+    def record(self, path, recording: Recording | None, sd=None) -> RefineRecorder:
+        """A recorder of this fit (its own file at ``path``, or ``recording``'s refinement
+        phase) with every iteration logged (``sd``: the parameters' posterior sd, drawn as a
+        95 % band); the caller logs more and closes it."""
+        m = self.refinement.model
+        names = parameter_names(m.groups, m.joint_names, m.bodies)
+        groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
+        units = [UNITS[g] for g in groups]
+        rec = RefineRecorder(path, recording_id("refine"), names, units, groups, recording)
+        steps = np.array([h[0] for h in self.rows])
+        values = np.stack([h[2] for h in self.rows])
+        sds = None if sd is None else np.broadcast_to(sd, values.shape)
+        rec.iterations(steps, np.array([h[1] for h in self.rows]), values, sds)
+        return rec
 
 
 def run_refinement(
@@ -89,13 +130,15 @@ def run_refinement(
     record=True,
     figures: bool = True,
     joints: str = "readback",
+    progress=None,
 ) -> dict:
     """Refine from the dataset at ``data_path`` (a run folder, a .parquet dataset or the
     nico-2d-calibration folder), optionally only its ``rows``; write everything into ``out``
     and return the report (see the module docstring). ``joints``: ``'readback'`` (the touches
     as the read-back joints say) or ``'goal'`` (as the joint goals alone say: the model to aim
     with; ``servo_blend`` then means nothing and is not fitted). ``record``: True (``refine.rrd``
-    in ``out``), False, or a run's :class:`~jaxcal.calib.recording.Recording` to log into."""
+    in ``out``), False, or a run's :class:`~jaxcal.calib.recording.Recording` to log into.
+    ``progress(step, done, total)``: told of every iteration (a progress display's callback)."""
     if not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
@@ -113,10 +156,8 @@ def run_refinement(
     print_fn(f"refining from {int(np.asarray(data.touched).sum())} touches ({data.n_rows} rows)")
     settings = ResidualSettings(robust=robust)
 
-    history: list = []
-    ref, fit = fit_with_noise(
-        robot, guess, groups, data, settings, lambda r: _progress(print_fn, r, data, history)
-    )
+    history = IterationLog(data, print_fn, progress)
+    ref, fit = fit_with_noise(robot, guess, groups, data, settings, history)
     model, theta, start = ref.model, fit.theta, ref.initial()
     noise = model.settings.noise_mm
     obs = observe(ref, theta, data)
@@ -255,19 +296,11 @@ def _figures(model, start, theta, data, obs, emap, out: Path) -> None:
 
 def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> None:
     m = ref.model
-    names = parameter_names(m.groups, m.joint_names, m.bodies)
-    groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
-    units = [UNITS[g] for g in groups]
     run = record if isinstance(record, Recording) else None
-    rec = RefineRecorder(out / "refine.rrd", recording_id("refine"), names, units, groups, run)
+    rec = history.record(out / "refine.rrd", run, obs.sd)
     try:
         frame = m.screen_frame(theta)
         rec.screen(frame.origin, frame.u, frame.v, m.resolution_px)
-        steps = np.array([h[0] for h in history])
-        costs = np.array([h[1] for h in history])
-        values = np.stack([h[2] for h in history])
-        sds = np.broadcast_to(obs.sd, values.shape)
-        rec.iterations(steps, costs, values, sds)
         hit = np.asarray(data.touched) > 0
         measured = np.asarray(data.px)[hit]
         for stage, th in (("before", start), ("after", theta)):

@@ -118,7 +118,7 @@ class RefineRecorder:
                 f"{len(groups)} (one of each per scalar parameter)"
             )
         self.rr = rr
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.names, self.units, self.groups = list(names), list(units), list(groups)
         shown = [DISPLAY.get(u, (u, 1.0)) for u in self.units]
         self.shown_units = [s[0] for s in shown]
