@@ -306,3 +306,31 @@ def test_bad_settings_are_refused_with_the_valid_choices(tmp_path, capsys):
     ):
         assert cli(["calibrate", "--out", str(tmp_path / "c"), *args]) == 2
         assert msg in capsys.readouterr().err
+
+
+def test_the_active_experiment_writes_one_recording_of_every_strategy_phase(tmp_path):
+    """``python -m jaxcal.experiments.active --record`` in small: one strategy, one touch
+    count. One recording holds its collection and its evaluation under the strategy's names,
+    the evaluation's touches after the collection's, nothing empty."""
+    from jaxcal.calib.recording import read_recording
+
+    out = tmp_path / "active"
+    r = run_experiment(
+        out, strategies=("random",), counts=(6,), n_random=4, n_edge=0, record=True,
+        log=lambda *_: None, progress=False,
+    )  # fmt: skip
+    row = r["results"]["random"]["6"]
+    assert row["touches"] == 6 and "export_refused" not in row, row
+    assert not [p for p in out.rglob("*.rrd") if p.name != "recording.rrd" or p.parent != out]
+    got = read_recording(out / "recording.rrd")
+    assert got["id"].startswith("active-")
+    found = got["entities"]
+    for entity, columns in found.items():
+        assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
+    steps = {
+        p: found[f"/errors/{p}"]["@touch"] for p in ("collection/random", "evaluation/random-6")
+    }
+    assert len(steps["collection/random"]) == 6
+    assert len(steps["evaluation/random-6"]) == row["n_eval"] - row["misses"]
+    assert max(steps["collection/random"]) < min(steps["evaluation/random-6"])
+    assert "/px/evaluation/random-6/all/errors" in found

@@ -54,22 +54,30 @@ def test_training_is_deterministic_per_seed():
     assert not all(np.array_equal(u, v) for u, v in zip(leaves(a), leaves(c)))
 
 
-def test_folds_and_the_deployed_model_in_one_training_equal_them_apart():
-    """train_model's one vmapped run of the folds and the all-rows model gives what
-    cross_validate and fit_final give apart, and reports its epochs as it goes."""
-    px, y = _affine_data(53)  # folds of 42-43 rows: a shorter epoch than the all-rows task's
-    cfg = TrainConfig(epochs=20)
+def test_folds_and_the_deployed_model_in_one_training_equal_plain_loops():
+    """train_model's one vmapped run of the folds and the all-rows model: a fold (its epochs
+    shorter than the all-rows task's, their extra steps skipped) and the deployed model each
+    equal the plain per-step loop of their own rows and key; the epochs are reported."""
+    from jaxcal.bench.training import python_loop_train
+
+    px, y = _affine_data(53)  # folds of 42-43 rows: 3 steps an epoch; all rows: 4
+    cfg = TrainConfig(epochs=6)
     seen = []
     res, model, hist = cross_validate_and_fit(
         "m3", px, y, cfg, seed=2, progress=lambda d, t: seen.append((d, t))
     )
-    assert seen == [(d, 20) for d in range(2, 21, 2)]
-    apart = cross_validate("m3", px, y, cfg, seeds=(2,))
-    final, final_hist = fit_final("m3", px, y, cfg, seed=2)
-    np.testing.assert_allclose(res.heldout_err_m, apart.heldout_err_m, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(res.history, apart.history, rtol=1e-9)
-    np.testing.assert_allclose(hist, final_hist, rtol=1e-9)
-    np.testing.assert_allclose(model(px[:5]), final(px[:5]), rtol=1e-9, atol=1e-12)
+    assert seen == [(d, 6) for d in range(1, 7)] and hist.shape == (6,)
+    arrays = lambda m: jax.tree.leaves(eqx.filter(m.mlp, eqx.is_array))  # noqa: E731
+    fold0 = python_loop_train(
+        "m3", px, y, cfg, mask=res.folds != 0, key=jax.random.fold_in(jax.random.PRNGKey(2), 0)
+    )
+    for u, v in zip(arrays(res.models[0][0]), arrays(fold0)):
+        np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+    for u, v in zip(arrays(model), arrays(python_loop_train("m3", px, y, cfg, seed=2))):
+        np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+    held = res.folds == 0  # the fold's error is its model's on the rows it did not see
+    err = np.linalg.norm(np.asarray(fold0(px[held]))[:, :2] - y[held, :2], axis=1)
+    np.testing.assert_allclose(res.heldout_err_m[0, held], err, rtol=1e-9)
 
 
 def test_epoch_chunks_divide_the_epochs():

@@ -1,6 +1,7 @@
 """``python -m jaxcal.bench training``: a 5-fold cross-validation of M2 and M3 (the paper's
-schedule: 200 epochs, batch 16, Adam) on the real NICO 2-s rows, as jaxcal runs it (one jitted
-``lax.scan`` over steps, ``vmap`` over folds), beside a plain per-step Python loop of the same
+schedule: 200 epochs, batch 16, Adam) on the real NICO 2-s rows, as jaxcal runs it (a jitted
+``lax.scan`` over epochs and steps, ``vmap`` over folds, called once per tenth of the epochs),
+beside a plain per-step Python loop of the same
 model and optimiser (a jitted step called from Python, fold after fold), in the same run.
 
 Reported: compile time, then the median of repeated runs; the loop's jitted step is compiled
@@ -48,13 +49,14 @@ def _loop_step(kind: str, dtype, lr: float, b1: float, b2: float, eps: float):
     return opt, step
 
 
-def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None):
-    """The same training as ``jaxcal.models.train`` for one task, step by step from Python."""
+def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None, key=None):
+    """The same training as ``jaxcal.models.train`` for one task, step by step from Python
+    (``key``: the task's PRNG key, default ``PRNGKey(seed)``)."""
     X, Y = jnp.asarray(X), jnp.asarray(Y)
     n = X.shape[0]
     mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
     dtype = X.dtype
-    k_init, k_shuffle = jax.random.split(jax.random.PRNGKey(seed))
+    k_init, k_shuffle = jax.random.split(jax.random.PRNGKey(seed) if key is None else key)
     params = eqx.filter(_mlp(kind, k_init, dtype), eqx.is_array)
     st = _stats(X, Y, mask)
     Xn, Yn = (X - st["in_mean"]) / st["in_std"], (Y - st["out_mean"]) / st["out_std"]

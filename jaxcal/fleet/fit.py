@@ -1,0 +1,177 @@
+"""Many robots refined at once: their touches stacked, one vmapped fit, sharded over devices.
+
+A fleet is robots of one design calibrated against one station's screen guess (each robot's
+own screen pose, pitch and arm parameters are fitted, as for one robot). Each robot's result is
+what :func:`jaxcal.refine.job.fit_with_noise` gives for it alone: a first Levenberg-Marquardt
+fit at the model's touch noise, the noise set to that fit's own per-axis rms residual (at least
+:data:`~jaxcal.refine.job.MIN_NOISE_MM`), and the fit again from there at that noise. Here the
+two stages of every robot are one jitted function, ``jax.vmap``-ed over robots and sharded over
+a 1-D device mesh (axis ``"robots"``, :func:`robot_mesh`): on one host every visible device (a
+GPU's, or ``XLA_FLAGS=--xla_force_host_platform_device_count=8`` CPU devices); across hosts the
+global mesh of ``jax.distributed`` (each process passes its own robots, :func:`fit_fleet`'s
+``local``).
+
+Datasets of different lengths are padded to a common row count with rows of weight 0 (they add
+nothing to the cost); robot counts that do not divide among the devices are padded with
+all-zero-weight robots (fitted to their priors and dropped).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.refine.errormap import scatter_mm
+from jaxcal.refine.job import MIN_NOISE_MM
+from jaxcal.refine.model import TouchData
+from jaxcal.refine.solve import FitOutput, Refinement
+
+AXIS = "robots"
+
+
+def stack_touches(datasets: Sequence[TouchData], rows: int | None = None) -> TouchData:
+    """One robot's :class:`TouchData` per entry, stacked (R, m, ...) with ``m`` = ``rows``
+    (default: the longest). Padding rows repeat the robot's first row's joints with weight 0
+    and no touch: they leave its cost unchanged."""
+    if not datasets:
+        raise InvalidValueError("a fleet needs at least one robot's touches")
+    m = max(d.n_rows for d in datasets) if rows is None else int(rows)
+    n = {d.q.shape[-1] for d in datasets}
+    if len(n) != 1:
+        raise ShapeError(f"the robots' joint counts differ: {sorted(n)}")
+    out = []
+    for i, d in enumerate(datasets):
+        k = d.n_rows
+        if k > m:
+            raise ShapeError(f"robot {i} has {k} rows, more than the {m} asked for")
+        if k == 0:
+            raise InvalidValueError(f"robot {i} has no touches")
+
+        def pad(a, fill=None, k=k):
+            a = jnp.asarray(a)
+            rest = jnp.broadcast_to(a[:1] if fill is None else fill, (m - k, *a.shape[1:]))
+            return jnp.concatenate([a, rest.astype(a.dtype)], axis=0)
+
+        out.append(
+            TouchData(
+                q=pad(d.q),
+                px=pad(d.px, 0.0),
+                touched=pad(d.touched, 0.0),
+                weight=pad(d.weight, 0.0),
+                q_goal=pad(d.q_goal),
+                tau=pad(d.tau),
+            )
+        )
+    return jax.tree.map(lambda *a: jnp.stack(a), *out)
+
+
+def robot_mesh(devices=None) -> Mesh:
+    """A 1-D mesh over ``devices`` (default: every device of every process), axis
+    ``"robots"``."""
+    devices = jax.devices() if devices is None else list(devices)
+    return Mesh(np.asarray(devices), (AXIS,))
+
+
+class FleetFit(eqx.Module):
+    """Every robot's two-stage fit (see the module docstring) and the noise it settled on."""
+
+    fit: FitOutput
+    noise_mm: jax.Array
+    first_converged: jax.Array
+
+
+def _two_stage(ref: Refinement):
+    groups = ref.model.groups
+
+    def one(data: TouchData, init: dict, priors: dict) -> FleetFit:
+        first = ref._fit(data, init, priors)
+        noise = jnp.maximum(scatter_mm(ref.model, first.theta, data), MIN_NOISE_MM)
+        start = {**init, **{g: first.theta[g] for g in groups}}
+        second = ref._fit(data, start, {**priors, "noise_mm": noise})
+        return FleetFit(second, noise, first.converged)
+
+    return one
+
+
+def fleet_function(ref: Refinement, mesh: Mesh | None = None):
+    """The jitted fleet fit of ``ref``: ``f(batch, init, priors)`` with ``batch`` a stacked
+    :class:`TouchData` (R, m, ...) whose robot count divides among ``mesh``'s devices, ``init``
+    and ``priors`` shared (:meth:`Refinement.initial`, :meth:`Refinement.prior_arrays`).
+    Pure: it composes in a user's own ``jit``."""
+    batched = jax.vmap(_two_stage(ref), in_axes=(0, None, None))
+    if mesh is None:
+        return jax.jit(batched)
+    rows = NamedSharding(mesh, PartitionSpec(AXIS))
+    return jax.jit(batched, in_shardings=(rows, None, None), out_shardings=rows)
+
+
+def _pad_robots(batch: TouchData, multiple: int) -> tuple[TouchData, int]:
+    r = int(batch.q.shape[0])
+    extra = (-r) % multiple
+    if extra == 0:
+        return batch, r
+
+    def pad(a, zero):
+        rest = jnp.broadcast_to(a[:1], (extra, *a.shape[1:]))
+        return jnp.concatenate([a, jnp.zeros_like(rest) if zero else rest], axis=0)
+
+    padded = TouchData(
+        q=pad(batch.q, False),
+        px=pad(batch.px, True),
+        touched=pad(batch.touched, True),
+        weight=pad(batch.weight, True),
+        q_goal=pad(batch.q_goal, False),
+        tau=pad(batch.tau, False),
+    )
+    return padded, r
+
+
+def fit_fleet(
+    ref: Refinement,
+    batch: TouchData,
+    mesh: Mesh | None = None,
+    init: dict | None = None,
+    local: bool = False,
+) -> FleetFit:
+    """Refine every robot of ``batch`` (see :func:`stack_touches`) in one call, sharded over
+    ``mesh`` (default :func:`robot_mesh`: every device). Returns each robot's
+    :class:`FleetFit` (leading axis: robots; on one process, host-readable arrays).
+
+    ``local=True`` (several processes under ``jax.distributed``): ``batch`` holds this
+    process's robots only, every process passing the same count; the global batch is assembled
+    from them (:func:`jax.make_array_from_process_local_data`) and each process gets back the
+    whole fleet's result as a global array (read its own shards with
+    ``addressable_shards``)."""
+    if batch.q.ndim != 3:
+        raise ShapeError(f"a fleet batch has q (robots, rows, joints); got {batch.q.shape}")
+    mesh = robot_mesh() if mesh is None else mesh
+    n_dev = mesh.devices.size
+    init = ref.initial() if init is None else {**ref.initial(), **init}
+    priors = ref.prior_arrays()
+    fn = _function(ref, mesh)
+    rows = NamedSharding(mesh, PartitionSpec(AXIS))
+    if local:
+        per = n_dev // jax.process_count()
+        batch, r = _pad_robots(batch, max(per, 1))
+        glob = jax.tree.map(
+            lambda a: jax.make_array_from_process_local_data(rows, np.asarray(a)), batch
+        )
+        return fn(glob, init, priors)
+    batch, r = _pad_robots(batch, n_dev)
+    out = fn(jax.device_put(batch, rows), init, priors)
+    return jax.tree.map(lambda a: a[:r], out)
+
+
+def _function(ref: Refinement, mesh: Mesh):
+    """One compiled fleet fit per refinement and mesh (kept on the refinement)."""
+    cache = ref.__dict__.setdefault("_fleet_functions", {})
+    key = (tuple(d.id for d in mesh.devices.flat), mesh.axis_names)
+    if key not in cache:
+        cache[key] = fleet_function(ref, mesh)
+    return cache[key]
