@@ -66,7 +66,7 @@ def test_folds_and_the_deployed_model_in_one_training_equal_plain_loops():
     res, model, hist = cross_validate_and_fit(
         "m3", px, y, cfg, seed=2, progress=lambda d, t: seen.append((d, t))
     )
-    assert seen == [(d, 6) for d in range(1, 7)] and hist.shape == (6,)
+    assert seen == [(d, 6) for d in range(7)] and hist.shape == (6,)
     arrays = lambda m: jax.tree.leaves(eqx.filter(m.mlp, eqx.is_array))  # noqa: E731
     fold0 = python_loop_train(
         "m3", px, y, cfg, mask=res.folds != 0, key=jax.random.fold_in(jax.random.PRNGKey(2), 0)

@@ -30,9 +30,13 @@ from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.refine.errormap import scatter_mm
 from jaxcal.refine.job import MIN_NOISE_MM
 from jaxcal.refine.model import TouchData
+from jaxcal.refine.params import DEFAULT_GROUPS
 from jaxcal.refine.solve import FitOutput, Refinement
 
 AXIS = "robots"
+#: what a fleet refines by default: the refinement's default groups, the joints' gains and the
+#: links' origins (a production arm's errors include both; what M4 fits, read-backs included)
+FLEET_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
 
 
 def stack_touches(datasets: Sequence[TouchData], rows: int | None = None) -> TouchData:

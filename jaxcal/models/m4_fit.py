@@ -208,6 +208,7 @@ def fit_m4(
         cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays
     )
     if progress is not None:
+        jax.block_until_ready(params)  # JAX dispatches ahead: done once it has run
         progress(tasks, 1, 1)
     static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype, cfg.hidden), eqx.is_array)[
         1

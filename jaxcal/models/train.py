@@ -130,6 +130,8 @@ def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask, p
     epoch ``ceil(n_train / batch)`` steps out of ``n_steps`` (the longest task's). Returns
     (stacked MLP parameters, stacked stats, loss history (T, epochs)). The epochs run in
     :func:`epoch_chunk` sized jitted calls; ``progress(epochs_done, epochs)`` after each."""
+    if progress is not None:
+        progress(0, cfg.epochs)
     params, state, st, epoch_keys = _init_tasks(kind, cfg, keys, X, Y, train_mask)
     chunk, history = epoch_chunk(cfg.epochs), []
     for start in range(0, cfg.epochs, chunk):
@@ -139,6 +141,7 @@ def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask, p
         )  # fmt: skip
         history.append(h)
         if progress is not None:
+            h.block_until_ready()  # JAX dispatches ahead: tell of epochs that have run
             progress(start + chunk, cfg.epochs)
     return params, st, jnp.concatenate(history, axis=1)
 
