@@ -24,7 +24,7 @@ from jaxcal.fleet.synth import (
     true_screen_frame,
     truth_model,
 )
-from jaxcal.refine import Refinement, TouchModel
+from jaxcal.refine import Refinement, SolverSettings, TouchModel
 from jaxcal.refine.job import fit_with_noise
 from jaxcal.refine.model import ResidualSettings
 from jaxcal.robot.scene import nominal_screen_frame
@@ -154,3 +154,18 @@ def test_bad_fleets_are_refused(fleet):
         stack_touches(robots, rows=10)
     with pytest.raises(ShapeError, match="robots, rows, joints"):
         fit_fleet(ref, robots[0])
+    with pytest.raises(InvalidValueError, match="linear solver.*qr"):
+        SolverSettings(linear_solver="lu")
+
+
+def test_the_cholesky_step_gives_the_qr_fit(nico, fleet):
+    """The fleet benchmark's cheaper linear solver (normal equations, Cholesky) reaches the
+    same optimum as the default QR: the predicted touches to a micrometre."""
+    guess, robots, ref, _, _ = fleet
+    d = robots[0]
+    chol = Refinement(ref.model, solver=SolverSettings(linear_solver="cholesky"))
+    a, b = ref.fit(d), chol.fit(d)
+    assert bool(a.converged) and bool(b.converged)
+    ga, gb = (ref.model.row_residuals(f.theta, d)[0] for f in (a, b))
+    np.testing.assert_allclose(ga, gb, rtol=0, atol=1e-3)  # [mm]
+    np.testing.assert_allclose(float(b.cost), float(a.cost), rtol=1e-8)

@@ -17,6 +17,7 @@ BENCHMARKS = {
     "relocate": "jaxcal.bench.relocate",
     "faults": "jaxcal.bench.faults",
     "load": "jaxcal.bench.load",
+    "fleet": "jaxcal.bench.fleet",
 }
 
 

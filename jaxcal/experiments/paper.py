@@ -135,6 +135,11 @@ def _executor(workers: int, cache_dir: str):
     )
 
 
+#: worker processes with float64 and a shared compilation cache (``workers`` <= 1: inline), for
+#: other multi-process runs too (the fleet benchmark's physics fleet)
+worker_pool = _executor
+
+
 def default_workers() -> int:
     """Worker processes for the twin runs: one per CPU core, at most three (three collections,
     then the evaluations, which wait on the 2-s collection)."""

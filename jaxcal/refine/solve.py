@@ -15,22 +15,36 @@ import dataclasses
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.refine.model import TouchData, TouchModel, prior_arrays
 from jaxcal.refine.params import GROUPS, Prior, nico_priors
+
+#: how each Levenberg-Marquardt step solves its damped least-squares system
+LINEAR_SOLVERS = ("qr", "cholesky")
 
 
 @dataclasses.dataclass(frozen=True)
 class SolverSettings:
     """Levenberg-Marquardt's stopping rule (relative and absolute, on the parameters and the
-    cost) and its step budget."""
+    cost), its step budget, and its linear solver: ``"qr"`` (QR of the damped Jacobian, the
+    default) or ``"cholesky"`` (Cholesky of the damped normal equations: fewer operations per
+    step, the condition number squared; the priors keep it bounded)."""
 
     rtol: float = 1e-10
     atol: float = 1e-10
     max_steps: int = 200
+    linear_solver: str = "qr"
+
+    def __post_init__(self):
+        check_choice("linear solver", self.linear_solver, LINEAR_SOLVERS)
+
+    def levenberg_marquardt(self) -> optx.LevenbergMarquardt:
+        linear = lx.QR() if self.linear_solver == "qr" else lx.Normal(lx.Cholesky())
+        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol, linear_solver=linear)
 
 
 class FitOutput(eqx.Module):
@@ -76,7 +90,7 @@ class Refinement:
 
         sol = optx.least_squares(
             fn,
-            optx.LevenbergMarquardt(rtol=s.rtol, atol=s.atol),
+            s.levenberg_marquardt(),
             y0,
             args=(data, priors, fixed),
             max_steps=s.max_steps,
@@ -126,7 +140,7 @@ class Refinement:
         """The LM solver's init / step / terminate / postprocess, jitted (built once)."""
         if getattr(self, "_step_fns", None) is None:
             s = self.solver
-            solver = optx.LevenbergMarquardt(rtol=s.rtol, atol=s.atol)
+            solver = s.levenberg_marquardt()
             m = self.model
             tags = frozenset()
 
