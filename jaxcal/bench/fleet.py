@@ -41,8 +41,9 @@ from jaxcal.robot import load_nico
 from jaxcal.robot.scene import nominal_screen_frame
 
 #: the kinematic fleet's touch noise without a physics fleet [mm per axis on the glass]: the
-#: median fitted noise of a 32-robot physics fleet (BENCHMARKS.md, "Fleet")
-PHYSICS_NOISE_MM = 0.6
+#: median fitted noise of the default run's 32-robot physics fleet, 1.49 mm (seed 0, severities
+#: 0 .. 2, 40 touches; BENCHMARKS.md, "Fleet", 2026-12-17)
+PHYSICS_NOISE_MM = 1.49
 
 
 def _refinement(robot, guess, groups, linear_solver: str) -> Refinement:
