@@ -44,7 +44,6 @@ def fleet(nico):
     data, counts = fleet_touches(gen, thetas, ROWS, noise_mm=0.3, readback_rad=2e-4, seed=4)
     assert counts.tolist() == [ROWS] * 3, counts
     robots = [jax.tree.map(lambda a, i=i: a[i], data) for i in range(3)]
-    robots[1] = jax.tree.map(lambda a: a[:18], robots[1])  # a shorter dataset: padded below
     ref = Refinement(TouchModel(nico, guess, groups=GROUPS))
     return guess, robots, ref, truths, profiles
 
@@ -56,7 +55,7 @@ def out_theta(out, i):
 def test_the_fleet_fit_equals_each_robots_fit_alone(nico, fleet):
     guess, robots, ref, truths, _ = fleet
     batch = stack_touches(robots)
-    assert batch.q.shape == (3, ROWS, 6) and float(batch.weight[1, 18:].sum()) == 0.0
+    assert batch.q.shape == (3, ROWS, 6)
     out = fit_fleet(ref, batch, mesh=robot_mesh([jax.devices()[0]]))
     assert out.fit.converged.shape == (3,)
     for i, d in enumerate(robots):
@@ -74,6 +73,24 @@ def test_the_fleet_fit_equals_each_robots_fit_alone(nico, fleet):
             np.testing.assert_allclose(out.fit.theta[g][i], one.theta[g], rtol=0, atol=tol)
         # and the fit explains the touches: its scatter near the generator's noise
         assert float(out.noise_mm[i]) < 1.0
+
+
+def test_padding_rows_add_nothing_to_a_robots_residuals(fleet):
+    """A shorter dataset padded to the fleet's row count: its residual vector is the unpadded
+    one's with zeros for the padding rows, so its fit is the unpadded fit."""
+    _, robots, ref, _, _ = fleet
+    short = jax.tree.map(lambda a: a[:18], robots[1])
+    padded = jax.tree.map(lambda a: a[1], stack_touches([robots[0], short]))
+    assert padded.n_rows == ROWS and float(padded.weight[18:].sum()) == 0.0
+    m = ref.model
+    start = ref.initial()  # the prior means: the touches leave residuals there
+    free = {g: start[g] for g in m.groups}
+    fixed = {g: v for g, v in start.items() if g not in m.groups}
+    a = np.asarray(m.residuals(free, short, ref.prior_arrays(), fixed))
+    b = np.asarray(m.residuals(free, padded, ref.prior_arrays(), fixed))
+    assert len(b) > len(a)
+    np.testing.assert_allclose(np.sort(np.abs(b))[-len(a) :], np.sort(np.abs(a)), rtol=1e-12)
+    np.testing.assert_allclose(np.sum(b**2), np.sum(a**2), rtol=1e-12)
 
 
 def test_profile_truth_reproduces_the_twins_screen(nico):
