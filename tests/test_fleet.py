@@ -171,6 +171,10 @@ def test_bad_fleets_are_refused(fleet):
         stack_touches(robots, rows=10)
     with pytest.raises(ShapeError, match="robots, rows, joints"):
         fit_fleet(ref, robots[0])
+    with pytest.raises(InvalidValueError, match="stack_touches"):
+        fit_fleet(ref, robots)
+    with pytest.raises(InvalidValueError, match="robot 1: ndarray is not touches"):
+        stack_touches([robots[0], np.zeros((3, 6))])
     with pytest.raises(InvalidValueError, match="linear solver.*qr"):
         SolverSettings(linear_solver="lu")
 

@@ -45,6 +45,12 @@ def stack_touches(datasets: Sequence[TouchData], rows: int | None = None) -> Tou
     and no touch: they leave its cost unchanged."""
     if not datasets:
         raise InvalidValueError("a fleet needs at least one robot's touches")
+    for i, d in enumerate(datasets):
+        if not isinstance(d, TouchData):
+            raise InvalidValueError(
+                f"robot {i}: {type(d).__name__} is not touches; make them with "
+                "jaxcal.refine.data.touches_of(dataset) or TouchData.from_arrays"
+            )
     m = max(d.n_rows for d in datasets) if rows is None else int(rows)
     n = {d.q.shape[-1] for d in datasets}
     if len(n) != 1:
@@ -152,6 +158,11 @@ def fit_fleet(
     from them (:func:`jax.make_array_from_process_local_data`) and each process gets back the
     whole fleet's result as a global array (read its own shards with
     ``addressable_shards``)."""
+    if not isinstance(batch, TouchData):
+        raise InvalidValueError(
+            f"fit_fleet takes the robots' touches stacked into one TouchData, got "
+            f"{type(batch).__name__}: pass stack_touches([touches_1, touches_2, ...])"
+        )
     if batch.q.ndim != 3:
         raise ShapeError(f"a fleet batch has q (robots, rows, joints); got {batch.q.shape}")
     mesh = robot_mesh() if mesh is None else mesh
