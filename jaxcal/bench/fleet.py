@@ -31,7 +31,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.experiments.paper import worker_pool
-from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
+from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
 from jaxcal.refine import Refinement, SolverSettings, TouchModel
 from jaxcal.refine.data import touches_of, usable_rows
@@ -169,14 +169,13 @@ def kinematic_fleet(args, robot, guess, groups, noise_mm: float) -> dict:
     ref = Refinement(
         TouchModel(robot, guess, groups=groups), solver=SolverSettings(linear_solver=args.solver)
     )
-    mesh = robot_mesh()
     t0 = time.perf_counter()
-    out = jax.block_until_ready(fit_fleet(ref, fit_rows, mesh=mesh))
+    out = jax.block_until_ready(fit_fleet(ref, fit_rows))
     first_s = time.perf_counter() - t0
     runs = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(fit_fleet(ref, fit_rows, mesh=mesh))
+        jax.block_until_ready(fit_fleet(ref, fit_rows))
         runs.append(time.perf_counter() - t0)
     steady = float(np.median(runs))
     err = held_out_mm(ref.model, out.fit.theta, held)

@@ -5,7 +5,6 @@ code out).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import signal
 from pathlib import Path
@@ -165,10 +164,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     data = training_data(args.data)
     training = f"training {args.model.upper()}"
     with progress_bars() as bars:
-        with bars.task(training) if args.model == "m1" else contextlib.nullcontext():
-            model, report = train_model(
-                args.model, data, seed=args.seed, progress=bars.prefixed(training)
-            )
+        model, report = train_model(
+            args.model, data, seed=args.seed, progress=bars.prefixed(training)
+        )
     path = save_model(
         args.out,
         model,

@@ -177,10 +177,9 @@ def run_twin(
         ds = collection.dataset
         hit = ds.touched
         training = f"training {kind.upper()}"
-        with bars.task(training) if kind == "m1" else contextlib.nullcontext():
-            model_path, report = train_on_collection(
-                kind, collection, out / "collection", out, seed, rec, bars.prefixed(training)
-            )
+        model_path, report = train_on_collection(
+            kind, collection, out / "collection", out, seed, rec, bars.prefixed(training)
+        )
         log(f"trained {kind}: {json.dumps({k: v for k, v in report.items() if k != 'hyper'})}")
         ev = evaluate_on_twin(
             out / "evaluation",

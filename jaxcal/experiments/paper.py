@@ -18,7 +18,6 @@ process. Writes ``results.json`` and the figures into the run folder (default
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -233,10 +232,9 @@ def run(
         evals, reports = {}, {}
         for kind in models:
             training = f"training {kind.upper()}"
-            with bars.task(training) if kind == "m1" else contextlib.nullcontext():
-                path, reports[kind] = common.train_on_collection(
-                    kind, col, out / "m1-2s", out, seed, rec, bars.prefixed(training)
-                )
+            path, reports[kind] = common.train_on_collection(
+                kind, col, out / "m1-2s", out, seed, rec, bars.prefixed(training)
+            )
             n_eval = sizes["eval_random"] + sizes["eval_edge"]
             log(f"evaluating {kind} on {n_eval} new targets ...")
             evals[kind] = pool.submit(

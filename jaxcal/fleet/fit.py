@@ -39,6 +39,27 @@ AXIS = "robots"
 FLEET_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
 
 
+def _pad(data: TouchData, extra: int) -> TouchData:
+    """``data`` with ``extra`` more entries along its first axis (rows of one robot, or robots
+    of a batch): copies of the first entry's joints, goals and torques, with no pixel, no touch
+    and weight 0 (they add nothing to any cost)."""
+    if extra == 0:
+        return data
+
+    def pad(a, blank: bool):
+        rest = jnp.broadcast_to(a[:1], (extra, *a.shape[1:]))
+        return jnp.concatenate([a, jnp.zeros_like(rest) if blank else rest], axis=0)
+
+    return TouchData(
+        q=pad(data.q, False),
+        px=pad(data.px, True),
+        touched=pad(data.touched, True),
+        weight=pad(data.weight, True),
+        q_goal=pad(data.q_goal, False),
+        tau=pad(data.tau, False),
+    )
+
+
 def stack_touches(datasets: Sequence[TouchData], rows: int | None = None) -> TouchData:
     """One robot's :class:`TouchData` per entry, stacked (R, m, ...) with ``m`` = ``rows``
     (default: the longest). Padding rows repeat the robot's first row's joints with weight 0
@@ -62,22 +83,7 @@ def stack_touches(datasets: Sequence[TouchData], rows: int | None = None) -> Tou
             raise ShapeError(f"robot {i} has {k} rows, more than the {m} asked for")
         if k == 0:
             raise InvalidValueError(f"robot {i} has no touches")
-
-        def pad(a, fill=None, k=k):
-            a = jnp.asarray(a)
-            rest = jnp.broadcast_to(a[:1] if fill is None else fill, (m - k, *a.shape[1:]))
-            return jnp.concatenate([a, rest.astype(a.dtype)], axis=0)
-
-        out.append(
-            TouchData(
-                q=pad(d.q),
-                px=pad(d.px, 0.0),
-                touched=pad(d.touched, 0.0),
-                weight=pad(d.weight, 0.0),
-                q_goal=pad(d.q_goal),
-                tau=pad(d.tau),
-            )
-        )
+        out.append(_pad(jax.tree.map(jnp.asarray, d), m - k))
     return jax.tree.map(lambda *a: jnp.stack(a), *out)
 
 
@@ -122,24 +128,9 @@ def fleet_function(ref: Refinement, mesh: Mesh | None = None):
 
 
 def _pad_robots(batch: TouchData, multiple: int) -> tuple[TouchData, int]:
+    """``batch`` padded to a multiple of ``multiple`` robots, and its own robot count."""
     r = int(batch.q.shape[0])
-    extra = (-r) % multiple
-    if extra == 0:
-        return batch, r
-
-    def pad(a, zero):
-        rest = jnp.broadcast_to(a[:1], (extra, *a.shape[1:]))
-        return jnp.concatenate([a, jnp.zeros_like(rest) if zero else rest], axis=0)
-
-    padded = TouchData(
-        q=pad(batch.q, False),
-        px=pad(batch.px, True),
-        touched=pad(batch.touched, True),
-        weight=pad(batch.weight, True),
-        q_goal=pad(batch.q_goal, False),
-        tau=pad(batch.tau, False),
-    )
-    return padded, r
+    return _pad(batch, (-r) % multiple), r
 
 
 def fit_fleet(

@@ -130,6 +130,8 @@ def train_model(
             report["fit"] = "affine least squares of the commanded targets (no located screen)"
         err = np.linalg.norm(np.asarray(model(data.px))[:, :2] - data.c_s[:, :2], axis=1)
         report["train_err_mm"] = float(err.mean() * 1e3)
+        if progress is not None:  # built, not trained: one step
+            progress("built from the collection", 1, 1)
         return model, report
     if kind == "m3" and not np.all(np.isfinite(data.c_s)):
         raise InvalidValueError("m3 needs the targets' z: these data did not record it")
