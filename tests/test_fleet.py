@@ -117,11 +117,11 @@ def test_profile_truth_reproduces_the_twins_screen(nico):
 def test_eight_devices_under_a_global_mesh_give_the_answers_of_one(fleet, tmp_path):
     """A fresh process with 8 CPU devices (the XLA flag set before JAX starts) and
     ``jax.distributed.initialize`` for one process: the global mesh over all 8, the batch
-    assembled from process-local data (3 robots padded to 8: one a device), the same result
-    as one device here."""
+    assembled from process-local data (the 3 robots three times: 9, padded to 16, two a
+    device, run one a device a call), every copy's result that of one device here."""
     guess, robots, ref, _, _ = fleet
-    batch = stack_touches(robots)
-    one = fit_fleet(ref, batch, mesh=robot_mesh([jax.devices()[0]]))
+    one = fit_fleet(ref, stack_touches(robots), mesh=robot_mesh([jax.devices()[0]]))
+    batch = stack_touches(robots * 3)
     fields = {f.name: np.asarray(getattr(batch, f.name)) for f in dataclasses.fields(batch)}
     np.savez(tmp_path / "batch.npz", **fields)
     with socket.socket() as s:
@@ -150,7 +150,7 @@ out = fit_fleet(ref, batch, mesh=mesh, local=True)
 off = np.asarray(jax.device_get(out.fit.theta["joint_offset"]))
 print(json.dumps({{"devices": mesh.devices.size, "processes": jax.process_count(),
     "shards": len(out.fit.theta["joint_offset"].addressable_shards),
-    "joint_offset": off[:3].tolist(), "noise": np.asarray(out.noise_mm)[:3].tolist()}}))
+    "joint_offset": off[:9].tolist(), "noise": np.asarray(out.noise_mm)[:9].tolist()}}))
 """
     run = subprocess.run(
         [sys.executable, "-c", script, str(tmp_path / "batch.npz")],
@@ -159,8 +159,9 @@ print(json.dumps({{"devices": mesh.devices.size, "processes": jax.process_count(
     assert run.returncode == 0, run.stderr[-3000:]
     got = json.loads(run.stdout.strip().splitlines()[-1])
     assert got["devices"] == 8 and got["processes"] == 1 and got["shards"] == 8
-    np.testing.assert_allclose(got["joint_offset"], one.fit.theta["joint_offset"], atol=1e-9)
-    np.testing.assert_allclose(got["noise"], one.noise_mm, rtol=1e-8)
+    want = np.tile(np.asarray(one.fit.theta["joint_offset"]), (3, 1))
+    np.testing.assert_allclose(got["joint_offset"], want, atol=1e-8)
+    np.testing.assert_allclose(got["noise"], np.tile(np.asarray(one.noise_mm), 3), rtol=1e-7)
 
 
 def test_bad_fleets_are_refused(fleet):

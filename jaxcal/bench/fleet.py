@@ -31,7 +31,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.experiments.paper import worker_pool
-from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, stack_touches
+from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
 from jaxcal.refine import Refinement, SolverSettings, TouchModel
 from jaxcal.refine.data import touches_of, usable_rows
@@ -178,6 +178,7 @@ def kinematic_fleet(args, robot, guess, groups, noise_mm: float) -> dict:
         jax.block_until_ready(fit_fleet(ref, fit_rows))
         runs.append(time.perf_counter() - t0)
     steady = float(np.median(runs))
+    same = one_device_check(ref, fit_rows, out) if jax.device_count() > 1 else None
     err = held_out_mm(ref.model, out.fit.theta, held)
     # the truth in the fit's own bodies (the generator moves more of them)
     common = [gen.bodies.index(b) for b in ref.model.bodies]
@@ -197,8 +198,24 @@ def kinematic_fleet(args, robot, guess, groups, noise_mm: float) -> dict:
         "steps_max": int(np.asarray(out.fit.steps).max()),
         "held_out": _distribution(err),
         "parameter_errors": _parameter_errors(ref.model, out.fit.theta, truth),
+        "one_device_check": same,
         "_err": err,
     }
+
+
+def one_device_check(ref: Refinement, batch, out, robots: int = 32) -> dict:
+    """The first ``robots`` robots fitted again on one device: the largest difference from the
+    fleet's own (all devices) result, per group and for the noise."""
+    k = min(robots, int(batch.q.shape[0]))
+    first = jax.tree.map(lambda a: a[:k], batch)
+    alone = fit_fleet(ref, first, mesh=robot_mesh(jax.devices()[:1]))
+    theta = {
+        g: float(np.abs(np.asarray(alone.fit.theta[g]) - np.asarray(out.fit.theta[g])[:k]).max())
+        for g in ref.model.groups
+    }
+    noise = np.abs(np.asarray(alone.noise_mm) - np.asarray(out.noise_mm)[:k]).max()
+    return {"robots": k, "devices": jax.device_count(), "max_abs_diff": theta,
+            "noise_max_abs_diff_mm": float(noise)}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -248,6 +265,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{kin['first_call_s']:.1f} s); held-out error {kin['held_out']['mean_mm']:.2f} mm "
           f"mean, p95 {kin['held_out']['p95_mm']:.2f}, worst {kin['held_out']['worst_mm']:.2f}",
           flush=True)  # fmt: skip
+    if kin["one_device_check"]:
+        c = kin["one_device_check"]
+        print(f"# {c['devices']} devices against one, first {c['robots']} robots: parameters "
+              f"within {max(c['max_abs_diff'].values()):.1e}, noise within "
+              f"{c['noise_max_abs_diff_mm']:.1e} mm", flush=True)  # fmt: skip
     if phys:
         a, b = phys.pop("_err"), kin["_err"]
         ks = stats.ks_2samp(a[np.isfinite(a)], b[np.isfinite(b)])

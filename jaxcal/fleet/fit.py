@@ -133,6 +133,19 @@ def _pad_robots(batch: TouchData, multiple: int) -> tuple[TouchData, int]:
     return _pad(batch, (-r) % multiple), r
 
 
+def robots_per_call(mesh: Mesh) -> int | None:
+    """How many robots each device takes in one compiled call on ``mesh``: all of its share
+    (``None``), except on a mesh of several CPU devices, where it is one. Several host-platform
+    CPU devices running batched LAPACK factorisations (the LM step's QR or Cholesky) at once
+    deadlock in jaxlib 0.10.2's CPU runtime (measured: two devices, 50 QRs each, hang; one
+    each does not); one robot a device a call keeps them apart, at no cost on a CPU whose
+    cores the devices share."""
+    devices = list(mesh.devices.flat)
+    if len(devices) > 1 and all(d.platform == "cpu" for d in devices):
+        return 1
+    return None
+
+
 def fit_fleet(
     ref: Refinement,
     batch: TouchData,
@@ -148,7 +161,8 @@ def fit_fleet(
     process's robots only, every process passing the same count; the global batch is assembled
     from them (:func:`jax.make_array_from_process_local_data`) and each process gets back the
     whole fleet's result as a global array (read its own shards with
-    ``addressable_shards``)."""
+    ``addressable_shards``). On a mesh of several CPU devices the devices' shares run one robot
+    a device at a time (:func:`robots_per_call`); the result is the same."""
     if not isinstance(batch, TouchData):
         raise InvalidValueError(
             f"fit_fleet takes the robots' touches stacked into one TouchData, got "
@@ -160,7 +174,6 @@ def fit_fleet(
     n_dev = mesh.devices.size
     init = ref.initial() if init is None else {**ref.initial(), **init}
     priors = ref.prior_arrays()
-    fn = _function(ref, mesh)
     rows = NamedSharding(mesh, PartitionSpec(AXIS))
     if local:
         per = n_dev // jax.process_count()
@@ -168,10 +181,50 @@ def fit_fleet(
         glob = jax.tree.map(
             lambda a: jax.make_array_from_process_local_data(rows, np.asarray(a)), batch
         )
-        return fn(glob, init, priors)
+        return _run(ref, mesh, glob, init, priors)
     batch, r = _pad_robots(batch, n_dev)
-    out = fn(jax.device_put(batch, rows), init, priors)
+    out = _run(ref, mesh, jax.device_put(batch, rows), init, priors)
     return jax.tree.map(lambda a: a[:r], out)
+
+
+def _run(ref: Refinement, mesh: Mesh, batch: TouchData, init: dict, priors: dict) -> FleetFit:
+    """The fleet fit of a global ``batch`` sharded over ``mesh``: one call, or (see
+    :func:`robots_per_call`) one call per robot of each device's share, every device taking
+    the next robot of its own share (shard-local slicing and stacking: no data moves)."""
+    fn = _function(ref, mesh)
+    n_dev = mesh.devices.size
+    share = int(batch.q.shape[0]) // n_dev
+    if robots_per_call(mesh) is None or share == 1:
+        return fn(batch, init, priors)
+    helpers = _chunk_helpers(ref, mesh)
+    outs = [fn(helpers["take"](batch, i), init, priors) for i in range(share)]
+    return helpers["stack"](outs)
+
+
+def _chunk_helpers(ref: Refinement, mesh: Mesh) -> dict:
+    """Jitted shard-local slicing (robot ``i`` of every device's share) and the stacking of
+    the per-call results back into the batch's robot order, kept on the refinement."""
+    cache = ref.__dict__.setdefault("_fleet_chunkers", {})
+    key = (tuple(d.id for d in mesh.devices.flat), mesh.axis_names)
+    if key not in cache:
+        n_dev = mesh.devices.size
+        rows = NamedSharding(mesh, PartitionSpec(AXIS))
+
+        def take(batch, i):
+            def one(a):
+                shares = a.reshape(n_dev, -1, *a.shape[1:])
+                return jax.lax.dynamic_index_in_dim(shares, i, axis=1, keepdims=False)
+
+            return jax.tree.map(one, batch)
+
+        def stack(outs):
+            return jax.tree.map(lambda *a: jnp.stack(a, axis=1).reshape(-1, *a[0].shape[1:]), *outs)
+
+        cache[key] = {
+            "take": jax.jit(take, out_shardings=rows),
+            "stack": jax.jit(stack, out_shardings=rows),
+        }
+    return cache[key]
 
 
 def _function(ref: Refinement, mesh: Mesh):
