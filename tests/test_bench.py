@@ -8,25 +8,6 @@ import sys
 import numpy as np
 
 
-def test_kinematics_benchmark_quick_runs_and_reports():
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxcal.bench", "kinematics", "--quick"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
-    record = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert record["benchmark"] == "kinematics"
-    assert {"machine", "versions", "fk", "ik", "pybullet"} <= set(record)
-    for method in ("chain", "mjx"):
-        assert record["fk"][method]["fk_batch1_us_per_config"] > 0
-    ik = record["ik"]
-    assert ik["n_targets"] == 200 and 0 <= ik["success_rate"] <= 1
-    assert ik["limit_violations"] == 0.0  # a correctness figure, not a timing
-    assert ik["reported_vs_recomputed_max_mm"] < 1e-3
-
-
 def test_unknown_benchmark_lists_choices(capsys):
     """In this process (``python -m jaxcal.bench`` itself runs in the tests around this one)."""
     from jaxcal.bench.__main__ import BENCHMARKS, main

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+from jaxcal.paths import shared_dir
+
+SHARED = shared_dir()  # ../shared beside the repository, or $JAXCAL_SHARED
 NICO_URDF_DIR = SHARED / "nico" / "urdf"
 NICO_URDFS = ("nico_upper_rh6d_r.urdf", "nico_upper_rh6d.urdf")
 

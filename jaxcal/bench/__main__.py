@@ -1,4 +1,5 @@
-"""``python -m jaxcal.bench NAME [options]``: run one benchmark (see ``--help``)."""
+"""``python -m jaxcal.bench NAME [options]``: run one benchmark; with no name, every benchmark in
+turn (:mod:`jaxcal.bench.suite`). See ``--help``."""
 
 from __future__ import annotations
 
@@ -23,9 +24,17 @@ BENCHMARKS = {
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print(f"usage: python -m jaxcal.bench NAME [options]; NAME is one of {sorted(BENCHMARKS)}")
-        return 0 if argv else 2
+    if argv and argv[0] in ("-h", "--help"):
+        print(
+            f"usage: python -m jaxcal.bench NAME [options]; NAME is one of {sorted(BENCHMARKS)}\n"
+            "       python -m jaxcal.bench [--out DIR] [--only A,B] [--skip A,B] [--quick]: "
+            "every benchmark in turn, one JSON file each and a summary table"
+        )
+        return 0
+    if not argv or argv[0].startswith("-"):
+        from jaxcal.bench import suite  # the suite imports rich and the headlines: only here
+
+        return suite.main(argv)
     name, rest = argv[0], argv[1:]
     if name not in BENCHMARKS:
         print(f"unknown benchmark {name!r}; valid choices: {sorted(BENCHMARKS)}", file=sys.stderr)

@@ -8,6 +8,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
+from datetime import UTC, datetime
 from importlib import metadata
 
 
@@ -68,6 +69,7 @@ def emit(name: str, figures: dict, extra_versions: tuple[str, ...] = ()) -> None
     """Print the benchmark's JSON line (the last line of stdout)."""
     record = {
         "benchmark": name,
+        "utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "machine": machine(),
         "versions": versions(*extra_versions),
         **figures,
