@@ -79,3 +79,4 @@ def test_a_stale_block_is_found_and_rewritten(tmp_path):
     with pytest.raises(InvalidValueError, match="'missing'.*have \\['x'\\]"):
         report.stale_blocks(doc.read_text(), records)
     assert report.main(args) == 2
+    assert report.main(["--file", str(tmp_path / "none.md")]) == 2

@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="change nothing; exit 1 if stale")
     args = ap.parse_args(argv)
     path, records = Path(args.file), Path(args.records)
+    if not path.is_file():
+        print(f"error: no document {path} (--file)", file=sys.stderr)
+        return 2
     text = path.read_text()
     try:
         stale = stale_blocks(text, records)

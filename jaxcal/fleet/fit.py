@@ -119,7 +119,8 @@ def fleet_function(ref: Refinement, mesh: Mesh | None = None):
     """The jitted fleet fit of ``ref``: ``f(batch, init, priors)`` with ``batch`` a stacked
     :class:`TouchData` (R, m, ...) whose robot count divides among ``mesh``'s devices, ``init``
     and ``priors`` shared (:meth:`Refinement.initial`, :meth:`Refinement.prior_arrays`).
-    Pure: it composes in a user's own ``jit``."""
+    Pure: it composes in a user's own ``jit``. On a mesh of several CPU devices give it one
+    robot a device per call (:func:`robots_per_call`; :func:`fit_fleet` does)."""
     batched = jax.vmap(_two_stage(ref), in_axes=(0, None, None))
     if mesh is None:
         return jax.jit(batched)
