@@ -45,7 +45,7 @@ def test_the_suite_refuses_unknown_names():
     assert "unknown benchmark(s) ['nope']" in proc.stderr and "fleet" in proc.stderr
     from jaxcal.bench.__main__ import BENCHMARKS
 
-    assert list(SUITE) == [n for n in SUITE if n in BENCHMARKS] and set(SUITE) == set(BENCHMARKS)
+    assert set(SUITE) == set(BENCHMARKS)  # the suite runs every registered benchmark
 
 
 def test_benchmarks_md_matches_its_records():

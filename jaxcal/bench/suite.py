@@ -8,8 +8,10 @@ defaults to ``logs/bench-<UTC time>``. To refresh the measured figures of BENCHM
 with ``--out docs/benchmarks`` and then ``python -m jaxcal.bench.report``.
 
 ``--quick`` runs every benchmark in its smoke form (small sizes: the same code paths, figures
-that mean nothing); ``--only`` / ``--skip`` pick benchmarks by name. The full suite takes hours
-on a 2-core CPU (the fault matrix and the 10,000-touch load run alone take about 45 and 57 min).
+that mean nothing; twin_fidelity and refine have no smaller form and run in full, the paper
+experiment is left out); ``--only`` / ``--skip`` pick benchmarks by name. The full suite takes
+about 50 min on a 2-core Intel Xeon and over 2 h on an AMD EPYC (the fault matrix and the load
+run: 21 and 10 min on the first, 45 and 57 min on the second).
 """
 
 from __future__ import annotations
@@ -82,12 +84,12 @@ def run_one(name: str, args: list[str], out: Path, timeout: float | None) -> dic
 def _last_json(log: Path) -> dict | None:
     """The benchmark's JSON line: the last line of its output that parses as an object."""
     for line in reversed(log.read_text(errors="replace").splitlines()):
-        line = line.strip()
-        if line.startswith("{"):
-            try:
-                return json.loads(line)
-            except json.JSONDecodeError:
-                return None
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict):
+            return record
     return None
 
 

@@ -192,20 +192,19 @@ def _run(ref: Refinement, mesh: Mesh, batch: TouchData, init: dict, priors: dict
     """The fleet fit of a global ``batch`` sharded over ``mesh``: one call, or (see
     :func:`robots_per_call`) one call per robot of each device's share, every device taking
     the next robot of its own share (shard-local slicing and stacking: no data moves)."""
-    fn = _function(ref, mesh)
-    n_dev = mesh.devices.size
-    share = int(batch.q.shape[0]) // n_dev
+    fns = _functions(ref, mesh)
+    share = int(batch.q.shape[0]) // mesh.devices.size
     if robots_per_call(mesh) is None or share == 1:
-        return fn(batch, init, priors)
-    helpers = _chunk_helpers(ref, mesh)
-    outs = [fn(helpers["take"](batch, i), init, priors) for i in range(share)]
-    return helpers["stack"](outs)
+        return fns["fit"](batch, init, priors)
+    outs = [fns["fit"](fns["take"](batch, i), init, priors) for i in range(share)]
+    return fns["stack"](outs)
 
 
-def _chunk_helpers(ref: Refinement, mesh: Mesh) -> dict:
-    """Jitted shard-local slicing (robot ``i`` of every device's share) and the stacking of
-    the per-call results back into the batch's robot order, kept on the refinement."""
-    cache = ref.__dict__.setdefault("_fleet_chunkers", {})
+def _functions(ref: Refinement, mesh: Mesh) -> dict:
+    """Compiled once per refinement and mesh (kept on the refinement): the fleet fit
+    (:func:`fleet_function`), the shard-local slicing of robot ``i`` of every device's share,
+    and the stacking of per-call results back into the batch's robot order."""
+    cache = ref.__dict__.setdefault("_fleet_functions", {})
     key = (tuple(d.id for d in mesh.devices.flat), mesh.axis_names)
     if key not in cache:
         n_dev = mesh.devices.size
@@ -222,16 +221,8 @@ def _chunk_helpers(ref: Refinement, mesh: Mesh) -> dict:
             return jax.tree.map(lambda *a: jnp.stack(a, axis=1).reshape(-1, *a[0].shape[1:]), *outs)
 
         cache[key] = {
+            "fit": fleet_function(ref, mesh),
             "take": jax.jit(take, out_shardings=rows),
             "stack": jax.jit(stack, out_shardings=rows),
         }
-    return cache[key]
-
-
-def _function(ref: Refinement, mesh: Mesh):
-    """One compiled fleet fit per refinement and mesh (kept on the refinement)."""
-    cache = ref.__dict__.setdefault("_fleet_functions", {})
-    key = (tuple(d.id for d in mesh.devices.flat), mesh.axis_names)
-    if key not in cache:
-        cache[key] = fleet_function(ref, mesh)
     return cache[key]
