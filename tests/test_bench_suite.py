@@ -39,7 +39,7 @@ def test_the_suite_runs_benchmarks_into_one_json_file_each_and_a_summary(tmp_pat
 def test_the_suite_refuses_unknown_names():
     proc = subprocess.run(
         [sys.executable, "-m", "jaxcal.bench", "--only", "kinematics,nope"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode != 0
     assert "unknown benchmark(s) ['nope']" in proc.stderr and "fleet" in proc.stderr

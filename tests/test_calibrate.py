@@ -75,11 +75,16 @@ def test_run_folder_holds_config_journal_dataset_recording_summary(reference):
     # (IK accepts a target within the workspace's tolerance: a grid node on the reach limit is
     # reached to 0.1 mm; the others converge)
     assert np.all(ds.ik_residual_m < 5e-4) and np.median(ds.ik_residual_m) < 2e-5
+    # M1 aims mm off, like the paper's (the twin's M1 at 2 s: 4.3 +- 2.3 mm over 250 touches,
+    # BENCHMARKS.md). This run (a 2 x 3 grid, 13 touches, seed 0) measures 13.7-42.5 px, mean
+    # 23.0 px, and in the located screen's metric a mean of 5.9 mm (max 10.6): the bounds are
+    # these +50 % (twice as far off fails), and under half the mean (a target map that knew the
+    # twin's truth would be off by its noise and repeatability, about 1 mm)
     err_px = np.linalg.norm(ds.c_r - ds.target_px, axis=1)[ds.touched]
-    assert np.all(err_px < 150) and np.mean(err_px) > 5  # mm off, like the paper's M1
+    assert np.all(err_px < 64) and 11 < np.mean(err_px) < 35, err_px
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_touches"] == N_SMALL and summary["misses"] == miss.sum()
-    assert 3 < summary["m1_error_mm"]["mean"] < 30
+    assert 3 < summary["m1_error_mm"]["mean"] < 8.8, summary["m1_error_mm"]
 
 
 def test_the_touches_aim_with_the_callers_target_map(reference, tmp_path):
@@ -351,15 +356,20 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
 
     frame = cal.locate()
     assert len(prompts) == 3 and "reference point 1/3" in prompts[0]
-    # the located map has about the twin screen's pixel pitch and lies flat like it
-    # (in the simulator's nominal kinematics: the twin's joint offsets stretch it by up to ~20 %)
-    np.testing.assert_allclose(frame.pitch_mm, reality.pitch_m * 1e3, rtol=0.25)
+    # the located map has about the twin screen's pixel pitch and lies flat like it, in the
+    # simulator's nominal kinematics: the twin's joint offsets stretch px_y by 19 % (seeds 0, 1,
+    # 2: 19.2, 19.2, 19.4 %) and px_x hardly (0.4, 0.7, 0.9 %); bounds: px_x 2 %, px_y 25 %
+    # (the stretch +30 %)
+    stretch = frame.pitch_mm / (reality.pitch_m * 1e3) - 1
+    assert np.all(np.abs(stretch) < [0.02, 0.25]), stretch
     # the joints are read with the finger pressed on the glass (the hand aims 1 cm below the
     # guessed surface, which lies below the default twin's: the glass holds the arm up), the
     # pixels at first contact, with shoulder_z's read-back noise on three points: the map is
     # skewed by a few degrees (seed 0: 5.3; seeds 1, 2: 3.6, 4.6; without that noise 4.4;
-    # an automatic location, read at first contact: 1-2)
-    assert abs(frame.normal[2]) > 0.98 and abs(frame.skew_deg) < 10
+    # an automatic location, read at first contact: 1-2) and tilted (seeds 0, 1, 2: 5.5, 5.3,
+    # 5.3 deg; the twin's panel: 1.1 deg); bounds: the seed's figures +50 %
+    tilt_deg = np.degrees(np.arccos(abs(frame.normal[2])))
+    assert tilt_deg < 8.0 and abs(frame.skew_deg) < 8.0, (tilt_deg, frame.skew_deg)
     # touches paired with the wrong points' joints mirror an axis (or skew it by 15-30 degrees)
     assert np.dot(frame.u, guess.u) > 0 and np.dot(frame.v, guess.v) > 0
     assert np.all(frame.residual_mm < 1e-6)  # three points: an exact fit
@@ -493,7 +503,7 @@ def test_touch_faults_through_evdev_are_skipped_or_pressed_again(reference, tmp_
     """The twin's touches through evdev's reader, with a fault on five touches' presses: a
     double touch and a lost lift change nothing, a ghost is skipped, and the presses whose
     touch-down was lost (SYN_DROPPED, the panel unplugged and back) are pressed again."""
-    from jaxcal.bench._fault_rigs import MATCH_PX, evdev_rig
+    from jaxcal.bench._fault_rigs import evdev_rig, score
 
     _, ref = reference
     rig = evdev_rig(tmp_path)
@@ -509,10 +519,17 @@ def test_touch_faults_through_evdev_are_skipped_or_pressed_again(reference, tmp_
     ).dataset  # fmt: skip
     assert [g["touch"] for g in ds.meta["ghosts"]] == [2] and ds.meta["repressed"] == [5, 8]
     assert list(ds.status) == list(ref.dataset.status)
-    np.testing.assert_array_equal(ds.c_r[:2], ref.dataset.c_r[:2])  # before the first change
-    hit = ref.dataset.touched
-    shift = np.linalg.norm(ds.c_r[hit] - ref.dataset.c_r[hit], axis=1)
-    assert shift.max() <= MATCH_PX, shift
+    # the double, the ghost and the lost lift change nothing: up to the first press made again
+    # the records are the very ones of the fault-free run (the same moments, to evdev's 1 us)
+    first = min(ds.meta["repressed"])
+    for col in ("c_r", "j_r", "j_s", "target_px"):
+        np.testing.assert_array_equal(ds.columns[col][:first], ref.dataset.columns[col][:first])
+    np.testing.assert_allclose(ds.t_touch_s[:first], ref.dataset.t_touch_s[:first], atol=1e-6)
+    # from there on the twin's noise draws differ (a press made again draws too): every record
+    # is still there (matched by index, set and target, not by where it landed) and no touch
+    # moved beyond that noise (SAME_TOUCH_PX, 8.5 px = 2.1 mm; measured: at most 3.2 px)
+    s = score(ds, ref.dataset)
+    assert (s["lost"], s["changed"]) == (0, 0), s
 
 
 def test_a_resume_names_the_setting_that_differs(tmp_path):

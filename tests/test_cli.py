@@ -43,7 +43,7 @@ def test_console_script_is_installed():
     exe = shutil.which("jaxcal") or str(
         __import__("pathlib").Path(sys.executable).with_name("jaxcal")
     )
-    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0 and "convert" in proc.stdout and "lint" in proc.stdout
 
 

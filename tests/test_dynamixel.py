@@ -3,6 +3,7 @@ end against the virtual bus (Protocol 1.0 and 2.0), including its error paths.""
 
 import dataclasses
 import json
+import logging
 import math
 import time
 
@@ -279,14 +280,20 @@ def test_arm_limits_are_constants_within_the_motor_limits(p1):
         assert arm.joint_names == JOINT_NAMES
 
 
-def test_a_servo_that_stops_short_ends_the_move_without_error(vbus):
+def test_a_servo_that_stops_short_ends_the_move_without_error(vbus, caplog):
     bench = _reset(vbus, 1.0, offset_ticks={5: -40})  # the elbow sags 40 ticks under load
     with bench.arm() as arm:
         arm.set_torque(True)
         q1 = arm.read_joints() + np.array([0.1, 0.1, 0.1, 0.2, 0.1, 0.05])
+        caplog.clear()
         t0 = time.monotonic()
-        arm.move_to(q1, 0.2)  # ends 0.2 s (duration) + 0.05 s (settle) later, before the timeout
-        assert 0.2 <= time.monotonic() - t0 < 0.2 + 0.5
+        with caplog.at_level(logging.INFO, logger="jaxcal.backends.dynamixel"):
+            arm.move_to(q1, 0.2)  # ends once 0.2 s (duration) passed and nothing moved for 0.05
+        # a lower bound only: the driver waits at least the duration before it calls a joint
+        # stopped; that it ended as stopped (not at the timeout, 0.5 s later) says its log
+        assert time.monotonic() - t0 >= 0.2
+        ended = [r.getMessage() for r in caplog.records if r.name == "jaxcal.backends.dynamixel"]
+        assert ended == ["move ended short of the goal by [0, 0, 0, 40, 0, 0] ticks (stopped)"]
         short = CFG.joints_to_ticks(arm.read_joints()) - CFG.joints_to_ticks(q1)
         assert short[3] == -40 and np.all(short[[0, 1, 2, 4, 5]] == 0)
 

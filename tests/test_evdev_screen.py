@@ -6,10 +6,12 @@ and parsed by evdev's own C reader (``EventIO.read``), as on a real screen."""
 import errno
 import logging
 import os
+import select
 import socket
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from evdev import AbsInfo
@@ -231,14 +233,62 @@ def test_out_of_range_values_are_clamped_and_counted(pipe, screen, caplog):
     assert screen.to_px(AX.max + 500, -20)[0] > 1919  # the mapping itself does not clamp
 
 
-def test_timeouts_return_none_within_the_timeout(pipe, screen):
+class SimClock:
+    """A simulated clock for a module's ``time`` and ``select``: time passes only while the code
+    blocks (``sleep``, or ``select`` with nothing to read), by exactly the time it asked for, so
+    a wait's length is checked without the wall clock of a busy machine. ``select`` looks
+    without blocking; ``waits`` records every blocking time asked for."""
+
+    def __init__(self, start: float = 100.0):
+        self.start = self.now = start
+        self.waits: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.waits.append(seconds)
+        self.now += seconds
+
+    def select(self, rlist, wlist, xlist, timeout=None):
+        assert timeout is not None, "a wait without a timeout"
+        assert len(self.waits) < 100, f"still polling after 100 waits: {self.waits[:5]} ..."
+        ready = select.select(rlist, wlist, xlist, 0)
+        if not any(ready):
+            self.sleep(timeout)
+        return ready
+
+    def install(self, monkeypatch, module) -> None:
+        monkeypatch.setattr(
+            module, "time", SimpleNamespace(monotonic=self.monotonic, sleep=self.sleep)
+        )
+        monkeypatch.setattr(module, "select", SimpleNamespace(select=self.select))
+
+
+def test_timeouts_return_none_after_the_timeout(pipe, screen, monkeypatch):
+    from jaxcal.backends.evdev import screen as screen_module
+
+    # on the wall clock only a lower bound: None not before the timeout (10 ms of slack for a
+    # select that wakes a clock tick early)
     t0 = time.monotonic()
     assert screen.wait_touch(0.2) is None
-    assert 0.19 <= time.monotonic() - t0 < 0.6
+    assert time.monotonic() - t0 >= 0.19
+    # how long a wait lasts, on a simulated clock: exactly its timeout, then None
+    clock = SimClock()
+    clock.install(monkeypatch, screen_module)
+    assert screen.wait_touch(0.2) is None
+    assert clock.now - clock.start == pytest.approx(0.2, abs=1e-9)
+    assert sum(clock.waits) == pytest.approx(0.2, abs=1e-9)
     send(pipe, down(1.0, 1, 10, 10)[:-1])  # a touch-down frame without its SYN_REPORT
-    t0 = time.monotonic()
-    assert screen.wait_touch(0.0) is None and screen.wait_touch(0.1) is None
-    assert time.monotonic() - t0 < 0.5
+    start = clock.now
+    assert screen.wait_touch(0.0) is None  # reads the frame, never blocks
+    assert clock.now == start
+    assert screen.wait_touch(0.1) is None  # an incomplete frame is no touch: the timeout ends it
+    assert clock.now - start == pytest.approx(0.1, abs=1e-9)
+    # the frame was read and kept: its SYN_REPORT makes the touch at once, without a wait
+    send(pipe, down(1.0, 1, 10, 10)[-1:])
+    start = clock.now
+    assert screen.wait_touch(5.0) == Touch(*px(10, 10), 1.0) and clock.now == start
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(InvalidValueError, match="timeout"):
             screen.wait_touch(bad)
@@ -404,12 +454,35 @@ def test_evemu_write_parse_round_trip(tmp_path):
         parse_evemu("N: x\nE: 0.1 0003\n", "bad.evemu")
 
 
-def test_replay_honours_timestamps(pipe, screen):
+def test_replay_honours_timestamps(pipe, screen, monkeypatch):
+    from jaxcal.backends.evdev import events as events_module
+
     events = [ev for k in range(3) for ev in tap_events(10, 10, 0.1 * k, k, ABS, RES, hold_s=0.05)]
-    t0 = time.monotonic()
-    replay(events, pipe[1], realtime=True, speed=2.0)  # 0.25 s of events at double speed
-    assert 0.11 <= time.monotonic() - t0 < 0.6
+    stamps = [ev.timestamp() for ev in events if (ev.type, ev.code) == (e.EV_SYN, e.SYN_REPORT)]
+    # the pace, on a simulated clock (it moves only in replay's sleeps): each frame is written
+    # when its time stamp less the first's, divided by the speed, has passed
+    clock, written = SimClock(), []
+    write = events_module.write_records
+    with monkeypatch.context() as m:
+        clock.install(m, events_module)
+        m.setattr(
+            events_module, "write_records", lambda fd, d: (written.append(clock.now), write(fd, d))
+        )
+        replay(events, pipe[1], realtime=True, speed=2.0)  # 0.25 s of events at double speed
+    due = [clock.start + (t - stamps[0]) / 2.0 for t in stamps]
+    assert len(stamps) == 6  # 3 taps: a down and an up frame each
+    assert written == pytest.approx(due, abs=1e-9)
     assert [round(t.t, 6) for t in drain(screen)] == [0.0, 0.1, 0.2]
+    # on the wall clock only a lower bound: the last frame is due 0.125 s after the first, and
+    # time.sleep never wakes early (15 ms of slack for the clocks' resolution)
+    r, w = os.pipe()
+    try:
+        t0 = time.monotonic()
+        replay(events, w, realtime=True, speed=2.0)
+        assert time.monotonic() - t0 >= 0.11
+    finally:
+        os.close(r)
+        os.close(w)
 
 
 def test_mm_mapping_from_resolution(pipe):

@@ -20,13 +20,16 @@ from jaxcal.geometry.screen import ScreenFrame, estimate_frame
 from jaxcal.models.m1 import M1
 from jaxcal.robot.scene import nominal_screen_frame
 
-#: profiles (seed, severity, drawn around the default) and the search stage each one needs; the
-#: first two stopped with "no touch at reference point 1" before the search (as did seed 3 at
-#: severity 1.5, which the resume and whole-procedure tests below run)
+#: profiles (seed, severity, drawn around the default), the search stage each one needs and the
+#: most the located plane may tilt [deg]; the first two stopped with "no touch at reference
+#: point 1" before the search (as did seed 3 at severity 1.5, which the resume and
+#: whole-procedure tests below run). The plane is located in the nominal kinematics, which the
+#: profiles' joint offsets deform: it tilts by 6.0, 14.6 and 9.8 deg (measured; the twins'
+#: panels by 1.3, 0.6 and 4.5 deg), so each bound is its figure +30 %, rounded up to a degree
 HARD = [
-    (1, 2.0, "inward"),  # point 1 on the bezel: the arm is blocked without a touch
-    (25, 2.0, "deep"),  # point 1 off the glass, which lies 6 cm below the guessed plane
-    (8, 2.0, "deep"),  # point 2 lies 4 cm above the plane point 1 gives: the approach meets it
+    (1, 2.0, "inward", 8.0),  # point 1 on the bezel: the arm is blocked without a touch
+    (25, 2.0, "deep", 19.0),  # point 1 off the glass, which lies 6 cm below the guessed plane
+    (8, 2.0, "deep", 13.0),  # point 2 4 cm above the plane point 1 gives: the approach meets it
 ]
 
 
@@ -76,9 +79,10 @@ def _triangle_area(px) -> float:
     return 0.5 * abs(x1 * y2 - x2 * y1)
 
 
-def _check_located(cal, frame, journal_path, stage):
+def _check_located(cal, frame, journal_path, stage, profile, tilt_max_deg):
     """The search went through ``stage``, touched each reference point once, kept them spread
-    and the finger within its bound; the located screen lies flat."""
+    and the finger within its bound; the located screen lies flat (within ``tilt_max_deg``) and
+    has about the pixel pitch of ``profile``'s panel."""
     attempts = _attempts(journal_path)
     assert stage in {a["stage"] for a in attempts}, attempts  # the search was needed
     touched = [a["point"] for a in attempts if a["outcome"] == "touch" and a["stage"] != "refine"]
@@ -86,22 +90,28 @@ def _check_located(cal, frame, journal_path, stage):
     screen = [r for r in J.read_journal(journal_path)[0] if r.get("kind") == "screen"][0]
     px = np.array(screen["reference_px"])
     # the points stay spread (inward steps go at most 60 % of the way to the centre) and the
-    # located plane lies flat, its pitch within 30 % of the panel's (joint offsets stretch it)
+    # located plane lies flat (see HARD), its pitch near the twin's panel's: the joint offsets
+    # stretch px_y by 7.5-22 % and px_x by 0.8-7.1 % (measured on the four profiles here), so
+    # px_y within 30 % and px_x within 10 % (the largest stretches +35-40 %)
     assert _triangle_area(px) > 0.3 * _triangle_area(cal.reference_pixels())
-    assert frame.normal[2] > 0.95 and np.all(np.abs(frame.pitch_mm / 0.248 - 1) < 0.3)
+    tilt_deg = np.degrees(np.arccos(frame.normal[2]))
+    assert tilt_deg < tilt_max_deg, (tilt_deg, tilt_max_deg)
+    stretch = frame.pitch_mm / profile.get("screen", "pixel_pitch_mm") - 1
+    assert np.all(np.abs(stretch) < [0.1, 0.3]), stretch
     # never more than search_max_m below the guessed plane (IK reaches its goals to 0.5 mm, and
     # heights count along the estimated plane's normal)
     assert _commanded_heights(journal_path, cal.fk).min() > -cal.cfg.search_max_m - 1e-3
 
 
-@pytest.mark.parametrize(("seed", "severity", "stage"), HARD)
+@pytest.mark.parametrize(("seed", "severity", "stage", "tilt_max_deg"), HARD)
 def test_search_finds_the_reference_points_where_the_plain_descent_did_not(
-    tmp_path, seed, severity, stage
+    tmp_path, seed, severity, stage, tilt_max_deg
 ):
-    cal, journal = _calibration(tmp_path, _profile(seed, severity))
+    profile = _profile(seed, severity)
+    cal, journal = _calibration(tmp_path, profile)
     frame = cal.locate()
     journal.close()
-    _check_located(cal, frame, journal.path, stage)
+    _check_located(cal, frame, journal.path, stage, profile, tilt_max_deg)
 
 
 def test_whole_procedure_on_a_profile_step_1_could_not_locate(tmp_path):
@@ -132,7 +142,8 @@ def test_a_search_killed_midway_resumes_exactly(tmp_path, monkeypatch):
     ref_cal, ref_journal = _calibration(tmp_path, profile, name="ref.jsonl")
     ref_frame = ref_cal.locate()
     ref_journal.close()
-    _check_located(ref_cal, ref_frame, ref_journal.path, "inward")  # point 1 is off the glass
+    # point 1 is off the glass; the plane tilts by 8.6 deg (the twin's panel: 1.6): +30 %
+    _check_located(ref_cal, ref_frame, ref_journal.path, "inward", profile, 12.0)
     records = J.read_journal(ref_journal.path)[0]
     second = [k for k, r in enumerate(records) if r.get("kind") == "reference_attempt"][1]
     kill_at = second - 20  # inside the second descent (the first inward pixel)

@@ -9,6 +9,7 @@ import queue
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -234,6 +235,22 @@ def _lines(stream, out: queue.Queue):
         out.put(line.rstrip("\n"))
 
 
+#: how long a server may take to start before the test calls it hung [s]: a hang guard only
+#: (a busy machine can take minutes to import the stack), not a speed check
+START_GUARD_S = 600.0
+
+
+def _next_line(proc: subprocess.Popen, lines: queue.Queue) -> str:
+    """The server's next line of output; fails at once if the server exited instead."""
+    deadline = time.monotonic() + START_GUARD_S
+    while time.monotonic() < deadline:
+        try:
+            return lines.get(timeout=1.0)
+        except queue.Empty:
+            assert proc.poll() is None, f"the server exited with {proc.returncode}"
+    raise AssertionError(f"the server printed nothing in {START_GUARD_S} s")
+
+
 def test_cli_twin_serve_prints_the_paths_and_the_fifo_carries_touches(goals, tmp_path):
     targets, above = goals
     proc = subprocess.Popen(
@@ -247,7 +264,7 @@ def test_cli_twin_serve_prints_the_paths_and_the_fifo_carries_touches(goals, tmp
         lines: queue.Queue = queue.Queue()
         reader = threading.Thread(target=_lines, args=(proc.stdout, lines), daemon=True)
         reader.start()
-        info = dict(lines.get(timeout=60).split(": ", 1) for _ in range(3))
+        info = dict(_next_line(proc, lines).split(": ", 1) for _ in range(3))
         port, events, axes = info["serial port"], info["touch events"], info["touch axes"]
         assert port.startswith("/dev/") and Path(events).parent == tmp_path
         assert Path(events).is_fifo() and Path(axes).is_file()
@@ -256,7 +273,7 @@ def test_cli_twin_serve_prints_the_paths_and_the_fifo_carries_touches(goals, tmp
         with DynamixelArm(port, **DRIVER) as arm:
             arm.move_to(above[0], 2.0)
             arm.move_to(targets[0], 2.0)
-            touch = screen.wait_touch(5.0)
+            touch = screen.wait_touch(60.0)  # returns with the touch; 60 s guards a hang only
         screen.close()
         assert touch is not None and 0 <= touch.px <= 1919 and 0 <= touch.py <= 1079
     finally:

@@ -13,7 +13,7 @@ def run(code: str, env_extra: dict | None = None) -> str:
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env.update(env_extra or {})
     proc = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600
     )
     assert proc.returncode == 0, proc.stderr
     return proc.stdout.strip()
@@ -45,7 +45,7 @@ def test_warns_when_jax_backend_started_first():
     )
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     proc = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600
     )
     assert "cannot take effect" in proc.stderr
 

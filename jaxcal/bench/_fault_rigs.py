@@ -34,11 +34,18 @@ SEED = 0  # the twin's noise seed
 #: the driver over the "move" clock (see tests/test_twin_hil.py): a wide arrival tolerance, fast
 #: polls; nothing in the physics changes
 DRIVER = {"tolerance_ticks": 32, "poll_interval_s": 0.001}
-#: a touch of the faulted run is lost when it lands farther than this from the reference's [px,
-#: 25 mm]: a run whose timeline a fault changed (a press made again, a resumed move) repeats the
-#: rest within the twin's repeatability (its gear play: mm, rarely 1 cm), and a ghost taken
-#: for the touch lands at least GHOST_MIN_PX (400 px) away
-MATCH_PX = 100.0
+#: the rigs' twin's touch noise [px, std per axis] (the default profile's ``touch_noise_px``)
+TOUCH_NOISE_PX = float(default_profile().get("screen", "touch_noise_px"))
+#: a touch of the faulted run has *changed* when it lands farther than this from the reference's
+#: record of the same target [px]: two presses of one target that differ only in their noise
+#: draws (a fault that shifts the timeline shifts the twin's draws) differ per axis by
+#: N(0, 2 sigma^2), so by 5 sqrt(2) sigma at most but for a chance of exp(-12.5) = 4e-6 a touch,
+#: plus up to 1 px per axis of the panel's rounding to whole pixels (the evdev FIFO carries whole
+#: pixels exactly): 8.5 px = 2.1 mm at sigma = 1 px. Beyond it the touch itself moved: a ghost
+#: taken for it (GHOST_MIN_PX, 400 px, away), or the arm meeting the glass elsewhere (after a
+#: press made again or a resumed move, the twin's gear play and servo band put a link at
+#: another rest angle: the first contact then lands up to 10 mm away)
+SAME_TOUCH_PX = (5.0 * TOUCH_NOISE_PX + 1.0) * float(np.sqrt(2.0))
 
 
 class Hang(BaseException):
@@ -109,21 +116,47 @@ def scratch(prefix: str) -> tempfile.TemporaryDirectory:
     return tempfile.TemporaryDirectory(prefix=f"jaxcal-faults-{prefix}-")
 
 
+def _key(ds, i: int) -> tuple:
+    """A record's identity: its index in the collection, its target set and target pixel."""
+    return int(ds.index[i]), str(ds.set[i]), tuple(float(v) for v in ds.target_px[i])
+
+
 def score(ds, ref, expect_miss: int | None = None) -> dict:
-    """How the faulted run's dataset compares with the fault-free reference: ``lost`` counts
-    the reference's touches that are missing, repeated, no longer touches, or land farther than
-    :data:`MATCH_PX` from where they did (the touch ``expect_miss``, if given, must be a miss:
-    what the panel reported); ``max_shift_px``: the farthest a touch moved; ``identical``: the
-    very same records and metadata."""
-    lost, shift = abs(len(ds) - len(ref)), 0.0
-    for i in range(min(len(ds), len(ref))):
-        if i == expect_miss:
-            lost += int(ds.status[i] != "miss")
-        elif ref.status[i] == "touch" and ds.status[i] != "touch":
+    """How the faulted run's dataset compares with the fault-free reference, record by record
+    (matched by :func:`_key`: index, target set and target pixel, not by where they landed).
+    ``lost``: the reference's records that are missing or repeated, its touches that are no
+    longer touches, and records the reference does not have (the record ``expect_miss``, if
+    given, must be a miss: what the panel reported); ``changed``: touches that are there but
+    landed farther than :data:`SAME_TOUCH_PX` (the twin's noise) from the reference's
+    (``changed_at``: their indices); ``max_shift_px``: the farthest a matched touch moved;
+    ``identical``: the very same records and metadata."""
+    rows: dict[tuple, list[int]] = {}
+    for i in range(len(ds)):
+        rows.setdefault(_key(ds, i), []).append(i)
+    known = {_key(ref, i) for i in range(len(ref))}
+    lost = sum(len(v) for k, v in rows.items() if k not in known)  # records of nothing
+    changed, shift = [], 0.0
+    for j in range(len(ref)):
+        found = rows.get(_key(ref, j), [])
+        if not found:
             lost += 1
-        elif ref.status[i] == "touch":
-            d = float(np.hypot(*(ds.c_r[i] - ref.c_r[i])))
-            lost += int(d > MATCH_PX)
+            continue
+        lost += len(found) - 1  # repeated
+        i = found[0]
+        if j == expect_miss:
+            lost += int(ds.status[i] != "miss")
+        elif ref.status[j] == "touch" and ds.status[i] != "touch":
+            lost += 1
+        elif ref.status[j] == "touch":
+            d = float(np.hypot(*(ds.c_r[i] - ref.c_r[j])))
+            if d > SAME_TOUCH_PX:
+                changed.append(int(ref.index[j]))
             shift = max(shift, d)
     same = len(ds) == len(ref) and ds.equals(ref)
-    return {"lost": int(lost), "max_shift_px": shift, "identical": bool(same)}
+    return {
+        "lost": int(lost),
+        "changed": len(changed),
+        "changed_at": changed,
+        "max_shift_px": shift,
+        "identical": bool(same),
+    }

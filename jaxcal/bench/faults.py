@@ -1,9 +1,15 @@
 """``python -m jaxcal.bench faults``: the fault matrix. Each row injects one fault into a small
 calibration (:data:`jaxcal.bench._fault_rigs.SMALL`, 13 touches) at a random touch, and counts
 per row: ``trials``; ``survived`` (the run finished, at once or after one ``--resume`` where
-the fault ended it, with the policy's torque and a closed port after a hardware error); ``lost``
-(touches of the fault-free reference run missing, repeated, or landing elsewhere; see
-:func:`~jaxcal.bench._fault_rigs.score`); ``hangs`` (a trial that ran past its bound).
+the fault ended it, with the policy's torque and a closed port after a hardware error, nothing
+lost, and no touch changed unless the fault changed the arm's timeline); ``lost`` (records of
+the fault-free reference run missing or repeated, touches no longer touches, matched by record
+identity; see :func:`~jaxcal.bench._fault_rigs.score`); ``changed`` (touches that are there but
+landed beyond the twin's noise, :data:`~jaxcal.bench._fault_rigs.SAME_TOUCH_PX`, from the
+reference's: after a press made again or a resumed run the twin's gear play and servo band let
+the arm meet the glass elsewhere, mm away, which is not a fault of the software; without such a
+change of timeline a changed touch fails the trial: a ghost or another press recorded for it);
+``hangs`` (a trial that ran past its bound).
 
 Rows:
 
@@ -90,7 +96,9 @@ def touch_trial(kind: str, k: int, ref) -> dict:
         s = R.score(res.dataset, ref, expect_miss=k if kind == "miss" else None)
         meta = res.dataset.meta
         note = f"ghosts {len(meta.get('ghosts', []))}, pressed again {meta.get('repressed', [])}"
-        return {"survived": True, **s, "note": note}
+        note += f", changed {s['changed_at']}" if s["changed"] else ""
+        # a press made again changes the arm's timeline: later touches may land elsewhere
+        return {"survived": not s["changed"] or bool(meta.get("repressed")), **s, "note": note}
 
 
 def _inject(bus, kind: str, undo: bool = False) -> None:
@@ -147,11 +155,16 @@ def bus_trial(kind: str, k: int, ref) -> dict:
             note += f" | servo named {named}, port closed {closed}, torque policy {policy}"
             _inject(rig.bus, kind, undo=True)
             res = _collect(out, rig.open_with, resume=True)
-        return {"survived": ok, **R.score(res.dataset, ref), "note": note}
+        s = R.score(res.dataset, ref)
+        note += f" | changed {s['changed_at']}" if s["changed"] else ""
+        # a resumed run changes the arm's timeline: later touches may land elsewhere
+        ok = ok and (not s["changed"] or ended is not None)
+        return {**s, "survived": ok, "note": note}
 
 
 def run_row(name: str, trial, trials: int, bound_s: float, rng) -> dict:
-    row = {"row": name, "trials": trials, "survived": 0, "lost": 0, "hangs": 0, "notes": []}
+    row = {"row": name, "trials": trials, "survived": 0, "lost": 0, "changed": 0, "hangs": 0}
+    row["notes"] = []
     for _ in range(trials):
         k = int(rng.integers(1, 12))  # after touch 1 .. 11 of 13
         t0 = time.perf_counter()
@@ -167,15 +180,18 @@ def run_row(name: str, trial, trials: int, bound_s: float, rng) -> dict:
             continue
         row["survived"] += int(r["survived"] and r["lost"] == 0)
         row["lost"] += r["lost"]
+        row["changed"] += r.get("changed", 0)
         row["max_shift_px"] = max(row.get("max_shift_px", 0.0), r.get("max_shift_px", 0.0))
         row["notes"].append(f"touch {k}: {r.get('note', '')} ({time.perf_counter() - t0:.0f} s)")
     return row
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'fault':28s} {'trials':>6s} {'survived':>8s} {'lost':>5s} {'hangs':>5s}")
+    head = ("fault", "trials", "survived", "lost", "changed", "hangs")
+    print(f"{head[0]:28s} {head[1]:>6s} {head[2]:>8s} {head[3]:>5s} {head[4]:>7s} {head[5]:>5s}")
     for r in rows:
-        print(f"{r['row']:28s} {r['trials']:6d} {r['survived']:8d} {r['lost']:5d} {r['hangs']:5d}")
+        counts = f"{r['trials']:6d} {r['survived']:8d} {r['lost']:5d} {r['changed']:7d}"
+        print(f"{r['row']:28s} {counts} {r['hangs']:5d}")
 
 
 def main(argv: list[str] | None = None) -> int:
