@@ -1,5 +1,6 @@
-"""The benchmarks run and print their JSON line (figures are not asserted: timing belongs to the
-benchmark output, not to tests)."""
+"""The benchmarks run and print their JSON line. Timings are not bounded (they belong to the
+benchmark output, not to tests); what the figures are is checked: counts and sizes against the
+inputs, units, the relations between figures of one record."""
 
 import json
 import subprocess
@@ -28,18 +29,48 @@ def _run(*args):
 
 
 def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
+    from jaxcal.data.dataset import from_nico
+    from jaxcal.models.train import TrainConfig, fold_of
+
     record = _run("training", "--quick")
+    ds = from_nico()  # the rows the benchmark trains on
+    assert record["rows"] == len(ds) and record["quick"] is True
+    assert record["config"] == TrainConfig(epochs=2).__dict__  # --quick: 2 epochs
+    folds = fold_of(len(ds), 5, 0)
     for kind in ("m2", "m3"):
         r = record[kind]
-        assert r["scan_vmap_cv_s"] > 0 and r["python_loop_cv_s"] > 0
-        assert np.isfinite(r["cv_heldout_err_mm"])  # 2 epochs: a smoke run, not a fit
+        times = ("scan_vmap_first_call_s", "scan_vmap_cv_s", "python_loop_cv_s")
+        assert all(np.isfinite(r[k]) and r[k] > 0 for k in (*times, "python_loop_first_fold_s"))
+        # the speed-up is the two timings of this one run
+        np.testing.assert_allclose(r["speedup"], r["python_loop_cv_s"] / r["scan_vmap_cv_s"])
+        # the held-out error is in mm and of 2-epoch networks, near their initial output: the
+        # error of predicting each fold's training mean, 110 mm on these rows, is the scale
+        # (measured 103 mm for M2, 88 mm for M3); a figure in m or cm, or twice that, fails
+        Y = ds.c_s[:, :2] if kind == "m2" else ds.c_s
+        held = [np.linalg.norm(Y[folds == f] - Y[folds != f].mean(0), axis=1) for f in range(5)]
+        mean_mm = np.concatenate(held).mean() * 1e3
+        assert 0.5 * mean_mm < r["cv_heldout_err_mm"] < 1.2 * mean_mm, (kind, r, mean_mm)
 
 
 def test_predictor_benchmark_reports_latencies(nico_dataset_path):
+    from scipy.spatial import Delaunay
+
+    from jaxcal.models.fitting import training_data
+
     record = _run("predictor", "--quick")
-    assert {"m1", "m2", "m3"} <= set(record)
-    assert all(record[k]["jit_batch1000_us"] > 0 for k in ("m1", "m2", "m3"))
-    assert all(record[k]["checked_batch_n"] > 100 for k in ("m1", "m2", "m3"))
+    keys = ("jit_one_us", "jit_batch1000_us", "eager_one_us", "checked_one_us", "checked_batch_us")
+    for kind in ("m1", "m2", "m3"):
+        r = record[kind]
+        assert set(r) == {*keys, "checked_batch_n"}, kind
+        assert all(np.isfinite(r[k]) and r[k] > 0 for k in keys), (kind, r)
+    # the checked batch: the benchmark's 1,000 random pixels that lie in the calibrated area,
+    # counted here from the training touches' convex hull (measured 624)
+    data = training_data(nico_dataset_path / "model1" / "2seconds")
+    batch = np.random.default_rng(0).uniform([100, 100], [1800, 1000], (1000, 2))
+    batch = batch.astype(np.float32)  # as the benchmark draws it
+    inside = int((Delaunay(data.px).find_simplex(batch) >= 0).sum())
+    assert 100 < inside < 1000
+    assert [record[k]["checked_batch_n"] for k in ("m1", "m2", "m3")] == [inside] * 3
 
 
 def test_twin_fidelity_relocates_a_session_by_a_proper_rotation():

@@ -73,7 +73,9 @@ def test_m3_experiment_runs_end_to_end_on_the_twin(m3_run):
     collected = CalibrationDataset.load(out / "collection" / "dataset.parquet")
     assert len(collected) == 6 + 6 + 8
     assert r["model"] == "m3" and r["backend"] == "twin" and r["n_train"] == collected.touched.sum()
-    assert r["mean_mm"] < 50.0  # a network trained on 20 touches still lands within cm
+    # 18 touches of a severity-2 profile (seed 7), experiment seed 3: measured 10.2 mm on 11 hit
+    # targets (the collection's own M1: 7.5 mm); ~40 % over it for drift, an M3 twice as bad fails
+    assert 0 < r["mean_mm"] < 14.0
     for f in FIGURES:
         assert (out / f).stat().st_size > 1000, f
     for f in ("m3.eqx", "collection/dataset.parquet", "evaluation/dataset.parquet"):

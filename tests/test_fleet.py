@@ -30,6 +30,8 @@ from jaxcal.refine.model import ResidualSettings
 from jaxcal.robot.scene import nominal_screen_frame
 
 ROWS = 24
+#: the fitted per-axis touch noise of the fixture's three robots [mm] (measured, seed 4)
+NOISE_MM_SEED4 = (0.377, 0.653, 0.733)
 #: the fleet benchmark's groups: the default ones, the joints' gains, the links' origins
 GROUPS = FLEET_GROUPS
 
@@ -71,8 +73,14 @@ def test_the_fleet_fit_equals_each_robots_fit_alone(nico, fleet):
         for g in ref.model.groups:
             tol = 1e-7 if g == "servo_blend" else 1e-8  # [-]; [rad], [m], [-]
             np.testing.assert_allclose(out.fit.theta[g][i], one.theta[g], rtol=0, atol=tol)
-        # and the fit explains the touches: its scatter near the generator's noise
-        assert float(out.noise_mm[i]) < 1.0
+        # and the fit explains the touches: its scatter is the generator's 0.3 mm noise plus
+        # what the fleet's model leaves of the generator's kinematics (measured on noise-free
+        # touches of the same robots: 0.29, 0.65, 0.66 mm), not the 0.3 mm alone. Measured
+        # 0.38, 0.65, 0.73 mm here (noise seed 4); five other noise seeds (5-9) gave 0.36-0.44,
+        # 0.62-0.79, 0.72-0.73 mm. The band is seed 4's figure -35 % .. +35 %: an estimate half
+        # or twice as large fails
+        lo, hi = 0.65 * NOISE_MM_SEED4[i], 1.35 * NOISE_MM_SEED4[i]
+        assert lo < float(out.noise_mm[i]) < hi, (i, float(out.noise_mm[i]), lo, hi)
 
 
 def test_padding_rows_add_nothing_to_a_robots_residuals(fleet):

@@ -90,10 +90,21 @@ def test_q_init_is_used_first(solver):
 def test_jit_and_vmap_compose(solver):
     # 64 targets: the direct solve below reuses the program the other tests compiled
     targets = jnp.asarray(screen_targets(solver.fk, 64, seed=4)).reshape(8, 8, 3)
+    direct = solver.solve(targets)
     res = jax.jit(lambda t: solver.solve(t).q)(targets)
     assert res.shape == (8, 8, 6)
-    direct = solver.solve(targets)
     np.testing.assert_allclose(np.asarray(res), np.asarray(direct.q), atol=1e-12)
+    # inside the caller's jax.vmap (under jit): one row of 8 targets a call, mapped over rows
+    mapped = jax.jit(jax.vmap(solver.solve))(targets)
+    assert mapped.q.shape == (8, 8, 6) and mapped.residual.shape == (8, 8)
+    np.testing.assert_allclose(np.asarray(mapped.q), np.asarray(direct.q), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(mapped.residual), np.asarray(direct.residual), atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(mapped.converged), np.asarray(direct.converged))
+    assert bool(np.all(np.asarray(direct.converged)))
+    # and one target at a time (the single-target program of the tests above)
+    for i, j in ((0, 0), (3, 5), (7, 2)):
+        one = solver.solve(targets[i, j])
+        np.testing.assert_allclose(np.asarray(one.q), np.asarray(mapped.q[i, j]), atol=1e-12)
 
 
 def test_other_arm_and_mjx_path():

@@ -131,6 +131,27 @@ def test_offsets_gains_and_site_move_the_frame_as_documented(nico):
     )
     # nominal params = no params
     np.testing.assert_allclose(np.asarray(fk.position(q, p0)), np.asarray(fk.position(q)))
+    # a site offset is in its body's frame: the fingertip moves by exactly that offset turned
+    # into the world by the body's orientation (MuJoCo's, for these joint angles), whatever
+    # the posture; another site's offset leaves it where it was
+    kind, site = nico.frame_id("fingertip")
+    assert kind == "site"
+    m = nico.mj_model
+    data = mujoco.MjData(m)
+    body = m.site_bodyid[site]
+    d = np.array([0.004, -0.003, 0.002])  # [m]
+    moved = p0.replace(site_pos_delta=p0.site_pos_delta.at[site].set(d))
+    others = [i for i in range(m.nsite) if i != site]
+    other = p0.replace(site_pos_delta=p0.site_pos_delta.at[jnp.array(others)].set(d))
+    for qi in (np.asarray(q), *nico.sample_configurations(4, seed=6)):
+        data.qpos[:] = m.qpos0
+        data.qpos[nico.qpos_adr] = qi
+        mujoco.mj_kinematics(m, data)
+        R = data.xmat[body].reshape(3, 3)
+        assert np.abs(R @ d - d).max() > 1e-3  # the body is turned: the test tells frames apart
+        step = np.asarray(fk.position(qi, moved)) - np.asarray(fk.position(qi))
+        np.testing.assert_allclose(step, R @ d, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fk.position(qi, other), fk.position(qi), rtol=0, atol=0)
 
 
 def test_batch_shapes_and_jit(nico):

@@ -169,16 +169,57 @@ def test_jaxcal_train_on_the_real_nico_folder(tmp_path, nico_dataset_path):
     )
 
 
-def test_shipped_predictors_load_and_agree_with_their_header(tmp_path):
+def test_shipped_predictors_load_and_agree_with_their_header():
+    """Each shipped file's parameters are what its header says (kind, dtype, grid shape, network
+    width, normalisation, input domain), and the three files are of the one collection their
+    headers name (models/README.md): the same data hash, rows and area; M2's height grid is
+    M1's; M1's training error bounds how far its map of the mean touch lies from the mean
+    target that M2's and M3's normalisation records."""
     from pathlib import Path
 
     folder = Path(__file__).resolve().parents[1] / "models"
+    loaded = {}
     for kind in ("m1", "m2", "m3"):
         path = folder / f"nico_twin_{kind}.eqx"
         header = read_header(path)
         assert header["kind"] == kind
         predict = jaxcal.load_predictor(path, kind)
+        model = loaded[kind] = predict.model
         out = np.asarray(predict(jnp.array([[960.0, 540.0], [700.0, 400.0]])))
+        assert out.dtype == np.dtype(header["dtype"])  # the tests run with float64
         # the screen's middle maps onto the table in front of the robot, at the screen's height
         assert np.all((out[:, 0] > 0.2) & (out[:, 0] < 0.6) & (np.abs(out[:, 1]) < 0.3))
         assert np.all((out[:, 2] > 0.03) & (out[:, 2] < 0.15))
+        if kind in ("m1", "m2"):
+            assert list(np.shape(model.z)) == header["grid_shape"]
+        else:
+            assert header["grid_shape"] is None
+        if kind != "m1":
+            norm = header["normalisation"]
+            for k, v in norm.items():
+                np.testing.assert_array_equal(np.asarray(getattr(model, k)), v, err_msg=k)
+            assert model.mlp.width_size == header["hyper"]["hidden"]
+            assert model.mlp.out_size == len(norm["out_mean"]) == (2 if kind == "m2" else 3)
+        # the input domain: the header's hull, pulled in a little, is accepted; pushed out a
+        # little (still on the screen), refused
+        area = np.asarray(header["input_domain"]["area_px"])
+        centre = area.mean(0)
+        checked = jaxcal.load_predictor(path, kind, checked=True)
+        checked(centre + 0.95 * (area - centre))
+        for vertex in centre + 1.05 * (area - centre):
+            with pytest.raises(jaxcal.InvalidValueError, match="outside the calibrated area"):
+                checked(vertex)
+    headers = [read_header(folder / f"nico_twin_{k}.eqx") for k in ("m1", "m2", "m3")]
+    for key in ("data_sha256", "input_domain"):
+        assert headers[0][key] == headers[1][key] == headers[2][key], key
+    assert len({h["training"]["n_train"] for h in headers}) == 1
+    m1, m2, m3 = (loaded[k] for k in ("m1", "m2", "m3"))
+    for k in ("xs", "ys", "z"):
+        np.testing.assert_array_equal(np.asarray(getattr(m2, k)), getattr(m1, k))
+    np.testing.assert_array_equal(m2.in_mean, m3.in_mean)  # the same touches
+    np.testing.assert_array_equal(m2.out_mean, m3.out_mean[:2])  # the same targets
+    # M1's x, y is affine in the pixels, so M1 of the mean touch is the mean of M1's answers;
+    # its distance from the mean target is at most the mean distance, M1's training error
+    # (measured: 1.8 mm against 4.3 mm)
+    gap_mm = np.linalg.norm(np.asarray(m1(m2.in_mean))[:2] - np.asarray(m2.out_mean)) * 1e3
+    assert gap_mm <= headers[0]["training"]["train_err_mm"]

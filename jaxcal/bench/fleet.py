@@ -4,7 +4,9 @@ solve (:func:`jaxcal.fleet.fit.fit_fleet`).
 1. A *physics* fleet (``--physics M`` robots, default 32; 0 skips it): random twin profiles
    (severity uniform in 0 .. ``--severity``) through the MuJoCo twin, spread over worker
    processes, ``K + H`` spread touches each (``--held-out H``); all refined in one fleet fit on
-   their first ``K`` touches. Its median fitted touch noise is the noise of step 2.
+   their first ``K`` touches, timed twice: ``fit_first_call_s`` (compilation included) and
+   ``fit_s`` (the same fit again, compiled: the fit alone). Its median fitted touch noise is
+   the noise of step 2.
 2. A *kinematic* fleet of ``N`` robots (other random profiles, same severities): touches from
    each profile's kinematics (:mod:`jaxcal.fleet.synth`) with that noise, refined in one fleet
    fit; timed (first call, then the median of ``--repeats`` steady calls): robots per second.
@@ -114,8 +116,12 @@ def physics_fleet(args, robot, guess, groups) -> dict:
     ref = Refinement(
         TouchModel(robot, guess, groups=groups), solver=SolverSettings(linear_solver=args.solver)
     )
+    # the first call compiles the fleet fit; the second, on the same touches, is the fit alone
     t0 = time.perf_counter()
-    out = fit_fleet(ref, fit_rows)
+    out = jax.block_until_ready(fit_fleet(ref, fit_rows))
+    first_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(fit_fleet(ref, fit_rows))
     fit_s = time.perf_counter() - t0
     err = held_out_mm(ref.model, out.fit.theta, held)
     noise = np.asarray(out.noise_mm)
@@ -124,7 +130,9 @@ def physics_fleet(args, robot, guess, groups) -> dict:
         "severities": sev.tolist(),
         "touches_per_robot": [int(np.asarray(r.touched).sum()) for r in robots],
         "collect_s": collect_s,
-        "fit_s": fit_s,
+        "fit_s": fit_s,  # a steady call: no compilation
+        "fit_first_call_s": first_s,
+        "fit_compile_s": first_s - fit_s,  # the first call's compilation and first dispatch
         "converged": int(np.asarray(out.fit.converged).sum()),
         "noise_mm_median": float(np.median(noise)),
         "held_out": _distribution(err),

@@ -8,6 +8,10 @@ Measured in one run, on whatever JAX backend is default (CPU here, GPU on a lent
 - the same targets through PyBullet's ``calculateInverseKinematics`` on the shared NICO URDF with
   the paper's settings (300 iterations, residual threshold 1e-4, link ``endeffector``, no limits),
   its solutions scored with our FK (equal to the URDF's to 1e-15 m), and the speed ratio.
+
+jaxcal's batch-1 rate is timed on the same targets PyBullet solves, one at a time (the first
+``--pybullet-targets``, default all N; ``ik/batch1_n_targets`` = ``pybullet/n_targets``), so the
+batch-1 ratio compares the two solvers on one set of targets.
 """
 
 from __future__ import annotations
@@ -98,7 +102,8 @@ def residual_stats(res: np.ndarray) -> dict:
 
 def bench_ik(fk, targets: np.ndarray, batches=(1000,), n_single: int = 200) -> dict:
     """Accuracy over all targets (solved in chunks of the first batch size) and throughput at
-    batch 1 and at each batch size in ``batches`` (whole passes over the targets)."""
+    batch 1 (the first ``n_single`` targets, one at a time) and at each batch size in
+    ``batches`` (whole passes over the targets)."""
     solver = jaxcal.IKSolver(fk)
     t32 = jnp.asarray(targets, jnp.float32)
 
@@ -128,13 +133,14 @@ def bench_ik(fk, targets: np.ndarray, batches=(1000,), n_single: int = 200) -> d
                 solver.solve(c).q.block_until_ready()
 
         out[f"solves_per_s_batch{b}"] = len(parts) * b / timeit(run_all, repeats=3, min_time=0.0)
-    singles = [t32[i : i + 1] for i in range(n_single)]
+    singles = [t32[i : i + 1] for i in range(min(n_single, len(t32)))]
 
     def run_singles():
         for s in singles:
             solver.solve(s).q.block_until_ready()
 
-    out["solves_per_s_batch1"] = n_single / timeit(run_singles, repeats=3, min_time=0.0)
+    out["solves_per_s_batch1"] = len(singles) / timeit(run_singles, repeats=3, min_time=0.0)
+    out["batch1_n_targets"] = len(singles)
     return out
 
 
@@ -218,8 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     figures: dict = {"fk": bench_fk(robot, (1,) if args.quick else (1, 100, 10_000))}
     targets = screen_targets(fk, n, seed=11)
     batches = tuple(min(int(b), n) for b in args.ik_batches.split(","))
-    figures["ik"] = bench_ik(fk, targets, batches, n_single=10 if args.quick else 200)
     n_pb = min(n, args.pybullet_targets or n)
+    # batch 1 on the targets PyBullet solves (the same ones, as many), with or without it
+    figures["ik"] = bench_ik(fk, targets, batches, n_single=n_pb)
     try:
         if args.skip_pybullet:
             figures["pybullet"] = {"available": False, "reason": "--skip-pybullet"}
@@ -234,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
             if "solves_per_s_batch1000" in figures["ik"]
             else None
         )
+        # the same targets, one at a time, for both (bench_ik's n_single = PyBullet's count)
+        assert figures["ik"]["batch1_n_targets"] == pb["n_targets"]
         figures["ratio_jaxcal_over_pybullet_batch1"] = (
             figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"]
         )

@@ -3,26 +3,75 @@ paper's results section on the twin + the real-data replay), target <= 120 s on 
 and its headline figures.
 
 The experiment runs as its command line runs it (its six twin runs in one worker process per
-core, default :func:`jaxcal.experiments.paper.default_workers`), from a cold start: a fresh run
-folder and a fresh compilation cache. The baseline, in the same run, is the same experiment in
-one process (``--workers 1``); both must give the same figures (checked)."""
+core, default :func:`jaxcal.experiments.paper.default_workers`), from a cold start. The
+baseline, in the same run, is the same experiment in one process (``--workers 1``); both must
+give the same figures (checked). Both start cold: each run is a fresh Python process with a
+fresh run folder and its own new XLA compilation cache (a ``JAX_COMPILATION_CACHE_DIR`` of the
+caller's is not passed on), so neither inherits programs the other compiled. ``wall_s`` and
+``baseline_one_process_wall_s`` are the experiment's own time in its process (compilation
+included, interpreter start and imports not); ``*process_wall_s`` add those.
+
+``--quick``: M1 alone at a few touches per run (:data:`QUICK_SIZES`), a smoke test of the
+benchmark (its figures mean nothing)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from jaxcal.bench._common import emit
-from jaxcal.experiments.paper import default_workers, run
+from jaxcal.experiments.paper import default_workers
+
+#: --quick: the experiment's sizes and models (the tests' small paper run)
+QUICK_SIZES = {
+    "grid_shape": [2, 3],
+    "line_counts": [3, 3, 0, 0, 0, 0, 0],
+    "random_per_quadrant": 2,
+    "eval_random": 8,
+    "eval_edge": 4,
+}
+QUICK_MODELS = ["m1"]
+COLD_START = (
+    "both runs cold: each a fresh Python process (jaxcal.experiments.paper.run, as its command "
+    "line calls it) with a fresh run folder and its own new XLA compilation cache (the caller's "
+    "JAX_COMPILATION_CACHE_DIR not passed on); the workers' run first, then the baseline"
+)
+
+# the child: jaxcal.experiments.paper.run as its command line calls it, quiet; argv: the run
+# folder, the workers, the sizes and models as JSON (null: the paper's)
+_CHILD = """
+import json, sys
+from jaxcal.experiments.paper import run
+out, workers, sizes, models = sys.argv[1], int(sys.argv[2]), *map(json.loads, sys.argv[3:])
+kw = {"sizes": sizes} if sizes else {}
+kw.update({"models": tuple(models)} if models else {})
+run(out, log=lambda *a: None, workers=workers, progress=False, **kw)
+"""
 
 
-def _timed(workers: int) -> tuple[float, dict]:
-    with tempfile.TemporaryDirectory() as tmp:
+def _timed(workers: int, sizes: dict | None = None, models: list | None = None):
+    """(the experiment's wall time in its process, the process's, its results): one cold run."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    with tempfile.TemporaryDirectory(prefix="jaxcal-bench-paper-") as tmp:
+        out = Path(tmp) / "paper"
+        argv = [str(out), str(workers), json.dumps(sizes), json.dumps(models)]
         t = time.perf_counter()
-        r = run(Path(tmp) / "paper", log=lambda *a: None, workers=workers)
-        return time.perf_counter() - t, r
+        proc = subprocess.run(
+            [sys.executable, "-c", _CHILD, *argv], env=env, capture_output=True, text=True
+        )
+        process_s = time.perf_counter() - t
+        if proc.returncode != 0:
+            raise RuntimeError(
+                f"the paper experiment failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
+            )
+        r = json.loads((out / "results.json").read_text())
+    return r["wall_s"], process_s, r
 
 
 def _headline(r: dict) -> dict:
@@ -45,15 +94,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-baseline", action="store_true", help="skip the one-process run (half the time)"
     )
+    ap.add_argument("--quick", action="store_true", help="M1 at small sizes, for a smoke test")
     args = ap.parse_args(argv)
-    wall, r = _timed(args.workers)
-    figures = {"wall_s": wall, "target_s": 120.0, "workers": args.workers, **_headline(r)}
-    print(f"# paper experiment, {args.workers} workers: {wall:.0f} s (target <= 120 s)", flush=True)
+    if args.workers < 1:
+        ap.error(f"--workers must be at least 1, not {args.workers}")
+    sizes, models = (QUICK_SIZES, QUICK_MODELS) if args.quick else (None, None)
+    wall, process, r = _timed(args.workers, sizes, models)
+    figures = {
+        "wall_s": wall,
+        "process_wall_s": process,
+        "target_s": 120.0,
+        "workers": args.workers,
+        "cold_start": COLD_START,
+        "quick": args.quick,
+        **_headline(r),
+    }
+    print(
+        f"# paper experiment, {args.workers} workers: {wall:.0f} s (target <= 120 s; "
+        f"{process:.0f} s with the process's start)",
+        flush=True,
+    )
     if not args.no_baseline:
-        wall1, r1 = _timed(1)
+        wall1, process1, r1 = _timed(1, sizes, models)
         figures["baseline_one_process_wall_s"] = wall1
+        figures["baseline_one_process_process_wall_s"] = process1
         figures["same_figures_as_baseline"] = _headline(r1) == _headline(r)
-        print(f"# baseline, one process: {wall1:.0f} s", flush=True)
+        print(
+            f"# baseline, one process: {wall1:.0f} s ({process1:.0f} s with the process's start)",
+            flush=True,
+        )
     emit("paper", figures)
     return 0
 
