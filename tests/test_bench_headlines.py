@@ -441,9 +441,10 @@ RELOCATE_ROWS = [
 # -- faults, load, fleet -------------------------------------------------------------------------
 
 
-def fault_row(name: str, trials: int, survived: int, shift: float | None) -> dict:
+def fault_row(name: str, trials: int, survived: int, shift: float | None, changed=0) -> dict:
     """``run_row``: ``max_shift_px`` only where a trial returned (not where all raised)."""
     row = {"row": name, "trials": trials, "survived": survived, "lost": 0, "hangs": 0}
+    row["changed"] = changed
     row["notes"] = [f"touch {k}: retried (40 s)" for k in range(trials)]
     return row if shift is None else {**row, "max_shift_px": shift}
 
@@ -452,7 +453,7 @@ FAULTS = record(
     "faults",
     rows=[
         fault_row("bus/reply-lost", 2, 2, 0.0),
-        fault_row("bus/overload", 2, 1, 41.0),
+        fault_row("bus/overload", 2, 1, 41.0, changed=3),
         fault_row("touch/ghost", 2, 2, 0.0),
         fault_row("touch/unplug", 2, 0, None),
         fault_row("process/kill-9", 20, 20, 0.0),
@@ -466,6 +467,7 @@ FAULTS_ROWS = [
     ("fault rows", "6 (bus 2, touch 2, process 1, disk 1)"),
     ("survived", "27/30 trials"),
     ("lost touches", "0"),
+    ("touches landed elsewhere", "3"),
     ("hangs", "0"),
     ("largest touch shift", "41 px"),
     ("all survived", "no (bus/overload 1/2, touch/unplug 0/2)"),
@@ -691,12 +693,17 @@ PARTIAL = {
         ],
     ),
     "faults --only nothing": (FAULTS_NONE, [("wall", "0.0123 s")]),
+    "faults, a record from before the changed count": (
+        {**FAULTS, "rows": [{k: r[k] for k in r if k != "changed"} for r in FAULTS["rows"]]},
+        [row for row in FAULTS_ROWS if row[0] != "touches landed elsewhere"],
+    ),
     "faults, a row without shifts": (
         {**FAULTS, "rows": FAULTS["rows"][3:4]},
         [
             ("fault rows", "1 (touch 1)"),
             ("survived", "0/2 trials"),
             ("lost touches", "0"),
+            ("touches landed elsewhere", "0"),
             ("hangs", "0"),
             ("all survived", "no (touch/unplug 0/2)"),
             ("wall", "2,700 s"),

@@ -214,7 +214,8 @@ RELOCATE = {  # figure (its "_mean_mm" per model) -> label
 }
 FAULTS: Specs = [
     ("fault rows", "<_rows> | <_groups>"), ("survived", "<_survived>/<_trials> trials"),
-    ("lost touches", "<_lost>"), ("hangs", "<_hangs>"), ("largest touch shift", "<_shift> px"),
+    ("lost touches", "<_lost>"), ("touches landed elsewhere", "<_changed>"), ("hangs", "<_hangs>"),
+    ("largest touch shift", "<_shift> px"),
     ("all survived", "<all_survived> | <_short>"), ("wall", "<wall_s> s"),
 ]
 LOAD: Specs = [
@@ -326,7 +327,10 @@ def _faults(r: dict):
     if not rows:
         return r, FAULTS[-1:]  # no fault row ran: the wall time alone
     keys = ("survived", "trials", "lost", "hangs")
-    sums = {f"_{k}": sum(x[k] for x in rows) for k in keys if all(_is_num(x.get(k)) for x in rows)}
+    summed = (*keys, "changed")  # records before the changed count have none: the row drops
+    sums = {
+        f"_{k}": sum(x[k] for x in rows) for k in summed if all(_is_num(x.get(k)) for x in rows)
+    }
     short = [x for x in rows if [x.get(k) for k in keys] != [x.get("trials")] * 2 + [0, 0]]
     groups = Counter(str(x.get("row")).split("/")[0] for x in rows)
     shifts = [x["max_shift_px"] for x in rows if _is_num(x.get("max_shift_px"))]
