@@ -152,10 +152,11 @@ PAPER_SMALL = {
 }
 
 
-def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path):
+def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path, nico_dataset_path):
     """The paper experiment's six twin runs in two worker processes (as its command line runs
     them): every figure and table written, and the 2-s collection a worker made is the one an
-    in-process run of the same task makes."""
+    in-process run of the same task makes. (``nico_dataset_path``: its replay reads the real
+    NICO rows from ../shared.)"""
     from jaxcal.data.dataset import CalibrationDataset
     from jaxcal.experiments import paper
 

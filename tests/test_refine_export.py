@@ -7,13 +7,14 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import require_shared
 
 import jaxcal
 from jaxcal.backends.dynamixel.motor_config import MotorConfig, joint_to_ticks, ticks_to_joint
 from jaxcal.bench.refine import REAL_GROUPS
 from jaxcal.data.dataset import from_nico
 from jaxcal.modelio import lint_model
-from jaxcal.paths import shared_path
+from jaxcal.paths import nico_dataset, shared_path
 from jaxcal.refine import ResidualSettings, TouchModel
 from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of
 from jaxcal.refine.export import (
@@ -66,7 +67,7 @@ def test_corrected_motor_offsets_make_the_driver_read_the_real_angle(tmp_path):
     robot = jaxcal.load_nico()
     model = TouchModel(robot, nominal_screen_frame())
     theta = fitted_theta(model, seed=1)
-    path = shared_path("nico", "nico_humanoid_upper_rh7d_ukba.json")
+    path = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
     old = MotorConfig.from_json(path)
     rows = motor_offsets(model, theta, old)
     new = MotorConfig.from_json(write_motor_config(rows, path, tmp_path / "motors.json"))
@@ -93,7 +94,7 @@ def test_exports_refuse_a_failed_fit():
 
 
 def test_datasets_in(tmp_path):
-    ds = load_dataset(shared_path("datasets", "nico-2d-calibration"))
+    ds = load_dataset(require_shared(nico_dataset))
     assert len(ds) == 245 and np.isfinite(ds.j_r).all()
     data = touches_of(ds)
     assert data.n_rows == 245 and float(data.touched.sum()) == 245
@@ -114,7 +115,7 @@ def test_real_nico_two_second_rows_fit_and_hold_out(tmp_path):
     rows, with the benchmark's groups (the defaults, joint gains and link origins; the touch
     noise estimated by the fit). Measured 3.69 mm held out (python -m jaxcal.bench refine),
     every parameter in its range and within 3 sigma of its prior; the goal is 4.0 mm."""
-    ds = load_dataset(shared_path("datasets", "nico-2d-calibration"))
+    ds = load_dataset(require_shared(nico_dataset))
     train = np.array([not s.startswith("random") for s in ds.set])
     robot = jaxcal.load_nico()
     groups = parse_groups(REAL_GROUPS)
@@ -130,5 +131,15 @@ def test_real_nico_two_second_rows_fit_and_hold_out(tmp_path):
     doc = json.loads(write_params_json(obs, tmp_path / "params.json").read_text())
     names = [p["name"] for p in doc["parameters"]]
     assert len(names) == len(obs.value) and "servo_blend[r_shoulder_z]" in names
-    assert all(p["ci95"][0] < p["value"] < p["ci95"][1] for p in doc["parameters"])
+    # each interval is its parameter's 95 % one (whose coverage test_refine_intervals.py checks:
+    # real touches come with no truth), and no posterior is wider than its prior, save by the
+    # excess scatter observe() widens every sd by (sqrt(chi2/dof) where above 1): touches add
+    # information, never take it away
+    params = doc["parameters"]
+    value, sd, prior_sd = (np.array([p[k] for p in params]) for k in ("value", "sd", "prior_sd"))
+    ci95 = np.array([p["ci95"] for p in params])
+    np.testing.assert_allclose(ci95, np.c_[value - 1.96 * sd, value + 1.96 * sd], rtol=1e-12)
+    widest = prior_sd * np.sqrt(max(1.0, doc["chi2_per_dof"])) * (1 + 1e-9)
+    bad = [p["name"] for p, s, w in zip(params, sd, widest, strict=True) if not 0 < s <= w]
+    assert not bad, bad
     assert doc["condition_number"] > 1 and isinstance(doc["unidentifiable"], list)

@@ -20,7 +20,7 @@ from jaxcal.errors import InvalidValueError
 from jaxcal.modelio import lint_model
 from jaxcal.refine import Refinement, TouchModel
 from jaxcal.refine.errormap import _DRAWS, error_map
-from jaxcal.refine.params import parse_groups
+from jaxcal.refine.params import parameter_names, parse_groups
 from jaxcal.refine.targets import RefinedTargets, load_refined
 from jaxcal.robot.scene import nominal_screen_frame
 
@@ -96,7 +96,18 @@ def test_jaxcal_refine_writes_a_model_that_recovers_the_truth(truth, tmp_path, c
         assert key in report, key
     assert report["converged"] and report["forward_mm"] < 0.5, report["forward_mm"]
     assert report["forward_mm_before"] > 5 * report["forward_mm"]
-    assert all(p["ci95"][0] <= p["value"] <= p["ci95"][1] for p in report["parameters"])
+    # every parameter's 95 % interval is value +- 1.96 sd, and each sd puts the truth within 4 of
+    # it: a calibrated sd leaves |error| > 4 sd at 6.3e-5 a parameter, 1.5e-3 for the 23 (union
+    # bound, whatever their correlation); tests/test_refine_intervals.py checks the coverage
+    params = report["parameters"]
+    names = [p["name"] for p in params]
+    value, sd = (np.array([p[k] for p in params]) for k in ("value", "sd"))
+    ci95 = np.array([p["ci95"] for p in params])
+    np.testing.assert_allclose(ci95, np.c_[value - 1.96 * sd, value + 1.96 * sd], rtol=1e-12)
+    true = np.concatenate([np.ravel(theta[g]) for g in report["groups"]])
+    assert names == parameter_names(report["groups"], model.joint_names) and len(true) == 23
+    z = (value - true) / sd
+    assert np.all(np.abs(z) < 4), dict(zip(names, z.round(1), strict=True))
     # shoulder_z against the screen's yaw: named, as one plane of touches cannot separate them
     assert any("r_shoulder_z" in u and "screen_rotation.z" in u for u in report["unidentifiable"])
     for name in (
@@ -121,9 +132,16 @@ def test_jaxcal_refine_writes_a_model_that_recovers_the_truth(truth, tmp_path, c
     landed = frame.to_px(tip - (model.pad_radius_m - targets.press_m) * frame.normal)
     err_mm = np.linalg.norm(landed - px, axis=1) * frame.pitch_mm.mean()
     assert err_mm.max() < 0.5, err_mm
-    # the true offsets the touches pin down (not shoulder_z / wrist_x, see above)
-    off = np.rad2deg(np.asarray(targets.theta["joint_offset"]) - np.asarray(theta["joint_offset"]))
-    assert np.abs(off[1:4]).max() < 1.0, off
+    # the exported offsets of the joints the touches pin down (not shoulder_z / wrist_x, see
+    # above) whose true offset stands clear of zero (shoulder_y's -0.17 deg lies within 3 of its
+    # sd of it): within 4 of the report's sd of the truth (6.3e-5 a joint for a calibrated sd),
+    # a bound below each true offset, so that the nominal (zero) offsets fail on every one
+    checked = [2, 3, 4]  # r_arm_x, r_elbow_y, r_wrist_z
+    tol = 4 * sd[[names.index(f"joint_offset[{model.joint_names[k]}]") for k in checked]]
+    true_off = np.asarray(theta["joint_offset"])[checked]
+    assert np.all(np.abs(true_off) > tol), (np.rad2deg(true_off), np.rad2deg(tol))
+    off = np.asarray(targets.theta["joint_offset"])[checked] - true_off
+    assert np.all(np.abs(off) < tol), (np.rad2deg(off), np.rad2deg(tol))
 
 
 def test_refinement_commands_refuse_bad_input(tmp_path, capsys):

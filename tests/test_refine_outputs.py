@@ -211,8 +211,38 @@ def test_error_map_figure_leaves_nan_cells_blank(tmp_path, saved):
     assert "predicted touch error, mean [mm]" in text
     assert "predicted touch error, 95 % [mm]" in text
     assert "screen x [px]" in text
+    # the rendered maps: the grid cells around a NaN node show the axes' background, the others
+    # a colour (the mean's NaN node at (360, 240) px, the 95 % map's first column, x < 120 px)
+    blank = painted(saved[0])
+    assert blank(0, 360, 240) and blank(1, 360, 240) and blank(1, 60, 700)
+    assert not blank(0, 60, 700) and not blank(0, 1500, 800) and not blank(1, 1500, 800)
     nothing = np.full_like(mean, np.nan)  # nothing reachable: no contours, no error
     assert is_png(error_map_figure(tmp_path / "none.png", gx, gy, nothing, nothing, [], RES))
+    blank = painted(saved[1])
+    for ax in (0, 1):
+        assert all(blank(ax, x, y) for x in (60, 360, 1500) for y in (240, 700))
+        assert "no reachable cell" in [t.get_text() for t in saved[1].axes[ax].texts]
+
+
+def painted(fig):
+    """``blank(ax, x, y)``: whether the rendered ``fig`` shows the background colour of its axes
+    ``ax`` in the 5 x 5 display pixels at data point (x, y)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import to_rgba
+
+    canvas = FigureCanvasAgg(fig)  # a closed figure keeps no canvas of its own
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+
+    def blank(ax, x, y):
+        a = fig.axes[ax]
+        col, row = a.transData.transform((x, y))
+        r, c = int(round(rgba.shape[0] - row)), int(round(col))
+        patch = rgba[r - 2 : r + 3, c - 2 : c + 3, :3].astype(int)
+        background = np.round(np.array(to_rgba(a.get_facecolor())[:3]) * 255)
+        return bool(np.all(np.abs(patch - background) <= 1))
+
+    return blank
 
 
 def test_spectrum_figure_marks_zeros_and_the_prior(tmp_path, saved):

@@ -2,29 +2,30 @@
 
 from __future__ import annotations
 
-import os
 import struct
 from pathlib import Path
 
 import numpy as np
-import pytest
+from conftest import require_shared
 
-from jaxcal.paths import shared_dir
+from jaxcal.paths import SharedDataMissing, shared_dir
 
 SHARED = shared_dir()  # ../shared beside the repository, or $JAXCAL_SHARED
 NICO_URDF_DIR = SHARED / "nico" / "urdf"
 NICO_URDFS = ("nico_upper_rh6d_r.urdf", "nico_upper_rh6d.urdf")
 
 
-def shared_urdf(name: str) -> Path:
-    """A NICO URDF from ../shared; missing: fail under CI=true, else skip."""
+def _urdf(name: str) -> Path:
     path = NICO_URDF_DIR / name
     if not path.is_file():
-        msg = f"shared NICO URDF not found: {path}"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
+        raise SharedDataMissing(f"shared NICO URDF not found: {path}")
     return path
+
+
+def shared_urdf(name: str) -> Path:
+    """A NICO URDF from ../shared; missing: fail under CI=true, else skip (conftest's one
+    policy for the shared data)."""
+    return require_shared(_urdf, name)
 
 
 def inertial(mass: float = 0.1, diag: float = 1e-4, xyz: str = "0.01 0 0.02") -> str:

@@ -20,7 +20,12 @@ Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, c
   on the same training rows (the baseline, same run). The recorded C_S went through the
   paper's IK (PyBullet), whose postures differ from our finger-down IK's for the same C_S
   (``ik_posture_difference_deg``: the median per joint): the refined model predicts the C_S
-  for *our* IK, so this figure carries that difference too.
+  for *our* IK, so this figure carries that difference too;
+- ``baselines``, measured in the same run: ``twin_geometry_fit_heldout_mm``, the twin profile's
+  geometry fit (:func:`jaxcal.experiments.twin_fit.fit_geometry` on the recorded read-backs,
+  from the twin's noise base; its own priors and noise weighting) checked on the same held-out
+  rows, and ``m3_cv5_inverse_mm``, M3's 5-fold cross-validation over all rows as ``python -m
+  jaxcal.bench training`` runs it (that bench trains in float32, this one in float64).
 """
 
 from __future__ import annotations
@@ -32,11 +37,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcal.backends.twin.replay import NOISE_BASE
 from jaxcal.bench._common import emit, timeit
 from jaxcal.data.dataset import from_nico
+from jaxcal.data.nico2d import load_2s_runs
+from jaxcal.experiments.twin_fit import fit_geometry
 from jaxcal.models.fitting import nico_grid
 from jaxcal.models.m1 import M1
-from jaxcal.models.train import fold_of
+from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of
 from jaxcal.refine.job import fit_with_noise, forward_errors_mm, plausibility
 from jaxcal.refine.model import ResidualSettings, TouchModel
@@ -138,6 +146,22 @@ def _goal_figures(robot, guess, ds, train, test, groups) -> dict:
     }
 
 
+def _baselines(ds) -> dict:
+    """The twin's geometry fit and M3, measured here (see the module docstring)."""
+    t = time.perf_counter()
+    _, geometry = fit_geometry(load_2s_runs(), NOISE_BASE)
+    geometry_s = time.perf_counter() - t
+    t = time.perf_counter()
+    m3 = cross_validate("m3", ds.c_r, ds.c_s, TrainConfig(), grid=nico_grid(ds))
+    return {
+        "twin_geometry_fit_heldout_mm": geometry["kinematic_test_mean_mm"],
+        "twin_geometry_fit_converged": bool(geometry["converged"]),
+        "twin_geometry_fit_s": geometry_s,
+        "m3_cv5_inverse_mm": m3.mean_err_m * 1e3,
+        "m3_cv5_s": time.perf_counter() - t,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench refine", description=__doc__)
     ap.add_argument("--params", default=REAL_GROUPS, help="groups of the real-data fits")
@@ -192,19 +216,16 @@ def main(argv: list[str] | None = None) -> int:
             "real_cv5_plausible": [p["plausible"] for p in cv_plaus],
             "real_unidentifiable": obs.unidentifiable(),
             **_goal_figures(robot, guess, ds, train, test, groups),
-            "baselines": {
-                "twin_geometry_fit_heldout_mm": 4.40,
-                "m3_cv5_inverse_mm": 4.6,
-                "note": "twin geometry fit and M3 from BENCHMARKS.md (python -m jaxcal.bench "
-                "twin_fidelity / training), not re-run here; M1 is re-fitted above",
-            },
+            "baselines": _baselines(ds),
         }
     )
     print(
         f"real NICO: held out {figures['real_heldout_forward_mm']:.2f} mm, 5-fold "
         f"{figures['real_cv5_forward_mm']:.2f} mm, plausible {plaus['plausible']}; inverse "
         f"{figures['real_inverse_mm']:.2f} mm (M1 same split "
-        f"{figures['m1_same_split_inverse_mm']:.2f} mm)"
+        f"{figures['m1_same_split_inverse_mm']:.2f} mm); the twin's geometry fit held out "
+        f"{figures['baselines']['twin_geometry_fit_heldout_mm']:.2f} mm, M3 5-fold "
+        f"{figures['baselines']['m3_cv5_inverse_mm']:.2f} mm"
     )
     emit("refine", figures, extra_versions=("optimistix", "lineax"))
     return 0
