@@ -1,13 +1,17 @@
 """jaxcal: touchscreen calibration of robot arms with differentiable kinematics in JAX.
 
 Importing jaxcal first applies the jaxlib<0.11 CPU workaround (see ``jaxcal._xla``) before JAX
-starts its backend.
+starts its backend. The names that need JAX or MuJoCo (kinematics, the robot model) load on first
+use, so that ``import jaxcal`` and the ``jaxcal`` command start in a fraction of a second.
 """
+
+from typing import TYPE_CHECKING
 
 from jaxcal import _xla
 
 _xla.configure()
 
+from jaxcal._lazy import lazy_exports  # noqa: E402
 from jaxcal._version import __version__ as __version__  # noqa: E402
 from jaxcal.errors import (  # noqa: E402
     InvalidValueError as InvalidValueError,
@@ -24,27 +28,40 @@ from jaxcal.errors import (  # noqa: E402
 from jaxcal.errors import (  # noqa: E402
     ShapeError as ShapeError,
 )
-from jaxcal.kinematics import (  # noqa: E402
-    ForwardKinematics as ForwardKinematics,
-)
-from jaxcal.kinematics import (  # noqa: E402
-    IKOptions as IKOptions,
-)
-from jaxcal.kinematics import (  # noqa: E402
-    IKResult as IKResult,
-)
-from jaxcal.kinematics import (  # noqa: E402
-    IKSolver as IKSolver,
-)
-from jaxcal.kinematics import (  # noqa: E402
-    KinematicParams as KinematicParams,
-)
-from jaxcal.robot import (  # noqa: E402
-    RobotModel as RobotModel,
-)
-from jaxcal.robot import (  # noqa: E402
-    load_nico as load_nico,
-)
+
+_EXPORTS = {
+    "ForwardKinematics": "jaxcal.kinematics",
+    "IKOptions": "jaxcal.kinematics",
+    "IKResult": "jaxcal.kinematics",
+    "IKSolver": "jaxcal.kinematics",
+    "KinematicParams": "jaxcal.kinematics",
+    "RobotModel": "jaxcal.robot",
+    "load_nico": "jaxcal.robot",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
+
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
+    from jaxcal.kinematics import (
+        ForwardKinematics as ForwardKinematics,
+    )
+    from jaxcal.kinematics import (
+        IKOptions as IKOptions,
+    )
+    from jaxcal.kinematics import (
+        IKResult as IKResult,
+    )
+    from jaxcal.kinematics import (
+        IKSolver as IKSolver,
+    )
+    from jaxcal.kinematics import (
+        KinematicParams as KinematicParams,
+    )
+    from jaxcal.robot import (
+        RobotModel as RobotModel,
+    )
+    from jaxcal.robot import (
+        load_nico as load_nico,
+    )
 
 
 def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):

@@ -18,7 +18,7 @@ LAYERS = (
     ("backends",),
     ("kinematics", "robot", "modelio", "data"),
     ("geometry",),
-    ("errors", "_xla", "paths", "_version", "fileio"),
+    ("errors", "_xla", "_lazy", "_cache", "paths", "_version", "fileio"),
 )
 MAX_LINES = 400
 MAX_LOCAL_IMPORTS = 14

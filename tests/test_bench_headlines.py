@@ -603,6 +603,63 @@ FLEET_GPU = record(
 )
 
 
+def startup_run(wall, compilations, hits, peak) -> dict:
+    return {"wall_s": wall, "compilations": compilations, "cache_hits": hits, "peak_rss_mb": peak}
+
+
+STARTUP = record(
+    "startup",
+    startup={
+        "this": {"import_jax_s": 4.21, "import_jaxcal_s": 0.084, "cli_help_s": 0.31},
+        "baseline": {"import_jax_s": 4.19, "import_jaxcal_s": 5.52, "cli_help_s": 8.1},
+    },
+    main_job={
+        "this": {"first": startup_run(41.2, 24, 0, 930.4), "second": startup_run(22.5, 0, 24, 925)},
+        "baseline": {
+            "first": startup_run(65.1, 151, 0, 1112),
+            "second": startup_run(63.0, 151, 0, 1109),
+        },
+    },
+    table1_max_diff_mm=0.0,
+)
+STARTUP_ROWS = [
+    ("import jax / jaxcal", "4.21 / 0.084 s (before 4.19 / 5.52 s)"),
+    ("jaxcal --help", "0.31 s (before 8.1 s)"),
+    ("main job, first run", "41.2 s (24 compilations, before 65.1 s, 151 compilations)"),
+    ("main job, second run", "22.5 s (24 cache hits, before 63 s)"),
+    ("main job, peak memory", "930 MB (before 1,112 MB)"),
+    ("Table 1 vs before", "largest difference 0.0e+00 mm"),
+]
+
+
+def move_figures(ms, sim_ms, us, mj_us) -> dict:
+    return {
+        "ms_per_move": ms,
+        "ms_per_sim_s": sim_ms,
+        "us_per_step": us,
+        "mj_step_us_per_step": mj_us,
+    }
+
+
+TWIN_MOVE = record(
+    "twin_move",
+    current={
+        "all": move_figures(17.3, 5.5, 11.07, 8.77),
+        "touch": {"ms_per_move": 19.1},
+        "air": {"ms_per_move": 16.4},
+    },
+    baseline={"all": move_figures(22.4, 7.1, 14.29, 9.46)},
+    speedup={"ms_per_move": 1.2948},
+    same_touches=True,
+)
+TWIN_MOVE_ROWS = [
+    ("2-s move", "17.3 ms (before 22.4 ms, 1.3x, same touches: yes)"),
+    ("touching / in the air", "19.1 / 16.4 ms"),
+    ("per simulated second", "5.5 ms (before 7.1 ms)"),
+    ("per step", "11.1 us (mj_step 8.77 us, before 14.3 us)"),
+]
+
+
 # -- the tests -----------------------------------------------------------------------------------
 
 FULL = {
@@ -617,6 +674,8 @@ FULL = {
     "faults": (FAULTS, FAULTS_ROWS),
     "load": (LOAD, LOAD_ROWS),
     "fleet": (FLEET, FLEET_ROWS),
+    "startup": (STARTUP, STARTUP_ROWS),
+    "twin_move": (TWIN_MOVE, TWIN_MOVE_ROWS),
 }
 
 
@@ -633,6 +692,10 @@ def test_every_registered_benchmark_has_a_headline():
 
 
 PARTIAL = {
+    "startup, no baseline, no main job": (
+        record("startup", startup={"this": STARTUP["startup"]["this"]}),
+        [("import jax / jaxcal", "4.21 / 0.084 s"), ("jaxcal --help", "0.31 s")],
+    ),
     "kinematics --quick": (
         KINEMATICS_QUICK,
         [

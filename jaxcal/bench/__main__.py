@@ -19,6 +19,8 @@ BENCHMARKS = {
     "faults": "jaxcal.bench.faults",
     "load": "jaxcal.bench.load",
     "fleet": "jaxcal.bench.fleet",
+    "startup": "jaxcal.bench.startup",
+    "twin_move": "jaxcal.bench.twin_move",
 }
 
 

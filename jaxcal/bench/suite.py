@@ -44,6 +44,8 @@ SUITE: dict[str, tuple[list[str], list[str] | None]] = {
     "paper": ([], None),
     "faults": ([], ["--only", "disk/model", "--trials", "2"]),
     "load": ([], ["--touches", "200", "--first", "40"]),
+    "startup": ([], ["--smoke", "--repeats", "1"]),
+    "twin_move": ([], ["--goals", "2", "--repeats", "1", "--rounds", "1"]),
 }
 
 

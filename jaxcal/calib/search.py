@@ -107,10 +107,10 @@ class Attempt:
         return dataclasses.asdict(self)
 
 
-def _padded(a: np.ndarray) -> np.ndarray:
-    """``a`` (n, ...) with its last row repeated to one of few batch sizes."""
+def _padded(a: np.ndarray, floor: int = _MIN_BATCH) -> np.ndarray:
+    """``a`` (n, ...) with its last row repeated to one of few batch sizes, at least ``floor``."""
     n = len(a)
-    size = _MIN_BATCH if n <= _MIN_BATCH else max(_PATH_BATCH, 1 << (n - 1).bit_length())
+    size = floor if n <= floor else max(_PATH_BATCH, 1 << (n - 1).bit_length())
     return np.r_[a, np.repeat(a[-1:], size - n, axis=0)]
 
 
@@ -136,11 +136,12 @@ class ReferenceSearch:
         self._position = _jit_position(calibration.fk)
 
     def _tip(self, q) -> np.ndarray:
-        """Fingertip position(s) [m] of joints ``q`` (6,) or (n, 6), nominal kinematics."""
+        """Fingertip position(s) [m] of joints ``q`` (6,) or (n, 6), nominal kinematics (one
+        compiled batch size for both: a path's, at least)."""
         q = np.asarray(q, float)
-        if q.ndim == 1:
-            return np.asarray(self._position(q), float)
-        return np.asarray(self._position(_padded(q)), float)[: len(q)]
+        rows = np.atleast_2d(q)
+        tips = np.asarray(self._position(_padded(rows, _PATH_BATCH)), float)[: len(rows)]
+        return tips[0] if q.ndim == 1 else tips
 
     # -- the search -------------------------------------------------------------------------------
     def find(self, refs) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The ``jaxcal`` command line. Subcommands are thin: parse, call the library, print.
+"""The ``jaxcal`` command line.
 
 jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
 jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
@@ -15,23 +15,21 @@ import argparse
 import shlex
 import sys
 
+from jaxcal._cache import ENV as CACHE_ENV
+from jaxcal._cache import use_compilation_cache
 from jaxcal._version import __version__
-from jaxcal.cli.commands import (
-    cmd_calibrate,
-    cmd_convert,
-    cmd_lint,
-    cmd_refine,
-    cmd_relocate,
-    cmd_train,
-    cmd_twin_profile,
-    cmd_twin_serve,
-)
 from jaxcal.errors import HardwareError, run_command
 from jaxcal.refine.params import ALIASES, GROUPS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxcal", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="jaxcal",
+        description=__doc__.split("\n")[0],
+        epilog="Compiled XLA programs are kept in $XDG_CACHE_HOME/jaxcal/xla "
+        f"(~/.cache/jaxcal/xla) for the next run; {CACHE_ENV}=off turns that off, "
+        f"{CACHE_ENV}=DIR moves it.",
+    )
     parser.add_argument("--version", action="version", version=f"jaxcal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -42,12 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--min-mass", type=float, default=1e-6, help="mass floor [kg]")
     conv.add_argument("--min-inertia", type=float, default=1e-10, help="inertia floor [kg m^2]")
     conv.add_argument("--no-sites", action="store_true", help="keep frame links as bodies only")
-    conv.set_defaults(func=cmd_convert)
+    conv.set_defaults(func="cmd_convert")
 
     lint = sub.add_parser("lint", help="check a URDF or MJCF model")
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
-    lint.set_defaults(func=cmd_lint)
+    lint.set_defaults(func="cmd_lint")
 
     twin = sub.add_parser("twin", help="the NICO digital twin")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
@@ -62,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     prof.add_argument("--move-session", type=int, help="draw a screen move from this session on")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
-    prof.set_defaults(func=cmd_twin_profile)
+    prof.set_defaults(func="cmd_twin_profile")
     serve = twin_sub.add_parser(
         "serve",
         help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
@@ -91,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.005,
         help="simulated seconds per packet (--time packet)",
     )
-    serve.set_defaults(func=cmd_twin_serve)
+    serve.set_defaults(func="cmd_twin_serve")
 
     cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
@@ -137,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--stop-mm", type=float, help="active: stop once the predicted 95 %% error is under MM"
     )
-    cal.set_defaults(func=cmd_calibrate)
+    cal.set_defaults(func="cmd_calibrate")
 
     tr = sub.add_parser("train", help="train M1, M2, M3 or M4 on recorded touches")
     tr.add_argument(
@@ -153,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
-    tr.set_defaults(func=cmd_train)
+    tr.set_defaults(func="cmd_train")
 
     rel = sub.add_parser("relocate", help="a model for a moved screen, from three touches")
     rel.add_argument("--model", required=True, help="model file (NAME.eqx) to re-locate")
@@ -161,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
     rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: largest triangle)")
     rel.add_argument("--height", action="store_true", help="fit the height (needs targets' z)")
-    rel.set_defaults(func=cmd_relocate)
+    rel.set_defaults(func="cmd_relocate")
 
     ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
     ref.add_argument(
@@ -186,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
     ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
-    ref.set_defaults(func=cmd_refine)
+    ref.set_defaults(func="cmd_refine")
     return parser
 
 
@@ -200,8 +198,13 @@ def main(argv: list[str] | None = None) -> int:
     prog = f"jaxcal {args.command}"
 
     def run() -> int:
+        # the subcommands' stacks (JAX, MuJoCo) load only here, so that parsing and --help
+        # stay fast: each subcommand is the function of jaxcal.cli.commands its parser names
+        from jaxcal.cli import commands
+
+        use_compilation_cache()  # the compiled programs of earlier runs (jaxcal._cache)
         try:
-            return args.func(args)
+            return getattr(commands, args.func)(args)
         except HardwareError:
             if hasattr(args, "resume") and args.out:
                 print(

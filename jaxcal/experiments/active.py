@@ -35,6 +35,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxcal._cache import use_compilation_cache
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
@@ -320,4 +321,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    use_compilation_cache()  # the compiled programs of the last run, where they are
     sys.exit(run_command("python -m jaxcal.experiments.active", main))

@@ -26,6 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
@@ -241,4 +242,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    use_compilation_cache()  # the compiled programs of the last run, where they are
     sys.exit(run_command("python -m jaxcal.experiments.refine", main))

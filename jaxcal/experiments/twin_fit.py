@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
 from jaxcal.backends.twin.replay import NOISE_BASE, replay_goals, train_mask, tune_servos
@@ -332,4 +333,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    use_compilation_cache()  # the compiled programs of the last run, where they are
     raise SystemExit(run_command("python -m jaxcal.experiments.twin_fit", main))

@@ -11,6 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, ShapeError, UnsupportedModelError, check_choice
+from jaxcal.kinematics.batching import (
+    batch_class,
+    default_float,
+    host_float,
+    is_concrete,
+    pad_rows,
+    unpad,
+)
 from jaxcal.kinematics.chain import Chain
 from jaxcal.kinematics.mjx_fk import MjxKinematics
 from jaxcal.kinematics.params import KinematicParams
@@ -19,15 +27,25 @@ from jaxcal.robot.model import RobotModel
 METHODS = ("auto", "chain", "mjx")
 
 
+def host_joint_array(q, n: int, what: str = "q") -> np.ndarray:
+    """A concrete ``q`` as a numpy array (..., n) of the float type JAX would give it, checked on
+    the host (no device program per shape): clear errors for wrong shapes and NaN."""
+    q = host_float(q)
+    if q.ndim == 0 or q.shape[-1] != n:
+        raise ShapeError(f"{what} must have shape (..., {n}) (one value per joint), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InvalidValueError(f"{what} contains NaN or inf: {q}")
+    return q
+
+
 def check_joint_array(q, n: int, what: str = "q") -> jax.Array:
     """``q`` as an array of shape (..., n); clear errors for wrong shapes and (if concrete) NaN."""
-    q = jnp.asarray(q)
+    if not isinstance(q, jax.core.Tracer):
+        return jax.device_put(host_joint_array(q, n, what))
     if q.ndim == 0 or q.shape[-1] != n:
         raise ShapeError(f"{what} must have shape (..., {n}) (one value per joint), got {q.shape}")
     if not jnp.issubdtype(q.dtype, jnp.floating):
-        q = q.astype(jnp.zeros(()).dtype)
-    if not isinstance(q, jax.core.Tracer) and not bool(np.all(np.isfinite(np.asarray(q)))):
-        raise InvalidValueError(f"{what} contains NaN or inf: {np.asarray(q)}")
+        q = q.astype(default_float())
     return q
 
 
@@ -56,6 +74,7 @@ class ForwardKinematics:
                     raise
         self.method = "chain" if self.chain is not None else "mjx"
         self._mjx = None
+        self._jitted: dict = {}  # per-configuration function -> its batched, jitted form
         if self.method == "mjx":
             self._mjx_fk()  # built now, never inside a trace (its arrays must be concrete)
 
@@ -80,16 +99,31 @@ class ForwardKinematics:
             return mk.site_pose(q, self.frame_id, params)
         return mk.body_pose(q, self.frame_id, params)
 
+    def _mapped(self, one, q, params, outputs: int = 2):
+        """The first ``outputs`` results of ``one(q_i, params)`` over the leading axes of ``q``.
+        A concrete batch runs one compiled program per shape class (padded, checked and cut on
+        the host); a traced one is mapped in the caller's trace."""
+        n = self.n_joints
+        if is_concrete(q, params):
+            q = host_joint_array(q, n)
+            lead, flat = q.shape[:-1], q.reshape(-1, n)
+            if len(flat):
+                if one not in self._jitted:
+                    self._jitted[one] = jax.jit(lambda f, th: jax.vmap(lambda x: one(x, th))(f))
+                out = self._jitted[one](pad_rows(flat, batch_class(len(flat))), params)
+                out = out[:outputs]
+                return unpad(out, len(flat), [lead + x.shape[1:] for x in out])
+        q = check_joint_array(q, n)
+        out = jax.vmap(lambda qi: one(qi, params))(q.reshape(-1, n))[:outputs]
+        return tuple(x.reshape(q.shape[:-1] + x.shape[1:]) for x in out)
+
     def pose(self, q, params: KinematicParams | None = None):
         """``(p_world [m] (..., 3), R_world (..., 3, 3))`` for joint angles ``q`` (..., n) [rad]."""
-        q = check_joint_array(q, self.n_joints)
-        flat = q.reshape(-1, self.n_joints)
-        p, R = jax.vmap(lambda qi: self._pose1(qi, params))(flat)
-        return p.reshape(q.shape[:-1] + (3,)), R.reshape(q.shape[:-1] + (3, 3))
+        return self._mapped(self._pose1, q, params)
 
     def position(self, q, params: KinematicParams | None = None):
         """World position of the frame [m], shape (..., 3)."""
-        return self.pose(q, params)[0]
+        return self._mapped(self._pose1, q, params, outputs=1)[0]
 
     def _position_and_jacobian1(self, q, params):
         """One configuration: the chain's analytic Jacobian, or jacfwd through MJX."""
@@ -103,8 +137,4 @@ class ForwardKinematics:
 
     def position_and_jacobian(self, q, params: KinematicParams | None = None):
         """Position (..., 3) [m] and Jacobian d p / d q (..., 3, n) [m/rad]."""
-        q = check_joint_array(q, self.n_joints)
-        flat = q.reshape(-1, self.n_joints)
-        p, J = jax.vmap(lambda qi: self._position_and_jacobian1(qi, params))(flat)
-        lead = q.shape[:-1]
-        return p.reshape(lead + (3,)), J.reshape(lead + (3, self.n_joints))
+        return self._mapped(self._position_and_jacobian1, q, params)

@@ -21,7 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.kinematics.fk import ForwardKinematics, check_joint_array
+from jaxcal.kinematics.batching import default_float, is_concrete, unpad
+from jaxcal.kinematics.fk import ForwardKinematics, check_joint_array, host_joint_array
+from jaxcal.kinematics.ik_host import host_targets, padded_batch, start_grid
 from jaxcal.kinematics.ik_implicit import implicit_solution, inv3_spd, min_norm_tangent
 from jaxcal.kinematics.params import KinematicParams
 
@@ -119,7 +121,7 @@ class IKSolver:
         self.lower = np.where(np.isfinite(lower), lower, -1e9)
         self.upper = np.where(np.isfinite(upper), upper, 1e9)
         if rest_q is not None:
-            rest_q = np.asarray(check_joint_array(rest_q, n, "rest_q"), dtype=float)
+            rest_q = np.asarray(host_joint_array(rest_q, n, "rest_q"), dtype=float)
             if rest_q.shape != (n,):
                 raise ShapeError(f"rest_q must have shape ({n},), got {rest_q.shape}")
             if np.any(rest_q < self.lower) or np.any(rest_q > self.upper):
@@ -129,7 +131,7 @@ class IKSolver:
         if start_table is None:
             table_q = robot.sample_configurations(self.options.table_size, seed=self.options.seed)
         else:  # the caller's postures to start from (e.g. only finger-down ones)
-            table_q = np.array(check_joint_array(start_table, n, "start_table"), dtype=float)
+            table_q = np.array(host_joint_array(start_table, n, "start_table"), dtype=float)
             if table_q.ndim != 2 or len(table_q) < self.options.n_starts:
                 raise ShapeError(
                     f"start_table must be (m, {n}) with m >= n_starts ({self.options.n_starts})"
@@ -137,28 +139,13 @@ class IKSolver:
             table_q = np.clip(table_q, self.lower, self.upper)
         if rest_q is not None:
             table_q[0] = rest_q
-        table_p = np.asarray(fk.position(jnp.asarray(table_q), params), dtype=float)
-        self._build_start_grid(table_q, table_p)
+        table_p = np.asarray(fk.position(table_q, params), dtype=float)
+        self.grid_origin, self.grid_dims, self.grid_starts = start_grid(
+            table_q, table_p, self.options.cell_m, self.options.n_starts
+        )
         self._solve = jax.jit(self._solve_differentiable)
         self._device: dict = {}  # dtype -> device copies of the start grid
-        self._grid(jnp.zeros(()).dtype)  # eagerly, for the default float type
-
-    def _build_start_grid(self, table_q: np.ndarray, table_p: np.ndarray) -> None:
-        """Index the starts by a regular grid over the sampled workspace: each cell keeps the
-        ``n_starts`` table samples nearest to its centre, so a target's starts are one gather
-        (a nearest-neighbour search per call costs more than the whole solve on the CPU)."""
-        from scipy.spatial import cKDTree
-
-        cell = self.options.cell_m
-        lo = table_p.min(axis=0) - cell
-        dims = np.minimum(np.ceil((table_p.max(axis=0) + cell - lo) / cell).astype(int), 64)
-        axes = [lo[i] + (np.arange(dims[i]) + 0.5) * cell for i in range(3)]
-        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        k = min(self.options.n_starts, len(table_q))
-        _, idx = cKDTree(table_p).query(centres, k=k)
-        idx = idx.reshape(len(centres), k)
-        self.grid_origin, self.grid_dims = lo, dims
-        self.grid_starts = table_q[idx]  # (cells, k, n)
+        self._grid(default_float())  # eagerly, for the default float type
 
     def _grid(self, dtype):
         """Device copies of the start grid in ``dtype``, made once per dtype. Always concrete,
@@ -205,8 +192,9 @@ class IKSolver:
             fresh=jnp.asarray(True),
         )
 
-    def _run(self, state, target, starts, params, limit: int):
-        """Iterate one target's state until it converges or has used ``limit`` iterations."""
+    def _run(self, state, target, starts, params, limit: int, active=None):
+        """Iterate one target's state until it converges or has used ``limit`` iterations
+        (``active`` False: not at all, the state stays as it is)."""
         opt = self.options
         dtype = target.dtype
         lo, hi = self._limits(dtype)
@@ -219,7 +207,8 @@ class IKSolver:
         per_start = self._per_start()
 
         def cond(s):
-            return (s["best_err"] >= tol2) & (s["it"] < limit)
+            go = (s["best_err"] >= tol2) & (s["it"] < limit)
+            return go if active is None else go & active
 
         # One FK + Jacobian per iteration, at the candidate ``qc``: either an LM step from the
         # accepted point or (``fresh``) a new start, which is taken unconditionally.
@@ -282,23 +271,27 @@ class IKSolver:
             return self.options.iters_per_start
         return 6 if self.rest_q is None or self.options.rest_gain == 0 else 24
 
-    def _phases(self, batch: int) -> list[tuple[int, int]]:
-        """(how many targets, iteration limit) per phase. Most targets converge in a few
+    def _phases(self, batch: int) -> list[tuple[int, int, int]]:
+        """(how many targets, iteration limit, share) per phase. Most targets converge in a few
         iterations and a batched loop runs as long as its slowest member, so later phases
-        continue only the targets still unconverged, compacted into smaller batches."""
+        continue only the targets still unconverged (at most 1/share of the batch), compacted
+        into smaller batches."""
         opt = self.options
         if not opt.compaction:
-            return [(batch, opt.max_iters)]
+            return [(batch, opt.max_iters, 1)]
         per_start = self._per_start()
         phases, size = [], batch
         for limit, share in ((per_start, 1), (4 * per_start, 16), (opt.max_iters, 128)):
             size = max(1, min(size, -(-batch // share)))
             limit = min(limit, opt.max_iters)
             if not phases or limit > phases[-1][1]:
-                phases.append((size, limit))
+                phases.append((size, limit, share))
         return phases
 
-    def _solve_batch(self, targets, q_init, grid_starts, grid_origin, params):
+    def _solve_batch(self, targets, q_init, grid_starts, grid_origin, params, n=None, init=None):
+        """The batch's solve. ``n``, ``init`` (traced scalars) for a padded batch: only its first
+        ``n`` rows are targets, and ``q_init`` counts only where ``init``; each phase then moves
+        on the same targets as for the unpadded batch of ``n`` rows (the padding never runs)."""
         dims = self.grid_dims
         cell = jnp.clip(
             ((targets - grid_origin) / self.options.cell_m).astype(jnp.int32),
@@ -308,33 +301,40 @@ class IKSolver:
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
         starts = grid_starts[flat]  # (b, k, n)
         if q_init is not None:
-            starts = jnp.concatenate([q_init[:, None, :], starts[:, :-1]], axis=1)
+            given = jnp.concatenate([q_init[:, None, :], starts[:, :-1]], axis=1)
+            starts = given if init is None else jnp.where(init, given, starts)
         dtype = targets.dtype
         state = jax.vmap(lambda st: self._init(st, dtype))(starts)
-        for size, limit in self._phases(targets.shape[0]):
+        batch = targets.shape[0]
+        real = None if n is None else jnp.arange(batch) < n
+        for size, limit, share in self._phases(batch):
 
-            def run(s, t, st, limit=limit):
-                return self._run(s, t, st, params, limit)
+            def run(s, t, st, a, limit=limit):
+                return self._run(s, t, st, params, limit, a)
 
-            if size == targets.shape[0]:
-                state = jax.vmap(run)(state, targets, starts)
+            if size == batch:
+                state = jax.vmap(run)(state, targets, starts, real)
                 continue
-            # The ``size`` worst targets (unconverged first) go on; the others are done.
-            _, idx = jax.lax.top_k(state["best_err"], size)
+            # The ``size`` worst targets (unconverged first) go on; the others are done. Padded:
+            # the padding ranks last, and as many go on as for the unpadded batch.
+            key = state["best_err"] if n is None else jnp.where(real, state["best_err"], -jnp.inf)
+            _, idx = jax.lax.top_k(key, size)
+            on = None if n is None else jnp.arange(size) < jnp.maximum(1, -(-n // share))
             part = jax.tree_util.tree_map(lambda x, i=idx: x[i], state)
-            part = jax.vmap(run)(part, targets[idx], starts[idx])
+            part = jax.vmap(run)(part, targets[idx], starts[idx], on)
             state = jax.tree_util.tree_map(
                 lambda full, sub, i=idx: full.at[i].set(sub), state, part
             )
         res = jnp.sqrt(state["best_err"])
         return IKResult(state["best_q"], res, res < self.options.tol, state["it"])
 
-    def _solve_differentiable(self, targets, q_init, grid_starts, grid_origin, params):
+    def _solve_differentiable(self, targets, q_init, grid_starts, grid_origin, params, *pad):
         """The iterative solve (no derivative flows through its loop), with the solution's
-        implicit derivative attached to ``q`` (see :meth:`solve`)."""
+        implicit derivative attached to ``q`` (see :meth:`solve`); ``pad``: (n, init) of a
+        padded batch (:meth:`_solve_batch`)."""
         sg = jax.lax.stop_gradient
         q_init = None if q_init is None else sg(q_init)
-        res = self._solve_batch(sg(targets), q_init, grid_starts, grid_origin, sg(params))
+        res = self._solve_batch(sg(targets), q_init, grid_starts, grid_origin, sg(params), *pad)
         return res._replace(q=implicit_solution(self._tangent1, res.q, targets, params))
 
     def _tangent1(self, q, dt, params, dparams):
@@ -345,7 +345,9 @@ class IKSolver:
     def solve(self, targets, q_init=None, params: KinematicParams | None = None) -> IKResult:
         """Solve for targets of shape (..., 3) [m, world frame]; ``q_init`` (..., n) optional.
 
-        ``params`` overrides the solver's geometric parameters (e.g. a calibrated model).
+        ``params`` overrides the solver's geometric parameters (e.g. a calibrated model). A
+        concrete batch runs padded to one of few sizes (one compilation per size class, see
+        ``jaxcal.kinematics.batching``), with the results of the unpadded batch.
 
         Composes with the caller's ``jax.jit``, ``vmap``, ``jacfwd``, ``jacrev`` and ``grad``
         (values are checked for NaN only when they are concrete). Derivatives: ``q`` is
@@ -358,17 +360,16 @@ class IKSolver:
         differentiable choice, and this is the tangent that moves along it least. For an
         unconverged target (``converged`` False) the same formula is a first-order estimate.
         ``residual``, ``converged`` and ``iterations`` carry no derivative."""
-        if isinstance(targets, np.ndarray | list | tuple):
-            targets = np.asarray(targets, dtype=jnp.zeros(()).dtype)
-            if not np.all(np.isfinite(targets)):
-                raise InvalidValueError("targets contain NaN or inf")
-        elif not isinstance(targets, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(targets))):
-            raise InvalidValueError("targets contain NaN or inf")
+        params = self.params if params is None else params
+        if not isinstance(targets, jax.core.Tracer):  # checked on the host
+            targets = host_targets(targets)
+            if targets.size and is_concrete(q_init, params):
+                return self._solve_host(targets, q_init, params)
         targets = jnp.asarray(targets)
         if targets.ndim == 0 or targets.shape[-1] != 3:
             raise ShapeError(f"targets must have shape (..., 3) [m], got {targets.shape}")
         if not jnp.issubdtype(targets.dtype, jnp.floating):
-            targets = targets.astype(jnp.zeros(()).dtype)
+            targets = targets.astype(default_float())
         lead = targets.shape[:-1]
         flat = targets.reshape(-1, 3)
         n = self.fk.n_joints
@@ -376,7 +377,6 @@ class IKSolver:
         if q_init is not None:
             qi = check_joint_array(q_init, n, "q_init")
             qi = jnp.broadcast_to(qi, lead + (n,)).reshape(-1, n).astype(flat.dtype)
-        params = self.params if params is None else params
         res = self._solve(flat, qi, *self._grid(flat.dtype), params)
         return IKResult(
             res.q.reshape(lead + (n,)),
@@ -384,3 +384,14 @@ class IKSolver:
             res.converged.reshape(lead),
             res.iterations.reshape(lead),
         )
+
+    def _solve_host(self, targets: np.ndarray, q_init, params) -> IKResult:
+        """A concrete batch, padded to its shape class with copies of its first row, which the
+        solve leaves out (see :meth:`_solve_batch`): one compiled program serves every batch
+        size of the class, with or without ``q_init``, and each target's result is the one of
+        the unpadded batch."""
+        nj = self.fk.n_joints
+        lead, n, flat, qi, given = padded_batch(targets, q_init, nj)
+        pad = (np.asarray(n, np.int32), np.asarray(given))
+        res = self._solve(flat, qi, *self._grid(flat.dtype), params, *pad)
+        return IKResult(*unpad(res, n, (lead + (nj,), lead, lead, lead)))

@@ -13,6 +13,7 @@ both a jittable mask (:meth:`InputDomain.contains`) and a host-side check that r
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -20,16 +21,62 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.kinematics.batching import batch_class
 
 _EDGE_TOL_PX = 1e-6  # a pixel this close outside an edge of the area counts as inside
 
 
+def traced(*trees) -> bool:
+    """Whether any leaf of ``trees`` is a tracer (inside ``jax.jit``, ``vmap``, ``grad``)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(trees))
+
+
+def host_array(a, dtype=None) -> np.ndarray:
+    """``a`` as a NumPy array of the dtype ``jnp.asarray`` gives it (float64 as float32
+    without x64)."""
+    arr = np.asarray(a) if dtype is None else np.asarray(a, dtype)
+    return arr.astype(jax.dtypes.canonicalize_dtype(arr.dtype), copy=False)
+
+
+def to_device(a, dtype=None) -> jax.Array:
+    """``jnp.asarray(a, dtype)`` without its compiled program per shape for host data (a
+    device copy instead); JAX arrays and tracers go through ``jnp.asarray``."""
+    if isinstance(a, jax.Array):
+        return a if dtype is None or a.dtype == jnp.dtype(dtype) else jnp.asarray(a, dtype)
+    return jax.device_put(host_array(a, dtype))
+
+
 def check_px_shape(px) -> jax.Array:
     """``px`` as an array of shape (..., 2); a :class:`ShapeError` otherwise (at trace time)."""
-    px = jnp.asarray(px)
+    px = to_device(px)
     if px.ndim == 0 or px.shape[-1] != 2:
         raise ShapeError(f"(..., 2) touch pixels expected, got {tuple(px.shape)}")
     return px
+
+
+def pad_rows(flat: np.ndarray, rows: int | None = None) -> np.ndarray:
+    """Host rows (n, ...) padded with zeros to ``rows`` (default: their fine shape class,
+    :func:`~jaxcal.kinematics.batching.batch_class`)."""
+    rows = batch_class(len(flat), fine=True) if rows is None else rows
+    out = np.zeros((rows, *flat.shape[1:]), flat.dtype)
+    out[: len(flat)] = flat
+    return out
+
+
+def padded_call(fn, model, px):
+    """``fn(model, px)`` for a row-wise map ``fn`` (jitted) of touch pixels (..., 2) -> (..., k).
+    Inside a trace ``fn`` itself. Called eagerly, ``fn`` runs on the rows padded with zeros to
+    their fine shape class (:func:`~jaxcal.kinematics.batching.batch_class`) and the padded rows
+    are dropped from the answer: one compiled program per class of batch sizes, each row's
+    answer that of the row alone."""
+    if traced(model, px):
+        return fn(model, px)
+    arr = host_array(px)
+    if arr.ndim == 0 or arr.shape[-1] != 2:
+        raise ShapeError(f"(..., 2) touch pixels expected, got {tuple(arr.shape)}")
+    flat = arr.reshape(-1, 2)
+    out = np.asarray(fn(model, pad_rows(flat)))[: len(flat)]
+    return jax.device_put(out.reshape(*arr.shape[:-1], *out.shape[1:]))
 
 
 def _fmt(p) -> str:
@@ -91,26 +138,16 @@ class InputDomain:
     # -- jittable ----------------------------------------------------------------------------
     def _edge_distance(self, px):
         """Signed distance (..., k) of ``px`` inside each edge of the area [px]."""
-        a = jnp.asarray(self.area_px, px.dtype)
-        e = jnp.roll(a, -1, axis=0) - a
-        n = jnp.stack([-e[:, 1], e[:, 0]], axis=-1) / jnp.linalg.norm(e, axis=-1)[:, None]
-        return jnp.sum((px[..., None, :] - a) * n, axis=-1)
+        return _edge_distance(self.area_px, px)
 
     def on_screen(self, px):
         """Bool (...,): finite and on the screen."""
-        px = check_px_shape(px)
-        w, h = self.resolution_px
-        x, y = px[..., 0], px[..., 1]
-        return (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        return _on_screen(self.resolution_px, check_px_shape(px))
 
     def contains(self, px):
         """Bool (...,): finite, on the screen and inside the calibrated area (jit/vmap-able:
         use it to mask a jitted predictor's answers)."""
-        px = check_px_shape(px)
-        px = px.astype(jnp.result_type(px.dtype, jnp.float32))
-        # a training touch on the hull's edge is inside, whatever the rounding
-        inside = jnp.all(self._edge_distance(px) >= -(self.margin_px + _EDGE_TOL_PX), axis=-1)
-        return self.on_screen(px) & inside
+        return _contains(self.area_px, self.resolution_px, self.margin_px, check_px_shape(px))
 
     # -- host --------------------------------------------------------------------------------
     def check(self, px) -> np.ndarray:
@@ -138,10 +175,9 @@ class InputDomain:
         if not finite.all():
             first(~finite, "are NaN or inf", "touch pixels must be finite")
         w, h = self.resolution_px
-        on = np.asarray(self.on_screen(arr))
+        on, inside = self._host_masks(arr)
         if not on.all():
             first(~on, f"lie off the {w} x {h} screen", f"valid: 0 <= x < {w}, 0 <= y < {h}")
-        inside = np.asarray(self.contains(arr))
         if not inside.all():
             lo, hi = self.area_px.min(axis=0), self.area_px.max(axis=0)
             first(
@@ -153,3 +189,35 @@ class InputDomain:
                 "extrapolates outside it",
             )
         return arr
+
+    def _host_masks(self, arr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`on_screen` and :meth:`contains` of host pixels, in one jitted program per
+        :func:`~jaxcal.kinematics.batching.batch_class` (``fine``) of their count."""
+        flat = host_array(arr).reshape(-1, 2)
+        masks = _host_masks(self.area_px, pad_rows(flat), self.resolution_px, self.margin_px)
+        return tuple(np.asarray(m)[: len(flat)].reshape(arr.shape[:-1]) for m in masks)
+
+
+def _edge_distance(area_px, px):
+    a = jnp.asarray(area_px, px.dtype)
+    e = jnp.roll(a, -1, axis=0) - a
+    n = jnp.stack([-e[:, 1], e[:, 0]], axis=-1) / jnp.linalg.norm(e, axis=-1)[:, None]
+    return jnp.sum((px[..., None, :] - a) * n, axis=-1)
+
+
+def _on_screen(resolution_px, px):
+    w, h = resolution_px
+    x, y = px[..., 0], px[..., 1]
+    return (x >= 0) & (x < w) & (y >= 0) & (y < h)
+
+
+def _contains(area_px, resolution_px, margin_px, px):
+    px = px.astype(jnp.result_type(px.dtype, jnp.float32))
+    # a training touch on the hull's edge is inside, whatever the rounding
+    inside = jnp.all(_edge_distance(area_px, px) >= -(margin_px + _EDGE_TOL_PX), axis=-1)
+    return _on_screen(resolution_px, px) & inside
+
+
+@functools.partial(jax.jit, static_argnames=("resolution_px", "margin_px"))
+def _host_masks(area_px, px, resolution_px, margin_px):
+    return _on_screen(resolution_px, px), _contains(area_px, resolution_px, margin_px, px)

@@ -19,12 +19,12 @@ import numpy as np
 from jaxcal._version import __version__
 from jaxcal.errors import InvalidValueError, ModelError, check_choice
 from jaxcal.fileio import atomic_write
-from jaxcal.geometry.heights import HeightGrid
-from jaxcal.models.inputs import InputDomain, check_px_shape
+from jaxcal.models.inputs import InputDomain, check_px_shape, host_array, padded_call
 from jaxcal.models.m1 import M1
 from jaxcal.models.m4 import M4, physics_header
 from jaxcal.models.m4 import skeleton as m4_skeleton
-from jaxcal.models.mlp import M2, M3, OUT, init_model
+from jaxcal.models.mlp import M2, M3
+from jaxcal.models.mlp import skeleton as net_skeleton
 from jaxcal.models.relocate import Relocation
 
 FORMAT = "jaxcal-model/1"
@@ -111,26 +111,26 @@ def read_header(path) -> dict:
 def _skeleton(header: dict):
     # float64 files load as float32 where JAX runs without x64 (the caller's choice)
     dtype = jnp.dtype(header["dtype"]) if jax.config.jax_enable_x64 else jnp.dtype(jnp.float32)
-    grid = None
-    if header.get("grid_shape"):
-        nx, ny = header["grid_shape"]
-        grid = HeightGrid(
-            np.arange(nx, dtype=float), np.arange(ny, dtype=float), np.zeros((nx, ny))
-        )
     kind = header["kind"]
     if kind == "m4":
         return m4_skeleton(header, dtype)
-    if kind == "m1":
-        f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
-        return M1(f(np.zeros((3, 2))), f(grid.xs), f(grid.ys), f(grid.z))
-    k = OUT[kind]
-    stats = {
-        "in_mean": np.zeros(2),
-        "in_std": np.ones(2),
-        "out_mean": np.zeros(k),
-        "out_std": np.ones(k),
-    }
-    return init_model(kind, jax.random.PRNGKey(0), stats, grid, dtype=dtype)
+    grid_shape = header.get("grid_shape") or None
+    if kind == "m1":  # shapes only: the leaves are read from the file
+        nx, ny = grid_shape
+        s = lambda *shape: jax.ShapeDtypeStruct(shape, dtype)  # noqa: E731
+        return M1(s(3, 2), s(nx), s(ny), s(nx, ny))
+    return net_skeleton(kind, dtype, grid_shape)
+
+
+def _read_leaf(f, like):
+    """Equinox's reading of one leaf, with a device copy for JAX arrays in place of its
+    ``jnp.asarray`` (a compiled program per array shape)."""
+    if not isinstance(like, (jax.Array, jax.ShapeDtypeStruct)):
+        return eqx.default_deserialise_filter_spec(f, like)
+    out = np.load(f)
+    if out.dtype == "V2":  # bfloat16, as jnp.load reads it
+        out = out.view(jnp.bfloat16)
+    return jax.device_put(host_array(out))
 
 
 def load_model(path, kind: str | None = None):
@@ -154,7 +154,7 @@ def load_model(path, kind: str | None = None):
     with open(path, "rb") as f:
         f.readline()
         try:
-            model = eqx.tree_deserialise_leaves(f, _skeleton(header))
+            model = eqx.tree_deserialise_leaves(f, _skeleton(header), _read_leaf)
         except Exception as exc:  # numpy/equinox raise several kinds on short or foreign data
             raise ModelFileError(
                 f"{path}: its {header['kind']} parameters are truncated or corrupt "
@@ -166,7 +166,8 @@ def load_model(path, kind: str | None = None):
 
 def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):
     """A jitted function: touch pixels (..., 2) -> simulator target xyz (..., 3) [m], robot
-    frame. Pure JAX: composable with the caller's ``jax.jit``, ``vmap`` and ``grad``.
+    frame. Pure JAX: composable with the caller's ``jax.jit``, ``vmap`` and ``grad``; called
+    eagerly, it compiles once per class of batch sizes (the rows padded to a power of two).
 
     Input: a last dimension other than 2 is a :class:`~jaxcal.errors.ShapeError` when the
     function is traced. Values are not checked there (a jitted function cannot raise on them):
@@ -196,11 +197,14 @@ def load_predictor(path, kind: str | None = None, *, checked: bool = False, marg
         domain = relocation.domain(domain)
 
     @jax.jit
-    def predict(px):
+    def jitted(px):
         px = check_px_shape(px)
         if relocation is None:
             return model(px)
         return relocation.apply_out(model(relocation.apply_px(px)))
+
+    def predict(px):  # eagerly: one compiled program per class of batch sizes
+        return padded_call(lambda _, p: jitted(p), None, px)
 
     predict.model, predict.header, predict.domain = model, header, domain
     predict.relocation = relocation

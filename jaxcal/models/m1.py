@@ -11,7 +11,7 @@ from jaxtyping import Array, Float
 from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.geometry.heights import HeightGrid, bilinear
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.models.inputs import check_px_shape
+from jaxcal.models.inputs import check_px_shape, padded_call, to_device
 
 
 class M1(eqx.Module):
@@ -27,12 +27,8 @@ class M1(eqx.Module):
     ys: Float[Array, " ny"]
     z: Float[Array, "nx ny"]
 
-    @eqx.filter_jit
     def __call__(self, px: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
-        px = check_px_shape(px)
-        xy = self.affine[0] + px[..., :1] * self.affine[1] + px[..., 1:2] * self.affine[2]
-        z = bilinear(self.xs, self.ys, self.z, xy)
-        return jnp.concatenate([xy, z[..., None]], axis=-1)
+        return padded_call(_forward, self, px)  # eagerly: one program per class of batch sizes
 
     @property
     def grid(self) -> HeightGrid:
@@ -62,5 +58,13 @@ class M1(eqx.Module):
 
     @classmethod
     def _make(cls, affine, grid: HeightGrid) -> M1:
-        f = jnp.asarray
+        f = to_device
         return cls(f(np.asarray(affine, float)), f(grid.xs), f(grid.ys), f(grid.z))
+
+
+@eqx.filter_jit
+def _forward(m: M1, px):
+    px = check_px_shape(px)
+    xy = m.affine[0] + px[..., :1] * m.affine[1] + px[..., 1:2] * m.affine[2]
+    z = bilinear(m.xs, m.ys, m.z, xy)
+    return jnp.concatenate([xy, z[..., None]], axis=-1)

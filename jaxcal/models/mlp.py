@@ -5,18 +5,22 @@
 
 Inputs are standardised with the training data's mean and standard deviation and outputs
 de-standardised the same way; both are fields of the module, so a saved model is complete.
-``model(px)`` takes any leading shape (..., 2) and is pure JAX (jit, vmap, grad).
+``model(px)`` takes any leading shape (..., 2) and is pure JAX (jit, vmap, grad); called eagerly
+it runs one compiled program per class of batch sizes (:func:`~jaxcal.models.inputs.padded_call`).
 """
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from jaxcal.geometry.heights import HeightGrid, bilinear
-from jaxcal.models.inputs import check_px_shape
+from jaxcal.models.inputs import check_px_shape, padded_call, to_device
 
 HIDDEN = {"m2": 16, "m3": 64}
 OUT = {"m2": 2, "m3": 3}
@@ -37,6 +41,14 @@ class _Net(eqx.Module):
         y = y * self.out_std + self.out_mean
         return y.reshape(*px.shape[:-1], y.shape[-1])
 
+    def __call__(self, px):
+        return padded_call(_forward, self, px)
+
+
+@eqx.filter_jit
+def _forward(net, px):
+    return net._forward(px)
+
 
 def _mlp(kind: str, key, dtype) -> eqx.nn.MLP:
     return eqx.nn.MLP(
@@ -52,30 +64,33 @@ class M2(_Net):
     ys: Float[Array, " ny"]
     z: Float[Array, "nx ny"]
 
-    def __call__(self, px):
+    def _forward(self, px):
         xy = self.raw(px)
         return jnp.concatenate([xy, bilinear(self.xs, self.ys, self.z, xy)[..., None]], axis=-1)
 
     @property
     def grid(self) -> HeightGrid:
-        import numpy as np
-
         return HeightGrid(np.asarray(self.xs), np.asarray(self.ys), np.asarray(self.z))
 
 
 class M3(_Net):
     """Touch pixels (..., 2) -> simulator target xyz (..., 3), all from the network."""
 
-    def __call__(self, px):
+    def _forward(self, px):
         return self.raw(px)
 
 
 def init_model(kind: str, key, stats: dict, grid: HeightGrid | None = None, dtype=None):
     """A fresh M2 or M3 with normalisation ``stats`` (in_mean, in_std, out_mean, out_std)."""
-    dtype = dtype or jnp.asarray(0.0).dtype
-    f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+    dtype = dtype or jax.dtypes.canonicalize_dtype(np.float64)
+    return _build(kind, _mlp(kind, key, dtype), stats, grid, dtype)
+
+
+def _build(kind: str, mlp: eqx.nn.MLP, stats: dict, grid: HeightGrid | None, dtype):
+    """M2 or M3 of the network ``mlp`` and normalisation ``stats``."""
+    f = lambda a: to_device(a, dtype)  # noqa: E731
     common = dict(
-        mlp=_mlp(kind, key, dtype),
+        mlp=mlp,
         in_mean=f(stats["in_mean"]),
         in_std=f(stats["in_std"]),
         out_mean=f(stats["out_mean"]),
@@ -85,4 +100,30 @@ def init_model(kind: str, key, stats: dict, grid: HeightGrid | None = None, dtyp
         if grid is None:
             raise ValueError("M2 needs a height grid")
         return M2(**common, xs=f(grid.xs), ys=f(grid.ys), z=f(grid.z))
+    return M3(**common)
+
+
+@functools.cache
+def _mlp_shapes(kind: str, dtype) -> eqx.nn.MLP:
+    """The network of ``kind`` with ``jax.ShapeDtypeStruct`` leaves (nothing computed)."""
+    return eqx.filter_eval_shape(_mlp, kind, jax.ShapeDtypeStruct((2,), jnp.uint32), dtype)
+
+
+def with_params(kind: str, params, dtype) -> eqx.nn.MLP:
+    """The network of ``kind`` with the array leaves ``params`` (a partition of its arrays)."""
+    shapes = _mlp_shapes(kind, jnp.dtype(dtype))
+    static = eqx.partition(shapes, lambda x: isinstance(x, jax.ShapeDtypeStruct))[1]
+    return eqx.combine(params, static)
+
+
+def skeleton(kind: str, dtype, grid_shape=None):
+    """An M2 or M3 of ``jax.ShapeDtypeStruct`` leaves: the shapes and dtype of a model file's
+    leaves (``grid_shape`` (nx, ny): M2's height grid)."""
+    s = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.dtype(dtype))  # noqa: E731
+    k = OUT[kind]
+    mlp = _mlp_shapes(kind, jnp.dtype(dtype))
+    common = dict(mlp=mlp, in_mean=s(2), in_std=s(2), out_mean=s(k), out_std=s(k))
+    if kind == "m2":
+        nx, ny = grid_shape
+        return M2(**common, xs=s(nx), ys=s(ny), z=s(nx, ny))
     return M3(**common)

@@ -7,6 +7,11 @@ shuffles its own training rows every epoch (the last batch of an epoch may be sh
 a task's epoch end are skipped, so every task makes exactly ``ceil(n_train / 16)`` Adam steps per
 epoch). The loss is the MSE of the standardised outputs (the model's own normalisation, from
 the task's training rows).
+
+Eagerly the training runs as few compiled programs as it can: the rows are padded to their fine
+shape class (:func:`~jaxcal.kinematics.batching.batch_class`; padded rows are in no task's
+training rows: no step, statistic or loss sees them), the step count and the chunk of epochs are
+arguments of the compiled programs, not constants, and everything else happens on the host.
 """
 
 from __future__ import annotations
@@ -22,7 +27,9 @@ import optax
 
 from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.heights import HeightGrid
-from jaxcal.models.mlp import OUT, _mlp, init_model
+from jaxcal.kinematics.batching import batch_class
+from jaxcal.models.inputs import host_array, pad_rows, to_device
+from jaxcal.models.mlp import OUT, _build, _mlp, with_params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,28 +63,37 @@ def _stats(X, Y, mask):
     }
 
 
+def _task_key(seed, fold):
+    """``fold_in(PRNGKey(seed), fold)``, or ``PRNGKey(seed)`` itself where ``fold < 0``."""
+    base = jax.random.PRNGKey(seed)
+    return jnp.where(fold >= 0, jax.random.fold_in(base, jnp.maximum(fold, 0)), base)
+
+
 @functools.partial(jax.jit, static_argnames=("kind", "cfg"))
-def _init_tasks(kind, cfg: TrainConfig, keys, X, Y, train_mask):
+def _init_tasks(kind, cfg: TrainConfig, seeds, folds, X, Y, train_mask):
     """Each task's start: MLP parameters, optimiser state, its rows' stats, and one shuffle key
-    per epoch (T, epochs, 2)."""
+    per epoch (T, epochs, 2); task t's key is :func:`_task_key` of (seeds[t], folds[t])."""
     opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
 
-    def one_task(key, mask):
-        k_init, k_shuffle = jax.random.split(key)
+    def one_task(seed, fold, mask):
+        k_init, k_shuffle = jax.random.split(_task_key(seed, fold))
         params = eqx.partition(_mlp(kind, k_init, X.dtype), eqx.is_array)[0]
         return params, opt.init(params), _stats(X, Y, mask), jax.random.split(k_shuffle, cfg.epochs)
 
-    return jax.vmap(one_task)(keys, train_mask)
+    return jax.vmap(one_task)(seeds, folds, train_mask)
 
 
-@functools.partial(jax.jit, static_argnames=("kind", "cfg", "n_steps"))
-def _run_epochs(kind, cfg: TrainConfig, n_steps: int, params, state, st, epoch_keys, X, Y, mask):
-    """Every task on, for one epoch per key of ``epoch_keys`` (T, k, 2). Returns (parameters,
-    optimiser states, loss per epoch (T, k))."""
+@functools.partial(jax.jit, static_argnames=("kind", "cfg", "chunk"))
+def _run_epochs(kind, cfg: TrainConfig, chunk, params, state, st, keys, start, n_steps, X, Y, mask):
+    """Every task on, for the ``chunk`` epochs of ``keys`` (T, epochs, 2) from epoch
+    ``start``, ``n_steps`` steps an epoch (the steps past them skipped). Returns (parameters,
+    optimiser states, loss per epoch (T, chunk))."""
     dtype = X.dtype
     static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
     opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
     n = X.shape[0]
+    max_steps = -(-n // cfg.batch)
+    epoch_keys = jax.lax.dynamic_slice_in_dim(keys, start, chunk, axis=1)
 
     def one_task(params, state, st, keys, mask):
         Xn = (X - st["in_mean"]) / st["in_std"]
@@ -91,7 +107,6 @@ def _run_epochs(kind, cfg: TrainConfig, n_steps: int, params, state, st, epoch_k
             return jnp.sum(se * valid) / jnp.maximum(valid.sum(), 1)
 
         def epoch(carry, ek):
-            params, state = carry
             # this task's training rows in random order first, the rest after
             order = jnp.argsort(jnp.where(mask, jax.random.uniform(ek, (n,)), 2.0))
 
@@ -108,9 +123,13 @@ def _run_epochs(kind, cfg: TrainConfig, n_steps: int, params, state, st, epoch_k
                 state = jax.tree.map(lambda a, b: jnp.where(run, a, b), new_state, state)
                 return (params, state), jnp.where(run, loss, 0.0)
 
-            (params, state), losses = jax.lax.scan(step, (params, state), jnp.arange(n_steps))
+            def maybe_step(carry, s):  # the steps past every task's epoch end: none
+                skip = lambda c: (c, jnp.zeros((), dtype))  # noqa: E731
+                return jax.lax.cond(s < n_steps, lambda c: step(c, s), skip, carry)
+
+            carry, losses = jax.lax.scan(maybe_step, carry, jnp.arange(max_steps))
             n_run = jnp.ceil(n_train / cfg.batch)
-            return (params, state), losses.sum() / n_run
+            return carry, losses.sum() / n_run
 
         (params, state), history = jax.lax.scan(epoch, (params, state), keys)
         return params, state, history
@@ -125,36 +144,48 @@ def epoch_chunk(epochs: int) -> int:
     return max(d for d in range(1, top + 1) if epochs % d == 0)
 
 
-def _train_tasks(kind, cfg: TrainConfig, n_steps: int, keys, X, Y, train_mask, progress=None):
-    """Train one MLP per task. keys (T, 2); X (n, 2); Y (n, k); train_mask (T, n) bool; each
-    epoch ``ceil(n_train / batch)`` steps out of ``n_steps`` (the longest task's). Returns
-    (stacked MLP parameters, stacked stats, loss history (T, epochs)). The epochs run in
-    :func:`epoch_chunk` sized jitted calls; ``progress(epochs_done, epochs)`` after each."""
+def _train_rows(n: int) -> int:
+    """The rows a training of ``n`` runs on: their fine shape class
+    (:func:`~jaxcal.kinematics.batching.batch_class`), where padding changes no shuffle
+    (partitionable threefry: a row's random number is the same in a longer draw)."""
+    return batch_class(n, fine=True) if jax.config.jax_threefry_partitionable else n
+
+
+def _train_tasks(kind, cfg: TrainConfig, tasks, X, Y, train_mask, progress=None):
+    """Train one MLP per task. tasks: (seed, fold) of each task (its PRNG key
+    :func:`_task_key`); X (n, 2); Y (n, k); train_mask (T, n) bool, host arrays; each epoch
+    ``ceil(n_train / batch)`` steps. Returns (stacked MLP parameters, stacked stats, loss
+    history (T, epochs), host). The epochs run in :func:`epoch_chunk` sized jitted calls;
+    ``progress(epochs_done, epochs)`` after each."""
     if progress is not None:
         progress(0, cfg.epochs)
-    params, state, st, epoch_keys = _init_tasks(kind, cfg, keys, X, Y, train_mask)
+    rows = _train_rows(X.shape[0])
+    X, Y = (jax.device_put(pad_rows(a, rows)) for a in (X, Y))
+    mask = jax.device_put(pad_rows(np.asarray(train_mask, bool).T, rows).T)
+    seeds, folds = (host_array(np.asarray(tasks, np.int64)[:, i]) for i in (0, 1))
+    n_steps = int(np.ceil(np.asarray(train_mask).sum(1).max() / cfg.batch))
+    params, state, st, epoch_keys = _init_tasks(kind, cfg, seeds, folds, X, Y, mask)
     chunk, history = epoch_chunk(cfg.epochs), []
     for start in range(0, cfg.epochs, chunk):
         params, state, h = _run_epochs(
-            kind, cfg, n_steps, params, state, st, epoch_keys[:, start : start + chunk], X, Y,
-            train_mask,
-        )  # fmt: skip
+            kind, cfg, chunk, params, state, st, epoch_keys, start, n_steps, X, Y, mask
+        )
         history.append(h)
         if progress is not None:
             h.block_until_ready()  # JAX dispatches ahead: tell of epochs that have run
             progress(start + chunk, cfg.epochs)
-    return params, st, jnp.concatenate(history, axis=1)
+    return params, st, np.concatenate([np.asarray(h) for h in history], axis=1)
 
 
 def _check(kind, X, Y, grid):
     check_choice("model", kind, ("m2", "m3"))
-    X = jnp.asarray(X)
-    Y = jnp.asarray(Y)
+    X = host_array(X)
+    Y = host_array(Y)
     if X.ndim != 2 or X.shape[1] != 2 or Y.shape != (X.shape[0], OUT[kind]):
         raise ShapeError(
             f"{kind} training needs X (n, 2) px and Y (n, {OUT[kind]}) m; got {X.shape}, {Y.shape}"
         )
-    if not (bool(jnp.all(jnp.isfinite(X))) and bool(jnp.all(jnp.isfinite(Y)))):
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
         raise InvalidValueError("training data contain NaN (drop missed touches first)")
     if kind == "m2" and grid is None:
         raise InvalidValueError("m2 needs the height grid (its z comes from it)")
@@ -186,27 +217,27 @@ class CVResult:
 
 
 def _assemble(kind, static_params, st, grid, index):
-    params = jax.tree.map(lambda a: a[index], static_params)
-    stats = {k: v[index] for k, v in st.items()}
-    model = init_model(kind, jax.random.PRNGKey(0), stats, grid, dtype=stats["in_mean"].dtype)
-    return eqx.tree_at(
-        lambda m: m.mlp, model, eqx.combine(params, eqx.partition(model.mlp, eqx.is_array)[1])
-    )
+    params = jax.tree.map(lambda a: to_device(np.asarray(a)[index]), static_params)
+    stats = {k: np.asarray(v)[index] for k, v in st.items()}
+    dtype = stats["in_mean"].dtype
+    return _build(kind, with_params(kind, params, dtype), stats, grid, dtype)
 
 
 def _heldout(kind, params, st, grid, X, Y, folds, seeds, cfg, hist) -> CVResult:
-    """The cross-validation's result from its tasks (seed-major, fold-minor) in ``params``."""
+    """The cross-validation's result from its tasks (seed-major, fold-minor) in ``params``;
+    X, Y, hist host arrays."""
+    params, st = jax.tree.map(np.asarray, (params, st))  # one copy to the host, not per task
     models, err = [], np.zeros((len(seeds), X.shape[0]))
     for si in range(len(seeds)):
         row = []
         for f in range(cfg.folds):
             m = _assemble(kind, params, st, grid, si * cfg.folds + f)
             held = folds == f
-            pred = np.asarray(m(X[held]))
-            err[si, held] = np.linalg.norm(pred[:, :2] - np.asarray(Y[held])[:, :2], axis=1)
+            pred = np.asarray(m(X))[held]  # all rows: the program of any batch of n rows
+            err[si, held] = np.linalg.norm(pred[:, :2] - Y[held, :2], axis=1)
             row.append(m)
         models.append(row)
-    history = np.asarray(hist)[: len(seeds) * cfg.folds].reshape(len(seeds), cfg.folds, -1)
+    history = hist[: len(seeds) * cfg.folds].reshape(len(seeds), cfg.folds, -1)
     return CVResult(seeds, folds, err, history, models)
 
 
@@ -226,11 +257,8 @@ def cross_validate(
     folds = fold_of(n, cfg.folds, fold_seed)
     seeds = tuple(int(s) for s in seeds)
     masks = np.array([[folds != f for f in range(cfg.folds)] for _ in seeds]).reshape(-1, n)
-    keys = jnp.stack(
-        [jax.random.fold_in(jax.random.PRNGKey(s), f) for s in seeds for f in range(cfg.folds)]
-    )
-    n_steps = int(np.ceil(masks.sum(1).max() / cfg.batch))
-    params, st, hist = _train_tasks(kind, cfg, n_steps, keys, X, Y, jnp.asarray(masks))
+    tasks = [(s, f) for s in seeds for f in range(cfg.folds)]
+    params, st, hist = _train_tasks(kind, cfg, tasks, X, Y, masks)
     return _heldout(kind, params, st, grid, X, Y, folds, seeds, cfg, hist)
 
 
@@ -239,10 +267,9 @@ def fit_final(
 ):
     """The deployed model: trained on every row (same schedule as a fold)."""
     X, Y = _check(kind, X, Y, grid)
-    mask = jnp.ones((1, X.shape[0]), bool)
-    n_steps = int(np.ceil(X.shape[0] / cfg.batch))
-    params, st, hist = _train_tasks(kind, cfg, n_steps, jax.random.PRNGKey(seed)[None], X, Y, mask)
-    return _assemble(kind, params, st, grid, 0), np.asarray(hist[0])
+    mask = np.ones((1, X.shape[0]), bool)
+    params, st, hist = _train_tasks(kind, cfg, [(seed, -1)], X, Y, mask)
+    return _assemble(kind, params, st, grid, 0), hist[0]
 
 
 def cross_validate_and_fit(
@@ -263,9 +290,7 @@ def cross_validate_and_fit(
     n = X.shape[0]
     folds = fold_of(n, cfg.folds, 0)
     masks = np.array([folds != f for f in range(cfg.folds)] + [np.ones(n, bool)])
-    base = jax.random.PRNGKey(seed)
-    keys = jnp.stack([jax.random.fold_in(base, f) for f in range(cfg.folds)] + [base])
-    n_steps = int(np.ceil(n / cfg.batch))
-    params, st, hist = _train_tasks(kind, cfg, n_steps, keys, X, Y, jnp.asarray(masks), progress)
+    tasks = [(seed, f) for f in range(cfg.folds)] + [(seed, -1)]
+    params, st, hist = _train_tasks(kind, cfg, tasks, X, Y, masks, progress)
     res = _heldout(kind, params, st, grid, X, Y, folds, (seed,), cfg, hist)
-    return res, _assemble(kind, params, st, grid, cfg.folds), np.asarray(hist[cfg.folds])
+    return res, _assemble(kind, params, st, grid, cfg.folds), hist[cfg.folds]

@@ -1,13 +1,34 @@
 """Kinematic refinement: identify the arm and the screen from touches by gradients through the
 kinematics (joint offsets and gains, link origins, the fingertip, the screen's pose and pixel
-pitch), with priors in physical units."""
+pitch), with priors in physical units.
 
-from jaxcal.refine.model import ResidualSettings as ResidualSettings
-from jaxcal.refine.model import TouchData as TouchData
-from jaxcal.refine.model import TouchModel as TouchModel
-from jaxcal.refine.params import GROUPS as GROUPS
-from jaxcal.refine.params import Prior as Prior
-from jaxcal.refine.params import nico_priors as nico_priors
-from jaxcal.refine.solve import FitOutput as FitOutput
-from jaxcal.refine.solve import Refinement as Refinement
-from jaxcal.refine.solve import SolverSettings as SolverSettings
+The names load on first use (:mod:`jaxcal._lazy`): the command line reads the parameter groups
+of :mod:`jaxcal.refine.params` without importing JAX."""
+
+from typing import TYPE_CHECKING
+
+from jaxcal._lazy import lazy_exports
+
+_EXPORTS = {
+    "ResidualSettings": "jaxcal.refine.model",
+    "TouchData": "jaxcal.refine.model",
+    "TouchModel": "jaxcal.refine.model",
+    "GROUPS": "jaxcal.refine.params",
+    "Prior": "jaxcal.refine.params",
+    "nico_priors": "jaxcal.refine.params",
+    "FitOutput": "jaxcal.refine.solve",
+    "Refinement": "jaxcal.refine.solve",
+    "SolverSettings": "jaxcal.refine.solve",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
+
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
+    from jaxcal.refine.model import ResidualSettings as ResidualSettings
+    from jaxcal.refine.model import TouchData as TouchData
+    from jaxcal.refine.model import TouchModel as TouchModel
+    from jaxcal.refine.params import GROUPS as GROUPS
+    from jaxcal.refine.params import Prior as Prior
+    from jaxcal.refine.params import nico_priors as nico_priors
+    from jaxcal.refine.solve import FitOutput as FitOutput
+    from jaxcal.refine.solve import Refinement as Refinement
+    from jaxcal.refine.solve import SolverSettings as SolverSettings

@@ -31,6 +31,9 @@ _SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml
 FINGER_GEOMS = ("right_index_pad", "right_index")  # the pad, and the finger's side
 FINGER_PAD_RADIUS_M = 0.004  # mjcf/nico/nico_right_arm.xml, geom right_index_pad
 DEBOUNCE_S = 0.05  # a new press needs the finger off the glass this long [s]
+#: bodies whose geoms stay > 0.13 m above the table top (z 0.045 m) at any joint angles and body
+#: offsets (<= 0.02 m), turned about z and a level axis only: no contacts (test_twin_speed.py)
+UNREACHABLE_FROM_TABLE = ("right_shoulder", "right_collarbone")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +89,7 @@ class TwinReality:
         self.dadr = m.jnt_dofadr[self.jnt]
         self.finger = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS}
         self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
+        self._finger_pairs = {p for f in self.finger for p in ((f, self.screen), (self.screen, f))}
         self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")
         self.screen_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "touchscreen")
         self.n_touches = 0  # touches the panel reported in this session
@@ -120,6 +124,8 @@ class TwinReality:
     @staticmethod
     def _build(profile: TwinProfile) -> mujoco.MjModel:
         spec = mujoco.MjSpec.from_file(str(NICO_SCENE_XML))
+        for body in UNREACHABLE_FROM_TABLE:  # pairs that never touch: skip their narrow phase
+            spec.add_exclude(bodyname1="world", bodyname2=body)
         p = profile.get
         for body in BODIES:
             spec.body(body).pos = spec.body(body).pos + p("geometry", "body_offset_m")[body]
@@ -174,14 +180,6 @@ class TwinReality:
         m.body_pos[b] = p_new
         m.body_quat[b] = Rotation.from_matrix(R_new).as_quat(scalar_first=True)
         mujoco.mj_kinematics(m, self.data)  # the pixel frame where the panel now is
-
-    def _due_move(self) -> bool:
-        """A move of this session is due: its touches have been made and the finger has been
-        off the glass for the debounce time."""
-        return (
-            self.n_touches >= self._pending_moves[0].after_touches
-            and self.data.time - self.last_contact_t > DEBOUNCE_S
-        )
 
     # -- joint spaces ---------------------------------------------------------------------------
     def to_true(self, q_cmd: np.ndarray) -> np.ndarray:
@@ -238,6 +236,18 @@ class TwinReality:
     def ramps_done(self) -> bool:
         return bool(np.all(self.sp_speed == 0.0))
 
+    def _ramp_steps(self):
+        """Per servo: its step (h [rad]), whether it moves, its turn, the two legs (goal +
+        overshoot minus anchor, then back) and their steps (k1, k2; 0 for a servo at rest)."""
+        h = self.sp_speed * self.model.opt.timestep
+        moving = h > 0
+        turn = self.sp_goal + self.sp_over
+        gap1, gap2 = turn - self.sp_anchor, -self.sp_over
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k1 = np.where(moving, np.maximum(1.0, np.ceil(np.abs(gap1) / h)), 0.0)
+            k2 = np.where(moving & (gap2 != 0), np.maximum(1.0, np.ceil(np.abs(gap2) / h)), 0.0)
+        return h, moving, turn, gap1, gap2, k1, k2
+
     def _ramp(self, k_abs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The set-points at time steps ``k_abs`` (shape (n, 1), after the ramps' anchors), as
         the servos' step-by-step rule gives them: from its anchor each moving set-point advances
@@ -245,20 +255,21 @@ class TwinReality:
         step, then (after an overshoot) heads back to the goal the same way and stops (the step
         of arrival is the rule's up to float rounding). Returns the (n, 6) set-points and, per
         row, the speed (0 once stopped)."""
-        h = self.sp_speed * self.model.opt.timestep
-        moving = h > 0
+        h, moving, turn, gap1, gap2, k1, k2 = self._ramp_steps()
         k = k_abs - self.sp_k0
-        turn = self.sp_goal + self.sp_over
-        gap1, gap2 = turn - self.sp_anchor, -self.sp_over
-        with np.errstate(divide="ignore", invalid="ignore"):
-            k1 = np.where(moving, np.maximum(1.0, np.ceil(np.abs(gap1) / h)), 0.0)
-            k2 = np.where(moving & (gap2 != 0), np.maximum(1.0, np.ceil(np.abs(gap2) / h)), 0.0)
+        with np.errstate(invalid="ignore"):
             out1 = self.sp_anchor + np.sign(gap1) * np.where(moving, k * h, 0.0)
             out2 = turn + np.sign(gap2) * np.where(moving, (k - k1) * h, 0.0)
         sp = np.where(k < k1, out1, np.where(k < k1 + k2, out2, self.sp_goal))
         sp = np.where(moving, sp, self.setpoint)
         speed = np.where(k < k1 + k2, self.sp_speed, 0.0)
         return sp, speed
+
+    def _ramps_end(self) -> float:
+        """The time step from which every ramp has arrived: the set-point state after a step
+        ``k >= _ramps_end()`` has ``ramps_done()`` (:meth:`_ramp`'s speed; -inf: none moves)."""
+        _, _, _, _, _, k1, k2 = self._ramp_steps()
+        return float(np.max(self.sp_k0 + k1 + k2, where=self.sp_speed != 0.0, initial=-np.inf))
 
     def advance(self, seconds: float) -> bool:
         """Let ``seconds`` of simulated time pass; returns whether the finger touched the screen."""
@@ -273,10 +284,16 @@ class TwinReality:
             if q_goal[j] != self.setpoint[j]:
                 self.set_goal(j, float(q_goal[j]), float(speeds[j]) if speeds[j] > 0 else np.inf)
         self._move_log = []
-        contact = False
-        t_limit = self.data.time + 10.0 * max(duration, 0.1) + 1.0
-        while not self.ramps_done() and self.data.time < t_limit:
-            contact |= self._run_until(self.data.time + 0.05)
+        t = self.data.time
+        t_limit = t + 10.0 * max(duration, 0.1) + 1.0
+        # ``while not ramps_done(): advance(0.05)``, its steps counted ahead (the set-points
+        # ignore the physics; without torque they stand still), then all of them in one run
+        k_end, n, done = self._ramps_end(), 0, self.ramps_done()
+        while not done and t < t_limit:
+            dn, t = self._count(t + 0.05, t)
+            n += dn
+            done = self.torque_on and self._k + n >= k_end
+        contact = self._steps(n)
         contact |= self._run_until(self.data.time + self.settle_s)
         log, self._move_log = tuple(self._move_log), None
         return MoveReport(
@@ -287,46 +304,55 @@ class TwinReality:
         """Let simulated time pass with the set-points where they are."""
         self.advance(seconds)
 
+    def _count(self, t_end: float, t: float) -> tuple[int, float]:
+        """The time steps from time ``t`` to ``t_end``, and the time then (as mj_step adds)."""
+        dt, stop, n = self.model.opt.timestep, t_end - 1e-12, 0
+        while t < stop:
+            t += dt
+            n += 1
+        return n, t
+
     def _run_until(self, t_end: float) -> bool:
-        m, d = self.model, self.data
-        dt = m.opt.timestep
         touched = False
-        n = max(0, int(np.ceil((t_end - 1e-12 - d.time) / dt)) + 1)
-        if self.torque_on:
-            if self.ramps_done():
-                targets = np.broadcast_to(self.to_true(self.setpoint), (n, 6))
-            else:  # the set-point path of every step ahead, at once (it ignores the physics)
-                steps = self._k + np.arange(1, n + 1, dtype=float)[:, None]
-                targets = self.to_true(self._ramp(steps)[0])
-        qpos, ctrl, lo, hi, qsl = d.qpos, d.ctrl, -self.band, self.band, self._qsl
-        k = 0
-        pending = self._pending_moves
-        while d.time < t_end - 1e-12:
-            if pending and self._due_move():  # checked every step: whatever the chunks of time
+        while n := self._count(t_end, self.data.time)[0]:
+            touched |= self._steps(n)
+        return touched
+
+    def _steps(self, n: int) -> bool:
+        """Simulate ``n`` time steps; returns whether the finger touched the screen. Per step: a
+        screen move once due, the servos' deadband control, ``mj_step``, and the finger's
+        contacts with the screen (a touch at the first one after the debounce)."""
+        if n <= 0:
+            return False
+        m, d, on = self.model, self.data, self.torque_on
+        if on:  # the set-point path of every step ahead, at once (it ignores the physics)
+            k = self._k + np.arange(1.0, n + 1)[:, None]
+            targets = self.to_true(self._ramp(k)[0] if not self.ramps_done() else self.setpoint)
+            targets = np.broadcast_to(targets, (n, 6))
+        q, ctrl, err, lo, hi = d.qpos[self._qsl], d.ctrl, np.empty(6), -self.band, self.band
+        step, sub, up, down = mujoco.mj_step, np.subtract, np.maximum, np.minimum
+        touched, pending = False, self._pending_moves
+        after = pending[0].after_touches if pending else 0
+        for target in targets if on else (None,) * n:
+            # a screen move, checked every step: due after its touches once the finger is off
+            if pending and self.n_touches >= after and d.time - self.last_contact_t > DEBOUNCE_S:
                 self.move_screen(pending.pop(0))
-            if self.torque_on:
-                target = targets[k]
-                # deadband: no proportional torque inside it, shifted outside (continuous)
-                err = target - qpos[qsl]
-                ctrl[:] = target - np.minimum(np.maximum(err, lo), hi)
-            k += 1
-            self._k += 1
-            mujoco.mj_step(m, d)
-            if d.ncon:
-                contact = self._finger_contact()
-                if contact is not None:
-                    touched = True
-                    # a press ends only after the finger has been off for the debounce time,
-                    # as a touch controller does (contacts flicker while the finger rests on
-                    # the glass)
-                    if d.time - self.last_contact_t > DEBOUNCE_S:
-                        self._register(contact)
-                    self.last_contact_t = d.time
-            if k == n and d.time < t_end - 1e-12:  # float drift: one more step than planned
-                self._sync_setpoints(targets[k - 1])
-                return touched | self._run_until(t_end)
-        if k and self.torque_on:
-            self._sync_setpoints(targets[k - 1])
+                after = pending[0].after_touches if pending else 0
+            if on:  # deadband: no proportional torque inside it, shifted outside (continuous)
+                sub(target, q, out=err)
+                down(up(err, lo, out=err), hi, out=err)
+                sub(target, err, out=ctrl)
+            step(m, d)
+            if d.ncon and (i := self._finger_contact()) is not None:
+                touched = True
+                # a press ends only after the finger has been off for the debounce time, as a
+                # touch controller does (contacts flicker while the finger rests on the glass)
+                if d.time - self.last_contact_t > DEBOUNCE_S:
+                    self._register(d.contact.pos[i].copy())
+                self.last_contact_t = d.time
+        self._k += n
+        if on:
+            self._sync_setpoints(targets[-1])
         return touched
 
     def _sync_setpoints(self, last_target: np.ndarray) -> None:
@@ -338,13 +364,13 @@ class TwinReality:
             self.setpoint, self.sp_speed = sp[0], speed[0]
             self.sp_over = np.where(self.sp_speed == 0.0, 0.0, self.sp_over)
 
-    def _finger_contact(self):
-        d = self.data
+    def _finger_contact(self) -> int | None:
+        """The index of the first contact of the finger with the screen, or None."""
+        d, pairs = self.data, self._finger_pairs
         for i in range(d.ncon):
             c = d.contact[i]
-            pair = {int(c.geom1), int(c.geom2)}
-            if self.screen in pair and pair & self.finger and c.dist <= 0:
-                return c.pos.copy()
+            if (c.geom1, c.geom2) in pairs and c.dist <= 0:
+                return i
         return None
 
     def _register(self, p_world: np.ndarray) -> None:
