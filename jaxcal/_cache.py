@@ -64,14 +64,39 @@ def use_compilation_cache(environ: Mapping[str, str] | None = None) -> Path | No
             stacklevel=2,
         )
         return None
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    # every program, however quick to compile: the main job's are many and small
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
-    # a size limit turns on JAX's LRU eviction and, with it, the file lock around every access
-    jax.config.update("jax_compilation_cache_max_size", MAX_BYTES)
-    _reopen_cache()
+    apply_settings(settings_for(path))
     return path
+
+
+def settings_for(path: str | Path) -> dict:
+    """jaxcal's cache settings for the folder ``path``: every program, however quick to compile
+    (the main job's are many and small), and a size limit, which turns on JAX's LRU eviction and,
+    with it, the file lock around every read and write."""
+    return {
+        "jax_compilation_cache_dir": str(path),
+        "jax_persistent_cache_min_compile_time_secs": 0.0,
+        "jax_persistent_cache_min_entry_size_bytes": -1,
+        "jax_compilation_cache_max_size": MAX_BYTES,
+    }
+
+
+def current_settings() -> dict:
+    """This process's cache settings, for worker processes that share its folder: every process
+    must use a folder the same way (one that evicts expects the access times that only an
+    evicting process writes)."""
+    import jax  # here, not at the top: importing this module must stay free of JAX
+
+    return {name: getattr(jax.config, name) for name in settings_for("")}
+
+
+def apply_settings(settings: dict) -> None:
+    """Apply cache ``settings`` (:func:`settings_for`, :func:`current_settings`) to this
+    process, before its first compilation."""
+    import jax  # here, not at the top: importing this module must stay free of JAX
+
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    _reopen_cache()
 
 
 def _reopen_cache() -> None:

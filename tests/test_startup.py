@@ -170,3 +170,23 @@ def test_the_command_line_turns_the_cache_on(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert folder.is_dir() and (tmp_path / "p.toml").exists()
+
+
+def test_worker_processes_use_the_folder_as_their_parent_does(tmp_path):
+    """The paper experiment's workers share its cache folder with the settings it has (one
+    process that evicts beside one that does not breaks JAX's eviction: it expects access
+    times only evicting processes write)."""
+    code = (
+        "import json\n"
+        "import jaxcal\n"
+        "from jaxcal._cache import current_settings, use_compilation_cache\n"
+        "from jaxcal.experiments.paper import worker_pool\n"
+        "use_compilation_cache()\n"
+        "with worker_pool(2, 'unused') as pool:\n"
+        "    theirs = [pool.submit(current_settings).result() for _ in range(2)]\n"
+        "print(json.dumps({'mine': current_settings(), 'theirs': theirs}))\n"
+    )
+    env = {"JAX_COMPILATION_CACHE_DIR": "", _cache.ENV: str(tmp_path / "c")}
+    out = json.loads(_python(code, env).strip().splitlines()[-1])
+    assert out["mine"] == _cache.settings_for(tmp_path / "c")
+    assert out["theirs"] == [out["mine"]] * 2

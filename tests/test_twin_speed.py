@@ -10,8 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxcal.backends.twin import default_profile
-from jaxcal.backends.twin import reality as R
+from jaxcal.backends.twin import default_profile, scene
 from jaxcal.backends.twin.reality import DEBOUNCE_S, MoveReport, TwinReality
 
 #: two recorded 2-s goals of the real NICO (rows 0 and 60 of nico-2d-calibration) and poses 3 cm
@@ -83,7 +82,7 @@ class Reference(TwinReality):
 def _pair(profile, monkeypatch):
     fast = TwinReality(profile, seed=3)
     with monkeypatch.context() as mp:
-        mp.setattr(R, "UNREACHABLE_FROM_TABLE", ())
+        mp.setattr(scene, "UNREACHABLE_FROM_TABLE", ())
         ref = Reference(profile, seed=3)
     assert fast.model.nexclude == 2 and ref.model.nexclude == 0
     return fast, ref
@@ -161,12 +160,14 @@ def test_bodies_left_out_of_table_contacts_never_come_near_it(seed):
     offsets of a profile (<= 0.02 m a coordinate, here the worst), the lowest point of every
     geom of ``UNREACHABLE_FROM_TABLE`` stays 0.1 m above the table's top."""
     rng = np.random.default_rng(seed)
-    worst = {b: [float(x) for x in rng.uniform(-0.02, 0.02, 2)] + [-0.02] for b in R.BODIES}
+    worst = {b: [float(x) for x in rng.uniform(-0.02, 0.02, 2)] + [-0.02] for b in scene.BODIES}
     m = TwinReality._build(default_profile().replace(geometry={"body_offset_m": worst}))
     d = mujoco.MjData(m)
     table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
     top = m.geom_pos[table][2] + m.geom_size[table][2]
-    bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in R.UNREACHABLE_FROM_TABLE]
+    bodies = [
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in scene.UNREACHABLE_FROM_TABLE
+    ]
     geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
     assert len(geoms) == 2 and all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms)
     lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]

@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
-from jaxcal._cache import use_compilation_cache
+from jaxcal._cache import apply_settings, current_settings, settings_for, use_compilation_cache
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
@@ -44,14 +44,13 @@ from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
 
 
-def _worker_setup(cache_dir: str | None) -> None:
+def _worker_setup(cache: dict | None) -> None:
     """A worker process (or the sequential run): float64 as the procedure needs, and the run's
-    shared XLA compilation cache, so that the workers compile each program once between them."""
+    shared XLA compilation cache (``cache``: its settings, :mod:`jaxcal._cache`), so that the
+    workers compile each program once between them."""
     jax.config.update("jax_enable_x64", True)
-    if cache_dir:
-        jax.config.update("jax_compilation_cache_dir", cache_dir)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    if cache:
+        apply_settings(cache)
 
 
 #: the paper's sizes: 36 height-grid nodes, 130 patterned + 120 random touches per M1
@@ -122,6 +121,8 @@ class _Inline:
 
 
 def _executor(workers: int, cache_dir: str):
+    """``workers`` processes sharing the compilation cache this process uses, or else one in
+    ``cache_dir`` (a folder for this run), with jaxcal's settings."""
     if workers <= 1:
         return _Inline()
     import multiprocessing
@@ -131,7 +132,9 @@ def _executor(workers: int, cache_dir: str):
         workers,
         mp_context=multiprocessing.get_context("spawn"),  # no fork of a process running XLA
         initializer=_worker_setup,
-        initargs=(cache_dir,),
+        initargs=(
+            current_settings() if jax.config.jax_compilation_cache_dir else settings_for(cache_dir),
+        ),
     )
 
 
@@ -211,9 +214,9 @@ def run(
 
     with (
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
-        # a compilation cache the user configured (JAX_COMPILATION_CACHE_DIR) serves the workers
-        # too, so that they load what earlier runs compiled; else one for this run
-        _executor(workers, jax.config.jax_compilation_cache_dir or cache) as pool,
+        # the compilation cache of this process (jaxcal's, or one the user configured) serves the
+        # workers too, so that they load what earlier runs compiled; else one for this run
+        _executor(workers, cache) as pool,
         progress_bars(progress) as bars,
     ):
 

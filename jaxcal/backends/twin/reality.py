@@ -24,16 +24,13 @@ from scipy.spatial.transform import Rotation
 
 from jaxcal.backends.base import Touch
 from jaxcal.backends.twin.moves import ScreenMove, check_session, moved_pose, split_moves
-from jaxcal.backends.twin.profile import BODIES, TwinProfile
-from jaxcal.robot.constants import JOINT_NAMES, NICO_SCENE_XML, TICK_RAD
+from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.scene import SURFACE_Z, build_model
+from jaxcal.robot.constants import JOINT_NAMES, TICK_RAD
 
-_SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml)
 FINGER_GEOMS = ("right_index_pad", "right_index")  # the pad, and the finger's side
 FINGER_PAD_RADIUS_M = 0.004  # mjcf/nico/nico_right_arm.xml, geom right_index_pad
 DEBOUNCE_S = 0.05  # a new press needs the finger off the glass this long [s]
-#: bodies whose geoms stay > 0.13 m above the table top (z 0.045 m) at any joint angles and body
-#: offsets (<= 0.02 m), turned about z and a level axis only: no contacts (test_twin_speed.py)
-UNREACHABLE_FROM_TABLE = ("right_shoulder", "right_collarbone")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,53 +118,7 @@ class TwinReality:
         self._run_until(self.data.time + self.settle_s)
 
     # -- model ----------------------------------------------------------------------------------
-    @staticmethod
-    def _build(profile: TwinProfile) -> mujoco.MjModel:
-        spec = mujoco.MjSpec.from_file(str(NICO_SCENE_XML))
-        for body in UNREACHABLE_FROM_TABLE:  # pairs that never touch: skip their narrow phase
-            spec.add_exclude(bodyname1="world", bodyname2=body)
-        p = profile.get
-        for body in BODIES:
-            spec.body(body).pos = spec.body(body).pos + p("geometry", "body_offset_m")[body]
-        k_finger = float(p("geometry", "finger_stiffness_n_per_m"))
-        if k_finger > 0:  # NICO's printed finger gives way along its axis when it presses
-            finger = spec.body("right_index")
-            finger.add_joint(
-                name="finger_flex",
-                type=mujoco.mjtJoint.mjJNT_SLIDE,
-                axis=[0, 0, 1],
-                stiffness=k_finger,
-                damping=2.0 * np.sqrt(k_finger * 0.01),
-                range=[0.0, 0.02],
-                limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                armature=0.001,
-            )
-            for key in spec.keys:
-                key.qpos = list(key.qpos) + [0.0]
-        tip = p("geometry", "fingertip_offset_m")  # the pad moves with the fingertip
-        spec.site("fingertip").pos = spec.site("fingertip").pos + tip
-        spec.geom("right_index_pad").pos = spec.geom("right_index_pad").pos + tip
-        R = Rotation.from_euler(
-            "xyz", [p("screen", "roll_rad"), p("screen", "pitch_rad"), p("screen", "yaw_rad")]
-        )
-        centre = p("screen", "center_m")
-        screen = spec.body("touchscreen")
-        screen.pos = centre - R.apply([0.0, 0.0, _SURFACE_Z])
-        screen.quat = R.as_quat(scalar_first=True)
-        w_px, h_px = p("screen", "resolution_px")
-        pitch = p("screen", "pixel_pitch_mm") * 1e-3
-        half_x, half_y = h_px * pitch[1] / 2, w_px * pitch[0] / 2  # body x = -px_y, y = -px_x
-        spec.geom("screen_active").size = [half_x, half_y, 0.0002]
-        spec.site("screen_px_origin").pos = [half_x, half_y, _SURFACE_Z]
-        kp = p("servo", "kp")
-        zeta = p("servo", "damping_ratio")
-        for i, name in enumerate(JOINT_NAMES):
-            act = spec.actuator(name)
-            act.gainprm[0] = kp[i]
-            act.biasprm[1] = -kp[i]
-            act.biasprm[2] = zeta[i]  # positive: damping ratio (MuJoCo's dampratio convention)
-            act.forcerange = act.forcerange  # unchanged: motor torque limits
-        return spec.compile()
+    _build = staticmethod(build_model)
 
     # -- the screen's place -----------------------------------------------------------------------
     def move_screen(self, move: ScreenMove) -> None:
@@ -176,7 +127,7 @@ class TwinReality:
         m, b = self.model, self.screen_body
         R_body = Rotation.from_quat(m.body_quat[b], scalar_first=True).as_matrix()
         R_site = Rotation.from_quat(m.site_quat[self.px_site], scalar_first=True).as_matrix()
-        R_new, p_new = moved_pose(R_body, m.body_pos[b], R_site, move, _SURFACE_Z)
+        R_new, p_new = moved_pose(R_body, m.body_pos[b], R_site, move, SURFACE_Z)
         m.body_pos[b] = p_new
         m.body_quat[b] = Rotation.from_matrix(R_new).as_quat(scalar_first=True)
         mujoco.mj_kinematics(m, self.data)  # the pixel frame where the panel now is
