@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxcal.experiments.common import main
+from jaxcal.experiments.workers import worker_setup
 
 SCHEMA = {
     "model",
@@ -196,7 +197,7 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path, nico_
     assert "/px/evaluation/m1/all/errors" in found
     for entity, columns in found.items():
         assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
-    paper._worker_setup(None)
+    worker_setup(None)
     alone = paper._collect(tmp_path / "alone", 2.0, None, 0, False, paper.PAPER_SIZES | PAPER_SMALL)
     worker = CalibrationDataset.load(tmp_path / "paper" / "m1-2s" / "dataset.parquet")
     assert len(worker) == len(alone.dataset) > 0

@@ -89,7 +89,7 @@ def test_padding_leaves_each_targets_result_unchanged(fk, targets, rest):
     kw = dict(rest_q=fk.robot.keyframe("home")) if rest else {}
     solver = IKSolver(fk, IKOptions(rest_gain=0.05 if rest else 0.0), **kw)
     q0 = fk.robot.sample_configurations(len(targets), seed=23)
-    for n, qi in ((1, None), (5, q0[:5]), (37, None), (37, q0[:37]), (120, q0)):
+    for n, qi in ((2, None), (5, q0[:5]), (37, None), (37, q0[:37]), (120, q0)):
         t = targets[:n]
         padded = solver.solve(t, q_init=qi)  # a concrete batch: padded to its class
         plain = _unpadded(solver, t, qi)
@@ -126,8 +126,8 @@ def test_padding_rows_cannot_touch_the_real_ones(fk, targets):
 
 
 def test_alone_in_a_batch_or_padded_without_compaction(fk, targets):
-    """Without compaction no result depends on the rest of the batch: a target alone (16-row
-    class), in a batch (128-row class) and unpadded agree."""
+    """Without compaction no result depends on the rest of the batch: a target alone (its own
+    1-row class), in a batch (128-row class) and unpadded agree."""
     solver = IKSolver(fk, IKOptions(compaction=False))
     batch = solver.solve(targets[:100])
     plain = _unpadded(solver, targets[:100])

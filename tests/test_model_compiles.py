@@ -11,18 +11,17 @@ import jax
 import numpy as np
 import pytest
 from jax import monitoring
+from model_files import fitted_models, save_models, touches
 
 import jaxcal
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.kinematics.batching import batch_class
 from jaxcal.models import M1
 from jaxcal.models import train as train_mod
-from jaxcal.models.inputs import InputDomain
-from jaxcal.models.io import load_model, save_model
+from jaxcal.models.io import load_model
 from jaxcal.models.train import TrainConfig, cross_validate_and_fit, fit_final
 
 GRID = HeightGrid(np.array([0.28, 0.45]), np.array([-0.2, 0.2]), np.array([[0.07, 0.071]] * 2))
-RES = (1920, 1080)
 _EVENTS = (
     "/jax/core/compile/jaxpr_to_mlir_module_duration",
     "/jax/core/compile/backend_compile_duration",
@@ -51,23 +50,14 @@ def new_programs():
 
 
 def _data(n=60, seed=0):
-    rng = np.random.default_rng(seed)
-    px = rng.uniform([300, 200], [1600, 900], (n, 2))
-    xy = np.c_[0.53 - px[:, 1] * 2.5e-4, 0.22 - px[:, 0] * 2.5e-4]
-    return px, np.c_[xy, 0.07 + 0.001 * np.sin(px[:, 0] / 300)]
+    return touches(n, seed, z=lambda px: 0.07 + 0.001 * np.sin(px[:, 0] / 300))
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("compiles")
     px, y = _data()
-    domain = InputDomain.from_touches(px, RES)
-    models = {
-        "m1": M1.fit(px, y[:, :2], GRID),
-        "m2": fit_final("m2", px, y[:, :2], TrainConfig(epochs=2), grid=GRID)[0],
-        "m3": fit_final("m3", px, y, TrainConfig(epochs=2))[0],
-    }
-    return {k: save_model(tmp / f"{k}.eqx", m, domain=domain) for k, m in models.items()}, px
+    return save_models(tmp, fitted_models(px, y, GRID), px), px
 
 
 def test_shape_classes():

@@ -8,37 +8,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from model_files import RES, fitted_models, save_models, touches
 from scipy.spatial import Delaunay
 
 import jaxcal
 from jaxcal.geometry.heights import HeightGrid
-from jaxcal.models import M1
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import ModelFileError, read_header, save_model
-from jaxcal.models.train import TrainConfig, fit_final
 
 GRID = HeightGrid(np.array([0.28, 0.45]), np.array([-0.2, 0.2]), np.full((2, 2), 0.07))
-RES = (1920, 1080)
 
 
 def _data(n=60, seed=0):
-    rng = np.random.default_rng(seed)
-    px = rng.uniform([300, 200], [1600, 900], (n, 2))
-    xy = np.c_[0.53 - px[:, 1] * 2.5e-4, 0.22 - px[:, 0] * 2.5e-4]
-    return px, np.c_[xy, np.full(n, 0.07)]
+    return touches(n, seed)
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("predictors")
     px, y = _data()
-    domain = InputDomain.from_touches(px, RES)
-    models = {
-        "m1": M1.fit(px, y[:, :2], GRID),
-        "m2": fit_final("m2", px, y[:, :2], TrainConfig(epochs=2), grid=GRID)[0],
-        "m3": fit_final("m3", px, y, TrainConfig(epochs=2))[0],
-    }
-    paths = {k: save_model(tmp / f"{k}.eqx", m, domain=domain) for k, m in models.items()}
+    models = fitted_models(px, y, GRID)
+    paths = save_models(tmp, models, px)
     paths["bare"] = save_model(tmp / "bare.eqx", models["m3"])  # no domain recorded
     return paths, px
 

@@ -180,7 +180,7 @@ def test_worker_processes_use_the_folder_as_their_parent_does(tmp_path):
         "import json\n"
         "import jaxcal\n"
         "from jaxcal._cache import current_settings, use_compilation_cache\n"
-        "from jaxcal.experiments.paper import worker_pool\n"
+        "from jaxcal.experiments.workers import worker_pool\n"
         "use_compilation_cache()\n"
         "with worker_pool(2, 'unused') as pool:\n"
         "    theirs = [pool.submit(current_settings).result() for _ in range(2)]\n"

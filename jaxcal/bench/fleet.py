@@ -32,7 +32,7 @@ from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.experiments.paper import worker_pool
+from jaxcal.experiments.workers import worker_pool
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
 from jaxcal.refine import Refinement, SolverSettings, TouchModel

@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
-from jaxcal._cache import apply_settings, current_settings, settings_for, use_compilation_cache
+from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
@@ -39,19 +39,10 @@ from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments import m4 as m4_experiment
+from jaxcal.experiments.workers import worker_pool
 from jaxcal.models.io import KINDS, load_model
 from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
-
-
-def _worker_setup(cache: dict | None) -> None:
-    """A worker process (or the sequential run): float64 as the procedure needs, and the run's
-    shared XLA compilation cache (``cache``: its settings, :mod:`jaxcal._cache`), so that the
-    workers compile each program once between them."""
-    jax.config.update("jax_enable_x64", True)
-    if cache:
-        apply_settings(cache)
-
 
 #: the paper's sizes: 36 height-grid nodes, 130 patterned + 120 random touches per M1
 #: collection; 200 random + 50 edge targets per evaluation
@@ -101,46 +92,13 @@ def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, recor
     ))  # fmt: skip
 
 
-class _Inline:
-    """``concurrent.futures``' executor interface, run in this process (``workers=1``): no
-    compilation cache on disk (the process keeps its compiled programs; a cache directory set
-    here would outlive the run's temporary folder)."""
-
-    def submit(self, fn, *args):
-        from concurrent.futures import Future
-
-        f = Future()
-        f.set_result(fn(*args))
-        return f
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _executor(workers: int, cache_dir: str):
-    """``workers`` processes sharing the compilation cache this process uses, or else one in
-    ``cache_dir`` (a folder for this run), with jaxcal's settings."""
-    if workers <= 1:
-        return _Inline()
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(
-        workers,
-        mp_context=multiprocessing.get_context("spawn"),  # no fork of a process running XLA
-        initializer=_worker_setup,
-        initargs=(
-            current_settings() if jax.config.jax_compilation_cache_dir else settings_for(cache_dir),
-        ),
-    )
-
-
-#: worker processes with float64 and a shared compilation cache (``workers`` <= 1: inline), for
-#: other multi-process runs too (the fleet benchmark's physics fleet)
-worker_pool = _executor
+def _replay(kind: str, real: Path, out: Path, seed: int) -> dict:
+    """One model's 5-fold held-out errors on the real 2-s rows (a task for a worker)."""
+    if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
+        r = m4_experiment.run_replay(real, out / "replay-m4", seed)
+    else:
+        r = common.run_replay(kind, real, out / f"replay-{kind}", seed)
+    return {k: r[k] for k in ("mean_mm", "std_mm", "median_mm", "per_quadrant", "n_eval")}
 
 
 def default_workers() -> int:
@@ -195,7 +153,7 @@ def run(
         "m1_by_duration": {},
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
-    runs = len(durations) + len(models)
+    runs = len(durations) + 2 * len(models)  # collections, evaluations, real-data replays
     done = []
     rec, parts = None, []
     if record:  # one recording: each worker writes its run's part, merged here at the end
@@ -216,15 +174,15 @@ def run(
         tempfile.TemporaryDirectory(prefix="jaxcal-xla-") as cache,
         # the compilation cache of this process (jaxcal's, or one the user configured) serves the
         # workers too, so that they load what earlier runs compiled; else one for this run
-        _executor(workers, cache) as pool,
+        worker_pool(workers, cache) as pool,
         progress_bars(progress) as bars,
     ):
 
         def finished(_future) -> None:  # a twin run ended (in whichever process)
             done.append(1)
-            bars("twin runs (collect, evaluate)", len(done), runs)
+            bars("runs (collect, evaluate, replay)", len(done), runs)
 
-        bars("twin runs (collect, evaluate)", 0, runs)
+        bars("runs (collect, evaluate, replay)", 0, runs)
         futures = {}
         for d in durations:
             log(f"M1 collection at {d:g} s ...")
@@ -232,6 +190,17 @@ def run(
                 _collect, out / f"m1-{d:g}s", d, profile, seed, part(f"collection/{d:g}s"), sizes
             )
             futures[d].add_done_callback(finished)
+        real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
+        replays = {}  # independent of the twin: they fill the workers' idle time
+
+        def submit_replays(kinds) -> None:
+            for kind in kinds:
+                replays[kind] = pool.submit(_replay, kind, real, out, seed)
+                replays[kind].add_done_callback(finished)
+
+        # M4's (five refinements, the longest) while the 2-s collection's models train, the
+        # others after the evaluations, which wait on that training (the pool runs in order)
+        submit_replays([k for k in models if k == "m4"])
         col = futures[2.0].result()
         evals, reports = {}, {}
         for kind in models:
@@ -246,8 +215,10 @@ def run(
                 part(f"evaluation/{kind}"), sizes,
             )  # fmt: skip
             evals[kind].add_done_callback(finished)
+        submit_replays([k for k in models if k != "m4"])
         collections = {d: futures[d].result() for d in sorted(durations)}
         evals = {kind: f.result() for kind, f in evals.items()}
+        replayed = {kind: replays[kind].result() for kind in models}
     if rec is not None:
         for path in parts:
             rec.merge(path)
@@ -307,17 +278,7 @@ def run(
                         subtitle=same)  # fmt: skip
     results["table1_twin_2s"] = table
     results["paper_table1"] = metrics.PAPER_TABLE1
-    real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
-    results["replay_real_2s"] = {}
-    for kind in models:
-        with progress_bars(progress) as bars, bars.task(f"real-data replay, {kind.upper()}"):
-            if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
-                r = m4_experiment.run_replay(real, out / "replay-m4", seed, log=log)
-            else:
-                r = common.run_replay(kind, real, out / f"replay-{kind}", seed, log=log)
-        results["replay_real_2s"][kind] = {
-            k: r[k] for k in ("mean_mm", "std_mm", "median_mm", "per_quadrant", "n_eval")
-        }
+    results["replay_real_2s"] = replayed
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
