@@ -47,28 +47,21 @@ def targets(fk):
 
 
 def test_shape_classes():
-    assert [batch_class(n) for n in (1, 2, 16, 17, 128, 129, 1024, 1025, 1296)] == [
-        1,
-        16,
-        16,
-        128,
-        128,
-        1024,
-        1024,
-        2048,
-        2048,
-    ]
+    sizes = (1, 2, 16, 17, 128, 129, 1024, 1025, 1296)
+    assert [batch_class(n) for n in sizes] == [1, 16, 16, 32, 128, 256, 1024, 2048, 2048]
+    assert [batch_class(n, fine=True) for n in sizes[:3]] == [16, 16, 16]
 
 
 def test_ik_and_fk_compile_once_per_shape_class(fk, targets):
     # options no other test uses: the programs are this test's own
     solver = IKSolver(fk, IKOptions(max_iters=40, rest_gain=0.05), rest_q=fk.robot.keyframe("home"))
     q0 = fk.robot.sample_configurations(len(targets), seed=22)
-    solver.solve(targets[:20], q_init=q0[:20])  # compiles the 128-row class
-    fk.position(q0[:20])
-    fk.position_and_jacobian(q0[:20])
+    for n in (20, 100):  # compiles the 32- and the 128-row class
+        solver.solve(targets[:n], q_init=q0[:n])
+        fk.position(q0[:n])
+        fk.position_and_jacobian(q0[:n])
     with new_programs() as seen:
-        for n in (17, 37, 100, 128):
+        for n in (17, 25, 32, 65, 100, 128):
             solver.solve(targets[:n], q_init=q0[:n])
             solver.solve(targets[:n])  # no q_init: the same program
             solver.solve(targets[:n].reshape(-1, 1, 3), q_init=q0[0])  # other shapes, broadcast

@@ -11,26 +11,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-#: the coarse shape classes: one row alone (a single target in a control loop), then
-#: ``MIN_ROWS`` times powers of ``STEP`` up to ``COARSE_ROWS`` rows (a batch that small runs in
-#: milliseconds, its compilation takes seconds), then powers of two
-MIN_ROWS, STEP, COARSE_ROWS = 16, 8, 1024
+#: the smallest shape class above one row: a batch this small runs in microseconds, its
+#: compilation takes seconds
+MIN_ROWS = 16
 
 
 def batch_class(n: int, *, fine: bool = False) -> int:
-    """The padded size of a batch of ``n`` rows. Coarse (the default, for programs that take
-    seconds to compile and milliseconds to run, as IK and FK): 1, 16, 128 or 1024, above that
-    the next power of two (at most twice ``n``). ``fine`` (for programs whose run time grows
-    with the rows, as training): the next power of two, at least 16."""
+    """The padded size of a batch of ``n`` rows: one row alone (a single target in a control
+    loop), else the next power of two, at least 16 (at most twice the rows: a batch's time grows
+    with its rows). ``fine``: no class of one row (training and the models' maps, whose
+    programs are cheap to run on 16 rows)."""
     n = max(int(n), 1)
-    if fine:
-        return max(MIN_ROWS, 1 << (n - 1).bit_length())
-    if n == 1:
+    if n == 1 and not fine:
         return 1
-    size = MIN_ROWS
-    while size < n and size < COARSE_ROWS:
-        size *= STEP
-    return size if size >= n else 1 << (n - 1).bit_length()
+    return max(MIN_ROWS, 1 << (n - 1).bit_length())
 
 
 def default_float():
