@@ -1,4 +1,4 @@
-"""The ``jaxcal`` command line.
+"""jaxcal: touchscreen calibration of robot arms with differentiable kinematics.
 
 jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
 jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
