@@ -21,14 +21,9 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.kinematics.batching import batch_class
+from jaxcal.kinematics.batching import batch_class, is_concrete
 
 _EDGE_TOL_PX = 1e-6  # a pixel this close outside an edge of the area counts as inside
-
-
-def traced(*trees) -> bool:
-    """Whether any leaf of ``trees`` is a tracer (inside ``jax.jit``, ``vmap``, ``grad``)."""
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(trees))
 
 
 def host_array(a, dtype=None) -> np.ndarray:
@@ -69,7 +64,7 @@ def padded_call(fn, model, px):
     their fine shape class (:func:`~jaxcal.kinematics.batching.batch_class`) and the padded rows
     are dropped from the answer: one compiled program per class of batch sizes, each row's
     answer that of the row alone."""
-    if traced(model, px):
+    if not is_concrete(model, px):
         return fn(model, px)
     arr = host_array(px)
     if arr.ndim == 0 or arr.shape[-1] != 2:
