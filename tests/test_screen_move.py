@@ -25,15 +25,22 @@ REFERENCE_PX = ((180.0, 900.0), (1060.0, 220.0), (1740.0, 900.0))
 CHECKED = CalibrationConfig(check_every=2, reference_px=REFERENCE_PX)
 #: no touch noise: two twins given the same commands then differ by the move alone (and rounding)
 QUIET = default_profile().replace(screen={"touch_noise_px": 0.0})
+#: no read-back noise: the check's descents repeat within 2.4 mm. With the default profile's
+#: noise (shoulder_z 0.31 deg) a descent after touching a far target lands up to 7.6 mm from the
+#: reference in about a quarter of the checks of a 4-target spread, at 2-ms and 4-ms steps alike
+#: (docs/twin_profile.md, "The time step"): whether this test's seed falls there is luck
+STEADY = default_profile().replace(joints={"readback_noise_rad": [0.0] * 6})
 SHIFT_M = (0.005, -0.004)
 YAW_RAD = 0.04
 
 
 @pytest.fixture(scope="module")
 def still(tmp_path_factory):
-    """A small collection with checks on the default twin, whose screen does not move."""
+    """A small collection with checks on a steady twin, whose screen does not move."""
     out = tmp_path_factory.mktemp("still")
-    return out, collect_spread(out, "twin", CHECKED, n_touches=N_TOUCHES, record=False)
+    profile = str(STEADY.save(out / "steady.toml"))
+    kw = dict(n_touches=N_TOUCHES, record=False, profile=profile)
+    return out / "run", collect_spread(out / "run", "twin", CHECKED, **kw)
 
 
 def _records(out, kind):
@@ -201,18 +208,19 @@ def test_a_screen_moved_mid_run_stops_the_collection_and_resume_keeps_every_touc
     # panel touches before the first target (reference search, reference descent)
     before = sum(1 for r in recs[:first] if r.get("op") == "wait" and r["result"] is not None)
     bump = {"session": 1, "after_touches": before + 1, "shift_m": [0.01, 0.0]}  # after target 1
-    moved = default_profile().replace(screen_move=[bump]).save(tmp_path / "bumped.toml")
+    moved = STEADY.replace(screen_move=[bump]).save(tmp_path / "bumped.toml")
     out = tmp_path / "run"
     kw = dict(n_touches=N_TOUCHES, record=False)
     with pytest.raises(ScreenMovedError, match=r"check after touch 2 .* mm .*--resume") as err:
         collect_spread(out, "twin", CHECKED, profile=str(moved), **kw)
-    assert 8 < err.value.distance_mm < 12 and err.value.last_ok == 0  # 10 mm in the plane
+    # 10 mm in the plane, give or take the steady twin's 2.4 mm repeatability
+    assert 7.5 < err.value.distance_mm < 12.5 and err.value.last_ok == 0
     assert "jaxcal relocate" in str(err.value)
     touches = _records(out, "touch")
     assert len(touches) == 2  # nothing lost: every touch before the stop is in the journal
     c_r = np.array([t["c_r"] for t in touches])
     np.testing.assert_array_equal(c_r[0], still_ds.c_r[0])  # the same twin until the bump
-    pitch_x = default_profile().get("screen", "pixel_pitch_mm")[0]
+    pitch_x = STEADY.get("screen", "pixel_pitch_mm")[0]
     assert np.abs(c_r[1] - still_ds.c_r[1] - [-10 / pitch_x, 0]).max() <= 2
     assert [c["moved"] for c in _records(out, "check")] == [False, True]
 

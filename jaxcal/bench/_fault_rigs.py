@@ -68,19 +68,21 @@ def bounded(seconds: float):
         signal.signal(signal.SIGALRM, old)
 
 
-def evdev_rig(workdir: Path, faults: dict | None = None):
-    """``open_with`` for :func:`jaxcal.calib.run.calibrate`: the in-process twin, its touches
-    through evdev (``faults``: press index -> kind, shared and editable while it runs)."""
+def evdev_rig(workdir: Path, faults: dict | None = None, profile=None):
+    """``open_with`` for :func:`jaxcal.calib.run.calibrate`: the in-process twin (``profile``,
+    default: the default profile), its touches through evdev (``faults``: press index -> kind,
+    shared and editable while it runs)."""
     count = {"n": 0}
     faults = {} if faults is None else faults
+    profile = default_profile() if profile is None else profile
 
     def open_with(spec: dict) -> OpenBackend:
-        arm, screen = make_twin(default_profile(), seed=spec.get("seed"))
+        arm, screen = make_twin(profile, seed=spec.get("seed"))
         count["n"] += 1
         path = Path(workdir) / f"touch-{count['n']}.events"
         ev = TwinEventScreen(screen, path, faults, seed=SEED)
         open_with.screen = ev
-        meta = {"twin_profile_id": default_profile().id, "twin_seed": spec.get("seed")}
+        meta = {"twin_profile_id": profile.id, "twin_seed": spec.get("seed")}
         return OpenBackend(arm, ev, {**meta, "touch": "evdev FIFO"}, nominal_screen_frame(), True)
 
     return open_with

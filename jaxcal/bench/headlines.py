@@ -61,6 +61,12 @@ TWIN_FIDELITY: Specs = [
     ("M1 paper-style, real", "<m1_paper_style_mm/real> mm | twin"
         " <m1_paper_style_mm/twin_replay> mm | paper <m1_paper_style_mm/paper_m1_mm> mm"),
     ("held out, screen per session", "<heldout_mean_mm_screen_relocated_per_session> mm"),
+    ("held out, over noise seeds", "<noise_seeds/heldout_mean_mm/min> to"
+        " <noise_seeds/heldout_mean_mm/max> mm | mean <noise_seeds/heldout_mean_mm/mean> mm"
+        " | <noise_seeds/seeds> seeds"),
+    ("M1 paper-style twin, over noise seeds", "<noise_seeds/m1_paper_style_mm/min> to"
+        " <noise_seeds/m1_paper_style_mm/max> mm | mean <noise_seeds/m1_paper_style_mm/mean> mm"
+        " | <noise_seeds/seeds> seeds"),
 ]
 CALIBRATION: Specs = [("M1 at {d}", "<m1_on_twin/{k}/located_metric/all/mean_mm> +-"
     " <m1_on_twin/{k}/located_metric/all/std_mm> mm | grid"

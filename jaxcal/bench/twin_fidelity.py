@@ -17,6 +17,9 @@ Figures, each next to the real data's (nico-2d-calibration):
 - the paper's M1 rebuilt from the 2-s rows (screen located from three edge rows by FK of their
   read-backs) and its mean distance from the commanded targets, on the real rows and on the
   twin's replay of them, beside the paper's M1 (11.5 mm at 2 s);
+- both again over ``--seeds`` read-back noise seeds (``noise_seeds``: min, mean, max): the noise
+  is drawn per time step, and the paper-style M1 rests on three read-backs, so one seed's figure
+  can lie millimetres from another's;
 - what the held-out error is made of: the same distances after the twin's touches of each
   session are moved rigidly in the screen plane onto that session's real touches (least squares:
   the screen re-located per session), the correlation per joint between the twin's and the
@@ -137,6 +140,23 @@ def _paper_m1_mm(touch_px: np.ndarray, q_read: np.ndarray, target_xy: np.ndarray
     return float(np.linalg.norm(xy - target_xy[rows], axis=1).mean() * 1e3)
 
 
+def _over_seeds(profile, runs, train, n_seeds: int, seed0) -> dict:
+    """The held-out replay and the twin's paper-style M1 over read-back noise seeds 0..n-1
+    (``seed0``: seed 0's replay, already made): min, mean and max of each."""
+    pitch = profile.get("screen", "pixel_pitch_mm")
+    heldout, m1 = [], []
+    for seed in range(n_seeds):
+        touches, q_read = seed0 if seed == 0 else replay(profile, runs, seed=seed)[:2]
+        dist = np.linalg.norm((touches - runs.touch_px) * pitch, axis=1)
+        heldout.append(float(np.nanmean(dist[~train])))
+        m1.append(_paper_m1_mm(touches, q_read, runs.target_m[:, :2]))
+
+    def spread(v):
+        return {"min": min(v), "mean": float(np.mean(v)), "max": max(v)}
+
+    return {"seeds": n_seeds, "heldout_mean_mm": spread(heldout), "m1_paper_style_mm": spread(m1)}
+
+
 def _ik(targets: np.ndarray) -> np.ndarray:
     robot = load_nico()
     home = robot.keyframe("home")
@@ -149,7 +169,12 @@ def _ik(targets: np.ndarray) -> np.ndarray:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench twin_fidelity")
     ap.add_argument("--profile", help="profile TOML (default: the twin's default profile)")
+    ap.add_argument(
+        "--seeds", type=int, default=6, help="read-back noise seeds for noise_seeds (default 6)"
+    )
     args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error(f"--seeds must be >= 1, got {args.seeds}")
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()
     runs = load_2s_runs()
     t0 = time.perf_counter()
@@ -179,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             "twin_replay": _paper_m1_mm(touches, q_read, runs.target_m[:, :2]),
             "paper_m1_mm": 11.5,
         },
+        "noise_seeds": _over_seeds(profile, runs, train, args.seeds, (touches, q_read)),
         "per_row_diff_correlation_2s": _per_joint(
             [np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1] for j in range(6)]
         ),

@@ -21,7 +21,7 @@ finger meets the glass: on the default twin identical touch moves land within 0.
 mm apart (two outcomes; without read-back noise all within 0.6 mm), as 6 of 9 pairs of
 identical real joint goals touched within 0.6 mm and 3 pairs 5-9 mm apart (docs/twin_profile.md).
 A descent meets the glass on a 1-mm step of an arm that has arrived: the default twin repeats it
-to within 3.6 mm (``CHECK_MM`` below).
+to within 1.7 mm, but after a far move up to 5.9 mm (``CHECK_MM`` below).
 
 Nothing is lost. Every check descent is a ``check`` record of the journal (``record``: ``role``
 ``reference`` | ``check`` | ``rebase``, ``after_touch`` = targets touched before it,
@@ -45,9 +45,11 @@ import numpy as np
 from jaxcal.errors import JaxcalError
 
 #: The default ``check_mm`` [mm]. Descents of the default twin with no move, each after touching
-#: another target, land a median 0.8 mm from the first at their pixel, 90 % within 2.9 mm, at
-#: most 3.6 mm (48 descents at 6 targets); the real screen moved up to 7 mm between the 2-s
-#: sessions (one 14 mm; docs/twin_profile.md) and some 50 mm (200 px) between the 1-s and 2-s ones.
+#: another target, land a median 0.56 mm from the reference, 90 % within 1.02 mm, at most 1.68 mm
+#: (192 descents, 24-target spreads); after far moves (4 targets over the whole panel) up to
+#: 5.9 mm (7.6 mm with a 2-ms step), from the twin's read-back noise (docs/twin_profile.md, "The
+#: time step"). The real screen moved up to 7 mm between the 2-s sessions (one 14 mm;
+#: docs/twin_profile.md) and some 50 mm (200 px) between the 1-s and 2-s ones.
 CHECK_MM = 5.0
 
 

@@ -67,7 +67,7 @@ class CalibrationConfig:
     #: descent at the first target's pixel, compared with one made before the targets; 0: off
     check_every: int = 0
     #: ... the collection stops when a check touches farther than this from the reference [mm,
-    #: located screen] (CHECK_MM: the twin repeats such a descent within 3.6 mm)
+    #: located screen] (CHECK_MM: see jaxcal.calib.checks)
     check_mm: float = CHECK_MM
 
     def __post_init__(self):

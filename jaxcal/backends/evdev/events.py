@@ -55,8 +55,10 @@ def touch_absinfo(x: AbsInfo, y: AbsInfo, slots: int = 10) -> dict[int, AbsInfo]
 
 
 def axis_to_px(value: float, info: AbsInfo, n_px: int) -> float:
-    """Axis value -> pixel coordinate [px] (module convention; not clamped)."""
-    return (value - info.min) / (info.max - info.min) * (n_px - 1)
+    """Axis value -> pixel coordinate [px] (module convention; not clamped). One rounding (the
+    division, after an exact product of integers): a pixel that :func:`px_to_axis` maps to an
+    axis value exactly comes back exactly."""
+    return (value - info.min) * (n_px - 1) / (info.max - info.min)
 
 
 def px_to_axis(p: float, info: AbsInfo, n_px: int) -> int:

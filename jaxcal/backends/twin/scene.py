@@ -16,13 +16,11 @@ SURFACE_Z = 0.01  # touch surface above the screen body's origin [m] (scene.xml)
 #: bodies whose geoms stay > 0.13 m above the table top (z 0.045 m) at any joint angles and body
 #: offsets (<= 0.02 m), turned about z and a level axis only: no contacts (test_twin_speed.py)
 UNREACHABLE_FROM_TABLE = ("right_shoulder", "right_collarbone")
-#: the twin's time step [s] (the MJCF's). A convergence test on the 245 recorded 2-s goals
-#: (docs/twin_profile.md): first touches at 2 ms lie 0.004 mm (mean; max 0.06 mm) from those at
-#: 0.5 ms, at 4 ms 0.009 mm (max 0.13 mm), at 5 ms up to 0.9 mm. 4 ms would halve the physics'
-#: time, but it changes the descents' repeatability that the screen check's threshold comes from
-#: (a check descent on a still screen landed 5.9 mm off, beyond the 3.6 mm the 2-ms twin shows):
-#: kept at 2 ms
-TIMESTEP_S = 0.002
+#: the twin's time step [s] (the MJCF says 2 ms), chosen by a convergence test on the 245
+#: recorded 2-s goals (docs/twin_profile.md, "The time step"): first touches at 4 ms lie 0.009 mm
+#: (mean; max 0.13 mm) from those at 0.5 ms, well inside a pixel (0.27 mm); at 5 ms up to 0.9 mm.
+#: Check descents repeat as at 2 ms, and the fidelity bench's held-out replay is unchanged
+TIMESTEP_S = 0.004
 
 
 def build_model(profile: TwinProfile) -> mujoco.MjModel:
