@@ -514,7 +514,8 @@ def test_touch_faults_through_evdev_are_skipped_or_pressed_again(tmp_path):
 
     steady = default_profile().replace(joints={"readback_noise_rad": [0.0] * 6})
     profile = str(steady.save(tmp_path / "steady.toml"))
-    ref = calibrate(tmp_path / "ref", "twin", SMALL, target_map=M1.from_calibration, profile=profile)
+    kw = dict(target_map=M1.from_calibration, profile=profile)
+    ref = calibrate(tmp_path / "ref", "twin", SMALL, **kw)
     rig = evdev_rig(tmp_path, profile=steady)
     faults = {1: "double", 2: "ghost", 3: "lost_up", 5: "syn_dropped", 8: "unplug"}
 
