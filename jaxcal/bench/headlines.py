@@ -182,6 +182,11 @@ TWIN_MOVE: Specs = [
         "<current/all/ms_per_move> ms | before <baseline/all/ms_per_move> ms"
         " | <speedup/ms_per_move:2>x | same touches: <same_touches>",
     ),
+    (
+        "touches vs before",
+        "largest difference <touch_diff/max_px> px | <touch_diff/moves_with_other_counts>"
+        " moves touching more or less often",
+    ),
     ("touching / in the air", "<current/touch/ms_per_move> / <current/air/ms_per_move> ms"),
     (
         "per simulated second",

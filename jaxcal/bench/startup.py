@@ -94,13 +94,14 @@ def main_job(tree: Path, out: Path, cache: Path, smoke: bool) -> dict:
 
 
 def _table_diff(a: dict, b: dict) -> float:
-    """Largest difference [mm] between two runs' Table 1 numbers (means, standard deviations)."""
+    """Largest difference [mm] between two runs' Table 1 figures in mm (means, standard
+    deviations, medians, ...; not the counts of touches and misses)."""
 
     def numbers(t, prefix=""):
         for key, value in t.items():
             if isinstance(value, dict):
                 yield from numbers(value, f"{prefix}{key}.")
-            elif isinstance(value, int | float):
+            elif isinstance(value, int | float) and key.endswith("_mm"):
                 yield f"{prefix}{key}", float(value)
 
     na, nb = dict(numbers(a)), dict(numbers(b))

@@ -10,7 +10,7 @@ DIR`` the one in DIR, round after round, so that both see the same load of the m
 moves ``--repeats`` times (per move the fastest), then once more with ``mujoco.mj_step`` timed
 on its own. Figures per kind of move: ms per 2-s move, ms per simulated second, us per time step
 for the whole loop and for ``mj_step`` alone (the rest: Python). Both versions must give the
-same touches (``same_touches``).
+same touches (``same_touches``; else ``touch_diff``: how far apart).
 """
 
 from __future__ import annotations
@@ -127,6 +127,15 @@ def _touches(runs: list[list]) -> list:
     return [[m[4] for m in p] for passes in runs for p in passes]
 
 
+def _touch_diff(cur: list[list], base: list[list]) -> dict:
+    """How far the two versions' touches lie apart, move by move of the first pass: the largest
+    pixel difference where both touched as often, and the moves whose touch counts differ."""
+    a, b = [m[4] for m in cur[0][0]], [m[4] for m in base[0][0]]
+    same = [(x, y) for x, y in zip(a, b, strict=True) if len(x) == len(y)]
+    diffs = [abs(u[i] - v[i]) for x, y in same for u, v in zip(x, y) for i in (0, 1)]
+    return {"max_px": max(diffs, default=0.0), "moves_with_other_counts": len(a) - len(same)}
+
+
 def _line(name: str, f: dict) -> str:
     a = f["all"]
     parts = [f"{k} {f[k]['ms_per_move']:.1f} ms" for k in KINDS[:2] if k in f]
@@ -174,10 +183,12 @@ def main(argv: list[str] | None = None) -> int:
         out["baseline_tree"] = str(args.baseline.resolve())
         out["speedup"] = {k: base[k] / cur[k] for k in ("ms_per_move", "us_per_step")}
         out["same_touches"] = _touches(runs["current"]) == _touches(runs["baseline"])
+        out["touch_diff"] = _touch_diff(runs["current"], runs["baseline"])
         print("# " + _line("baseline", figures["baseline"]), flush=True)
         print(
             f"# speed-up {out['speedup']['ms_per_move']:.2f}x per 2-s move; same touches: "
-            f"{out['same_touches']}",
+            f"{out['same_touches']} (largest difference {out['touch_diff']['max_px']:g} px, "
+            f"{out['touch_diff']['moves_with_other_counts']} moves touching more or less often)",
             flush=True,
         )
     emit("twin_move", out)
