@@ -291,3 +291,33 @@ def test_a_robust_loss_discounts_planted_outliers_and_reports_them(nico_model, n
             idx, mm = outliers(ref, out.theta, dirty)
             assert sorted(idx.tolist()) == bad.tolist() and mm.min() > 10
     assert err["huber"] < 0.5 * err["none"], err
+
+
+def test_refinements_of_one_structure_share_one_compiled_fit(offsets_ref, forty):
+    """A cross-validation builds a refinement per fold: those of one robot, screen guess,
+    groups and settings run one program (the touch noise is an argument), which fits each as
+    its own program would; any other robot, guess or setting gets its own."""
+    import dataclasses
+
+    model = offsets_ref.model
+    robot, groups = model.robot, model.groups
+
+    def ref(guess=None, robot=robot, settings=None):
+        return Refinement(
+            TouchModel(robot, guess or nominal_screen_frame(), groups=groups, settings=settings)
+        )
+
+    again = ref()
+    assert again.pure is offsets_ref.pure
+    assert again.with_noise(0.7).pure is offsets_ref.pure
+    frame = nominal_screen_frame()
+    moved = dataclasses.replace(frame, origin=frame.origin + np.array([0.001, 0.0, 0.0]))
+    heavier = ResidualSettings(plane_weight=2.0 * model.settings.plane_weight)
+    others = [ref(guess=moved), ref(robot=jaxcal.load_nico()), ref(settings=heavier)]
+    assert len({id(r.pure) for r in others} | {id(offsets_ref.pure)}) == 4
+    _, data = forty
+    for r in (again, others[0]):  # the shared program fits as the refinement's own would
+        init, pri = r.initial(), r.prior_arrays()
+        shared, own = r.pure(data, init, pri), jax.jit(r._fit)(data, init, pri)
+        for g in r.model.groups:
+            np.testing.assert_array_equal(np.asarray(shared.theta[g]), np.asarray(own.theta[g]))

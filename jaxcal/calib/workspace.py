@@ -14,7 +14,7 @@ import functools
 import contourpy
 import numpy as np
 from matplotlib.path import Path as MplPath
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, cKDTree
 
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
@@ -45,7 +45,7 @@ class Workspace:
         flat = px.reshape(-1, 2)
         inside = MplPath(self.polygon_px).contains_points(flat)
         if margin_px > 0:
-            inside &= edge_distance(self.polygon_px, flat) >= margin_px
+            inside &= far_from_edge(self.polygon_px, flat, margin_px)
         inside &= self._clear_of_holes(flat, margin_px)
         return inside.reshape(px.shape[:-1])
 
@@ -103,6 +103,21 @@ def edge_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     t = np.clip((ap * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
     closest = a[None] + t[..., None] * ab[None]
     return np.linalg.norm(pts[:, None, :] - closest, axis=-1).min(axis=1)
+
+
+def far_from_edge(poly: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
+    """Whether each point (m, 2) lies at least ``margin`` from the closed polygon's boundary
+    (k, 2): ``edge_distance(poly, pts) >= margin``, measured only where it is in doubt. A point's
+    distance to the boundary is at least its distance to the nearest vertex less half the
+    longest edge (the nearest point on an edge is within half its length of one of its ends),
+    so points farther than that from every vertex are clear without measuring every edge."""
+    pts = np.asarray(pts, float)
+    half_edge = 0.5 * float(np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1).max())
+    nearest_vertex = cKDTree(poly).query(pts)[0]
+    clear = nearest_vertex - half_edge > margin * (1.0 + 1e-9) + 1e-9  # beyond float doubt
+    doubt = ~clear
+    clear[doubt] = edge_distance(poly, pts[doubt]) >= margin
+    return clear
 
 
 def _signed_area(poly: np.ndarray) -> float:

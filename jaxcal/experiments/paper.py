@@ -150,7 +150,6 @@ def run(
         "workers": workers,
         "sizes": {k: list(v) if isinstance(v, tuple) else v for k, v in sizes.items()},
         "models": list(models),
-        "m1_by_duration": {},
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
     runs = len(durations) + 2 * len(models)  # collections, evaluations, real-data replays
@@ -217,43 +216,14 @@ def run(
             evals[kind].add_done_callback(finished)
         submit_replays([k for k in models if k != "m4"])
         collections = {d: futures[d].result() for d in sorted(durations)}
+        # drawn here while the workers evaluate and replay (the end waits on them)
+        results["m1_by_duration"] = _collection_results(out, collections)
         evals = {kind: f.result() for kind, f in evals.items()}
         replayed = {kind: replays[kind].result() for kind in models}
     if rec is not None:
         for path in parts:
             rec.merge(path)
         rec.close()
-    diffs, grid_dev = {}, {}
-    for d, c in collections.items():
-        ds = c.dataset
-        err = metrics.screen_error_mm(ds, c.screen)
-        quad = metrics.quadrants_of(ds, c.screen)
-        ok = np.isfinite(err)
-        rnd = ok & np.char.startswith(ds.set.astype(str), "random")
-        results["m1_by_duration"][f"{d:g}s"] = {
-            "all": metrics.error_stats(err[ok], quad[ok]),
-            "random": metrics.error_stats(err[rnd], quad[rnd]),
-            "grid_mean_mm": float(np.nanmean(err[ds.set == "grid"])),
-            "misses": int((ds.status == "miss").sum()),
-        }
-        diffs[f"{d:g} s"] = metrics.joint_diffs_deg(ds)
-        g = ds.set == "grid"
-        grid_dev[d] = (ds.target_px[g], ds.c_r[g])
-    for d in (1.0, 2.0):
-        figures.fig_deviations(
-            out / f"fig4_grid_{d:g}s.png",
-            *grid_dev[d],
-            title=f"M1, grid targets, {d:g}-s moves (twin)",
-            subtitle=f"the {len(grid_dev[d][0])} height-grid targets of the collection",
-        )
-    figures.fig_joints(
-        out / "fig6_joints.png",
-        diffs,
-        title="joint deviation by movement duration (M1)",
-        subtitle="every touch of each duration's collection (their targets differ in number)",
-    )
-    _fig_quadrants(out / "fig5_quadrants.png", collections)
-
     table, errs = {}, {}
     same = "every model on the same new evaluation targets"
     for kind, ev in evals.items():
@@ -282,6 +252,44 @@ def run(
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
+
+
+def _collection_results(out: Path, collections: dict) -> dict:
+    """M1 by duration (the results' ``m1_by_duration``) and Figs. 4-6 of the three
+    collections."""
+    by_duration = {}
+    diffs, grid_dev = {}, {}
+    for d, c in collections.items():
+        ds = c.dataset
+        err = metrics.screen_error_mm(ds, c.screen)
+        quad = metrics.quadrants_of(ds, c.screen)
+        ok = np.isfinite(err)
+        rnd = ok & np.char.startswith(ds.set.astype(str), "random")
+        by_duration[f"{d:g}s"] = {
+            "all": metrics.error_stats(err[ok], quad[ok]),
+            "random": metrics.error_stats(err[rnd], quad[rnd]),
+            "grid_mean_mm": float(np.nanmean(err[ds.set == "grid"])),
+            "misses": int((ds.status == "miss").sum()),
+        }
+        diffs[f"{d:g} s"] = metrics.joint_diffs_deg(ds)
+        g = ds.set == "grid"
+        grid_dev[d] = (ds.target_px[g], ds.c_r[g])
+    for d in (1.0, 2.0):
+        figures.fig_deviations(
+            out / f"fig4_grid_{d:g}s.png",
+            *grid_dev[d],
+            title=f"M1, grid targets, {d:g}-s moves (twin)",
+            subtitle=f"the {len(grid_dev[d][0])} height-grid targets of the collection",
+        )
+    figures.fig_joints(
+        out / "fig6_joints.png",
+        diffs,
+        title="joint deviation by movement duration (M1)",
+        subtitle="every touch of each duration's collection (their targets differ in number)",
+    )
+    _fig_quadrants(out / "fig5_quadrants.png", collections)
+
+    return by_duration
 
 
 def _fig_quadrants(path: Path, collections: dict) -> None:

@@ -116,6 +116,13 @@ def m4_groups(joints: str = "goal", groups=None) -> tuple[str, ...]:
     return tuple(g for g in groups if g != "servo_blend") if joints == "goal" else groups
 
 
+@functools.cache
+def _nico():
+    """The NICO of every M4 fit in this process: the fits of one screen guess on one robot share
+    their compiled refinement (a cross-validation's folds; :mod:`jaxcal.refine.solve`)."""
+    return load_nico()
+
+
 def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
     key = (
         model.groups,
@@ -169,7 +176,7 @@ def fit_m4(
             f"m4 needs >= 10 touches with pixels, targets and read-back joints; these data have "
             f"{int(rows.sum())}"
         )
-    robot = load_nico()
+    robot = _nico()
     guess = screen_guess_of(ds)
     groups = m4_groups(joints, groups)
     data = touches_of(ds, usable_rows(ds), robot=robot, joints=joints)

@@ -179,6 +179,7 @@ class TouchModel:
         self.robot = robot
         self.groups = check_groups(DEFAULT_GROUPS if groups is None else groups)
         self.fk = ForwardKinematics(robot, frame, method=method)
+        self.frame, self.method = frame, method
         self.settings = settings or ResidualSettings()
         m = robot.mj_model
         self.bodies = tuple(bodies)
@@ -214,6 +215,22 @@ class TouchModel:
             "servo_blend": (robot.n_joints,),
             "gravity_compliance": (robot.n_joints,),
         }
+
+    def structure_key(self) -> tuple:
+        """Everything of this model that a compiled function of it holds as a constant, but the
+        robot (hashable; equal keys on one robot: the same program)."""
+        return (
+            self.groups,
+            self.bodies,
+            self.frame,
+            self.method,
+            self.pad_radius_m,
+            self.resolution_px,
+            self.R0.tobytes(),
+            self.origin0.tobytes(),
+            self.pitch0.tobytes(),
+            self.up_sign,
+        )
 
     # -- parameters -------------------------------------------------------------------------------
     def check_priors(self, priors: dict[str, Prior]) -> None:

@@ -9,6 +9,7 @@ through our kinematics (optimistix's forward-mode default).
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 
@@ -59,6 +60,44 @@ class FitOutput(eqx.Module):
     steps: jax.Array
 
 
+#: the jitted fits of this process, shared by refinements that would compile the same program
+#: (the folds of a cross-validation each build their own, on one robot and one screen guess):
+#: key -> (the robot, the jitted fit); the oldest go first
+_FITS: collections.OrderedDict = collections.OrderedDict()
+SHARED_FITS_MAX = 16
+
+
+def _fit_key(ref: Refinement) -> tuple:
+    """What the compiled fit of ``ref`` depends on: its model's structure and constants (the
+    robot, by identity, and the screen guess, by value) and the solver; not the touch noise,
+    which is an argument (``priors['noise_mm']``)."""
+    m = ref.model
+    return (
+        id(m.robot),
+        type(m),
+        m.structure_key(),
+        dataclasses.replace(m.settings, noise_mm=1.0),  # any: the noise is an argument
+        ref.solver,
+    )
+
+
+def _shared_fit(ref: Refinement):
+    """The jitted fit of ``ref``: the one compiled for an earlier refinement of the same key, or
+    a new one (whose program closes over ``ref``'s model, equal to every later one's)."""
+    key = _fit_key(ref)
+    hit = _FITS.get(key)
+    if hit is not None and hit[0] is ref.model.robot:
+        _FITS.move_to_end(key)
+        return hit[1]
+    template = copy.copy(ref)  # its own model object: later changes to ``ref``'s do not reach it
+    template.model = copy.copy(ref.model)
+    fit = jax.jit(template._fit)
+    _FITS[key] = (ref.model.robot, fit)
+    while len(_FITS) > SHARED_FITS_MAX:
+        _FITS.popitem(last=False)
+    return fit
+
+
 class Refinement:
     """Fits ``model``'s groups to touches, with ``priors`` (default :func:`nico_priors` for the
     model's robot and bodies)."""
@@ -78,7 +117,7 @@ class Refinement:
         self.priors = priors or nico_priors(model.robot.n_joints, len(model.bodies))
         model.check_priors(self.priors)
         self.solver = solver or SolverSettings()
-        self.pure = jax.jit(self._fit)
+        self.pure = _shared_fit(self)
 
     def _fit(self, data: TouchData, init: dict, priors: dict) -> FitOutput:
         m, s = self.model, self.solver
