@@ -1,7 +1,7 @@
 """The headline rows of each benchmark's JSON record (``jaxcal.bench.headlines``): one record per
 benchmark shaped as its ``main`` emits it (small, figures from BENCHMARKS.md), the exact rows;
 records with parts left out (``--quick``, ``--skip-pybullet``, ``--physics 0``, ``--only``,
-``--no-baseline``, ...) give fewer rows and no error; an unknown benchmark; the machine line."""
+``--no-one-process``, ...) give fewer rows and no error; an unknown benchmark; the machine line."""
 
 from __future__ import annotations
 
@@ -334,10 +334,13 @@ PAPER = record(
     replay_mean_mm={"m1": 5.4, "m2": 5.3, "m3": 4.6},
     baseline_one_process_wall_s=122.4,
     same_figures_as_baseline=True,
+    baseline_tree_wall_s=112.2,
+    baseline_tree_max_diff_mm=0.0123,
 )
 PAPER_ROWS = [
     ("wall", "91.3 s (2 workers, target <= 120 s: met)"),
     ("one process", "122 s (same figures: yes)"),
+    ("baseline checkout", "112 s (largest difference 0.0123 mm)"),
     ("twin Table 1 mean", "M1: 7, M2: 3.3, M3: 3.2 mm"),
     ("twin M1 by duration", "1 s: 7.9, 2 s: 4.3, 3 s: 7.2 mm"),
     ("real 2-s replay mean", "M1: 5.4, M2: 5.3, M3: 4.6 mm"),
@@ -735,9 +738,15 @@ PARTIAL = {
         TRAINING_QUICK,
         [("schedule", "2 epochs (batch 16, 5 folds, 245 rows, quick run)"), *TRAINING_ROWS[1:]],
     ),
-    "paper --no-baseline": (
-        without(PAPER, "baseline_one_process_wall_s", "same_figures_as_baseline"),
-        [row for row in PAPER_ROWS if row[0] != "one process"],
+    "paper --no-one-process": (
+        without(
+            PAPER,
+            "baseline_one_process_wall_s",
+            "same_figures_as_baseline",
+            "baseline_tree_wall_s",
+            "baseline_tree_max_diff_mm",
+        ),
+        [row for row in PAPER_ROWS if row[0] not in ("one process", "baseline checkout")],
     ),
     "refine, a record cut short (speed figures only)": (
         {k: v for k, v in REFINE.items() if not k.startswith(("real", "m1", "baselines"))},

@@ -90,6 +90,8 @@ PREDICTOR_MODEL: Specs = [
 PAPER: Specs = [
     ("wall", "<wall_s> s | <workers> workers | target <= <target_s> s: <_met:met>"),
     ("one process", "<baseline_one_process_wall_s> s | same figures: <same_figures_as_baseline>"),
+    ("baseline checkout", "<baseline_tree_wall_s> s | largest difference"
+        " <baseline_tree_max_diff_mm> mm"),
     ("twin Table 1 mean", "<_twin_mean_mm>"),
     ("twin M1 by duration", "<_twin_m1_by_duration_mm>"),
     ("real 2-s replay mean", "<_replay_mean_mm>"),

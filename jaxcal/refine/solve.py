@@ -60,9 +60,9 @@ class FitOutput(eqx.Module):
     steps: jax.Array
 
 
-#: the jitted fits of this process, shared by refinements that would compile the same program
-#: (the folds of a cross-validation each build their own, on one robot and one screen guess):
-#: key -> (the robot, the jitted fit); the oldest go first
+#: the jitted programs (fit, residual Jacobian) of this process, shared by refinements that
+#: would compile the same ones (the folds of a cross-validation each build their own, on one
+#: robot and one screen guess): key -> (the robot, the programs); the oldest go first
 _FITS: collections.OrderedDict = collections.OrderedDict()
 SHARED_FITS_MAX = 16
 
@@ -81,9 +81,9 @@ def _fit_key(ref: Refinement) -> tuple:
     )
 
 
-def _shared_fit(ref: Refinement):
-    """The jitted fit of ``ref``: the one compiled for an earlier refinement of the same key, or
-    a new one (whose program closes over ``ref``'s model, equal to every later one's)."""
+def _shared_programs(ref: Refinement) -> dict:
+    """The jitted fit and residual Jacobian of ``ref``: those of an earlier refinement of the same
+    key, or new ones (whose programs close over ``ref``'s model, equal to every later one's)."""
     key = _fit_key(ref)
     hit = _FITS.get(key)
     if hit is not None and hit[0] is ref.model.robot:
@@ -91,11 +91,11 @@ def _shared_fit(ref: Refinement):
         return hit[1]
     template = copy.copy(ref)  # its own model object: later changes to ``ref``'s do not reach it
     template.model = copy.copy(ref.model)
-    fit = jax.jit(template._fit)
-    _FITS[key] = (ref.model.robot, fit)
+    programs = {"fit": jax.jit(template._fit), "jacobian": jax.jit(template._jacobian)}
+    _FITS[key] = (ref.model.robot, programs)
     while len(_FITS) > SHARED_FITS_MAX:
         _FITS.popitem(last=False)
-    return fit
+    return programs
 
 
 class Refinement:
@@ -117,7 +117,8 @@ class Refinement:
         self.priors = priors or nico_priors(model.robot.n_joints, len(model.bodies))
         model.check_priors(self.priors)
         self.solver = solver or SolverSettings()
-        self.pure = _shared_fit(self)
+        self._programs = _shared_programs(self)
+        self.pure = self._programs["fit"]
 
     def _fit(self, data: TouchData, init: dict, priors: dict) -> FitOutput:
         m, s = self.model, self.solver
@@ -261,10 +262,13 @@ class Refinement:
 
     def residual_jacobian(self, theta: dict, data: TouchData) -> np.ndarray:
         """d residuals / d (the fitted groups, flattened by :meth:`flatten`) at ``theta``."""
+        return np.asarray(self._programs["jacobian"](theta, data, self.prior_arrays()))
+
+    def _jacobian(self, theta: dict, data: TouchData, priors: dict) -> jax.Array:
         m = self.model
         fixed = {g: theta[g] for g in GROUPS if g not in m.groups}
 
         def f(x):
-            return m.residuals(self.unflatten(x), data, self.prior_arrays(), fixed)
+            return m.residuals(self.unflatten(x), data, priors, fixed)
 
-        return np.asarray(jax.jacfwd(f)(self.flatten(theta)))
+        return jax.jacfwd(f)(self.flatten(theta))

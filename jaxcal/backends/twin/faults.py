@@ -124,19 +124,24 @@ class TwinEventScreen(Touchscreen):
         ax, ay = absinfo[e.ABS_MT_POSITION_X], absinfo[e.ABS_MT_POSITION_Y]
         self.reader = EvdevTouchscreen.from_path(path, ax, ay, self.resolution_px)
 
-    def _pump(self, timeout: float) -> None:
+    def _pump(self, timeout: float) -> bool:
+        """The twin's touches within ``timeout`` into the FIFO; whether there were any."""
         touch = self.twin.wait_touch(timeout)
+        pressed = touch is not None
         while touch is not None:
             self.sink.press(touch.px, touch.py, touch.t)
             self.sink.release(touch.t + LIFT_S)
             touch = self.twin.wait_touch(0.0)
+        return pressed
 
     def wait_touch(self, timeout: float) -> Touch | None:
         self._pump(0.0)
         got = self.reader.wait_touch(0.0)
         if got is None:
-            self._pump(timeout)  # the twin holds still for the timeout, as its own screen does
-            got = self.reader.wait_touch(self.read_s)
+            # the twin holds still for the timeout, as its own screen does; the reader waits for
+            # what that wrote (nothing written: nothing to wait for, the FIFO holds all there is)
+            pressed = self._pump(timeout)
+            got = self.reader.wait_touch(self.read_s if pressed else 0.0)
         return got
 
     def flush(self) -> None:
