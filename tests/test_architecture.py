@@ -1,5 +1,6 @@
 """The package's shape: layers import downward only, few function-local imports of jaxcal (each
-with its reason), no module above 400 lines. The checker is tested on a planted violation."""
+with its reason), no module above 400 lines, no module using another package's private names.
+Each checker is tested on a planted violation."""
 
 import ast
 import shutil
@@ -132,3 +133,67 @@ def test_the_checker_finds_a_planted_upward_import(tmp_path, module, planted):
     target.write_text(target.read_text() + "\n" + planted)
     new = set(check(copy).upward) - before
     assert len(new) == 1 and next(iter(new)).startswith(module), new
+
+
+def _package(package: Path, path: Path) -> str:
+    """The top-level package of ``path`` (a module directly in ``package``: the root, ``""``)."""
+    rel = path.relative_to(package)
+    return rel.parts[0] if len(rel.parts) > 1 else ""
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_reach_ins(package: Path) -> list[str]:
+    """Uses of a private name (``_x``) that another top-level package defines: imported from it
+    (``from jaxcal.calib.run import _x``), or an attribute (``obj._x``, not on ``self`` or
+    ``cls``) that only other packages define (a method, a class, or ``self._x = ...``). The
+    root's own private modules (``jaxcal._cache``) serve every package."""
+    trees = {p: ast.parse(p.read_text()) for p in sorted(package.rglob("*.py"))}
+    owners: dict[str, set[str]] = {}
+    for path, tree in trees.items():
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names = [node.name]
+            elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+                if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                    names = [node.attr]
+            for name in filter(_private, names):
+                owners.setdefault(name, set()).add(_package(package, path))
+    found = []
+    for path, tree in trees.items():
+        mine, rel = _package(package, path), path.relative_to(package)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("jaxcal."):
+                theirs = node.module.split(".")[1]
+                if theirs != mine and not _private(theirs):
+                    for a in filter(lambda a: _private(a.name), node.names):
+                        found.append(f"{rel}:{node.lineno} imports {node.module}.{a.name}")
+            elif isinstance(node, ast.Attribute) and _private(node.attr):
+                on_self = isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")
+                where = owners.get(node.attr, set())
+                if not on_self and where and mine not in where:
+                    found.append(f"{rel}:{node.lineno} uses {ast.unparse(node)} of {sorted(where)}")
+    return found
+
+
+def test_no_module_uses_another_packages_private_names():
+    assert not private_reach_ins(PACKAGE), "\n".join(private_reach_ins(PACKAGE))
+
+
+@pytest.mark.parametrize(
+    "module, planted",
+    [
+        ("fleet/fit.py", "from jaxcal.refine.solve import _FITS\n"),
+        ("refine/active.py", "def _peek(cal):\n    return cal._mj_data\n"),
+    ],
+)
+def test_the_checker_finds_a_planted_private_reach_in(tmp_path, module, planted):
+    copy = tmp_path / "jaxcal"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    target = copy / module
+    target.write_text(target.read_text() + "\n" + planted)
+    found = private_reach_ins(copy)
+    assert len(found) == 1 and found[0].startswith(module), found

@@ -437,7 +437,7 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
     q, res = cal.reach.solve(on_glass - depths[:, None] * frame.normal)
     assert np.all(np.asarray(res) < 1e-4)
     cal.check_depth(q[3])  # before the screen is located there is nothing to check against
-    cal._frame = frame
+    cal.frame = frame
     for k in (0, 1):
         cal.check_depth(q[k])
     sent = []
@@ -445,14 +445,14 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
     n_records = len(J.read_journal(journal.path)[0])
     for k in (2, 3):
         with pytest.raises(LimitError, match=r"mm under the located screen plane.*max_depth_m"):
-            cal._move(q[k], 2.0)
+            cal.move(q[k], 2.0)
     with pytest.raises(LimitError, match="NaN"):
         cal.check_depth(np.full(6, np.nan))
     # the host fingertip is the JAX FK's
     tip = np.asarray(cal.fk.position(q[2]))
     np.testing.assert_allclose(-(tip - frame.origin) @ frame.normal, depths[2], atol=1e-4)
     assert sent == [] and len(J.read_journal(journal.path)[0]) == n_records
-    cal._move(q[1], 2.0)  # as deep as a descent goes: sent
+    cal.move(q[1], 2.0)  # as deep as a descent goes: sent
     assert len(sent) == 1
     with pytest.raises(InvalidValueError, match="max_depth_m must be more than max_press_m"):
         CalibrationConfig(max_depth_m=0.01)

@@ -24,15 +24,15 @@ import optax
 from jaxcal.bench._common import emit
 from jaxcal.data.dataset import from_nico
 from jaxcal.models.fitting import nico_grid
-from jaxcal.models.mlp import _mlp
-from jaxcal.models.train import TrainConfig, _assemble, _stats, cross_validate, fold_of
+from jaxcal.models.mlp import network
+from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
 
 
 @functools.cache
 def _loop_step(kind: str, dtype, lr: float, b1: float, b2: float, eps: float):
     """The loop's optimiser and its one jitted training step (data passed in, so that it is
     compiled once per model and shape, not once per fold)."""
-    _, static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)
+    _, static = eqx.partition(network(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)
     opt = optax.adam(lr, b1=b1, b2=b2, eps=eps)
 
     @jax.jit
@@ -57,8 +57,8 @@ def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None, key=None):
     mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
     dtype = X.dtype
     k_init, k_shuffle = jax.random.split(jax.random.PRNGKey(seed) if key is None else key)
-    params = eqx.filter(_mlp(kind, k_init, dtype), eqx.is_array)
-    st = _stats(X, Y, mask)
+    params = eqx.filter(network(kind, k_init, dtype), eqx.is_array)
+    st = normalisation(X, Y, mask)
     Xn, Yn = (X - st["in_mean"]) / st["in_std"], (Y - st["out_mean"]) / st["out_std"]
     opt, step = _loop_step(kind, dtype, cfg.lr, cfg.b1, cfg.b2, cfg.eps)
     state = opt.init(params)
@@ -72,7 +72,7 @@ def python_loop_train(kind, X, Y, cfg, seed=0, mask=None, grid=None, key=None):
             valid = (pos < n_train).astype(dtype)
             params, state = step(params, state, Xn, Yn, idx, valid)
     stacked = jax.tree.map(lambda a: a[None], params)
-    return _assemble(kind, stacked, {k: v[None] for k, v in st.items()}, grid, 0)
+    return assemble(kind, stacked, {k: v[None] for k, v in st.items()}, grid, 0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -82,7 +82,7 @@ class ScreenMovedError(JaxcalError):
 
 class ScreenCheck:
     """The checks of one ``touch_all`` on ``cal`` (a :class:`~jaxcal.calib.procedure.Calibration`
-    with its located screen in ``cal._frame``) at ``target_px`` [px] (one of the targets): call
+    with its located screen in ``cal.frame``) at ``target_px`` [px] (one of the targets): call
     :meth:`start` before the targets, :meth:`after_touch` after each."""
 
     def __init__(self, cal, target_px):
@@ -104,15 +104,15 @@ class ScreenCheck:
     def _descent(self, done: int, role: str) -> None:
         cal, c = self.cal, self.cal.cfg
         wall_start = time.time()
-        point = cal._frame.to_sim(self.target_px)
-        # the height grid's descent (Calibration._descend), at the check's pixel
-        touch, _, j_r, _ = cal._descend(
+        point = cal.frame.to_sim(self.target_px)
+        # the height grid's descent (Calibration.descend), at the check's pixel
+        touch, _, j_r, _ = cal.descend(
             point, np.array([0.0, 0.0, 1.0]), c.start_above_m, c.max_press_m, c.step_m
         )
         px = None if touch is None else np.array([touch.px, touch.py])
         distance = None
         if px is not None and self.ref_px is not None:
-            gap = cal._frame.to_sim(px) - cal._frame.to_sim(self.ref_px)
+            gap = cal.frame.to_sim(px) - cal.frame.to_sim(self.ref_px)
             distance = float(np.linalg.norm(gap) * 1e3)
         moved = role == "check" and (px is None or distance > self.threshold_mm)
         entry = {

@@ -100,7 +100,7 @@ class Calibration:
         self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, config.min_clearance_m)
         self.solver = self.reach.solver
         self.fk = self.reach.fk
-        self._frame: ScreenFrame | None = None  # the located screen, once step 2 has run
+        self.frame: ScreenFrame | None = None  # the located screen, once step 2 has run
         self._mj_data = mujoco.MjData(robot.mj_model)  # for check_depth's fingertip
         self.aim = self.reach
         if aim_robot is not None:
@@ -128,7 +128,7 @@ class Calibration:
             solve_glass=self.reach.solve_glass,
         )
 
-    def _move(self, q, duration):
+    def move(self, q, duration):
         """A move whose duration is stretched to respect the speed limits from where the arm is
         (the first move of a run or after a lift). Once the screen is located, a goal whose
         fingertip would lie more than ``max_depth_m`` under its plane is refused (LimitError)
@@ -152,12 +152,12 @@ class Calibration:
         """Raise :class:`LimitError` if the joint goal ``q`` puts the fingertip more than the
         configured ``max_depth_m`` under the located screen plane (no check before the screen
         is located: the reference search's descents are bounded by ``search_max_m``)."""
-        if self._frame is None:
+        if self.frame is None:
             return
         q = np.asarray(q, float)
         if not np.all(np.isfinite(q)):
             raise LimitError(f"refused the goal {q.tolist()} [rad]: it contains NaN or inf")
-        depth = -float((self._fingertip(q) - self._frame.origin) @ self._frame.normal)
+        depth = -float((self._fingertip(q) - self.frame.origin) @ self.frame.normal)
         if not depth <= self.cfg.max_depth_m:  # NaN refused too
             raise LimitError(
                 f"refused the goal {np.round(q, 4).tolist()} [rad]: its "
@@ -165,7 +165,7 @@ class Calibration:
                 f"than max_depth_m = {self.cfg.max_depth_m * 1e3:.1f} mm; nothing was sent"
             )
 
-    def _descend(
+    def descend(
         self, point: np.ndarray, normal: np.ndarray, above_m: float, below_m: float, step_m: float
     ):
         """Lower the target from ``above_m`` above ``point`` to ``below_m`` below it in
@@ -179,16 +179,16 @@ class Calibration:
         # every step in the finger-down posture found on the glass (no jumps between postures)
         q_glass, _ = self.reach.solve_glass(point[None])
         qs, res = self.reach.solve(np.r_[above[None], pts], q_init=q_glass[0])
-        self._move(qs[0], c.duration_s)
+        self.move(qs[0], c.duration_s)
         self.io.flush()
         hit = None
         for k in range(1, len(qs)):
-            self._move(qs[k], c.step_duration_s)
+            self.move(qs[k], c.step_duration_s)
             touch = self.io.wait_touch(c.step_wait_s)
             if touch is not None:
                 hit = (touch, pts[k - 1], self.io.read_joints(), res[k])
                 break
-        self._move(qs[0], c.step_duration_s * 3)  # lift
+        self.move(qs[0], c.step_duration_s * 3)  # lift
         return hit if hit is not None else (None, pts[-1], None, res[-1])
 
     # -- step 2 -----------------------------------------------------------------------------------
@@ -229,7 +229,7 @@ class Calibration:
         c = self.cfg
         for i, p in enumerate(on_plane):
             if inside[i]:
-                touch, at, _, _ = self._descend(
+                touch, at, _, _ = self.descend(
                     p, np.array([0.0, 0.0, 1.0]), c.start_above_m, c.max_press_m, c.step_m
                 )
                 if touch is not None:
@@ -262,7 +262,7 @@ class Calibration:
         return sets
 
     def frame_px(self, grid: HeightGrid) -> np.ndarray:
-        return self._frame.to_px(T.plane_points(self._frame, grid.nodes()))
+        return self.frame.to_px(T.plane_points(self.frame, grid.nodes()))
 
     # -- step 5 -----------------------------------------------------------------------------------
     def touch_all(self, model, sets) -> list[dict]:
@@ -305,13 +305,13 @@ class Calibration:
         c = self.cfg
         wall_start = time.time()
         if c.approach == "vertical":
-            self._move(q_above, c.duration_s)
+            self.move(q_above, c.duration_s)
         touch, j_r = self._press(index, j_s)
         if touch is None and self.io.events_lost():
             self.meta.setdefault("repressed", []).append(int(index))
-            self._move(q_above, c.step_duration_s * 3)
+            self.move(q_above, c.step_duration_s * 3)
             touch, j_r = self._press(index, j_s)
-        self._move(q_above, c.step_duration_s * 3)  # lift off
+        self.move(q_above, c.step_duration_s * 3)  # lift off
         status = "miss" if touch is None else "touch"
         record = {
             "index": int(index),
@@ -330,14 +330,14 @@ class Calibration:
         }
         self.io.log("touch", durable=True, record=record)
         if self.rec:
-            self.rec.touch(record, self._frame)
+            self.rec.touch(record, self.frame)
         return record
 
     def _press(self, index, j_s):
         """Flush, move down onto the glass, wait for the touch: ``(touch or None, joints read
         back)``. Ghosts (see :meth:`touch_one`) are skipped, at most three per press."""
         self.io.flush()
-        self._move(j_s, self.cfg.duration_s)
+        self.move(j_s, self.cfg.duration_s)
         for _ in range(4):
             touch = self.io.wait_touch(self.cfg.touch_wait_s)
             j_r = self.io.read_joints()
@@ -351,9 +351,9 @@ class Calibration:
     def _plausible(self, touch, j_r) -> bool:
         """Whether ``touch`` lies within ``ghost_mm`` of the fingertip that the joints ``j_r``
         pose on the located screen (always, before it is located or with ``ghost_mm`` None)."""
-        if self._frame is None or self.cfg.ghost_mm is None:
+        if self.frame is None or self.cfg.ghost_mm is None:
             return True
-        at = self._frame.to_sim(np.array([touch.px, touch.py]))
+        at = self.frame.to_sim(np.array([touch.px, touch.py]))
         return bool(np.linalg.norm(at - self._fingertip(j_r)) <= self.cfg.ghost_mm * 1e-3)
 
     # -- all --------------------------------------------------------------------------------------
@@ -361,7 +361,7 @@ class Calibration:
         """Steps 2-5; the touches aim with ``target_map(screen, heights)`` (see
         :data:`TargetMap`)."""
         check_target_map(target_map, "Calibration.run")
-        self._frame = frame = self.locate()
+        self.frame = frame = self.locate()
         ws = self.workspace(frame, self.cfg.hover_m)
         area = T.testing_area(ws, frame, self.cfg.margin_px)
         self.io.log("workspace", polygon_px=ws.polygon_px.tolist())

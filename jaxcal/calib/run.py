@@ -13,13 +13,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from jaxcal._version import __version__
-from jaxcal.backends.open import OpenBackend, check_backend_session, check_spec, open_backend
+from jaxcal.backends.open import OpenBackend, check_backend_session
 from jaxcal.calib import targets as T
-from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, check_same_meta
 from jaxcal.calib.procedure import (
     Calibration,
     CalibrationConfig,
@@ -27,125 +24,13 @@ from jaxcal.calib.procedure import (
     TargetMap,
     check_target_map,
 )
-from jaxcal.calib.recording import Recording, recording_id
+from jaxcal.calib.recording import Recording
+from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.robot import RobotModel, load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
-
-
-def _meta(opts: dict, screen, extra: dict) -> dict:
-    size = getattr(screen, "size_mm", None)
-    res = list(screen.resolution_px)
-    return {
-        "robot": "NICO right arm (jaxcal mjcf/nico/nico_right_arm.xml)",
-        "mjcf_sha256": file_sha256(NICO_ARM_XML),
-        "resolution_px": res,
-        "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
-        "backend": opts["backend"],
-        "software_version": __version__,
-        "twin_profile_id": None,
-        "float64": bool(jax.config.jax_enable_x64),  # IK and models; a resume must match
-        **extra,
-    }
-
-
-def _prepare(
-    out: Path,
-    resume: bool,
-    backend: str,
-    config: CalibrationConfig | None,
-    opts: dict,
-    task: dict | None = None,
-) -> tuple[dict, CalibrationConfig, dict]:
-    """The run folder's settings: read back (resume) or written (new run)."""
-    run_file, journal_path = out / "run.json", out / JOURNAL_NAME
-    if resume:
-        if not run_file.exists():
-            raise InvalidValueError(f"--resume: {out} holds no run (no run.json)")
-        saved = json.loads(run_file.read_text())
-        config = CalibrationConfig.from_dict(saved["procedure"])
-        return saved["backend"], config, saved.get("task") or {}
-    check_spec({"backend": backend, **opts})  # before the run folder is made
-    if journal_path.exists() and journal_path.stat().st_size:
-        raise InvalidValueError(
-            f"{out} already holds a run; continue it with --resume or give another --out"
-        )
-    config = config or CalibrationConfig()
-    if backend == "dynamixel" and config.reference == "auto":
-        config = CalibrationConfig.from_dict({**config.to_dict(), "reference": "teach"})
-    opts = {"backend": backend, **opts}
-    out.mkdir(parents=True, exist_ok=True)
-    saved = {"backend": opts, "procedure": config.to_dict(), "task": task}
-    saved["recording_id"] = recording_id((task or {}).get("kind", "run"))
-    run_file.write_text(json.dumps(saved, indent=2))
-    return opts, config, task or {}
-
-
-def _session(
-    out: Path,
-    opts: dict,
-    config: CalibrationConfig,
-    record,
-    progress,
-    confirm,
-    work: Callable[[Calibration], object],
-    aim_robot=None,
-    open_with=None,
-    phase: str = "collection",
-):
-    """Open the backend, the journal and the recording (``record``: True, False, or a run's
-    :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
-    journal_path = out / JOURNAL_NAME
-    jax.config.update("jax_enable_x64", True)  # IK and maps in float64, from scripts as the CLI
-    backend = (open_with or open_backend)(opts)
-    journal = Journal(journal_path)
-    try:
-        header = journal.of_kind("start")
-        meta = _meta(opts, backend.screen, backend.meta)
-        if header:
-            check_same_meta(journal_path, header[0]["meta"], json.loads(json.dumps(meta)))
-        else:
-            header = {"kind": "start", "meta": meta, "config": config.to_dict()}
-            journal.append(header, durable=True)
-        io = JournaledIO(backend.arm, backend.screen, journal, reenact=backend.reenact)
-        recorder, own = None, None
-        if isinstance(record, Recording):  # one phase of the caller's recording
-            recorder = record.phase(phase, load_nico())
-        elif record:
-            rid = json.loads((out / "run.json").read_text()).get("recording_id")
-            own = Recording(out / "recording.rrd", rid or recording_id(out.name), (phase,))
-            recorder = own.phase(phase, load_nico())
-        try:
-            cal = Calibration(
-                io,
-                load_nico(),
-                config,
-                meta,
-                screen_guess=backend.screen_guess,
-                confirm=confirm or (lambda msg: input(msg + " [Enter] ")),
-                recorder=recorder,
-                progress=progress,
-                aim_robot=aim_robot,
-            )
-            return work(cal)
-        finally:
-            if recorder:
-                recorder.close()
-            if own:
-                own.close()
-    finally:
-        journal.close()
-        backend.close()
-
-
-def _backend_opts(profile, seed, port, motor_config, touch, session=None) -> dict:
-    opts = dict(profile=str(profile) if profile else None, seed=seed, port=port, touch=touch)
-    opts["config"] = motor_config
-    if session is not None:  # the twin's session (its screen moves); none: 1, as before
-        opts["session"] = session
-    return opts
 
 
 def _name_of(fn) -> str:
@@ -185,12 +70,12 @@ def calibrate(
     check_target_map(target_map, "calibrate")  # before the run folder is made
     check_backend_session(backend, session)
     name = _name_of(target_map)
-    opts, config, task = _prepare(
+    opts, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        _backend_opts(profile, seed, port, motor_config, touch, session),
+        backend_options(profile, seed, port, motor_config, touch, session),
         {"kind": "calibrate", "target_map": name},
     )
     if task.get("target_map", name) != name:
@@ -199,7 +84,7 @@ def calibrate(
             f"one, not {name}"
         )
     t0 = time.time()
-    result = _session(
+    result = run_session(
         out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map),
         open_with=open_with,
     )  # fmt: skip
@@ -262,12 +147,12 @@ def evaluate(
             "targets_seed": targets_seed,
             "aim_robot": None if aim_robot_xml is None else str(Path(aim_robot_xml).resolve()),
         }
-    opts, config, task = _prepare(
+    opts, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        _backend_opts(profile, seed, port, motor_config, touch, session),
+        backend_options(profile, seed, port, motor_config, touch, session),
         task,
     )
     model, header = load_model(task["model"])
@@ -284,7 +169,7 @@ def evaluate(
         aim_robot = RobotModel.from_xml(task["aim_robot"], load_nico().joint_names)
 
     def work(cal: Calibration):
-        cal._frame = frame
+        cal.frame = frame
         ws = cal.workspace(frame, config.hover_m)
         area = T.testing_area(ws, frame, config.margin_px)
         rng = np.random.default_rng(task["targets_seed"])
@@ -308,7 +193,7 @@ def evaluate(
             meta["aim_robot_sha256"] = file_sha256(task["aim_robot"])
         return CalibrationDataset.from_records(meta, records)
 
-    ds = _session(out, opts, config, record, progress, None, work, aim_robot, phase=phase)
+    ds = run_session(out, opts, config, record, progress, None, work, aim_robot, phase=phase)
     ds.save(out / "dataset.parquet")
     return ds
 
@@ -338,17 +223,17 @@ def collect_spread(
     out = Path(out)
     if int(n_touches) < 1:
         raise InvalidValueError(f"n_touches must be >= 1, got {n_touches}")
-    opts, config, task = _prepare(
+    opts, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        _backend_opts(profile, seed, port, motor_config, touch, session),
+        backend_options(profile, seed, port, motor_config, touch, session),
         {"kind": "collect_spread", "n_touches": int(n_touches)},
     )
 
     def work(cal: Calibration):
-        frame = cal._frame = cal.locate()
+        frame = cal.frame = cal.locate()
         ws = cal.workspace(frame, config.hover_m)
         px = T.spread_targets(ws, frame, task["n_touches"], config.margin_px)
         sets = [("spread", px)]
@@ -366,7 +251,7 @@ def collect_spread(
         )
         return CalibrationDataset.from_records(meta, records)
 
-    ds = _session(out, opts, config, record, progress, confirm, work)
+    ds = run_session(out, opts, config, record, progress, confirm, work)
     ds.save(out / "dataset.parquet")
     return ds
 

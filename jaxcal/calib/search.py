@@ -272,14 +272,14 @@ class ReferenceSearch:
         qs = np.r_[q_app, q_path[start:end]]
         tips = self._tip(qs)
         io.flush()
-        cal._move(qs[0], c.duration_s)
+        cal.move(qs[0], c.duration_s)
         outcome, at, hit, k = "free", None, None, 0
         if io.wait_touch(c.step_wait_s) is not None:
             outcome = "above"
         else:
             lag_min = np.inf
             for k in range(1, len(qs)):
-                cal._move(qs[k], c.step_duration_s)
+                cal.move(qs[k], c.step_duration_s)
                 touch = io.wait_touch(c.step_wait_s)
                 q = io.read_joints()
                 if touch is not None:
@@ -290,7 +290,7 @@ class ReferenceSearch:
                 if lag - lag_min > c.search_block_m:
                     outcome, at = "blocked", heights[k - 1]
                     break
-        cal._move(qs[0], c.step_duration_s * 3)  # lift
+        cal.move(qs[0], c.step_duration_s * 3)  # lift
         bottom = heights[-1] if outcome == "free" else at if at is not None else heights[0]
         attempt = self._record(i, stage, px, heights[0], bottom, outcome, at)
         if hit is not None and k == 1 and clearance > 1.5 * c.search_step_m:

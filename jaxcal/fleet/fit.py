@@ -106,10 +106,10 @@ def _two_stage(ref: Refinement):
     groups = ref.model.groups
 
     def one(data: TouchData, init: dict, priors: dict) -> FleetFit:
-        first = ref._fit(data, init, priors)
+        first = ref.pure(data, init, priors)
         noise = jnp.maximum(scatter_mm(ref.model, first.theta, data), MIN_NOISE_MM)
         start = {**init, **{g: first.theta[g] for g in groups}}
-        second = ref._fit(data, start, {**priors, "noise_mm": noise})
+        second = ref.pure(data, start, {**priors, "noise_mm": noise})
         return FleetFit(second, noise, first.converged)
 
     return one

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from jaxcal.backends.twin.profile import BODIES, TwinProfile
-from jaxcal.backends.twin.reality import TwinReality
+from jaxcal.backends.twin.scene import build_model
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
 from jaxcal.refine.model import TouchData, TouchModel
@@ -40,7 +40,7 @@ REGION_M = ((0.30, 0.46), (-0.20, 0.08))
 def true_screen_frame(profile: TwinProfile) -> ScreenFrame:
     """The pixel frame of ``profile``'s screen before any screen move, as the twin builds it
     (its MuJoCo model; for data and reports, never for calibration code)."""
-    m = TwinReality._build(profile)
+    m = build_model(profile)
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     site = d.site("screen_px_origin")
@@ -54,7 +54,7 @@ def true_screen_frame(profile: TwinProfile) -> ScreenFrame:
 def _site_rotation() -> np.ndarray:
     """The pixel-frame site's orientation in the screen body (the scene's, whatever the
     profile)."""
-    m = TwinReality._build(TwinProfile.nominal())
+    m = build_model(TwinProfile.nominal())
     q = m.site_quat[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")]
     return Rotation.from_quat(q, scalar_first=True).as_matrix()
 

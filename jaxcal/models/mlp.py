@@ -50,7 +50,9 @@ def _forward(net, px):
     return net._forward(px)
 
 
-def _mlp(kind: str, key, dtype) -> eqx.nn.MLP:
+def network(kind: str, key, dtype) -> eqx.nn.MLP:
+    """The M2 (``kind`` "m2") or M3 network: 2 inputs, one hidden layer of ``HIDDEN[kind]`` ReLU
+    units, ``OUT[kind]`` outputs, its weights drawn from ``key``."""
     return eqx.nn.MLP(
         2, OUT[kind], HIDDEN[kind], depth=1, activation=jax.nn.relu, key=key, dtype=dtype
     )
@@ -83,7 +85,7 @@ class M3(_Net):
 def init_model(kind: str, key, stats: dict, grid: HeightGrid | None = None, dtype=None):
     """A fresh M2 or M3 with normalisation ``stats`` (in_mean, in_std, out_mean, out_std)."""
     dtype = dtype or jax.dtypes.canonicalize_dtype(np.float64)
-    return _build(kind, _mlp(kind, key, dtype), stats, grid, dtype)
+    return _build(kind, network(kind, key, dtype), stats, grid, dtype)
 
 
 def _build(kind: str, mlp: eqx.nn.MLP, stats: dict, grid: HeightGrid | None, dtype):
@@ -106,7 +108,7 @@ def _build(kind: str, mlp: eqx.nn.MLP, stats: dict, grid: HeightGrid | None, dty
 @functools.cache
 def _mlp_shapes(kind: str, dtype) -> eqx.nn.MLP:
     """The network of ``kind`` with ``jax.ShapeDtypeStruct`` leaves (nothing computed)."""
-    return eqx.filter_eval_shape(_mlp, kind, jax.ShapeDtypeStruct((2,), jnp.uint32), dtype)
+    return eqx.filter_eval_shape(network, kind, jax.ShapeDtypeStruct((2,), jnp.uint32), dtype)
 
 
 def with_params(kind: str, params, dtype) -> eqx.nn.MLP:

@@ -29,7 +29,7 @@ from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.kinematics.batching import batch_class
 from jaxcal.models.inputs import host_array, pad_rows, to_device
-from jaxcal.models.mlp import OUT, _build, _mlp, with_params
+from jaxcal.models.mlp import OUT, _build, network, with_params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +50,9 @@ class TrainConfig:
             raise InvalidValueError("TrainConfig.folds must be >= 2 (or use fit_final)")
 
 
-def _stats(X, Y, mask):
+def normalisation(X, Y, mask):
+    """The standardisation of inputs ``X`` and outputs ``Y`` over the rows ``mask`` selects
+    (weights): their means and standard deviations (at least 1e-9)."""
     w = mask[:, None] / jnp.maximum(mask.sum(), 1)
     xm, ym = (X * w).sum(0), (Y * w).sum(0)
     xs = jnp.sqrt(((X - xm) ** 2 * w).sum(0))
@@ -77,8 +79,9 @@ def _init_tasks(kind, cfg: TrainConfig, seeds, folds, X, Y, train_mask):
 
     def one_task(seed, fold, mask):
         k_init, k_shuffle = jax.random.split(_task_key(seed, fold))
-        params = eqx.partition(_mlp(kind, k_init, X.dtype), eqx.is_array)[0]
-        return params, opt.init(params), _stats(X, Y, mask), jax.random.split(k_shuffle, cfg.epochs)
+        params = eqx.partition(network(kind, k_init, X.dtype), eqx.is_array)[0]
+        stats = normalisation(X, Y, mask)
+        return params, opt.init(params), stats, jax.random.split(k_shuffle, cfg.epochs)
 
     return jax.vmap(one_task)(seeds, folds, train_mask)
 
@@ -89,7 +92,7 @@ def _run_epochs(kind, cfg: TrainConfig, chunk, params, state, st, keys, start, n
     ``start``, ``n_steps`` steps an epoch (the steps past them skipped). Returns (parameters,
     optimiser states, loss per epoch (T, chunk))."""
     dtype = X.dtype
-    static = eqx.partition(_mlp(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
+    static = eqx.partition(network(kind, jax.random.PRNGKey(0), dtype), eqx.is_array)[1]
     opt = optax.adam(cfg.lr, b1=cfg.b1, b2=cfg.b2, eps=cfg.eps)
     n = X.shape[0]
     max_steps = -(-n // cfg.batch)
@@ -216,7 +219,9 @@ class CVResult:
         return float(self.heldout_err_m.mean())
 
 
-def _assemble(kind, static_params, st, grid, index):
+def assemble(kind, static_params, st, grid, index):
+    """The model of ``kind`` from entry ``index`` of stacked network parameters and
+    normalisations ``st`` (the stacked training's tasks), on the height ``grid``."""
     params = jax.tree.map(lambda a: to_device(np.asarray(a)[index]), static_params)
     stats = {k: np.asarray(v)[index] for k, v in st.items()}
     dtype = stats["in_mean"].dtype
@@ -231,7 +236,7 @@ def _heldout(kind, params, st, grid, X, Y, folds, seeds, cfg, hist) -> CVResult:
     for si in range(len(seeds)):
         row = []
         for f in range(cfg.folds):
-            m = _assemble(kind, params, st, grid, si * cfg.folds + f)
+            m = assemble(kind, params, st, grid, si * cfg.folds + f)
             held = folds == f
             pred = np.asarray(m(X))[held]  # all rows: the program of any batch of n rows
             err[si, held] = np.linalg.norm(pred[:, :2] - Y[held, :2], axis=1)
@@ -269,7 +274,7 @@ def fit_final(
     X, Y = _check(kind, X, Y, grid)
     mask = np.ones((1, X.shape[0]), bool)
     params, st, hist = _train_tasks(kind, cfg, [(seed, -1)], X, Y, mask)
-    return _assemble(kind, params, st, grid, 0), hist[0]
+    return assemble(kind, params, st, grid, 0), hist[0]
 
 
 def cross_validate_and_fit(
@@ -293,4 +298,4 @@ def cross_validate_and_fit(
     tasks = [(seed, f) for f in range(cfg.folds)] + [(seed, -1)]
     params, st, hist = _train_tasks(kind, cfg, tasks, X, Y, masks, progress)
     res = _heldout(kind, params, st, grid, X, Y, folds, (seed,), cfg, hist)
-    return res, _assemble(kind, params, st, grid, cfg.folds), hist[cfg.folds]
+    return res, assemble(kind, params, st, grid, cfg.folds), hist[cfg.folds]

@@ -44,7 +44,7 @@ from jaxcal.calib.reach import WORKSPACE_TOL_M
 from jaxcal.calib.recording import TIMELINE
 
 # the run folder's plumbing, shared with the procedure's own collections
-from jaxcal.calib.run import _backend_opts, _prepare, _session
+from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.refine.data import screen_guess_of, touches_of
@@ -167,21 +167,20 @@ def collect_active(
             budget, seed_touches, stop_mm, candidates, criterion, seed_targets, min_gap_mm, spread
         )
         task["groups"] = None if groups is None else list(check_groups(groups))
-    opts, config, task = _prepare(
-        out, resume, backend, config, _backend_opts(profile, seed, port, motor_config, touch), task
-    )
+    opts = backend_options(profile, seed, port, motor_config, touch)
+    opts, config, task = prepare_run(out, resume, backend, config, opts, task)
     if task.get("kind") != "collect_active":
         raise InvalidValueError(
             f"{out} holds a {task.get('kind') or 'calibrate'} run, not an active collection: "
             "resume it with the strategy it was started with"
         )
-    ds = _session(out, opts, config, record, progress, confirm, lambda c: _run(c, config, task))
+    ds = run_session(out, opts, config, record, progress, confirm, lambda c: _run(c, config, task))
     ds.save(out / "dataset.parquet")
     return ds
 
 
 def _run(cal: Calibration, cfg: CalibrationConfig, task: dict) -> CalibrationDataset:
-    frame = cal._frame = cal.locate()
+    frame = cal.frame = cal.locate()
     ws = cal.workspace(frame, cfg.hover_m)
     n_seed, name = task["seed_touches"], task["seed_targets"]
     if name == "spread":
