@@ -47,6 +47,28 @@ def check_choice(kind: str, value: str, choices: Iterable[str]) -> str:
     return value
 
 
+class Float64Required(InvalidValueError):
+    """A computation that needs float64 was called with JAX in float32 (its default). Library
+    functions never switch float64 on themselves: it would change the caller's own programs."""
+
+
+#: the one line a program adds to compute in float64
+FLOAT64_LINE = 'jax.config.update("jax_enable_x64", True)'
+
+
+def require_float64(what: str) -> None:
+    """Raise :class:`Float64Required` naming ``what`` and the line to add, unless JAX computes in
+    float64 (``jax_enable_x64``). The command line, experiments and benchmarks switch it on."""
+    import jax  # here: this module stays free of JAX at import time
+
+    if not jax.config.jax_enable_x64:
+        raise Float64Required(
+            f"{what} computes in float64: add `{FLOAT64_LINE}` at the start of your program "
+            "(before any JAX array is made); the jaxcal command and python -m "
+            "jaxcal.experiments.* do it for you"
+        )
+
+
 class LimitError(InvalidValueError):
     """A command outside the joint limits or speed limits; nothing was sent to the hardware."""
 

@@ -197,3 +197,42 @@ def test_the_checker_finds_a_planted_private_reach_in(tmp_path, module, planted)
     target.write_text(target.read_text() + "\n" + planted)
     found = private_reach_ins(copy)
     assert len(found) == 1 and found[0].startswith(module), found
+
+
+#: the packages whose modules are entry points: they may switch float64 on for the process
+ENTRY_POINTS = ("cli", "experiments", "bench")
+
+
+def float64_switches(package: Path) -> list[str]:
+    """Calls that set ``jax_enable_x64`` (``jax.config.update("jax_enable_x64", ...)``) outside
+    the entry points: library code checks (``jaxcal.errors.require_float64``), never sets."""
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        if _package(package, path) in ENTRY_POINTS:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "update"
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and node.args[0].value == "jax_enable_x64"
+            ):
+                found.append(f"{path.relative_to(package)}:{node.lineno}")
+    return found
+
+
+def test_only_entry_points_switch_float64_on():
+    assert not float64_switches(PACKAGE), float64_switches(PACKAGE)
+
+
+def test_the_checker_finds_a_planted_float64_switch(tmp_path):
+    copy = tmp_path / "jaxcal"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    target = copy / "refine" / "job.py"
+    target.write_text(
+        target.read_text() + '\n\ndef _x():\n    jax.config.update("jax_enable_x64", True)\n'
+    )
+    found = float64_switches(copy)
+    assert len(found) == 1 and found[0].startswith("refine/job.py"), found

@@ -18,7 +18,8 @@ Item by item (the rest are tested where their code is):
 - profiles with unknown keys or out-of-range values: tests/test_twin.py;
 - a motor config naming servos the bus lacks: tests/test_dynamixel.py (missing servo);
 - a serial port that does not exist or is busy: tests/test_dynamixel.py; an input device that
-  does not exist, is not a touchscreen or is grabbed: tests/test_evdev_screen.py.
+  does not exist, is not a touchscreen or is grabbed: tests/test_evdev_screen.py;
+- a float64 computation called with JAX in float32: here.
 """
 
 import json
@@ -166,3 +167,42 @@ def test_targets_out_of_reach_are_noted_and_warned(caplog):
         Calibration.touch_all(cal, lambda px: np.zeros((len(px), 3)), [("grid", np.ones((4, 2)))])
     assert [u["touch"] for u in cal.meta["unreachable"]] == [1, 2]
     assert "2 of 4 targets are out of the arm's reach" in caplog.text
+
+
+def test_float64_computations_called_in_float32_name_the_line_to_add(tmp_path):
+    """Library functions never switch float64 on for the caller's process: a calibration run,
+    the refinement and M4's fit, called from a program that left JAX in float32, raise the
+    error that names the line to add, before anything is written."""
+    import subprocess
+    import sys
+
+    script = f"""
+import jaxcal, jax
+from pathlib import Path
+from jaxcal.errors import Float64Required
+from jaxcal.calib.run import calibrate
+from jaxcal.models import M1
+from jaxcal.models.m4_fit import fit_m4
+from jaxcal.refine import Refinement, TouchModel
+from jaxcal.robot.scene import nominal_screen_frame
+out = Path({str(tmp_path / "run")!r})
+calls = [
+    lambda: calibrate(out, "twin", target_map=M1.from_calibration),
+    lambda: Refinement(TouchModel(jaxcal.load_nico(), nominal_screen_frame())),
+    lambda: fit_m4(None),
+]
+for call in calls:
+    try:
+        call()
+    except Float64Required as exc:
+        print(exc)
+print("written:", out.exists(), "x64:", jax.config.jax_enable_x64)
+"""
+    run = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    lines = run.stdout.splitlines()
+    assert run.returncode == 0 and len(lines) == 4, run.stdout + run.stderr
+    for line, what in zip(lines, ("a calibration run", "the refinement", "fitting m4")):
+        assert line.startswith(what) and 'jax.config.update("jax_enable_x64", True)' in line
+    assert lines[3] == "written: False x64: False"

@@ -3,7 +3,8 @@
 ``DIR/run.json`` (backend and options, procedure settings), ``DIR/journal.jsonl`` (append-only,
 see :mod:`jaxcal.calib.journal`), ``DIR/dataset.parquet`` + ``dataset.json``, ``DIR/recording.rrd``
 and ``DIR/summary.json``. ``resume=True`` continues a killed run from its journal with the
-settings in ``run.json``. A run computes in float64 (it enables ``jax_enable_x64``).
+settings in ``run.json``. A run computes in float64: the caller enables ``jax_enable_x64`` (the
+command line and experiments do; else :class:`jaxcal.errors.Float64Required` names the line).
 """
 
 from __future__ import annotations

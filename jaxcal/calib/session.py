@@ -17,7 +17,7 @@ from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, check_same_
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.data.dataset import file_sha256
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.robot import load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
 
@@ -49,6 +49,7 @@ def prepare_run(
     """The run folder's settings ``(backend options, procedure config, task)``: read back
     (``resume``) or written (a new run). For the collection functions (:func:`calibrate`,
     :func:`evaluate`, :func:`collect_spread`, ``jaxcal.refine.active.collect_active``)."""
+    require_float64("a calibration run (the procedure's IK and target maps)")  # before any file
     run_file, journal_path = out / "run.json", out / JOURNAL_NAME
     if resume:
         if not run_file.exists():
@@ -87,7 +88,6 @@ def run_session(
     """Open the backend, the journal and the recording (``record``: True, False, or a run's
     :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
     journal_path = out / JOURNAL_NAME
-    jax.config.update("jax_enable_x64", True)  # IK and maps in float64, from scripts as the CLI
     backend = (open_with or open_backend)(opts)
     journal = Journal(journal_path)
     try:

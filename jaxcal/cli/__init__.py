@@ -198,11 +198,16 @@ def main(argv: list[str] | None = None) -> int:
     prog = f"jaxcal {args.command}"
 
     def run() -> int:
+        import jax
+
         # the subcommands' stacks (JAX, MuJoCo) load only here, so that parsing and --help
         # stay fast: each subcommand is the function of jaxcal.cli.commands its parser names
         from jaxcal.cli import commands
 
         use_compilation_cache()  # the compiled programs of earlier runs (jaxcal._cache)
+        # the procedure's IK, the models and the refinement compute in float64: an entry point
+        # switches it on (library functions only check, jaxcal.errors.require_float64)
+        jax.config.update("jax_enable_x64", True)
         try:
             return getattr(commands, args.func)(args)
         except HardwareError:

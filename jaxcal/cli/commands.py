@@ -9,8 +9,6 @@ import json
 import signal
 from pathlib import Path
 
-import jax
-
 from jaxcal.backends.open import check_spec
 from jaxcal.backends.twin import default_profile, random_profile
 from jaxcal.backends.twin.profile import TwinProfile
@@ -113,7 +111,6 @@ def _collect(args: argparse.Namespace, cfg: CalibrationConfig, progress) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    jax.config.update("jax_enable_x64", True)  # the procedure's IK and maps in float64
     if args.strategy == "paper" and (args.budget is not None or args.stop_mm is not None):
         raise InvalidValueError("--budget and --stop-mm apply to --strategy spread or active")
     cfg = CalibrationConfig(
@@ -160,7 +157,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    jax.config.update("jax_enable_x64", True)
     data = training_data(args.data)
     training = f"training {args.model.upper()}"
     with progress_bars() as bars:
@@ -182,7 +178,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_relocate(args: argparse.Namespace) -> int:
-    jax.config.update("jax_enable_x64", True)
     try:
         touches = args.touches and [int(v) for v in args.touches.split(",")]
     except ValueError:

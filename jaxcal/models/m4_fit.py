@@ -25,7 +25,7 @@ import optax
 from scipy.spatial import cKDTree
 
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
@@ -168,8 +168,7 @@ def fit_m4(
     them). With either, the refinement's second fit is driven step by step
     (:meth:`~jaxcal.refine.solve.Refinement.iterate`, the same fit: its parameters agree with
     the one-call fit's to 1e-6, tests/test_refine_job.py)."""
-    if not jax.config.jax_enable_x64:
-        jax.config.update("jax_enable_x64", True)
+    require_float64("fitting m4 (its refinement)")
     rows = _rows(ds) & usable_rows(ds)
     if rows.sum() < 10:
         raise InvalidValueError(

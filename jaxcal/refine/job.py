@@ -24,14 +24,13 @@ import json
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.refine import export, figures
 from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import error_map, fit_scatter_mm
@@ -139,8 +138,7 @@ def run_refinement(
     with; ``servo_blend`` then means nothing and is not fitted). ``record``: True (``refine.rrd``
     in ``out``), False, or a run's :class:`~jaxcal.calib.recording.Recording` to log into.
     ``progress(step, done, total)``: told of every iteration (a progress display's callback)."""
-    if not jax.config.jax_enable_x64:
-        jax.config.update("jax_enable_x64", True)
+    require_float64("the refinement job")
     t0 = time.perf_counter()
     ds = load_dataset(data_path)
     out = Path(out)

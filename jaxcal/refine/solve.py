@@ -20,7 +20,7 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 
-from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.errors import InvalidValueError, check_choice, require_float64
 from jaxcal.refine.model import TouchData, TouchModel, prior_arrays
 from jaxcal.refine.params import GROUPS, Prior, nico_priors
 
@@ -108,11 +108,7 @@ class Refinement:
         priors: dict[str, Prior] | None = None,
         solver: SolverSettings | None = None,
     ):
-        if not jax.config.jax_enable_x64:
-            raise InvalidValueError(
-                "the refinement runs in float64: call jax.config.update('jax_enable_x64', True) "
-                "before building it"
-            )
+        require_float64("the refinement")
         self.model = model
         self.priors = priors or nico_priors(model.robot.n_joints, len(model.bodies))
         model.check_priors(self.priors)
