@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import jaxcal
 
@@ -102,24 +103,20 @@ def test_pure_layers_do_not_import_hardware_or_rerun():
     assert out.stdout.strip() == "[]", out.stderr
 
 
-def test_old_import_paths_are_the_new_objects():
-    """Names users may have typed in notebooks keep working: the screen frame and height grid
-    moved to jaxcal.geometry, the dataset to jaxcal.data, the scene's screen guess to
-    jaxcal.robot.scene."""
-    from jaxcal.calib import dataset as old_dataset
-    from jaxcal.calib import heights as old_heights
-    from jaxcal.calib import screen as old_screen
-    from jaxcal.data import dataset
-    from jaxcal.geometry import heights, screen
-    from jaxcal.robot import scene
+OLD_PATHS = (
+    "jaxcal.calib.screen",
+    "jaxcal.calib.heights",
+    "jaxcal.calib.dataset",
+    "jaxcal.backends.evdev_screen",
+)
 
-    for name in ("ScreenFrame", "locate_screen", "estimate_frame"):
-        assert getattr(old_screen, name) is getattr(screen, name)
-    assert old_screen.nominal_screen_frame is scene.nominal_screen_frame
-    for name in ("HeightGrid", "bilinear"):
-        assert getattr(old_heights, name) is getattr(heights, name)
-    for name in ("CalibrationDataset", "from_nico", "file_sha256", "COLUMNS"):
-        assert getattr(old_dataset, name) is getattr(dataset, name)
+
+@pytest.mark.parametrize("old", OLD_PATHS)
+def test_the_old_import_paths_are_gone(old):
+    """The screen frame and height grid live in jaxcal.geometry, the dataset in jaxcal.data, the
+    evdev screen in jaxcal.backends.evdev: one path each (0.1.0 keeps no aliases)."""
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(old)
 
 
 def test_every_jaxcal_name_in_the_readme_exists():
