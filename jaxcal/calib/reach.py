@@ -17,6 +17,8 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from jaxcal.backends.dynamixel.motor_config import MotorConfig
+from jaxcal.calib.config import CalibrationConfig
 from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
 
 #: a descent (reference points, height grid) starts from this far above its first step [m]
@@ -150,3 +152,11 @@ class FingerReach:
                 if len(ok):
                     q[i], res[i] = q2[row, ok[0]], r2[row, ok[0]]
         return q, res
+
+
+def reach_for(robot) -> FingerReach:
+    """The procedure's finger-down IK on a NICO arm, as a calibration run aims with it: the
+    robot's limits within the servos' whole-tick range (NICO's motor config) and the default
+    palm clearance above the pad (``CalibrationConfig.min_clearance_m``)."""
+    lower, upper = MotorConfig.default().within_limits(robot.lower, robot.upper)
+    return FingerReach(robot, lower, upper, CalibrationConfig().min_clearance_m)

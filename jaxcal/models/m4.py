@@ -42,8 +42,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.reach import FingerReach
+from jaxcal.calib.config import PRESS_M
+from jaxcal.calib.reach import reach_for
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
@@ -62,14 +62,6 @@ MAX_STEP_M = 0.03
 HOST_GROUPS = ("gravity_compliance",)
 
 
-def reach_for(robot) -> FingerReach:
-    """The procedure's finger-down IK on a NICO arm: the robot's limits within the servos'
-    whole-tick range, palm 4 mm above the pad (what :class:`jaxcal.calib.run` aims with)."""
-    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-    lower, upper = np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi)
-    return FingerReach(robot, lower, upper, 0.004)
-
-
 class Physics:
     """The host-built, static part of M4: the refined touch model's structure, the nominal IK
     and the press depth. Its methods are pure JAX functions of ``theta`` (the refined
@@ -85,7 +77,7 @@ class Physics:
         self,
         model: TouchModel,
         guess: ScreenFrame,
-        press_m: float = 0.006,
+        press_m: float = PRESS_M,
         iterations: int = ITERATIONS,
     ):
         bad = [g for g in model.groups if g in HOST_GROUPS]

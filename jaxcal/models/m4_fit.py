@@ -24,6 +24,7 @@ import numpy as np
 import optax
 from scipy.spatial import cKDTree
 
+from jaxcal.calib.config import PRESS_M
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.geometry.screen import ScreenFrame
@@ -150,7 +151,7 @@ def fit_m4(
     groups=None,
     joints: str = "goal",
     seed: int = 0,
-    press_m: float = 0.006,
+    press_m: float = PRESS_M,
     cfg: ResidualConfig = ResidualConfig(),
     print_fn=None,
     curves: dict | None = None,

@@ -21,8 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.reach import FingerReach
+from jaxcal.calib.reach import reach_for
 from jaxcal.refine.model import TouchData
 from jaxcal.refine.solve import Refinement
 
@@ -78,10 +77,7 @@ def glass_postures(refinement: Refinement, theta: dict, px) -> tuple[np.ndarray,
     frame = m.screen_frame(theta)
     centre = frame.to_sim(np.asarray(px, float)) + m.pad_radius_m * frame.normal
     robot = m.robot
-    tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-    reach = FingerReach(
-        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
-    )
+    reach = reach_for(robot)
     res = reach.solver.solve(centre, params=m.kinematic_params(theta))
     q = np.asarray(res.q, float)
     reached = np.linalg.norm(np.asarray(m.fingertip(theta, jnp.asarray(q))) - centre, axis=1)

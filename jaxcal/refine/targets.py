@@ -24,8 +24,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.reach import FingerReach
+from jaxcal.calib.config import PRESS_M
+from jaxcal.calib.reach import FingerReach, reach_for
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.model import ResidualSettings, TouchModel, gravity_torques
@@ -49,17 +49,13 @@ class RefinedTargets:
         model: TouchModel,
         theta: dict,
         reach: FingerReach | None = None,
-        press_m: float = 0.006,
+        press_m: float = PRESS_M,
         iterations: int = 8,
         tol_m: float = 1e-5,
     ):
         self.model, self.theta = model, {g: jnp.asarray(v) for g, v in theta.items()}
         robot = model.robot
-        if reach is None:
-            tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-            lower, upper = np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi)
-            reach = FingerReach(robot, lower, upper, 0.004)
-        self.reach = reach
+        self.reach = reach_for(robot) if reach is None else reach
         self.press_m, self.iterations, self.tol_m = float(press_m), int(iterations), float(tol_m)
         self.frame = model.screen_frame(self.theta)
         self.glass = GlassTargets(self.frame, model.pad_radius_m, press_m)
@@ -104,7 +100,7 @@ class GlassTargets:
     refined screen's point, pad centre one pad radius above it, pressed ``press_m`` in): the
     target map for aiming with IK on the refined model itself (its ``refined.xml``)."""
 
-    def __init__(self, frame: ScreenFrame, pad_radius_m: float, press_m: float = 0.006):
+    def __init__(self, frame: ScreenFrame, pad_radius_m: float, press_m: float = PRESS_M):
         self.frame, self.pad_radius_m, self.press_m = frame, float(pad_radius_m), float(press_m)
 
     def __call__(self, px) -> np.ndarray:
@@ -129,7 +125,7 @@ def save_refined(path, model: TouchModel, theta: dict, guess: ScreenFrame, extra
     return out
 
 
-def load_refined(path, press_m: float = 0.006) -> tuple[RefinedTargets, dict]:
+def load_refined(path, press_m: float = PRESS_M) -> tuple[RefinedTargets, dict]:
     """(the target map, the file's contents) of a file :func:`save_refined` wrote; refused with
     the reason if it is not one."""
     path = Path(path)
@@ -154,7 +150,7 @@ def load_refined(path, press_m: float = 0.006) -> tuple[RefinedTargets, dict]:
     return RefinedTargets(model, theta, press_m=press_m), doc
 
 
-def load_glass_targets(path, press_m: float = 0.006) -> tuple[GlassTargets, dict]:
+def load_glass_targets(path, press_m: float = PRESS_M) -> tuple[GlassTargets, dict]:
     """(the :class:`GlassTargets` of the refined screen, the file's contents) of a file
     :func:`save_refined` wrote: the target map to aim with IK on its ``refined.xml``."""
     targets, doc = load_refined(path, press_m=press_m)

@@ -125,9 +125,7 @@ class DynamixelArm(Arm):
         speed = (
             _default(MAX_JOINT_SPEED_RAD_S, joints, "max_speed") if max_speed is None else max_speed
         )
-        cfg_lo, cfg_hi = self.config.joint_limits_rad()
-        lo = np.maximum(np.asarray(lo, dtype=float), cfg_lo)
-        hi = np.minimum(np.asarray(hi, dtype=float), cfg_hi)
+        lo, hi = self.config.within_limits(lo, hi)
         if np.any(lo > hi):
             raise InvalidValueError(
                 f"joint limits and the config's angle limits do not overlap for "

@@ -263,6 +263,14 @@ class MotorConfig:
         lo, hi = zip(*(m.joint_limits_rad() for m in self.motors))
         return np.array(lo), np.array(hi)
 
+    def within_limits(self, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+        """Joint limits ``lower``, ``upper`` (n,) [rad] narrowed to the config's angle limits
+        (:meth:`joint_limits_rad`): the range an arm on these servos can really be sent to."""
+        cfg_lo, cfg_hi = self.joint_limits_rad()
+        return np.maximum(np.asarray(lower, float), cfg_lo), np.minimum(
+            np.asarray(upper, float), cfg_hi
+        )
+
     def check_ticks(self, ticks) -> np.ndarray:
         """Return ``ticks`` (int array, shape (n,)) if every tick is inside its motor's angle
         limit; else raise LimitError naming the joints."""

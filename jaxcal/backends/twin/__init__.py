@@ -50,9 +50,7 @@ class TwinArm(Arm):
 
     def __init__(self, reality: TwinReality, protocol: float = 1.0):
         # the same limits as a DynamixelArm: the constants within the servos' whole-tick range
-        tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-        lower = np.maximum(C.JOINT_LOWER_RAD, tick_lo)
-        upper = np.minimum(C.JOINT_UPPER_RAD, tick_hi)
+        lower, upper = MotorConfig.default().within_limits(C.JOINT_LOWER_RAD, C.JOINT_UPPER_RAD)
         super().__init__(C.JOINT_NAMES, lower, upper, C.MAX_JOINT_SPEED_RAD_S)
         self._reality = reality
         self._protocol = float(protocol)
