@@ -25,8 +25,8 @@ from jaxcal.fleet.synth import (
     truth_model,
 )
 from jaxcal.refine import Refinement, SolverSettings, TouchModel
-from jaxcal.refine.job import fit_with_noise
 from jaxcal.refine.model import ResidualSettings
+from jaxcal.refine.noise import fit_with_noise
 from jaxcal.robot.scene import nominal_screen_frame
 
 ROWS = 24

@@ -25,7 +25,8 @@ from jaxcal.refine.export import (
     write_motor_config,
     write_params_json,
 )
-from jaxcal.refine.job import fit_with_noise, forward_errors_mm, plausibility
+from jaxcal.refine.job import forward_errors_mm, plausibility
+from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
 from jaxcal.refine.params import GROUPS, parse_groups
 from jaxcal.robot import RobotModel

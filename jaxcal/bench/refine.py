@@ -46,8 +46,9 @@ from jaxcal.models.fitting import nico_grid
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of
-from jaxcal.refine.job import fit_with_noise, forward_errors_mm, plausibility
+from jaxcal.refine.job import forward_errors_mm, plausibility
 from jaxcal.refine.model import ResidualSettings, TouchModel
+from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
 from jaxcal.refine.params import parse_groups
 from jaxcal.refine.solve import Refinement

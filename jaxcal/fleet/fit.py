@@ -2,9 +2,9 @@
 
 A fleet is robots of one design calibrated against one station's screen guess (each robot's
 own screen pose, pitch and arm parameters are fitted, as for one robot). Each robot's result is
-what :func:`jaxcal.refine.job.fit_with_noise` gives for it alone: a first Levenberg-Marquardt
+what :func:`jaxcal.refine.noise.fit_with_noise` gives for it alone: a first Levenberg-Marquardt
 fit at the model's touch noise, the noise set to that fit's own per-axis rms residual (at least
-:data:`~jaxcal.refine.job.MIN_NOISE_MM`), and the fit again from there at that noise. Here the
+:data:`~jaxcal.refine.noise.MIN_NOISE_MM`), and the fit again from there at that noise. Here the
 two stages of every robot are one jitted function, ``jax.vmap``-ed over robots and sharded over
 a 1-D device mesh (axis ``"robots"``, :func:`robot_mesh`): on one host every visible device (a
 GPU's, or ``XLA_FLAGS=--xla_force_host_platform_device_count=8`` CPU devices); across hosts the
@@ -20,18 +20,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.refine.errormap import scatter_mm
-from jaxcal.refine.job import MIN_NOISE_MM
 from jaxcal.refine.model import TouchData
+from jaxcal.refine.noise import TwoStageFit as FleetFit
+from jaxcal.refine.noise import two_stage
 from jaxcal.refine.params import DEFAULT_GROUPS
-from jaxcal.refine.solve import FitOutput, Refinement
+from jaxcal.refine.solve import Refinement
 
 AXIS = "robots"
 #: what a fleet refines by default: the refinement's default groups, the joints' gains and the
@@ -94,34 +93,13 @@ def robot_mesh(devices=None) -> Mesh:
     return Mesh(np.asarray(devices), (AXIS,))
 
 
-class FleetFit(eqx.Module):
-    """Every robot's two-stage fit (see the module docstring) and the noise it settled on."""
-
-    fit: FitOutput
-    noise_mm: jax.Array
-    first_converged: jax.Array
-
-
-def _two_stage(ref: Refinement):
-    groups = ref.model.groups
-
-    def one(data: TouchData, init: dict, priors: dict) -> FleetFit:
-        first = ref.pure(data, init, priors)
-        noise = jnp.maximum(scatter_mm(ref.model, first.theta, data), MIN_NOISE_MM)
-        start = {**init, **{g: first.theta[g] for g in groups}}
-        second = ref.pure(data, start, {**priors, "noise_mm": noise})
-        return FleetFit(second, noise, first.converged)
-
-    return one
-
-
 def fleet_function(ref: Refinement, mesh: Mesh | None = None):
     """The jitted fleet fit of ``ref``: ``f(batch, init, priors)`` with ``batch`` a stacked
     :class:`TouchData` (R, m, ...) whose robot count divides among ``mesh``'s devices, ``init``
     and ``priors`` shared (:meth:`Refinement.initial`, :meth:`Refinement.prior_arrays`).
     Pure: it composes in a user's own ``jit``. On a mesh of several CPU devices give it one
     robot a device per call (:func:`robots_per_call`; :func:`fit_fleet` does)."""
-    batched = jax.vmap(_two_stage(ref), in_axes=(0, None, None))
+    batched = jax.vmap(two_stage(ref), in_axes=(0, None, None))
     if mesh is None:
         return jax.jit(batched)
     rows = NamedSharding(mesh, PartitionSpec(AXIS))

@@ -1,6 +1,6 @@
 """Training M4 from a calibration dataset: refine, invert the physics, learn its residual.
 
-1. The kinematic refinement (:func:`jaxcal.refine.job.fit_with_noise`) on the dataset's touches
+1. The kinematic refinement (:func:`jaxcal.refine.noise.fit_with_noise`) on the dataset's touches
    as functions of the joint *goals* by default (M4 aims from goals: what a controller knows
    before the move), with its posterior covariance (:func:`jaxcal.refine.observe.observe`) and
    the scatter it leaves (:func:`jaxcal.refine.errormap.fit_scatter_mm`).
@@ -32,8 +32,9 @@ from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
-from jaxcal.refine.job import IterationLog, fit_with_noise
+from jaxcal.refine.job import IterationLog
 from jaxcal.refine.model import ResidualSettings, TouchModel
+from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
 from jaxcal.refine.params import DEFAULT_GROUPS
 from jaxcal.robot import load_nico

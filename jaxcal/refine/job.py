@@ -35,6 +35,7 @@ from jaxcal.refine import export, figures
 from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import error_map, fit_scatter_mm
 from jaxcal.refine.model import ResidualSettings, TouchData, TouchModel
+from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, outliers
 from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parameter_names
 from jaxcal.refine.recording import RefineRecorder
@@ -42,32 +43,12 @@ from jaxcal.refine.solve import Refinement
 from jaxcal.refine.targets import save_refined
 from jaxcal.robot import load_nico
 
-#: the noise estimate never goes below this [mm] (a noise-free twin would make it 0)
-MIN_NOISE_MM = 0.05
-
 
 def forward_errors_mm(model: TouchModel, theta: dict, data: TouchData) -> np.ndarray:
     """Per touched row: the distance on the glass between predicted and measured touch [mm]."""
     glass, _ = model.row_residuals(theta, data)
     err = np.linalg.norm(np.asarray(glass), axis=1)
     return err[np.asarray(data.touched) > 0]
-
-
-def fit_with_noise(robot, guess, groups, data, settings: ResidualSettings, iterations=None):
-    """(refinement, fit) with the touch noise set to the fit's own per-axis rms residual: a
-    first fit at ``settings.noise_mm``, then the fit from there at the estimate (driven step by
-    step into ``iterations``, an :class:`IterationLog`, if given)."""
-    first_ref = Refinement(TouchModel(robot, guess, groups=groups, settings=settings))
-    first = first_ref.fit(data)
-    noise = max(fit_scatter_mm(first_ref, first.theta, data), MIN_NOISE_MM)
-    ref = first_ref.with_noise(noise)  # the same compiled fit, at the estimated noise
-    model = ref.model
-    init = {g: first.theta[g] for g in model.groups}
-    if iterations is None:
-        return ref, ref.fit(data, init=init)
-    fit = ref.iterate(data, init=init, callback=iterations(ref))
-    iterations.finished(fit)
-    return ref, fit
 
 
 class IterationLog:

@@ -58,8 +58,8 @@ from jaxcal.refine.errormap import (
     scatter_mm,
     touch_jacobian,
 )
-from jaxcal.refine.job import MIN_NOISE_MM
 from jaxcal.refine.model import TouchData, TouchModel, gravity_torques
+from jaxcal.refine.noise import refit_at_noise
 from jaxcal.refine.solve import FitOutput, Refinement
 
 CRITERIA = ("d_optimal", "max_error", "mean_error")
@@ -228,13 +228,11 @@ class ActiveSelector:
     def fit(self, data: TouchData) -> tuple[Refinement, FitOutput, TouchData]:
         """(refinement at the estimated noise, its fit, the padded data): a fit at 1 mm from
         the prior means, then again at the fit's own rms residual (as
-        :func:`jaxcal.refine.job.fit_with_noise`, on the one compiled fit). Always from the
+        :func:`jaxcal.refine.noise.refit_at_noise`, on the one compiled fit). Always from the
         prior means, so a step depends on its touches only (a resumed run refits alike)."""
         data = padded(data, self.size)
-        first = self.refinement.fit(data)
-        noise = max(float(self.scatter(first.theta, data)), MIN_NOISE_MM)
-        ref = self.refinement.with_noise(noise)
-        return ref, ref.fit(data, init={g: first.theta[g] for g in ref.model.groups}), data
+        ref, fit = refit_at_noise(self.refinement, data, scatter=self.scatter)
+        return ref, fit, data
 
     def touch_rows(self, data: TouchData) -> TouchData:
         """The rows each candidate's touch would add, as far as they are known before it: at
