@@ -218,28 +218,18 @@ class M4(eqx.Module):
         """The residual network's correction (n, 3) [m] at pixels (n, 2)."""
         return jax.vmap(self.mlp)((px - self.in_mean) / self.in_std) * self.out_scale
 
-    def _flat(self, theta):
-        return jnp.concatenate([jnp.ravel(theta[g]) for g in self.physics.model.groups])
-
-    def _unflat(self, x):
-        out, i = {}, 0
-        for g in self.physics.model.groups:
-            shape = self.physics.model.shapes[g]
-            k = int(np.prod(shape))
-            out[g] = jnp.reshape(x[i : i + k], shape)
-            i += k
-        return out
-
     def physics_variance(self, q):
         """Per-axis variance [mm^2] (n,) of the physics' touch at joints ``q`` (n, 6): the
         parameters' posterior propagated to the glass, plus what it leaves on the touches."""
         theta = jax.lax.stop_gradient(self.theta)
 
         def glass(x, qi):
-            th = {**theta, **self._unflat(x)}
+            th = {**theta, **self.physics.model.unflatten(x)}
             return self.physics.glass_mm(th, qi[None])[0]
 
-        G = jax.vmap(jax.jacfwd(glass), in_axes=(None, 0))(self._flat(theta), q)  # (n, 2, p)
+        G = jax.vmap(jax.jacfwd(glass), in_axes=(None, 0))(
+            self.physics.model.flatten(theta), q
+        )  # (n, 2, p)
         cov_glass = jnp.einsum("nip,pq,niq->n", G, self.cov, G) / 2.0
         return cov_glass + self.physics_mm**2
 

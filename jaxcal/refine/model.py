@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
@@ -233,6 +234,16 @@ class TouchModel:
         )
 
     # -- parameters -------------------------------------------------------------------------------
+    def flatten(self, theta: dict) -> jax.Array:
+        """The fitted groups of ``theta`` as one vector, in the model's group order (the order
+        of :func:`jaxcal.refine.params.parameter_names`)."""
+        return ravel_pytree([jnp.asarray(theta[g]) for g in self.groups])[0]
+
+    def unflatten(self, x) -> dict:
+        """The inverse of :meth:`flatten`: a dict of the fitted groups (in ``x``'s dtype)."""
+        like = [jnp.zeros(self.shapes[g], x.dtype) for g in self.groups]
+        return dict(zip(self.groups, ravel_pytree(like)[1](x), strict=True))
+
     def check_priors(self, priors: dict[str, Prior]) -> None:
         for g in GROUPS:
             if g not in priors:

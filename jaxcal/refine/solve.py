@@ -242,19 +242,12 @@ class Refinement:
         return self.pure(data, init, self.prior_arrays())
 
     def flatten(self, theta: dict) -> jax.Array:
-        """The fitted groups of ``theta`` as one vector, in the model's group order (the order of
-        :func:`jaxcal.refine.params.parameter_names`)."""
-        return jnp.concatenate([jnp.ravel(theta[g]) for g in self.model.groups])
+        """The fitted groups of ``theta`` as one vector (:meth:`TouchModel.flatten`)."""
+        return self.model.flatten(theta)
 
     def unflatten(self, x) -> dict:
-        """The inverse of :meth:`flatten`: a dict of the fitted groups."""
-        out, i = {}, 0
-        for g in self.model.groups:
-            shape = self.model.shapes[g]
-            n = int(np.prod(shape))
-            out[g] = jnp.reshape(x[i : i + n], shape)
-            i += n
-        return out
+        """The inverse of :meth:`flatten` (:meth:`TouchModel.unflatten`)."""
+        return self.model.unflatten(x)
 
     def residual_jacobian(self, theta: dict, data: TouchData) -> np.ndarray:
         """d residuals / d (the fitted groups, flattened by :meth:`flatten`) at ``theta``."""
