@@ -27,10 +27,26 @@ from jaxcal.models.m1 import M1
 BOUND_S = 900.0  # a trial past this is a hang [s] (a bus trial takes about 2 min)
 #: ``jaxcal calibrate`` for :data:`~jaxcal.bench._fault_rigs.SMALL` on the twin
 CLI = [
-    sys.executable, "-m", "jaxcal.cli", "calibrate", "--backend", "twin",
-    "--grid", "2", "3", "--lines", "3", "0", "0", "0", "0", "0", "0",
-    "--random-per-quadrant", "1",
-]  # fmt: skip
+    sys.executable,
+    "-m",
+    "jaxcal.cli",
+    "calibrate",
+    "--backend",
+    "twin",
+    "--grid",
+    "2",
+    "3",
+    "--lines",
+    "3",
+    "0",
+    "0",
+    "0",
+    "0",
+    "0",
+    "0",
+    "--random-per-quadrant",
+    "1",
+]
 
 _twin: dict = {}
 
@@ -80,8 +96,11 @@ def kill_trial(ref, rng) -> dict:
         before = _touch_records(out) if out.exists() else 0
         done = subprocess.run(
             args + ["--resume"] if out.joinpath("run.json").exists() else args,
-            env=env, capture_output=True, text=True, timeout=BOUND_S,
-        )  # fmt: skip
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=BOUND_S,
+        )
         if done.returncode != 0:
             return {"survived": False, "lost": len(ref), "note": done.stderr[-300:]}
         ds = CalibrationDataset.load(out / "dataset.parquet")

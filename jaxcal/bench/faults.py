@@ -67,9 +67,14 @@ def _collect(out, open_with, progress=None, resume=False):
             out, resume=True, target_map=M1.from_calibration, record=False, open_with=open_with
         )
     return calibrate(
-        out, "twin", R.SMALL, target_map=M1.from_calibration, record=False,
-        progress=progress, open_with=open_with,
-    )  # fmt: skip
+        out,
+        "twin",
+        R.SMALL,
+        target_map=M1.from_calibration,
+        record=False,
+        progress=progress,
+        open_with=open_with,
+    )
 
 
 def _at_touch(k: int, action):
@@ -230,7 +235,11 @@ def main(argv: list[str] | None = None) -> int:
     ok = all(r["survived"] == r["trials"] and r["lost"] == 0 and r["hangs"] == 0 for r in rows)
     emit(
         "faults",
-        {"rows": rows, "all_survived": ok, "wall_s": time.perf_counter() - t0,
-         "reference_touches": {k: int(len(v)) for k, v in refs.items()}},
-    )  # fmt: skip
+        {
+            "rows": rows,
+            "all_survived": ok,
+            "wall_s": time.perf_counter() - t0,
+            "reference_touches": {k: int(len(v)) for k, v in refs.items()},
+        },
+    )
     return 0 if ok else 1

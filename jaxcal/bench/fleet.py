@@ -63,8 +63,9 @@ def _twin_robot(i: int, seed: int, severity: float, n: int, out: str) -> str:
     folder.mkdir(parents=True, exist_ok=True)
     path = random_profile(seed, severity=severity).save(folder / "profile.toml")
     cfg = CalibrationConfig(seed=seed)
-    collect_spread(folder / "run", "twin", cfg, n_touches=n, profile=str(path), seed=seed,
-                   record=False)  # fmt: skip
+    collect_spread(
+        folder / "run", "twin", cfg, n_touches=n, profile=str(path), seed=seed, record=False
+    )
     return str(folder / "run" / "dataset.parquet")
 
 
@@ -222,8 +223,12 @@ def one_device_check(ref: Refinement, batch, out, robots: int = 32) -> dict:
         for g in ref.model.groups
     }
     noise = np.abs(np.asarray(alone.noise_mm) - np.asarray(out.noise_mm)[:k]).max()
-    return {"robots": k, "devices": jax.device_count(), "max_abs_diff": theta,
-            "noise_max_abs_diff_mm": float(noise)}  # fmt: skip
+    return {
+        "robots": k,
+        "devices": jax.device_count(),
+        "max_abs_diff": theta,
+        "noise_max_abs_diff_mm": float(noise),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -255,9 +260,12 @@ def main(argv: list[str] | None = None) -> int:
     phys = None
     if args.physics:
         phys = physics_fleet(args, robot, guess, groups)
-        print(f"# physics fleet: {args.physics} twin robots, held-out error "
-              f"{phys['held_out']['mean_mm']:.2f} mm mean, noise {phys['noise_mm_median']:.2f} "
-              "mm", flush=True)  # fmt: skip
+        print(
+            f"# physics fleet: {args.physics} twin robots, held-out error "
+            f"{phys['held_out']['mean_mm']:.2f} mm mean, noise {phys['noise_mm_median']:.2f} "
+            "mm",
+            flush=True,
+        )
     noise = args.noise_mm
     source = "--noise-mm"
     if noise is None:
@@ -268,16 +276,21 @@ def main(argv: list[str] | None = None) -> int:
         f"touches from the profiles' kinematics plus Gaussian noise of {noise:.3f} mm per axis "
         f"on the glass: the physics twin's fitted noise ({source})"
     )
-    print(f"# kinematic fleet: {args.robots} robots x {args.touches} touches in "
-          f"{kin['steady_s']:.2f} s steady ({kin['robots_per_s']:.0f} robots/s, first call "
-          f"{kin['first_call_s']:.1f} s); held-out error {kin['held_out']['mean_mm']:.2f} mm "
-          f"mean, p95 {kin['held_out']['p95_mm']:.2f}, worst {kin['held_out']['worst_mm']:.2f}",
-          flush=True)  # fmt: skip
+    print(
+        f"# kinematic fleet: {args.robots} robots x {args.touches} touches in "
+        f"{kin['steady_s']:.2f} s steady ({kin['robots_per_s']:.0f} robots/s, first call "
+        f"{kin['first_call_s']:.1f} s); held-out error {kin['held_out']['mean_mm']:.2f} mm "
+        f"mean, p95 {kin['held_out']['p95_mm']:.2f}, worst {kin['held_out']['worst_mm']:.2f}",
+        flush=True,
+    )
     if kin["one_device_check"]:
         c = kin["one_device_check"]
-        print(f"# {c['devices']} devices against one, first {c['robots']} robots: parameters "
-              f"within {max(c['max_abs_diff'].values()):.1e}, noise within "
-              f"{c['noise_max_abs_diff_mm']:.1e} mm", flush=True)  # fmt: skip
+        print(
+            f"# {c['devices']} devices against one, first {c['robots']} robots: parameters "
+            f"within {max(c['max_abs_diff'].values()):.1e}, noise within "
+            f"{c['noise_max_abs_diff_mm']:.1e} mm",
+            flush=True,
+        )
     if phys:
         a, b = phys.pop("_err"), kin["_err"]
         ks = stats.ks_2samp(a[np.isfinite(a)], b[np.isfinite(b)])

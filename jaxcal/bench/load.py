@@ -138,8 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     # replay time per journaled touch, from the first touch on (what comes before it -- the
     # screen's location, the heights, the targets' IK -- is the same in every resume), over the
     # first touches and over all of them, in the one process that replays the whole journal
-    t1, tk, tn = (again[k] if k == "first_touch_s" else again[k]["t_s"] for k in (
-        "first_touch_s", "at_first", "at_last"))  # fmt: skip
+    t1, tk, tn = (
+        again[k] if k == "first_touch_s" else again[k]["t_s"]
+        for k in ("first_touch_s", "at_first", "at_last")
+    )
     slope_first = (tk - t1) / (args.first - 1)
     slope_all = (tn - t1) / (args.touches - 1)
     replay = {

@@ -79,8 +79,13 @@ def run_one(name: str, args: list[str], out: Path, timeout: float | None) -> dic
         status = "no JSON line"
     if record is not None:
         (out / f"{name}.json").write_text(json.dumps(record, indent=1) + "\n")
-    return {"benchmark": name, "args": args, "status": status, "seconds": round(seconds, 1),
-            "record": f"{name}.json" if record is not None else None}  # fmt: skip
+    return {
+        "benchmark": name,
+        "args": args,
+        "status": status,
+        "seconds": round(seconds, 1),
+        "record": f"{name}.json" if record is not None else None,
+    }
 
 
 def _last_json(log: Path) -> dict | None:
@@ -130,16 +135,24 @@ def main(argv: list[str] | None = None) -> int:
     for i, name in enumerate(names, 1):
         full, quick = SUITE[name]
         if args.quick and quick is None:
-            results.append({"benchmark": name, "args": None, "status": "skipped: no smoke form",
-                            "seconds": 0.0, "record": None})  # fmt: skip
+            results.append(
+                {
+                    "benchmark": name,
+                    "args": None,
+                    "status": "skipped: no smoke form",
+                    "seconds": 0.0,
+                    "record": None,
+                }
+            )
             continue
         bench_args = quick if args.quick else full
         console.print(f"[{i}/{len(names)}] {name} {' '.join(bench_args)}", highlight=False)
         r = run_one(name, bench_args, out, args.timeout)
         console.print(f"    {r['status']} in {r['seconds']:.0f} s", highlight=False)
         results.append(r)
-        (out / "summary.json").write_text(json.dumps({"quick": args.quick, "results": results},
-                                                     indent=1) + "\n")  # fmt: skip
+        (out / "summary.json").write_text(
+            json.dumps({"quick": args.quick, "results": results}, indent=1) + "\n"
+        )
     console.print(summary_table(results, out))
     failed = [
         r["benchmark"]

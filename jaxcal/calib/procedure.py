@@ -280,9 +280,12 @@ class Calibration:
             log.warning(
                 "%d of %d targets are out of the arm's reach (IK residual over %.0f mm, up to "
                 "%.0f mm): touched at the nearest pose it reaches; the dataset's metadata lists "
-                "them (unreachable)", len(far), len(px), UNREACHABLE_M * 1e3,
+                "them (unreachable)",
+                len(far),
+                len(px),
+                UNREACHABLE_M * 1e3,
                 float(np.nanmax(res[far])) * 1e3,
-            )  # fmt: skip
+            )
         q_above, _ = self.aim.solve(c_s + np.array([0.0, 0.0, self.cfg.hover_m]), q_init=j_s)
         check = None
         if self.cfg.check_every and len(px):  # at the target nearest the targets' middle

@@ -86,9 +86,15 @@ def calibrate(
         )
     t0 = time.time()
     result = run_session(
-        out, opts, config, record, progress, confirm, lambda cal: cal.run(target_map),
+        out,
+        opts,
+        config,
+        record,
+        progress,
+        confirm,
+        lambda cal: cal.run(target_map),
         open_with=open_with,
-    )  # fmt: skip
+    )
     result.dataset.save(out / "dataset.parquet")
     (out / "summary.json").write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
     return result

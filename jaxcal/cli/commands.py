@@ -124,8 +124,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         check_mm=args.check_mm,
     )
     if not args.resume:  # a missing option or file: said before the progress display starts
-        check_spec(dict(backend=args.backend, session=args.session, profile=args.profile,
-                        port=args.port, config=args.config, touch=args.touch))  # fmt: skip
+        check_spec(
+            dict(
+                backend=args.backend,
+                session=args.session,
+                profile=args.profile,
+                port=args.port,
+                config=args.config,
+                touch=args.touch,
+            )
+        )
     with progress_bars() as progress:
         args.progress = progress  # what the run reached, for the message on Ctrl-C
         if args.strategy != "paper":

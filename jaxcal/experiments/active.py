@@ -144,9 +144,23 @@ def run(
         if rec is not None:
             stack.callback(rec.close)
         results, targets, frame = _strategies(
-            out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
-            n_random, n_edge, seed, profile, cfg, rec, log, bars,
-        )  # fmt: skip
+            out,
+            strategies,
+            counts,
+            seed_touches,
+            criterion,
+            candidates,
+            min_gap_mm,
+            spread,
+            n_random,
+            n_edge,
+            seed,
+            profile,
+            cfg,
+            rec,
+            log,
+            bars,
+        )
     summary = {
         "backend": "twin",
         "profile_path": str(profile) if profile else "default",
@@ -169,8 +183,24 @@ def run(
     return summary
 
 
-def _strategies(out, strategies, counts, seed_touches, criterion, candidates, min_gap_mm, spread,
-                n_random, n_edge, seed, profile, cfg, rec, log, bars):  # fmt: skip
+def _strategies(
+    out,
+    strategies,
+    counts,
+    seed_touches,
+    criterion,
+    candidates,
+    min_gap_mm,
+    spread,
+    n_random,
+    n_edge,
+    seed,
+    profile,
+    cfg,
+    rec,
+    log,
+    bars,
+):
     """Each strategy's collection, refinements and evaluations: (results, targets, frame)."""
     twin = dict(profile=profile, seed=seed, record=rec or False)
     active = dict(
@@ -205,9 +235,17 @@ def _strategies(out, strategies, counts, seed_touches, criterion, candidates, mi
                 if rec is not None:
                     rec.rename = {"evaluation": f"evaluation/{s}-{n}"}
                 ev = evaluate_refined(
-                    out / s / f"eval-{n}", refined, ds, cfg, n_random, n_edge, seed, profile,
-                    rec or False, bars.prefixed(f"{s}: evaluation, {n} touches"),
-                )  # fmt: skip
+                    out / s / f"eval-{n}",
+                    refined,
+                    ds,
+                    cfg,
+                    n_random,
+                    n_edge,
+                    seed,
+                    profile,
+                    rec or False,
+                    bars.prefixed(f"{s}: evaluation, {n} touches"),
+                )
                 err = screen_error_mm(ev, frame)
                 row.update(stats(err), misses=int((ev.status == "miss").sum()), n_eval=len(ev))
             results[s][str(n)] = row

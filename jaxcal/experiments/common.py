@@ -60,9 +60,14 @@ def default_out(name: str) -> Path:
 
 # -- the twin experiment ----------------------------------------------------------------------
 def train_on_collection(
-    kind: str, collection, collection_dir: Path, out: Path, seed: int, recording=None,
+    kind: str,
+    collection,
+    collection_dir: Path,
+    out: Path,
+    seed: int,
+    recording=None,
     progress=None,
-):  # fmt: skip
+):
     """Train ``kind`` on a collection's touches and save it as ``out/KIND.eqx``; returns
     (path, training report). ``recording``: the run's, which gets the training curves;
     ``progress(step, done, total)``: told as the training goes."""
@@ -216,13 +221,27 @@ def run_twin(
     }
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
     name = kind.upper()
-    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
-                   title=f"{name} on the twin: targets and touches", subtitle=which)  # fmt: skip
+    fig_deviations(
+        out / "fig4_deviations.png",
+        ev.target_px,
+        ev.c_r,
+        title=f"{name} on the twin: targets and touches",
+        subtitle=which,
+    )
     fig_boxplot(out / "fig7_errors.png", {name: err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(out / "fig8_contour.png", ev.target_px, err, title=f"{name} error over the screen",
-                subtitle=which)  # fmt: skip
-    fig_joints(out / "fig6_joints.png", {f"{duration:g} s": joint_diffs_deg(ev)},
-               title="joint deviation", subtitle=which)  # fmt: skip
+    fig_contour(
+        out / "fig8_contour.png",
+        ev.target_px,
+        err,
+        title=f"{name} error over the screen",
+        subtitle=which,
+    )
+    fig_joints(
+        out / "fig6_joints.png",
+        {f"{duration:g} s": joint_diffs_deg(ev)},
+        title="joint deviation",
+        subtitle=which,
+    )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
@@ -272,12 +291,26 @@ def run_replay(kind: str, path: Path, out: Path, seed: int, log=print) -> dict:
     which = f"real NICO, {len(ds)} touches of the 2-s sessions, 5-fold held out"
     name = kind.upper()
     fig_boxplot(out / "fig7_errors.png", {name: err}, title="x, y error", subtitle=which)
-    fig_contour(out / "fig8_contour.png", ds.c_r, err, title=f"{name} error at the real touches",
-                subtitle=which)  # fmt: skip
-    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)},
-               title="real NICO joint deviation", subtitle=f"{len(ds)} touches")  # fmt: skip
-    fig_sim_deviations(out / "fig4_deviations.png", ds.c_s[:, :2], pred_xy,
-                       f"{name}: commanded targets and held-out predictions", which)  # fmt: skip
+    fig_contour(
+        out / "fig8_contour.png",
+        ds.c_r,
+        err,
+        title=f"{name} error at the real touches",
+        subtitle=which,
+    )
+    fig_joints(
+        out / "fig6_joints.png",
+        {"2 s (real)": joint_diffs_deg(ds)},
+        title="real NICO joint deviation",
+        subtitle=f"{len(ds)} touches",
+    )
+    fig_sim_deviations(
+        out / "fig4_deviations.png",
+        ds.c_s[:, :2],
+        pred_xy,
+        f"{name}: commanded targets and held-out predictions",
+        which,
+    )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results

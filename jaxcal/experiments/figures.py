@@ -118,8 +118,16 @@ def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title=""
             ax.contourf(gx, gy, field, levels=levels, cmap="viridis", extend="max")
             lines = ax.contour(gx, gy, field, levels=levels[2:-1:2], colors="w", linewidths=0.7)
             ax.clabel(lines, fmt="%.1f mm", fontsize=7)
-        sc = ax.scatter(*target_px[ok].T, c=np.minimum(err[ok], top), s=14, cmap="viridis",
-                        vmin=0, vmax=top, edgecolors="k", linewidths=0.3)  # fmt: skip
+        sc = ax.scatter(
+            *target_px[ok].T,
+            c=np.minimum(err[ok], top),
+            s=14,
+            cmap="viridis",
+            vmin=0,
+            vmax=top,
+            edgecolors="k",
+            linewidths=0.3,
+        )
         bar = fig.colorbar(sc, ax=ax, extend="max")
         bar.set_label(
             f"2-D error [mm] (scale to the {CLIP_PERCENTILE:g}th percentile; "

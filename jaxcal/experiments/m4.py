@@ -20,9 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxcal._cache import use_compilation_cache
@@ -31,44 +29,29 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import collect_spread, evaluate
-from jaxcal.data.dataset import from_nico
+from jaxcal.calib.run import collect_spread
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
     fig_boxplot,
     fig_contour,
     fig_deviations,
-    fig_joints,
-    fig_sim_deviations,
 )
+from jaxcal.experiments.m4_checks import load_m4, moved_screen, repeatability
+from jaxcal.experiments.m4_replay import run_replay
 from jaxcal.experiments.metrics import (
     error_stats,
-    joint_diffs_deg,
-    nico_quadrants,
     quadrants_of,
     screen_error_mm,
     table1,
 )
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.fitting import training_data
-from jaxcal.models.io import load_predictor, save_model
+from jaxcal.models.io import save_model
 from jaxcal.models.m4_fit import fit_m4, m4_groups
-from jaxcal.models.relocate import relocate_model
-from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.refine.job import IterationLog
 from jaxcal.refine.params import UNITS
 from jaxcal.refine.recording import refine_series
-
-
-@eqx.filter_jit
-def _predict_std(model, px):  # one compilation for every fold's model (same structure)
-    return model.predict(px, return_std=True)
-
-
-def _load(path):
-    f = load_predictor(path)
-    return f, f.header
 
 
 def run_twin(
@@ -111,41 +94,95 @@ def run_twin(
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
             stack.callback(rec.close)
-        results = _run(out, prof, profile, profile_path, seed, n_touches, duration, rec or False,
-                       n_random, n_edge, move, repeat, cfg, log, bars)  # fmt: skip
+        results = _run(
+            out,
+            prof,
+            profile,
+            profile_path,
+            seed,
+            n_touches,
+            duration,
+            rec or False,
+            n_random,
+            n_edge,
+            move,
+            repeat,
+            cfg,
+            log,
+            bars,
+        )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
 
 
-def _run(out, prof, profile, profile_path, seed, n_touches, duration, record, n_random, n_edge,
-         move, repeat, cfg, log, bars) -> dict:  # fmt: skip
+def _run(
+    out,
+    prof,
+    profile,
+    profile_path,
+    seed,
+    n_touches,
+    duration,
+    record,
+    n_random,
+    n_edge,
+    move,
+    repeat,
+    cfg,
+    log,
+    bars,
+) -> dict:
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
-        out / "collection", "twin", cfg, n_touches=n_touches, profile=profile_path, seed=seed,
-        record=record, progress=bars.prefixed("collection"),
-    )  # fmt: skip
+        out / "collection",
+        "twin",
+        cfg,
+        n_touches=n_touches,
+        profile=profile_path,
+        seed=seed,
+        record=record,
+        progress=bars.prefixed("collection"),
+    )
     data = training_data(out / "collection" / "dataset.parquet")
     training = bars.prefixed("training M4")
     iterations = IterationLog(None, progress=training)
     curves: dict = {}
     model, report = fit_m4(
-        data.dataset, seed=seed, print_fn=log, curves=curves, progress=training,
+        data.dataset,
+        seed=seed,
+        print_fn=log,
+        curves=curves,
+        progress=training,
         iterations=iterations,
-    )  # fmt: skip
+    )
     if record:
         iterations.record(None, record).close()
         record.training("M4 residual", curves)
     path = save_model(
-        out / "m4.eqx", model, hyper=report.get("hyper"), data_sha256=data.sha256,
-        domain=data.domain, extra={"training": report}, robot_sha256=data.robot_sha256,
-    )  # fmt: skip
+        out / "m4.eqx",
+        model,
+        hyper=report.get("hyper"),
+        data_sha256=data.sha256,
+        domain=data.domain,
+        extra={"training": report},
+        robot_sha256=data.robot_sha256,
+    )
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)
     ev = evaluate_on_twin(
-        out / "evaluation", path, collection, cfg, _load, n_random, n_edge, seed, profile_path,
-        record, progress=bars.prefixed("evaluation"),
-    )  # fmt: skip
+        out / "evaluation",
+        path,
+        collection,
+        cfg,
+        load_m4,
+        n_random,
+        n_edge,
+        seed,
+        profile_path,
+        record,
+        progress=bars.prefixed("evaluation"),
+    )
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)
     ok = np.isfinite(err)
@@ -167,123 +204,30 @@ def _run(out, prof, profile, profile_path, seed, n_touches, duration, record, n_
         "training": {k: v for k, v in report.items() if k != "hyper"},
     }
     if move is not None:
-        results["screen_move"] = _moved_screen(
+        results["screen_move"] = moved_screen(
             out, path, collection, cfg, profile_path, n_random, n_edge, seed, record, err, log
         )
         results["screen_move"]["move"] = move  # the experiment's own setting (not the twin's)
     if repeat:
-        results["repeatability"] = _repeatability(out, path, collection, cfg, ev, n_random,
-                                                  n_edge, seed, profile_path)  # fmt: skip
+        results["repeatability"] = repeatability(
+            out, path, collection, cfg, ev, n_random, n_edge, seed, profile_path
+        )
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
-    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
-                   title="M4 on the twin: targets and touches", subtitle=which)  # fmt: skip
+    fig_deviations(
+        out / "fig4_deviations.png",
+        ev.target_px,
+        ev.c_r,
+        title="M4 on the twin: targets and touches",
+        subtitle=which,
+    )
     fig_boxplot(out / "fig7_errors.png", {"M4": err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(out / "fig8_contour.png", ev.target_px, err, title="M4 error over the screen",
-                subtitle=which)  # fmt: skip
-    return results
-
-
-def _repeatability(out, path, collection, cfg, first, n_random, n_edge, seed, profile) -> dict:
-    """How far the twin itself repeats: the evaluation's targets given again, with the same
-    simulator targets (the same model) and another twin noise seed. The mean distance between
-    the two touches of a target over sqrt(2) is the mean error that the twin's own scatter
-    alone leaves to any model (for a scatter alike on both axes and in both runs)."""
-    again = evaluate(
-        out / "repeat", path, collection, "twin", cfg, load_model=_load, n_random=n_random,
-        n_edge=n_edge, targets_seed=seed + 1000, profile=profile, seed=seed + 1, record=False,
-    )  # fmt: skip
-    same = np.allclose(again.c_s, first.c_s, atol=1e-12, equal_nan=True)
-    ok = first.touched & again.touched
-    d = np.linalg.norm((again.c_r[ok] - first.c_r[ok]) * collection.screen.pitch_mm, axis=1)
-    return {
-        "same_simulator_targets": bool(same),
-        "n": int(ok.sum()),
-        "distance_mean_mm": float(d.mean()),
-        "distance_median_mm": float(np.median(d)),
-        "over_3mm": float((d > 3.0).mean()),
-        "floor_mean_mm": float(d.mean() / np.sqrt(2)),
-        "repeat_error_mean_mm": float(np.nanmean(screen_error_mm(again, collection.screen))),
-    }
-
-
-def _moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, record, err, log):
-    """Session 2 (the screen moved): the model as it is, then re-located from three of those
-    touches (the largest triangle's, :func:`jaxcal.models.relocate.spanning_touches`), both on
-    the same targets as the first evaluation."""
-
-    def moved(name, model_path):
-        ev = evaluate(
-            out / name, model_path, collection, "twin", cfg, load_model=_load,
-            n_random=n_random, n_edge=n_edge, targets_seed=seed + 1000, profile=profile,
-            seed=seed, session=2, record=record, phase=f"relocation/{name}",
-        )  # fmt: skip
-        e = screen_error_mm(ev, collection.screen)
-        return ev, e
-
-    ev, before = moved("moved-before", path)
-    hit = ev.touched & np.all(np.isfinite(ev.c_r), axis=1)
-    rows = np.flatnonzero(hit)
-    report = relocate_model(path, ev.c_r[rows], ev.c_s[rows], out / "m4_relocated.eqx")
-    used = rows[report["rows"]]
-    log(f"re-located from touches {used.tolist()}: {report['angle_deg']:.2f} deg, "
-        f"{np.round(report['shift_mm'], 1).tolist()} mm")  # fmt: skip
-    _, after = moved("moved-after", out / "m4_relocated.eqx")
-    return {
-        "session1_mean_mm": float(np.nanmean(err)),
-        "before_mean_mm": float(np.nanmean(before)),
-        "after_mean_mm": float(np.nanmean(after)),
-        "after_median_mm": float(np.nanmedian(after)),
-        "relocation_touches": used.tolist(),
-        "relocation": {k: report[k] for k in ("angle_deg", "shift_px", "shift_mm", "residual_mm")},
-    }
-
-
-def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
-    """5-fold held-out M4 (and M3 on the same folds) on the real NICO 2-s runs."""
-    jax.config.update("jax_enable_x64", True)
-    t0 = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    ds = from_nico(path)
-    cfg = TrainConfig()
-    folds = fold_of(len(ds), cfg.folds, seed)
-    pred = np.full((len(ds), 3), np.nan)
-    physics = np.full((len(ds),), np.nan)
-    for f in range(cfg.folds):
-        model, rep = fit_m4(ds.select(folds != f), seed=seed)
-        held = folds == f
-        c, std, _ = _predict_std(model, jnp.asarray(ds.c_r[held]))
-        pred[held] = np.asarray(c)
-        physics[held] = np.asarray(std)
-        log(f"fold {f}: {json.dumps({k: rep[k] for k in ('physics_xy_error_mm', 'weight_decay')})}")
-    err = np.linalg.norm(pred[:, :2] - ds.c_s[:, :2], axis=1) * 1e3
-    m3 = cross_validate("m3", ds.c_r, ds.c_s, cfg, seeds=(seed,), fold_seed=seed)
-    m3_err = m3.heldout_err_m[0] * 1e3
-    quad = nico_quadrants(ds)
-    results = {
-        "model": "m4",
-        "backend": "replay",
-        "data": str(path),
-        "seed": seed,
-        "n_eval": int(len(ds)),
-        **error_stats(err, quad),
-        "m3_same_folds_mean_mm": float(m3_err.mean()),
-        "predicted_std_mm_median": float(np.median(physics) * 1e3),
-        "evaluation": "5-fold held-out x, y error against the commanded targets",
-    }
-    which = f"real NICO, {len(ds)} touches of the 2-s sessions, the same 5 held-out folds"
-    fig_boxplot(out / "fig7_errors.png", {"M3": m3_err, "M4": err}, title="x, y error",
-                subtitle=which)  # fmt: skip
-    fig_contour(out / "fig8_contour.png", ds.c_r, err, title="M4 held-out error at the touches",
-                subtitle=which)  # fmt: skip
-    fig_sim_deviations(
-        out / "fig4_deviations.png", ds.c_s[:, :2], pred[:, :2],
-        "M4: commanded targets and held-out predictions", which,
-    )  # fmt: skip
-    fig_joints(out / "fig6_joints.png", {"2 s (real)": joint_diffs_deg(ds)}, title="real NICO",
-               subtitle=f"{len(ds)} touches")  # fmt: skip
-    results["wall_s"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    fig_contour(
+        out / "fig8_contour.png",
+        ev.target_px,
+        err,
+        title="M4 error over the screen",
+        subtitle=which,
+    )
     return results
 
 
@@ -321,10 +265,17 @@ def main(argv: list[str] | None = None) -> int:
             r = run_replay(Path(args.replay), out, args.seed)
         else:
             r = run_twin(
-                out, args.profile, args.seed, args.touches, args.duration,
-                record=not args.no_record, n_random=args.eval_random, n_edge=args.eval_edge,
-                move=args.move_screen, repeat=args.repeat,
-            )  # fmt: skip
+                out,
+                args.profile,
+                args.seed,
+                args.touches,
+                args.duration,
+                record=not args.no_record,
+                n_random=args.eval_random,
+                n_edge=args.eval_edge,
+                move=args.move_screen,
+                repeat=args.repeat,
+            )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)
         return 2

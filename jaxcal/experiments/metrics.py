@@ -78,8 +78,9 @@ def table1(rows: dict[str, dict], paper: bool = True) -> str:
         return "-" if m is None else f"{m:.1f} +- {s:.1f}"
 
     for name, r in rows.items():
-        cells = [cell(r["per_quadrant"][q]["mean_mm"], r["per_quadrant"][q]["std_mm"])
-                 for q in QUADRANTS]  # fmt: skip
+        cells = [
+            cell(r["per_quadrant"][q]["mean_mm"], r["per_quadrant"][q]["std_mm"]) for q in QUADRANTS
+        ]
         cells.append(cell(r["mean_mm"], r["std_mm"]))
         n = r.get("n_eval", "")
         lines.append(f"{name:<18}" + "".join(f"{c:>{width}}" for c in cells) + f"{n:>6}")

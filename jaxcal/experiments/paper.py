@@ -38,7 +38,7 @@ from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
-from jaxcal.experiments import m4 as m4_experiment
+from jaxcal.experiments.m4_replay import run_replay as m4_replay
 from jaxcal.experiments.workers import worker_pool
 from jaxcal.models.io import KINDS, load_model
 from jaxcal.models.m1 import M1
@@ -77,25 +77,39 @@ def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict
         line_counts=tuple(sizes["line_counts"]),
         random_per_quadrant=sizes["random_per_quadrant"],
     )
-    return _part(record, lambda rec: calibrate(
-        out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=rec
-    ))  # fmt: skip
+    return _part(
+        record,
+        lambda rec: calibrate(
+            out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=rec
+        ),
+    )
 
 
 def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, record, sizes: dict):
     """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
 
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
-    return _part(record, lambda rec: common.evaluate_on_twin(
-        out, model_path, collection, cfg, load_model, sizes["eval_random"], sizes["eval_edge"],
-        seed, profile, rec,
-    ))  # fmt: skip
+    return _part(
+        record,
+        lambda rec: common.evaluate_on_twin(
+            out,
+            model_path,
+            collection,
+            cfg,
+            load_model,
+            sizes["eval_random"],
+            sizes["eval_edge"],
+            seed,
+            profile,
+            rec,
+        ),
+    )
 
 
 def _replay(kind: str, real: Path, out: Path, seed: int) -> dict:
     """One model's 5-fold held-out errors on the real 2-s rows (a task for a worker)."""
     if kind == "m4":  # the refinement needs the rows' joints: M4's own replay
-        r = m4_experiment.run_replay(real, out / "replay-m4", seed)
+        r = m4_replay(real, out / "replay-m4", seed)
     else:
         r = common.run_replay(kind, real, out / f"replay-{kind}", seed)
     return {k: r[k] for k in ("mean_mm", "std_mm", "median_mm", "per_quadrant", "n_eval")}
@@ -210,9 +224,15 @@ def run(
             n_eval = sizes["eval_random"] + sizes["eval_edge"]
             log(f"evaluating {kind} on {n_eval} new targets ...")
             evals[kind] = pool.submit(
-                _evaluate, out / f"eval-{kind}", path, col, profile, seed,
-                part(f"evaluation/{kind}"), sizes,
-            )  # fmt: skip
+                _evaluate,
+                out / f"eval-{kind}",
+                path,
+                col,
+                profile,
+                seed,
+                part(f"evaluation/{kind}"),
+                sizes,
+            )
             evals[kind].add_done_callback(finished)
         submit_replays([k for k in models if k != "m4"])
         collections = {d: futures[d].result() for d in sorted(durations)}
@@ -244,8 +264,9 @@ def run(
                 title="M3 error over the screen (twin, 2 s)",
                 subtitle=same,
             )
-    figures.fig_boxplot(out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)",
-                        subtitle=same)  # fmt: skip
+    figures.fig_boxplot(
+        out / "fig7_models.png", errs, title="2-D error per model (twin, 2 s)", subtitle=same
+    )
     results["table1_twin_2s"] = table
     results["paper_table1"] = metrics.PAPER_TABLE1
     results["replay_real_2s"] = replayed
@@ -342,9 +363,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--workers must be at least 1, not {args.workers}")
     out = Path(args.out) if args.out else common.default_out("paper")
     r = run(
-        out, args.profile, args.seed, args.record, args.replay, workers=args.workers,
+        out,
+        args.profile,
+        args.seed,
+        args.record,
+        args.replay,
+        workers=args.workers,
         models=tuple(args.models),
-    )  # fmt: skip
+    )
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
         print(

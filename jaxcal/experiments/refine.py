@@ -133,15 +133,27 @@ def run(
         else:
             ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
         report = run_refinement(
-            out / "collection", out / "refinement", groups=groups, record=rec or False,
-            print_fn=log, progress=bars,
-        )  # fmt: skip
+            out / "collection",
+            out / "refinement",
+            groups=groups,
+            record=rec or False,
+            print_fn=log,
+            progress=bars,
+        )
         if report.get("export_refused"):
             raise SystemExit(f"the refinement was not exported: {report['export_refused']}")
         ev = evaluate_refined(
-            out / "evaluation", out / "refinement", ds, cfg, n_random, n_edge, seed, profile,
-            rec or False, bars.prefixed("evaluation"),
-        )  # fmt: skip
+            out / "evaluation",
+            out / "refinement",
+            ds,
+            cfg,
+            n_random,
+            n_edge,
+            seed,
+            profile,
+            rec or False,
+            bars.prefixed("evaluation"),
+        )
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     err = screen_error_mm(ev, frame)
     quad = quadrants_of(ev, frame)
@@ -186,11 +198,21 @@ def run(
         "hidden_profile": hidden_comparison(prof, params, refined.frame),
     }
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
-    fig_deviations(out / "fig4_deviations.png", ev.target_px, ev.c_r,
-                   title="refined model on the twin", subtitle=which)  # fmt: skip
+    fig_deviations(
+        out / "fig4_deviations.png",
+        ev.target_px,
+        ev.c_r,
+        title="refined model on the twin",
+        subtitle=which,
+    )
     fig_boxplot(out / "fig7_errors.png", {"refined": err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(out / "fig8_contour.png", ev.target_px, err,
-                title="refined model error over the screen", subtitle=which)  # fmt: skip
+    fig_contour(
+        out / "fig8_contour.png",
+        ev.target_px,
+        err,
+        title="refined model error over the screen",
+        subtitle=which,
+    )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results

@@ -65,13 +65,26 @@ def residual_figure(path, measured_px, before_px, after_px, resolution_px, pitch
         )
         d = pred[ok] - meas[ok]
         arrows = ax.quiver(
-            *meas[ok].T, *d.T, e[ok], cmap="viridis", norm=norm,
-            angles="xy", scale_units="xy", scale=1, width=0.003,
-        )  # fmt: skip
+            *meas[ok].T,
+            *d.T,
+            e[ok],
+            cmap="viridis",
+            norm=norm,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.003,
+        )
         ax.scatter(
-            *meas[ok].T, s=12, c=e[ok], cmap="viridis", norm=norm, edgecolors="k", lw=0.3,
+            *meas[ok].T,
+            s=12,
+            c=e[ok],
+            cmap="viridis",
+            norm=norm,
+            edgecolors="k",
+            lw=0.3,
             label="measured touch",
-        )  # fmt: skip
+        )
         if miss.any():
             ax.scatter(*pred[miss].T, s=30, marker="x", c="tab:red", label="miss (predicted)")
         ax.legend(loc="upper right", fontsize=8)
@@ -121,9 +134,13 @@ def spectrum_figure(path, singular_values, threshold: float = 1.0) -> Path:
     ax.semilogy(x[~zero], s[~zero], "o-", ms=4, color="tab:blue", label="singular value")
     if zero.any():
         ax.semilogy(
-            x[zero], np.full(zero.sum(), SPECTRUM_FLOOR), "v", ms=7, color="tab:red",
+            x[zero],
+            np.full(zero.sum(), SPECTRUM_FLOOR),
+            "v",
+            ms=7,
+            color="tab:red",
             label=f"zero ({zero.sum()}, drawn at {SPECTRUM_FLOOR:g}): not seen by the data",
-        )  # fmt: skip
+        )
     ax.axhline(
         threshold, color="0.4", ls="--", label="prior's information: below it, left to the prior"
     )
