@@ -236,3 +236,18 @@ def test_the_checker_finds_a_planted_float64_switch(tmp_path):
     )
     found = float64_switches(copy)
     assert len(found) == 1 and found[0].startswith("refine/job.py"), found
+
+
+#: ``# fmt: skip`` markers the package may hold (each with its reason on the line above)
+MAX_FMT_SKIPS = 5
+
+
+def test_few_format_exemptions():
+    """Modules are split by concept when they grow, never squeezed past the formatter."""
+    marks = [
+        f"{path.relative_to(PACKAGE)}:{i}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        for i, line in enumerate(path.read_text().splitlines(), 1)
+        if "fmt: skip" in line
+    ]
+    assert len(marks) <= MAX_FMT_SKIPS, marks

@@ -20,7 +20,7 @@ from jaxcal.errors import InvalidValueError, JaxcalError
 from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import save_model
 from jaxcal.models.m1 import M1
-from jaxcal.models.relocate import read_session, relocate_model
+from jaxcal.models.relocate_files import read_session, relocate_model
 from jaxcal.refine.active import collect_active
 from jaxcal.refine.job import run_refinement
 from jaxcal.refine.params import parse_groups

@@ -9,7 +9,7 @@ import numpy as np
 from jaxcal.calib.run import evaluate
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.models.io import load_predictor
-from jaxcal.models.relocate import relocate_model
+from jaxcal.models.relocate_files import relocate_model
 
 
 def load_m4(path):
