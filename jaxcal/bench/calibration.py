@@ -24,6 +24,7 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import calibrate
+from jaxcal.cli.options import add_profile
 from jaxcal.experiments.metrics import PAPER_TABLE1, error_stats, quadrants_of, screen_error_mm
 from jaxcal.models.m1 import M1
 
@@ -61,7 +62,7 @@ def figures_of(result, profile) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench calibration")
-    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
+    add_profile(ap)
     ap.add_argument("--durations", default="1,2,3", help="comma-separated move durations [s]")
     ap.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)

@@ -43,6 +43,7 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.replay import replay, replay_goals, train_mask
 from jaxcal.bench._common import emit
 from jaxcal.calib.workspace import largest_triangle_of
+from jaxcal.cli.options import add_profile
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
 from jaxcal.geometry.heights import HeightGrid
@@ -168,7 +169,7 @@ def _ik(targets: np.ndarray) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench twin_fidelity")
-    ap.add_argument("--profile", help="profile TOML (default: the twin's default profile)")
+    add_profile(ap)
     ap.add_argument(
         "--seeds", type=int, default=6, help="read-back noise seeds for noise_seeds (default 6)"
     )

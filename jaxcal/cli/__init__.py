@@ -18,6 +18,7 @@ import sys
 from jaxcal._cache import ENV as CACHE_ENV
 from jaxcal._cache import use_compilation_cache
 from jaxcal._version import __version__
+from jaxcal.cli.options import PROFILE_HELP, add_profile, add_seed
 from jaxcal.errors import HardwareError, run_command
 from jaxcal.refine.params import ALIASES, GROUPS
 
@@ -65,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
         "serve",
         help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
     )
-    serve.add_argument("--profile", help="profile TOML (default: the fitted default profile)")
-    serve.add_argument("--seed", type=int, default=None, help="noise seed (default: profile's)")
+    add_profile(serve)
+    add_seed(serve, None, "noise seed (default: profile's)")
     serve.add_argument(
         "--protocol", choices=("1", "2", "1.0", "2.0"), default="1", help="Dynamixel protocol"
     )
@@ -94,8 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
     cal.add_argument("--out", required=True, help="run folder")
-    cal.add_argument("--profile", help="twin: profile TOML (default: the fitted default profile)")
-    cal.add_argument("--seed", type=int, default=None, help="twin: noise seed (default: profile's)")
+    add_profile(cal, "twin: " + PROFILE_HELP)
+    add_seed(cal, None, "twin: noise seed (default: profile's)")
     cal.add_argument("--port", help="dynamixel: serial device, e.g. /dev/ttyUSB0")
     cal.add_argument("--config", help="dynamixel: NICO motor-config JSON")
     cal.add_argument("--touch", help="dynamixel: touchscreen event device /dev/input/eventN")

@@ -40,6 +40,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
+from jaxcal.cli.options import add_profile, add_seed
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import default_out
 from jaxcal.experiments.figures import pyplot
@@ -290,8 +291,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.active",
         description="touches chosen online against a grid and random targets, on the twin",
     )
-    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_profile(ap)
+    add_seed(ap)
     ap.add_argument("--counts", type=int, nargs="+", default=list(COUNTS), help="touch counts")
     ap.add_argument(
         "--strategies", default=",".join(STRATEGIES), help="comma-separated: active,grid,random"

@@ -30,6 +30,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate, evaluate
+from jaxcal.cli.options import add_profile, add_seed, option_names
 from jaxcal.data.dataset import from_nico
 from jaxcal.experiments.figures import (
     fig_boxplot,
@@ -321,8 +322,8 @@ def main(kind: str, argv: list[str] | None = None) -> int:
         prog=f"python -m jaxcal.experiments.{kind}",
         description=f"model {kind.upper()}: collect, train, evaluate",
     )
-    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
-    ap.add_argument("--seed", type=int, default=0, help="targets, training and twin noise seed")
+    add_profile(ap)
+    add_seed(ap, help="targets, training and twin noise seed")
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
     ap.add_argument("--out", help=f"run folder (default logs/{kind}-<timestamp>)")
     ap.add_argument(
@@ -350,7 +351,7 @@ def main(kind: str, argv: list[str] | None = None) -> int:
         import tomllib
 
         settings = tomllib.loads(Path(args.config).read_text())
-        known = {a.dest for a in ap._actions}
+        known = option_names(ap)
         unknown = {k.replace("-", "_") for k in settings} - known
         if unknown:
             raise SystemExit(

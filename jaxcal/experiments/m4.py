@@ -30,6 +30,7 @@ from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
+from jaxcal.cli.options import add_profile, add_seed
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
@@ -236,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.m4",
         description="M4 (refined physics + learned residual): collect, train, evaluate",
     )
-    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_profile(ap)
+    add_seed(ap)
     ap.add_argument("--touches", type=int, default=40, help="spread touches to calibrate from")
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
     ap.add_argument("--eval-random", type=int, default=200)

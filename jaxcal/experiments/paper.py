@@ -36,6 +36,7 @@ from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
+from jaxcal.cli.options import add_profile, add_seed
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments.m4_replay import run_replay as m4_replay
@@ -340,8 +341,8 @@ def _fig_quadrants(path: Path, collections: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.experiments.paper")
-    ap.add_argument("--profile")
-    ap.add_argument("--seed", type=int, default=0)
+    add_profile(ap)
+    add_seed(ap)
     ap.add_argument("--out")
     ap.add_argument("--replay", metavar="PATH", help="real 2-s data (default: ../shared)")
     ap.add_argument("--record", action="store_true", help="also write the Rerun recording")

@@ -33,6 +33,7 @@ from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
+from jaxcal.cli.options import add_profile, add_seed
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
@@ -223,8 +224,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.refine",
         description="calibrate the twin by kinematic refinement and evaluate it closed loop",
     )
-    ap.add_argument("--profile", help="twin profile TOML (default: the fitted default profile)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_profile(ap)
+    add_seed(ap)
     ap.add_argument("--touches", type=int, default=40, help="spread touches to refine from")
     ap.add_argument(
         "--active",

@@ -1,0 +1,25 @@
+"""Command-line options that several commands share (the ``jaxcal`` subcommands, the
+experiments, the benchmarks), defined once. JAX-free: ``--help`` stays fast."""
+
+from __future__ import annotations
+
+import argparse
+
+#: ``--profile``'s help where the twin is the backend
+PROFILE_HELP = "twin profile TOML (default: the fitted default profile)"
+
+
+def add_profile(ap: argparse.ArgumentParser, help: str = PROFILE_HELP) -> None:
+    """``--profile TOML``: the twin's profile (default: None, the fitted default profile)."""
+    ap.add_argument("--profile", metavar="TOML", help=help)
+
+
+def add_seed(ap: argparse.ArgumentParser, default: int | None = 0, help: str | None = None):
+    """``--seed N``: an integer seed (what it seeds: ``help``)."""
+    ap.add_argument("--seed", type=int, default=default, help=help)
+
+
+def option_names(ap: argparse.ArgumentParser) -> set[str]:
+    """The destinations of ``ap``'s options (what a settings file may set): the parser's
+    namespace with every default, no command line."""
+    return set(vars(ap.parse_args([])))
