@@ -251,3 +251,35 @@ def test_few_format_exemptions():
         if "fmt: skip" in line
     ]
     assert len(marks) <= MAX_FMT_SKIPS, marks
+
+
+#: the file names of a run folder, which only ``data/runfolder.py`` spells out
+RUN_FOLDER_FILES = ("run.json", "journal.jsonl", "dataset.parquet", "recording.rrd", "summary.json")
+#: modules that name a file of the same name in another kind of folder, and why
+OTHER_FOLDERS = {"bench/suite.py": "the benchmark suite's summary of its records"}
+
+
+def run_folder_names(package: Path) -> list[str]:
+    """String constants that are a run folder's file name, outside ``data/runfolder.py``."""
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        rel = str(path.relative_to(package))
+        if rel in ("data/runfolder.py", *OTHER_FOLDERS):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in RUN_FOLDER_FILES:
+                found.append(f"{rel}:{node.lineno} {node.value}")
+    return found
+
+
+def test_run_folder_file_names_live_in_one_module():
+    assert not run_folder_names(PACKAGE), run_folder_names(PACKAGE)
+
+
+def test_the_checker_finds_a_planted_run_folder_name(tmp_path):
+    copy = tmp_path / "jaxcal"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    target = copy / "refine" / "job.py"
+    target.write_text(target.read_text() + '\n\nSAVED = "dataset.parquet"\n')
+    found = run_folder_names(copy)
+    assert len(found) == 1 and found[0].startswith("refine/job.py"), found

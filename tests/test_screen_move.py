@@ -15,6 +15,7 @@ from jaxcal.calib.checks import CHECK_MM, ScreenMovedError
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
 from jaxcal.cli import main
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError
 
 #: the default profile's id (models/README.md): a profile without moves keeps it
@@ -44,12 +45,12 @@ def still(tmp_path_factory):
 
 
 def _records(out, kind):
-    return [r["record"] for r in J.read_journal(out / J.JOURNAL_NAME)[0] if r.get("kind") == kind]
+    return [r["record"] for r in J.read_journal(RunFolder(out).journal)[0] if r.get("kind") == kind]
 
 
 def _touch_moves(out) -> list[tuple[np.ndarray, np.ndarray]]:
     """(q_above, j_s) of every target touch in a run's journal (the two moves before its wait)."""
-    io = [r for r in J.read_journal(out / J.JOURNAL_NAME)[0] if r.get("kind") == "io"]
+    io = [r for r in J.read_journal(RunFolder(out).journal)[0] if r.get("kind") == "io"]
     pairs = []
     for k, r in enumerate(io):
         if r["op"] == "wait" and r["args"]["timeout"] == CHECKED.touch_wait_s:
@@ -203,7 +204,7 @@ def test_a_still_screen_passes_every_check_and_checks_stay_out_of_the_dataset(st
 
 def test_a_screen_moved_mid_run_stops_the_collection_and_resume_keeps_every_touch(still, tmp_path):
     still_out, still_ds = still
-    recs = J.read_journal(still_out / J.JOURNAL_NAME)[0]
+    recs = J.read_journal(RunFolder(still_out).journal)[0]
     first = next(i for i, r in enumerate(recs) if r.get("kind") == "touch")
     # panel touches before the first target (reference search, reference descent)
     before = sum(1 for r in recs[:first] if r.get("op") == "wait" and r["result"] is not None)

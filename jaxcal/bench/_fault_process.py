@@ -19,6 +19,7 @@ from jaxcal.bench import _fault_rigs as R
 from jaxcal.calib import journal as J
 from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.fileio import WriteError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models import io as model_io
@@ -58,7 +59,7 @@ def reference(rig: str):
         kw = {"target_map": M1.from_calibration, "record": False}
         if rig == "twin":
             res = calibrate(out, "twin", R.SMALL, **kw)
-            _twin["records"] = len(J.read_journal(out / J.JOURNAL_NAME)[0])
+            _twin["records"] = len(J.read_journal(RunFolder(out).journal)[0])
             return res.dataset
         if rig == "evdev":
             return calibrate(out, "twin", R.SMALL, open_with=R.evdev_rig(tmp), **kw).dataset
@@ -67,7 +68,7 @@ def reference(rig: str):
 
 
 def _touch_records(out: Path) -> int:
-    return sum(r.get("kind") == "touch" for r in J.read_journal(out / J.JOURNAL_NAME)[0])
+    return sum(r.get("kind") == "touch" for r in J.read_journal(RunFolder(out).journal)[0])
 
 
 def _lines(path: Path) -> int:
@@ -88,14 +89,14 @@ def kill_trial(ref, rng) -> dict:
         with log, subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=log) as p:
             if at == 0:
                 time.sleep(float(rng.uniform(0.0, 3.0)))
-            while at and p.poll() is None and _lines(out / J.JOURNAL_NAME) < at:
+            while at and p.poll() is None and _lines(RunFolder(out).journal) < at:
                 time.sleep(0.002)
             finished = p.poll() is not None
             p.send_signal(signal.SIGKILL)
             p.wait()
         before = _touch_records(out) if out.exists() else 0
         done = subprocess.run(
-            args + ["--resume"] if out.joinpath("run.json").exists() else args,
+            args + ["--resume"] if RunFolder(out).run_file.exists() else args,
             env=env,
             capture_output=True,
             text=True,
@@ -103,7 +104,7 @@ def kill_trial(ref, rng) -> dict:
         )
         if done.returncode != 0:
             return {"survived": False, "lost": len(ref), "note": done.stderr[-300:]}
-        ds = CalibrationDataset.load(out / "dataset.parquet")
+        ds = CalibrationDataset.load(RunFolder(out).dataset)
         s = R.score(ds, ref)
         repeated = _touch_records(out) - len(ref)
         return {

@@ -32,6 +32,7 @@ from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.run import collect_spread
 from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.experiments.workers import worker_pool
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
@@ -66,7 +67,7 @@ def _twin_robot(i: int, seed: int, severity: float, n: int, out: str) -> str:
     collect_spread(
         folder / "run", "twin", cfg, n_touches=n, profile=str(path), seed=seed, record=False
     )
-    return str(folder / "run" / "dataset.parquet")
+    return str(RunFolder(folder / "run").dataset)
 
 
 def _split(data, k: int):

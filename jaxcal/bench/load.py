@@ -32,11 +32,12 @@ from pathlib import Path
 import jax
 
 from jaxcal.bench._common import emit
-from jaxcal.calib.journal import JOURNAL_NAME, read_journal
+from jaxcal.calib.journal import read_journal
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.recording import read_recording
 from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.models.m1 import M1
 
 SIZES = {"grid_shape": (2, 2), "line_counts": (0, 0, 0, 0, 0, 0, 0)}
@@ -95,20 +96,20 @@ def _run_child(phase: str, out: Path, args) -> dict:
 
 def _read_back(out: Path) -> dict:
     t0 = time.perf_counter()
-    records, _ = read_journal(out / JOURNAL_NAME)
+    records, _ = read_journal(RunFolder(out).journal)
     journal_s = time.perf_counter() - t0
-    ds = CalibrationDataset.load(out / "dataset.parquet")
-    found = read_recording(out / "recording.rrd")["entities"]
+    ds = CalibrationDataset.load(RunFolder(out).dataset)
+    found = read_recording(RunFolder(out).recording)["entities"]
     rows = {
         k: len(found.get(f"/px/collection/{k}", {}).get("@touch", [])) for k in ("touch", "miss")
     }
     return {
         "journal_records": len(records),
         "journal_touch_records": sum(r.get("kind") == "touch" for r in records),
-        "journal_mib": (out / JOURNAL_NAME).stat().st_size / 2**20,
+        "journal_mib": (RunFolder(out).journal).stat().st_size / 2**20,
         "journal_read_s": journal_s,
         "dataset_rows": len(ds),
-        "recording_mib": (out / "recording.rrd").stat().st_size / 2**20,
+        "recording_mib": RunFolder(out).recording.stat().st_size / 2**20,
         "recording_touch_rows": rows["touch"],
         "recording_miss_rows": rows["miss"],
         "recording_rows": rows["touch"] + rows["miss"],  # one per touch: dataset_rows

@@ -32,8 +32,6 @@ from jaxcal.backends.base import Arm, Touch, Touchscreen
 from jaxcal.errors import HardwareError, JaxcalError
 from jaxcal.fileio import describe
 
-JOURNAL_NAME = "journal.jsonl"
-
 
 class JournalError(JaxcalError):
     """A journal cannot be used to resume this run (another configuration, a backend that does

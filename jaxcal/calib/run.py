@@ -28,6 +28,7 @@ from jaxcal.calib.procedure import (
 from jaxcal.calib.recording import Recording
 from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.robot import RobotModel, load_nico
@@ -95,8 +96,8 @@ def calibrate(
         lambda cal: cal.run(target_map),
         open_with=open_with,
     )
-    result.dataset.save(out / "dataset.parquet")
-    (out / "summary.json").write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
+    result.dataset.save(RunFolder(out).dataset)
+    RunFolder(out).summary.write_text(json.dumps(summarize(result, time.time() - t0), indent=2))
     return result
 
 
@@ -201,7 +202,7 @@ def evaluate(
         return CalibrationDataset.from_records(meta, records)
 
     ds = run_session(out, opts, config, record, progress, None, work, aim_robot, phase=phase)
-    ds.save(out / "dataset.parquet")
+    ds.save(RunFolder(out).dataset)
     return ds
 
 
@@ -259,7 +260,7 @@ def collect_spread(
         return CalibrationDataset.from_records(meta, records)
 
     ds = run_session(out, opts, config, record, progress, confirm, work)
-    ds.save(out / "dataset.parquet")
+    ds.save(RunFolder(out).dataset)
     return ds
 
 

@@ -13,10 +13,11 @@ import jax
 
 from jaxcal._version import __version__
 from jaxcal.backends.open import check_spec, open_backend
-from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO, check_same_meta
+from jaxcal.calib.journal import Journal, JournaledIO, check_same_meta
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.data.dataset import file_sha256
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.robot import load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
@@ -50,7 +51,7 @@ def prepare_run(
     (``resume``) or written (a new run). For the collection functions (:func:`calibrate`,
     :func:`evaluate`, :func:`collect_spread`, ``jaxcal.refine.active.collect_active``)."""
     require_float64("a calibration run (the procedure's IK and target maps)")  # before any file
-    run_file, journal_path = out / "run.json", out / JOURNAL_NAME
+    run_file, journal_path = RunFolder(out).run_file, RunFolder(out).journal
     if resume:
         if not run_file.exists():
             raise InvalidValueError(f"--resume: {out} holds no run (no run.json)")
@@ -87,7 +88,7 @@ def run_session(
 ):
     """Open the backend, the journal and the recording (``record``: True, False, or a run's
     :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
-    journal_path = out / JOURNAL_NAME
+    journal_path = RunFolder(out).journal
     backend = (open_with or open_backend)(opts)
     journal = Journal(journal_path)
     try:
@@ -103,8 +104,8 @@ def run_session(
         if isinstance(record, Recording):  # one phase of the caller's recording
             recorder = record.phase(phase, load_nico())
         elif record:
-            rid = json.loads((out / "run.json").read_text()).get("recording_id")
-            own = Recording(out / "recording.rrd", rid or recording_id(out.name), (phase,))
+            rid = json.loads(RunFolder(out).run_file.read_text()).get("recording_id")
+            own = Recording(RunFolder(out).recording, rid or recording_id(out.name), (phase,))
             recorder = own.phase(phase, load_nico())
         try:
             cal = Calibration(

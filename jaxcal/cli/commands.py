@@ -16,6 +16,7 @@ from jaxcal.backends.twin.serve import serve_twin
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.run import calibrate, collect_spread
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, JaxcalError
 from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import save_model
@@ -152,7 +153,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             progress=progress,
             session=args.session,
         )
-    summary = json.loads((Path(args.out) / "summary.json").read_text())
+    summary = json.loads(RunFolder(args.out).summary.read_text())
     m1 = summary["m1_error_mm"]
     checks = summary.get("check_touches", 0)
     print(

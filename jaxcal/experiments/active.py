@@ -41,6 +41,7 @@ from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import default_out
 from jaxcal.experiments.figures import pyplot
@@ -139,7 +140,9 @@ def run(
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
     rec = None  # one recording: each strategy's collection and evaluations a phase of it
     if record:
-        rec = Recording(out / "recording.rrd", recording_id("active"), ("collection", "evaluation"))
+        rec = Recording(
+            RunFolder(out).recording, recording_id("active"), ("collection", "evaluation")
+        )
     with contextlib.ExitStack() as stack:
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:

@@ -32,6 +32,7 @@ from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate, evaluate
 from jaxcal.cli.options import add_profile, add_seed, option_names
 from jaxcal.data.dataset import from_nico
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.experiments.figures import (
     fig_boxplot,
     fig_contour,
@@ -80,7 +81,7 @@ def train_on_collection(
         ds.c_s[hit],
         collection.heights,
         collection.screen,
-        str(Path(collection_dir) / "dataset.parquet"),
+        str(RunFolder(collection_dir).dataset),
         ds.set[hit],
         collection.screen.resolution_px,
         ds,  # M4 refines the arm from the whole collection's joints
@@ -163,7 +164,7 @@ def run_twin(
     rec = None
     if record:
         phases = ("collection",) * (collection is None) + ("training", "evaluation")
-        rec = Recording(out / "recording.rrd", recording_id(kind), phases)
+        rec = Recording(RunFolder(out).recording, recording_id(kind), phases)
     with contextlib.ExitStack() as stack:
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:

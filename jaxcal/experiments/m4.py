@@ -31,6 +31,7 @@ from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
@@ -90,7 +91,7 @@ def run_twin(
     rec = None
     if record:
         views = refine_series([(g, UNITS[g]) for g in m4_groups("goal")], "/refinement")
-        rec = Recording(out / "recording.rrd", recording_id("m4"), phases, views)
+        rec = Recording(RunFolder(out).recording, recording_id("m4"), phases, views)
     with contextlib.ExitStack() as stack:
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
@@ -145,7 +146,7 @@ def _run(
         record=record,
         progress=bars.prefixed("collection"),
     )
-    data = training_data(out / "collection" / "dataset.parquet")
+    data = training_data(RunFolder(out / "collection").dataset)
     training = bars.prefixed("training M4")
     iterations = IterationLog(None, progress=training)
     curves: dict = {}

@@ -37,6 +37,7 @@ from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments.m4_replay import run_replay as m4_replay
@@ -173,7 +174,7 @@ def run(
     if record:  # one recording: each worker writes its run's part, merged here at the end
         trained = ("training",) if {"m2", "m3"} & set(models) else ()  # M1 has no curves
         phases = ("collection", *trained, "evaluation")
-        rec = Recording(out / "recording.rrd", recording_id("paper"), phases)
+        rec = Recording(RunFolder(out).recording, recording_id("paper"), phases)
     grid = int(np.prod(sizes["grid_shape"]))  # a collection's rows: grid, lines, random
     per_collection = grid + sum(sizes["line_counts"]) + 4 * sizes["random_per_quadrant"]
     stretch = max(per_collection, sizes["eval_random"] + sizes["eval_edge"])  # steps per run

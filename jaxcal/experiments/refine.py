@@ -34,6 +34,7 @@ from jaxcal.calib.progress import progress_bars
 from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
@@ -122,7 +123,7 @@ def run(
         shown = [(g, UNITS[g]) for g in (groups or DEFAULT_GROUPS)]
         phases = ("collection", "refinement", "evaluation")
         views = refine_series(shown, "/refinement")
-        rec = Recording(out / "recording.rrd", recording_id("refine"), phases, views)
+        rec = Recording(RunFolder(out).recording, recording_id("refine"), phases, views)
     with contextlib.ExitStack() as stack:
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:

@@ -46,6 +46,7 @@ from jaxcal.calib.recording import TIMELINE
 # the run folder's plumbing, shared with the procedure's own collections
 from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.refine.data import screen_guess_of, touches_of
 from jaxcal.refine.params import check_groups
@@ -175,7 +176,7 @@ def collect_active(
             "resume it with the strategy it was started with"
         )
     ds = run_session(out, opts, config, record, progress, confirm, lambda c: _run(c, config, task))
-    ds.save(out / "dataset.parquet")
+    ds.save(RunFolder(out).dataset)
     return ds
 
 

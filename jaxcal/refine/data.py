@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.data.dataset import CalibrationDataset, from_nico
+from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.model import TouchData
@@ -23,8 +24,8 @@ def load_dataset(path) -> CalibrationDataset:
     if path.is_file() and path.suffix == ".parquet":
         return CalibrationDataset.load(path)
     if path.is_dir():
-        if (path / "dataset.parquet").is_file():
-            return CalibrationDataset.load(path / "dataset.parquet")
+        if RunFolder(path).dataset.is_file():
+            return CalibrationDataset.load(RunFolder(path).dataset)
         for root in (path / "model1" / "2seconds", path / "2seconds", path):
             if root.is_dir() and any(root.rglob("*_cartesian_targets.txt")):
                 return from_nico(root, duration_s=2.0)
