@@ -283,3 +283,28 @@ def test_the_checker_finds_a_planted_run_folder_name(tmp_path):
     target.write_text(target.read_text() + '\n\nSAVED = "dataset.parquet"\n')
     found = run_folder_names(copy)
     assert len(found) == 1 and found[0].startswith("refine/job.py"), found
+
+
+def may_import_line(package: str) -> str:
+    """The line a package's ``__init__`` docstring gives for what it may import: its own layer's
+    other packages and every lower layer's (public names; the root's private modules serve all)."""
+    mine = layer_of(package)
+    names = [
+        n
+        for i, layer in enumerate(LAYERS)
+        if i >= mine
+        for n in layer
+        if n != package and not n.startswith("_")
+    ]
+    return "May import (tests/test_architecture.py): " + ", ".join(names) + "."
+
+
+def test_each_package_says_what_it_may_import():
+    """A maintainer reads a package's place in the layers in its own docstring."""
+    wrong = {}
+    for init in sorted(PACKAGE.glob("*/__init__.py")):
+        package = init.parent.name
+        doc = " ".join((ast.get_docstring(ast.parse(init.read_text())) or "").split())
+        if may_import_line(package) not in doc:
+            wrong[package] = may_import_line(package)
+    assert not wrong, wrong

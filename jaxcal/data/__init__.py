@@ -1,1 +1,4 @@
-"""Readers of recorded data."""
+"""Readers of recorded data.
+
+May import (tests/test_architecture.py): kinematics, robot, modelio, geometry, errors, paths,
+fileio."""

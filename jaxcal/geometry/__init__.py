@@ -1,5 +1,7 @@
 """The shared vocabulary of calibration, models and refinement: the screen frame (touch pixels
-<-> simulator frame) and the height grid. Pure numpy/JAX; imports nothing of jaxcal but errors."""
+<-> simulator frame) and the height grid. Pure numpy/JAX; imports nothing of jaxcal but errors.
+
+May import (tests/test_architecture.py): errors, paths, fileio."""
 
 from jaxcal.geometry.heights import HeightGrid as HeightGrid
 from jaxcal.geometry.heights import bilinear as bilinear

@@ -1,4 +1,6 @@
-"""Pure-JAX kinematics: forward kinematics (chain and MJX), Jacobians, batched IK."""
+"""Pure-JAX kinematics: forward kinematics (chain and MJX), Jacobians, batched IK.
+
+May import (tests/test_architecture.py): robot, modelio, data, geometry, errors, paths, fileio."""
 
 from jaxcal.kinematics.fk import ForwardKinematics as ForwardKinematics
 from jaxcal.kinematics.ik import IKOptions as IKOptions

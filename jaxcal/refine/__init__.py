@@ -3,7 +3,10 @@ kinematics (joint offsets and gains, link origins, the fingertip, the screen's p
 pitch), with priors in physical units.
 
 The names load on first use (:mod:`jaxcal._lazy`): the command line reads the parameter groups
-of :mod:`jaxcal.refine.params` without importing JAX."""
+of :mod:`jaxcal.refine.params` without importing JAX.
+
+May import (tests/test_architecture.py): models, fleet, calib, backends, kinematics, robot,
+modelio, data, geometry, errors, paths, fileio."""
 
 from typing import TYPE_CHECKING
 

@@ -1,4 +1,7 @@
-"""Robot descriptions: NICO constants and MuJoCo model loading."""
+"""Robot descriptions: NICO constants and MuJoCo model loading.
+
+May import (tests/test_architecture.py): kinematics, modelio, data, geometry, errors, paths,
+fileio."""
 
 from jaxcal.robot import constants as constants
 from jaxcal.robot.model import RobotModel as RobotModel
