@@ -117,6 +117,15 @@ def test_no_module_above_the_size_limit():
     assert not check(PACKAGE).big
 
 
+def planted_copy(tmp_path: Path, module: str, planted: str) -> Path:
+    """A copy of the package with ``planted`` appended to ``module``."""
+    copy = tmp_path / "jaxcal"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    target = copy / module
+    target.write_text(target.read_text() + "\n" + planted)
+    return copy
+
+
 @pytest.mark.parametrize(
     "module, planted",
     [
@@ -126,8 +135,7 @@ def test_no_module_above_the_size_limit():
     ],
 )
 def test_the_checker_finds_a_planted_upward_import(tmp_path, module, planted):
-    copy = tmp_path / "jaxcal"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    copy = planted_copy(tmp_path, module, "")
     before = set(check(copy).upward)
     target = copy / module
     target.write_text(target.read_text() + "\n" + planted)
@@ -191,11 +199,7 @@ def test_no_module_uses_another_packages_private_names():
     ],
 )
 def test_the_checker_finds_a_planted_private_reach_in(tmp_path, module, planted):
-    copy = tmp_path / "jaxcal"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    target = copy / module
-    target.write_text(target.read_text() + "\n" + planted)
-    found = private_reach_ins(copy)
+    found = private_reach_ins(planted_copy(tmp_path, module, planted))
     assert len(found) == 1 and found[0].startswith(module), found
 
 
@@ -228,13 +232,8 @@ def test_only_entry_points_switch_float64_on():
 
 
 def test_the_checker_finds_a_planted_float64_switch(tmp_path):
-    copy = tmp_path / "jaxcal"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    target = copy / "refine" / "job.py"
-    target.write_text(
-        target.read_text() + '\n\ndef _x():\n    jax.config.update("jax_enable_x64", True)\n'
-    )
-    found = float64_switches(copy)
+    planted = '\ndef _x():\n    jax.config.update("jax_enable_x64", True)\n'
+    found = float64_switches(planted_copy(tmp_path, "refine/job.py", planted))
     assert len(found) == 1 and found[0].startswith("refine/job.py"), found
 
 
@@ -277,11 +276,9 @@ def test_run_folder_file_names_live_in_one_module():
 
 
 def test_the_checker_finds_a_planted_run_folder_name(tmp_path):
-    copy = tmp_path / "jaxcal"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    target = copy / "refine" / "job.py"
-    target.write_text(target.read_text() + '\n\nSAVED = "dataset.parquet"\n')
-    found = run_folder_names(copy)
+    found = run_folder_names(
+        planted_copy(tmp_path, "refine/job.py", '\nSAVED = "dataset.parquet"\n')
+    )
     assert len(found) == 1 and found[0].startswith("refine/job.py"), found
 
 
