@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from jaxcal.calib import targets as T
-from jaxcal.calib import workspace as W
 from jaxcal.data.dataset import CalibrationDataset, from_nico
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.geometry import workspace as W
 from jaxcal.geometry.heights import HeightGrid, bilinear
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.models import M1
@@ -222,7 +222,7 @@ def test_largest_rectangle_equals_brute_force():
 def test_largest_triangle_of_points_equals_brute_force():
     from itertools import combinations
 
-    from jaxcal.calib.workspace import largest_triangle_of
+    from jaxcal.geometry.workspace import largest_triangle_of
 
     rng = np.random.default_rng(4)
     pts = rng.uniform(0, 100, (40, 2))

@@ -329,9 +329,9 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     from the touches and read-backs."""
     import jaxcal
     from jaxcal.backends.twin import make_twin
-    from jaxcal.calib import workspace as W
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
+    from jaxcal.geometry import workspace as W
     from jaxcal.robot.scene import nominal_screen_frame
 
     arm, screen = make_twin()

@@ -13,10 +13,10 @@ import jaxcal
 from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.calib.reach import FingerReach
 from jaxcal.calib.targets import spread_targets
-from jaxcal.calib.workspace import compute_workspace
 from jaxcal.cli import main as cli
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError
+from jaxcal.geometry.workspace import compute_workspace
 from jaxcal.modelio import lint_model
 from jaxcal.refine import Refinement, TouchModel
 from jaxcal.refine.errormap import _DRAWS, error_map

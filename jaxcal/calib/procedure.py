@@ -32,11 +32,11 @@ from jaxcal.calib.config import CalibrationConfig as CalibrationConfig
 from jaxcal.calib.journal import JournaledIO
 from jaxcal.calib.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
 from jaxcal.calib.search import ReferenceSearch, taught_points
-from jaxcal.calib.workspace import Workspace, compute_workspace, largest_triangle
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, LimitError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
+from jaxcal.geometry.workspace import Workspace, compute_workspace, largest_triangle
 
 #: The caller's choice of how touch pixels become simulator targets, built from the located
 #: screen and the measured height grid: ``target_map(screen, heights)`` returns a function

@@ -13,10 +13,10 @@ import dataclasses
 
 import numpy as np
 
-from jaxcal.calib.workspace import Workspace
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.geometry.workspace import Workspace
 
 QUADRANTS = ("Q1", "Q2", "Q3", "Q4")
 

@@ -1,5 +1,6 @@
 """The shared vocabulary of calibration, models and refinement: the screen frame (touch pixels
-<-> simulator frame) and the height grid. Pure numpy/JAX; imports nothing of jaxcal but errors.
+<-> simulator frame), the height grid and the workspace (the reachable part of the screen).
+Arrays in, arrays out; imports nothing of jaxcal but errors.
 
 May import (tests/test_architecture.py): errors, paths, fileio."""
 

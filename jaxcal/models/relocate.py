@@ -30,8 +30,8 @@ import numpy as np
 import optimistix as optx
 from scipy.spatial import ConvexHull, QhullError
 
-from jaxcal.calib.workspace import largest_triangle_of
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.geometry.workspace import largest_triangle_of
 from jaxcal.models.inputs import InputDomain, check_px_shape
 
 MIN_TOUCHES = 3

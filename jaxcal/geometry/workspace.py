@@ -1,9 +1,10 @@
-"""Step 1 of the procedure: the reachable part of the screen.
+"""The reachable part of the screen (the procedure's step 1), as geometry: a polygon in pixels
+from a mask of reachable grid pixels, the margin tests, the largest triangle inside it.
 
-The workspace is computed by IK over a pixel grid of the located screen: a pixel is reachable
-when the fingertip can be put on the screen there *and* above it (the approach height), within
-the arm's joint limits. It is reported as a polygon in pixels. The reference points of step 2
-are the corners of the largest triangle inside it.
+:func:`compute_workspace` fills the mask by IK over a pixel grid of the located screen (any
+solver with ``solve``: the procedure gives its finger reach): a pixel is reachable when the
+fingertip can be put on the screen there *and* above it (the approach height), within the arm's
+joint limits. The reference points of step 2 are the corners of the largest triangle inside.
 """
 
 from __future__ import annotations
