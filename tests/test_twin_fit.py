@@ -9,9 +9,9 @@ import pytest
 import jaxcal.experiments.twin_fit as T
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.reality import TwinReality
-from jaxcal.backends.twin.replay import NOISE_BASE, train_mask
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.errors import InvalidValueError
+from jaxcal.experiments.twin_replay import NOISE_BASE, train_mask
 from jaxcal.refine import GROUPS
 
 

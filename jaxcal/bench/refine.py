@@ -37,11 +37,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.backends.twin.replay import NOISE_BASE
 from jaxcal.bench._common import emit, timeit
 from jaxcal.data.dataset import from_nico
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.experiments.twin_fit import fit_geometry
+from jaxcal.experiments.twin_replay import NOISE_BASE
 from jaxcal.models.fitting import nico_grid
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of

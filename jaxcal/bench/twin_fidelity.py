@@ -40,11 +40,11 @@ from scipy.stats import ks_2samp
 
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.backends.twin.replay import replay, replay_goals, train_mask
 from jaxcal.bench._common import emit
 from jaxcal.cli.options import add_profile
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
+from jaxcal.experiments.twin_replay import replay, replay_goals, train_mask
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import locate_screen
 from jaxcal.geometry.workspace import largest_triangle_of

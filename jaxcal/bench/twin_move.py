@@ -1,7 +1,7 @@
 """``python -m jaxcal.bench twin_move``: wall time of the twin's 2-s moves (``make_twin()``'s
 ``arm.move_to(q, 2.0)``, MuJoCo stepped in simulated time), and what of it is ``mj_step``.
 
-The moves are those of :func:`jaxcal.backends.twin.replay.replay_goals` on recorded 2-s goals of
+The moves are those of :func:`jaxcal.experiments.twin_replay.replay_goals` on recorded 2-s goals of
 the real NICO (nico-2d-calibration, ``--goals`` rows spread over the 245): from ``home`` to a
 pose 3 cm above the goal and down onto the screen; a move that gives a touch counts as a
 "touch" move, the others as "air" moves. Each measurement is a fresh Python process running
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.backends.twin.replay import approach_poses
 from jaxcal.bench._common import emit
 from jaxcal.data.nico2d import load_2s_runs
+from jaxcal.experiments.twin_replay import approach_poses
 
 #: the checkout this module belongs to (its ``jaxcal`` package's parent)
 HERE = Path(__file__).resolve().parents[2]

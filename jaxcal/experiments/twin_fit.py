@@ -16,7 +16,7 @@ Three stages, reproducible with ``python -m jaxcal.experiments.twin_fit -o PROFI
    standard deviation weighs as much as :data:`PRIOR_ROW_MM` = 0.3 mm of error on every row:
    the residual settings' touch noise is ``0.3 mm * sqrt(rows)`` (3.35 mm for the 125 training
    rows), the priors keep their physical standard deviations.
-2. **Servos** (:func:`jaxcal.backends.twin.replay.tune_servos`): each servo's margin set until
+2. **Servos** (:func:`jaxcal.experiments.twin_replay.tune_servos`): each servo's margin set until
    the twin's per-joint median |goal - read-back| over the 245 two-second goals matches the real
    one (stiffer where the twin errs more even without margin).
 3. **Contacts** (:func:`refine_on_contacts`): the geometry fitted again on the joints at which
@@ -44,9 +44,9 @@ from scipy.spatial.transform import Rotation
 from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
-from jaxcal.backends.twin.replay import NOISE_BASE, replay_goals, train_mask, tune_servos
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
 from jaxcal.errors import InvalidValueError, run_command
+from jaxcal.experiments.twin_replay import NOISE_BASE, replay_goals, train_mask, tune_servos
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine import (
     GROUPS,
