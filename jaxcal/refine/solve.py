@@ -173,8 +173,9 @@ class Refinement:
         )
 
     def _steppers(self) -> dict:
-        """The LM solver's init / step / terminate / postprocess, jitted (built once)."""
-        if getattr(self, "_step_fns", None) is None:
+        """The LM solver's init / step / terminate / postprocess, jitted: built once for every
+        refinement that shares this one's compiled fit (:func:`_shared_programs`)."""
+        if "steps" not in self._programs:
             s = self.solver
             solver = s.levenberg_marquardt()
             m = self.model
@@ -204,14 +205,14 @@ class Refinement:
                 r = fn(y, args)[0]
                 return 0.5 * jnp.sum(r * r)
 
-            self._step_fns = {
+            self._programs["steps"] = {
                 "init": eqx.filter_jit(init),
                 "step": eqx.filter_jit(step),
                 "terminate": eqx.filter_jit(terminate),
                 "postprocess": eqx.filter_jit(postprocess),
                 "cost": eqx.filter_jit(cost),
             }
-        return self._step_fns
+        return self._programs["steps"]
 
     def initial(self) -> dict:
         """The start of a fit: every group at its prior mean."""
