@@ -95,21 +95,22 @@ def _run_child(phase: str, out: Path, args) -> dict:
 
 
 def _read_back(out: Path) -> dict:
+    folder = RunFolder(out)
     t0 = time.perf_counter()
-    records, _ = read_journal(RunFolder(out).journal)
+    records, _ = read_journal(folder.journal)
     journal_s = time.perf_counter() - t0
-    ds = CalibrationDataset.load(RunFolder(out).dataset)
-    found = read_recording(RunFolder(out).recording)["entities"]
+    ds = CalibrationDataset.load(folder.dataset)
+    found = read_recording(folder.recording)["entities"]
     rows = {
         k: len(found.get(f"/px/collection/{k}", {}).get("@touch", [])) for k in ("touch", "miss")
     }
     return {
         "journal_records": len(records),
         "journal_touch_records": sum(r.get("kind") == "touch" for r in records),
-        "journal_mib": (RunFolder(out).journal).stat().st_size / 2**20,
+        "journal_mib": folder.journal.stat().st_size / 2**20,
         "journal_read_s": journal_s,
         "dataset_rows": len(ds),
-        "recording_mib": RunFolder(out).recording.stat().st_size / 2**20,
+        "recording_mib": folder.recording.stat().st_size / 2**20,
         "recording_touch_rows": rows["touch"],
         "recording_miss_rows": rows["miss"],
         "recording_rows": rows["touch"] + rows["miss"],  # one per touch: dataset_rows

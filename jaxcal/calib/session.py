@@ -51,7 +51,8 @@ def prepare_run(
     (``resume``) or written (a new run). For the collection functions (:func:`calibrate`,
     :func:`evaluate`, :func:`collect_spread`, ``jaxcal.refine.active.collect_active``)."""
     require_float64("a calibration run (the procedure's IK and target maps)")  # before any file
-    run_file, journal_path = RunFolder(out).run_file, RunFolder(out).journal
+    folder = RunFolder(out)
+    run_file, journal_path = folder.run_file, folder.journal
     if resume:
         if not run_file.exists():
             raise InvalidValueError(f"--resume: {out} holds no run (no run.json)")
@@ -88,7 +89,8 @@ def run_session(
 ):
     """Open the backend, the journal and the recording (``record``: True, False, or a run's
     :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
-    journal_path = RunFolder(out).journal
+    folder = RunFolder(out)
+    journal_path = folder.journal
     backend = (open_with or open_backend)(opts)
     journal = Journal(journal_path)
     try:
@@ -104,8 +106,8 @@ def run_session(
         if isinstance(record, Recording):  # one phase of the caller's recording
             recorder = record.phase(phase, load_nico())
         elif record:
-            rid = json.loads(RunFolder(out).run_file.read_text()).get("recording_id")
-            own = Recording(RunFolder(out).recording, rid or recording_id(out.name), (phase,))
+            rid = json.loads(folder.run_file.read_text()).get("recording_id")
+            own = Recording(folder.recording, rid or recording_id(out.name), (phase,))
             recorder = own.phase(phase, load_nico())
         try:
             cal = Calibration(

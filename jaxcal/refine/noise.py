@@ -7,6 +7,8 @@ over a fleet)."""
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -37,10 +39,8 @@ def refit_at_noise(refinement: Refinement, data: TouchData, scatter=None, iterat
     step by step into ``iterations`` (an :class:`~jaxcal.refine.job.IterationLog`) if given.
     The second fit reuses the first's compiled program (the noise is one of its arguments)."""
     first = refinement.fit(data)
-    if scatter is None:
-        noise = float(noise_estimate_mm(refinement.model, first.theta, data))
-    else:
-        noise = max(float(scatter(first.theta, data)), MIN_NOISE_MM)
+    scatter = functools.partial(scatter_mm, refinement.model) if scatter is None else scatter
+    noise = max(float(scatter(first.theta, data)), MIN_NOISE_MM)
     ref = refinement.with_noise(noise)
     init = second_start(ref.model, {}, first.theta)
     if iterations is None:
