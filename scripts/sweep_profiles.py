@@ -22,6 +22,8 @@ import time
 import traceback
 from pathlib import Path
 
+from jaxcal.backends.open import BackendSpec
+
 STEPS = {"locate": "step 1 (locate)", "heights": "height grid", "touch": "touches"}
 
 
@@ -80,14 +82,13 @@ def run_one(job: tuple) -> dict:
         if step1:
             _locate_only(profile_path, run, progress)
         else:
-            from jaxcal.calib.run import calibrate
             from jaxcal.models.m1 import M1
+            from jaxcal.runs.collect import calibrate
 
             result = calibrate(
                 run,
-                "twin",
+                BackendSpec("twin", profile=str(profile_path)),
                 target_map=M1.from_calibration,
-                profile=str(profile_path),
                 record=record,
                 progress=progress,
             )

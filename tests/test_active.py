@@ -12,16 +12,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.calib import journal as J
 from jaxcal.cli import main as cli
 from jaxcal.errors import InvalidValueError
 from jaxcal.experiments.active import run as run_experiment
 from jaxcal.refine import Refinement, TouchData, TouchModel
-from jaxcal.refine import active as A
 from jaxcal.refine import selection as S
-from jaxcal.refine.active import collect_active
 from jaxcal.refine.errormap import predicted_error, touch_jacobian
 from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.runs import active as A
+from jaxcal.runs.active import ActiveSettings, collect_active
 
 BUDGET, SEEDS, GRID = 6, 4, (8, 5)
 
@@ -169,7 +170,8 @@ def test_padding_adds_nothing_to_the_fit(nico):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("active") / "run"
-    ds = collect_active(out, "twin", budget=BUDGET, seed_touches=SEEDS, candidates=GRID, seed=0)
+    settings = ActiveSettings(BUDGET, SEEDS, candidates=GRID)
+    ds = collect_active(out, BackendSpec("twin", seed=0), settings=settings)
     return out, ds
 
 
@@ -269,21 +271,21 @@ def test_a_journaled_choice_is_checked_before_it_is_replayed(reference):
 
 def test_bad_settings_are_refused_with_the_valid_choices(tmp_path, capsys):
     with pytest.raises(InvalidValueError, match=r"budget \(3 touches\) is smaller than the seed"):
-        collect_active(tmp_path / "a", budget=3, seed_touches=4)
+        collect_active(tmp_path / "a", settings=ActiveSettings(3, seed_touches=4))
     assert not (tmp_path / "a").exists()  # refused before anything was made
     with pytest.raises(InvalidValueError, match="valid choices.*d_optimal"):
-        collect_active(tmp_path / "b", budget=10, criterion="biggest")
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, criterion="biggest"))
     with pytest.raises(InvalidValueError, match="valid choices.*random"):
-        collect_active(tmp_path / "b", budget=10, seed_targets="corners")
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, seed_targets="corners"))
     with pytest.raises(InvalidValueError, match="stop_mm"):
-        collect_active(tmp_path / "b", budget=10, stop_mm=-1.0)
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, stop_mm=-1.0))
     with pytest.raises(InvalidValueError, match="candidates"):
-        collect_active(tmp_path / "b", budget=10, candidates=(1, 5))
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, candidates=(1, 5)))
     with pytest.raises(InvalidValueError, match="min_gap_mm"):
-        collect_active(tmp_path / "b", budget=10, min_gap_mm=-2.0)
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, min_gap_mm=-2.0))
     with pytest.raises(InvalidValueError, match=r"spread must be in \[0, 1\]"):
-        collect_active(tmp_path / "b", budget=10, spread=1.5)
-    with pytest.raises(InvalidValueError, match="needs a budget"):
+        collect_active(tmp_path / "b", settings=ActiveSettings(10, spread=1.5))
+    with pytest.raises(InvalidValueError, match=r"needs settings=ActiveSettings\(budget=N"):
         collect_active(tmp_path / "b")
     spread = tmp_path / "spread"
     spread.mkdir()
@@ -312,7 +314,7 @@ def test_the_active_experiment_writes_one_recording_of_every_strategy_phase(tmp_
     """``python -m jaxcal.experiments.active --record`` in small: one strategy, one touch
     count. One recording holds its collection and its evaluation under the strategy's names,
     the evaluation's touches after the collection's, nothing empty."""
-    from jaxcal.calib.recording import read_recording
+    from jaxcal.recording.run_recording import read_recording
 
     out = tmp_path / "active"
     r = run_experiment(

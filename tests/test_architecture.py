@@ -14,6 +14,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxcal"
 #: Top to bottom. A module may import its own layer and any lower one, never a higher one.
 LAYERS = (
     ("cli", "experiments", "bench", "__main__"),
+    ("runs",),
+    ("recording",),
     ("models", "refine", "fleet"),
     ("calib",),
     ("backends",),
@@ -155,7 +157,7 @@ def _private(name: str) -> bool:
 
 def private_reach_ins(package: Path) -> list[str]:
     """Uses of a private name (``_x``) that another top-level package defines: imported from it
-    (``from jaxcal.calib.run import _x``), or an attribute (``obj._x``, not on ``self`` or
+    (``from jaxcal.runs.collect import _x``), or an attribute (``obj._x``, not on ``self`` or
     ``cls``) that only other packages define (a method, a class, or ``self._x = ...``). The
     root's own private modules (``jaxcal._cache``) serve every package."""
     trees = {p: ast.parse(p.read_text()) for p in sorted(package.rglob("*.py"))}
@@ -195,7 +197,7 @@ def test_no_module_uses_another_packages_private_names():
     "module, planted",
     [
         ("fleet/fit.py", "from jaxcal.refine.solve import _FITS\n"),
-        ("refine/active.py", "def _peek(cal):\n    return cal._mj_data\n"),
+        ("runs/active.py", "def _peek(cal):\n    return cal._mj_data\n"),
     ],
 )
 def test_the_checker_finds_a_planted_private_reach_in(tmp_path, module, planted):
@@ -233,8 +235,8 @@ def test_only_entry_points_switch_float64_on():
 
 def test_the_checker_finds_a_planted_float64_switch(tmp_path):
     planted = '\ndef _x():\n    jax.config.update("jax_enable_x64", True)\n'
-    found = float64_switches(planted_copy(tmp_path, "refine/job.py", planted))
-    assert len(found) == 1 and found[0].startswith("refine/job.py"), found
+    found = float64_switches(planted_copy(tmp_path, "runs/refine_job.py", planted))
+    assert len(found) == 1 and found[0].startswith("runs/refine_job.py"), found
 
 
 #: ``# fmt: skip`` markers the package may hold (each with its reason on the line above)
@@ -252,18 +254,18 @@ def test_few_format_exemptions():
     assert len(marks) <= MAX_FMT_SKIPS, marks
 
 
-#: the file names of a run folder, which only ``data/runfolder.py`` spells out
+#: the file names of a run folder, which only ``runs/folder.py`` spells out
 RUN_FOLDER_FILES = ("run.json", "journal.jsonl", "dataset.parquet", "recording.rrd", "summary.json")
 #: modules that name a file of the same name in another kind of folder, and why
 OTHER_FOLDERS = {"bench/suite.py": "the benchmark suite's summary of its records"}
 
 
 def run_folder_names(package: Path) -> list[str]:
-    """String constants that are a run folder's file name, outside ``data/runfolder.py``."""
+    """String constants that are a run folder's file name, outside ``runs/folder.py``."""
     found = []
     for path in sorted(package.rglob("*.py")):
         rel = str(path.relative_to(package))
-        if rel in ("data/runfolder.py", *OTHER_FOLDERS):
+        if rel in ("runs/folder.py", *OTHER_FOLDERS):
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Constant) and node.value in RUN_FOLDER_FILES:
@@ -277,9 +279,9 @@ def test_run_folder_file_names_live_in_one_module():
 
 def test_the_checker_finds_a_planted_run_folder_name(tmp_path):
     found = run_folder_names(
-        planted_copy(tmp_path, "refine/job.py", '\nSAVED = "dataset.parquet"\n')
+        planted_copy(tmp_path, "runs/refine_job.py", '\nSAVED = "dataset.parquet"\n')
     )
-    assert len(found) == 1 and found[0].startswith("refine/job.py"), found
+    assert len(found) == 1 and found[0].startswith("runs/refine_job.py"), found
 
 
 def may_import_line(package: str) -> str:

@@ -77,8 +77,8 @@ def test_model_files_truncated_foreign_newer_or_of_another_robot(tmp_path):
 
 def test_a_model_of_another_robot_is_refused_before_the_run(tmp_path):
     from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-    from jaxcal.calib.run import evaluate
     from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.runs.collect import evaluate
 
     path = save_model(tmp_path / "m1.eqx", M1.fit(PX, PX / 5000.0, GRID), robot_sha256="b" * 64)
     collection = CalibrationResult(nominal_screen_frame(), None, None, 0, _dataset())
@@ -180,7 +180,7 @@ def test_float64_computations_called_in_float32_name_the_line_to_add(tmp_path):
 import jaxcal, jax
 from pathlib import Path
 from jaxcal.errors import Float64Required
-from jaxcal.calib.run import calibrate
+from jaxcal.runs.collect import calibrate
 from jaxcal.models import M1
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.refine import Refinement, TouchModel

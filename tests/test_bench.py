@@ -55,7 +55,7 @@ def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
 def test_predictor_benchmark_reports_latencies(nico_dataset_path):
     from scipy.spatial import Delaunay
 
-    from jaxcal.models.fitting import training_data
+    from jaxcal.runs.training import training_data
 
     record = _run("predictor", "--quick")
     keys = ("jit_one_us", "jit_batch1000_us", "eager_one_us", "checked_one_us", "checked_batch_us")

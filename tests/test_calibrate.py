@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 import jaxcal
+from jaxcal.backends.open import BackendSpec
 from jaxcal.calib import journal as J
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError
 from jaxcal.models.m1 import M1
+from jaxcal.runs.collect import calibrate
 
 SMALL = CalibrationConfig(
     grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
@@ -218,7 +219,7 @@ def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):
 
 
 def test_recording_holds_the_steps_and_values(reference):
-    from jaxcal.calib.recording import read_recording
+    from jaxcal.recording.run_recording import read_recording
 
     out, result = reference
     got = read_recording(out / "recording.rrd")
@@ -389,7 +390,7 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
-    from jaxcal.calib.reach import WORKSPACE_TOL_M, hand_clearance
+    from jaxcal.kinematics.reach import WORKSPACE_TOL_M, hand_clearance
     from jaxcal.robot.scene import nominal_screen_frame
 
     arm, screen = make_twin()
@@ -461,7 +462,7 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
 
 
 def test_evaluation_target_counts_are_checked_before_anything_runs(tmp_path):
-    from jaxcal.calib.run import evaluate
+    from jaxcal.runs.collect import evaluate
 
     for bad in (6, -4, 2.0):
         with pytest.raises(InvalidValueError, match=r"n_random must be a multiple of 4.*quadrant"):
@@ -514,8 +515,8 @@ def test_touch_faults_through_evdev_are_skipped_or_pressed_again(tmp_path):
 
     steady = default_profile().replace(joints={"readback_noise_rad": [0.0] * 6})
     profile = str(steady.save(tmp_path / "steady.toml"))
-    kw = dict(target_map=M1.from_calibration, profile=profile)
-    ref = calibrate(tmp_path / "ref", "twin", SMALL, **kw)
+    twin = BackendSpec("twin", profile=profile)
+    ref = calibrate(tmp_path / "ref", twin, SMALL, target_map=M1.from_calibration)
     rig = evdev_rig(tmp_path, profile=steady)
     faults = {1: "double", 2: "ghost", 3: "lost_up", 5: "syn_dropped", 8: "unplug"}
 

@@ -15,16 +15,15 @@ from jaxcal.backends.dynamixel import (
     CommError,
     DynamixelArm,
     KinematicServos,
-    MotorConfig,
     ServoError,
     ServoFault,
     VirtualBus,
     table_for,
 )
-from jaxcal.backends.dynamixel.motor_config import Motor
 from jaxcal.errors import HardwareError, InvalidValueError, LimitError
 from jaxcal.paths import shared_path
 from jaxcal.robot.constants import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, MOTORS, TICK_RAD
+from jaxcal.robot.servo_table import Motor, MotorConfig
 
 CFG = MotorConfig.default()
 TIME_SCALE = 20.0  # a 1 s move takes 50 ms of wall time

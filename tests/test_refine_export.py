@@ -10,14 +10,21 @@ import pytest
 from conftest import require_shared
 
 import jaxcal
-from jaxcal.backends.dynamixel.motor_config import MotorConfig, joint_to_ticks, ticks_to_joint
 from jaxcal.bench.refine import REAL_GROUPS
 from jaxcal.data.dataset import from_nico
 from jaxcal.modelio import lint_model
 from jaxcal.paths import nico_dataset, shared_path
 from jaxcal.refine import ResidualSettings, TouchModel
-from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of
-from jaxcal.refine.export import (
+from jaxcal.refine.data import screen_guess_of, touches_of
+from jaxcal.refine.iterations import forward_errors_mm
+from jaxcal.refine.noise import fit_with_noise
+from jaxcal.refine.observe import observe, plausibility
+from jaxcal.refine.params import GROUPS, parse_groups
+from jaxcal.robot import RobotModel
+from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks, ticks_to_joint
+from jaxcal.runs.export import (
     ExportRefused,
     check_exportable,
     motor_offsets,
@@ -25,13 +32,7 @@ from jaxcal.refine.export import (
     write_motor_config,
     write_params_json,
 )
-from jaxcal.refine.job import forward_errors_mm, plausibility
-from jaxcal.refine.noise import fit_with_noise
-from jaxcal.refine.observe import observe
-from jaxcal.refine.params import GROUPS, parse_groups
-from jaxcal.robot import RobotModel
-from jaxcal.robot.constants import NICO_ARM_XML
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.runs.folder import load_dataset
 
 DEG = np.pi / 180
 

@@ -10,19 +10,19 @@ import pytest
 from refine_synth import DEG, synthetic_touches, truth_theta
 
 import jaxcal
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.reach import FingerReach
 from jaxcal.calib.targets import spread_targets
 from jaxcal.cli import main as cli
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.workspace import compute_workspace
+from jaxcal.kinematics.reach import FingerReach
 from jaxcal.modelio import lint_model
 from jaxcal.refine import Refinement, TouchModel
 from jaxcal.refine.errormap import _DRAWS, error_map
 from jaxcal.refine.params import parameter_names, parse_groups
 from jaxcal.refine.targets import RefinedTargets, load_refined
 from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.servo_table import MotorConfig
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from jaxcal.models import M1
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.relocate import Relocation, fit_relocation, relocated, spanning_touches
-from jaxcal.models.relocate_files import read_session, relocate_model
+from jaxcal.runs.relocation import read_session, relocate_model
 
 RES = (1920, 1080)
 # flat, of the real grid session's shape (4 x 9), so that one compiled fit serves both M1s here

@@ -16,11 +16,11 @@ from hypothesis import strategies as st
 from jaxcal.backends.dynamixel import (
     DynamixelArm,
     KinematicServos,
-    MotorConfig,
     VirtualBus,
     table_for,
 )
 from jaxcal.errors import HardwareError, LimitError
+from jaxcal.robot.servo_table import MotorConfig
 
 CFG = MotorConfig.default()
 TIME_SCALE = 40.0  # a 1 s move takes 25 ms of wall time

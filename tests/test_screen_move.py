@@ -6,6 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile, make_twin, random_profile
 from jaxcal.backends.twin.moves import MOVE_SHIFT_CLIP_M
 from jaxcal.backends.twin.profile import TwinProfile
@@ -13,10 +14,10 @@ from jaxcal.backends.twin.servos import TwinServos
 from jaxcal.calib import journal as J
 from jaxcal.calib.checks import CHECK_MM, ScreenMovedError
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import collect_spread
 from jaxcal.cli import main
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError
+from jaxcal.runs.collect import collect_spread
+from jaxcal.runs.folder import RunFolder
 
 #: the default profile's id (models/README.md): a profile without moves keeps it
 DEFAULT_PROFILE_ID = "9bef03c51984"
@@ -40,8 +41,10 @@ def still(tmp_path_factory):
     """A small collection with checks on a steady twin, whose screen does not move."""
     out = tmp_path_factory.mktemp("still")
     profile = str(STEADY.save(out / "steady.toml"))
-    kw = dict(n_touches=N_TOUCHES, record=False, profile=profile)
-    return out / "run", collect_spread(out / "run", "twin", CHECKED, **kw)
+    twin = BackendSpec("twin", profile=profile)
+    return out / "run", collect_spread(
+        out / "run", twin, CHECKED, n_touches=N_TOUCHES, record=False
+    )
 
 
 def _records(out, kind):
@@ -213,7 +216,7 @@ def test_a_screen_moved_mid_run_stops_the_collection_and_resume_keeps_every_touc
     out = tmp_path / "run"
     kw = dict(n_touches=N_TOUCHES, record=False)
     with pytest.raises(ScreenMovedError, match=r"check after touch 2 .* mm .*--resume") as err:
-        collect_spread(out, "twin", CHECKED, profile=str(moved), **kw)
+        collect_spread(out, BackendSpec("twin", profile=str(moved)), CHECKED, **kw)
     # 10 mm in the plane, give or take the steady twin's 2.4 mm repeatability
     assert 7.5 < err.value.distance_mm < 12.5 and err.value.last_ok == 0
     assert "jaxcal relocate" in str(err.value)

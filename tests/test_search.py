@@ -9,16 +9,17 @@ import pytest
 
 import jaxcal
 from jaxcal.backends.base import Touchscreen
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile, make_twin, random_profile
 from jaxcal.calib import journal as J
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
-from jaxcal.calib.run import calibrate
 from jaxcal.calib.search import Attempt
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import HardwareError, InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame, estimate_frame
 from jaxcal.models.m1 import M1
 from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.runs.collect import calibrate
 
 #: profiles (seed, severity, drawn around the default), the search stage each one needs and the
 #: most the located plane may tilt [deg]; the first two stopped with "no touch at reference
@@ -122,10 +123,9 @@ def test_whole_procedure_on_a_profile_step_1_could_not_locate(tmp_path):
     path = _profile(3, 1.5).save(tmp_path / "p.toml")
     result = calibrate(
         tmp_path / "run",
-        "twin",
+        BackendSpec("twin", profile=str(path)),
         small,
         target_map=M1.from_calibration,
-        profile=str(path),
         record=False,
     )
     ds = result.dataset

@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal.backends.dynamixel import DynamixelArm, MotorConfig, ServoModel
+from jaxcal.backends.dynamixel import DynamixelArm, ServoModel
 from jaxcal.backends.twin import default_profile, make_twin
 from jaxcal.backends.twin import serve as twin_serve
 from jaxcal.backends.twin.serve import TwinServer, open_touchscreen
 from jaxcal.backends.twin.servos import TwinServos, bus_command
 from jaxcal.robot.constants import TICK_RAD
+from jaxcal.robot.servo_table import MotorConfig
 
 SEED = 3
 ROOT = Path(__file__).resolve().parents[1]

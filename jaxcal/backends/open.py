@@ -1,14 +1,12 @@
-"""The choice of a backend: :func:`open_backend` turns a backend spec (what ``jaxcal calibrate``
-and :func:`jaxcal.calib.run.calibrate` record in a run folder's ``run.json``) into an open arm
-and touchscreen.
+"""The choice of a backend: a :class:`BackendSpec` (what ``jaxcal calibrate`` and the collection
+functions of :mod:`jaxcal.runs` record in a run folder's ``run.json``) and :func:`open_backend`,
+which turns it into an open arm and touchscreen.
 
-Specs (a dict; unused keys may be None):
-
-- ``{"backend": "twin", "profile": PATH | None, "seed": INT | None, "session": INT}``: the NICO
+- ``BackendSpec("twin", profile=PATH | None, seed=INT | None, session=INT | None)``: the NICO
   digital twin (:func:`jaxcal.backends.twin.make_twin`; no profile: the default fitted one;
   ``session``, default 1: which session of the profile's screen moves this run is).
-- ``{"backend": "dynamixel", "port": DEVICE, "config": MOTOR_JSON, "touch": EVDEV_DEVICE,
-  "protocol": 1.0 | 2.0}``: the real arm on a Dynamixel bus and an evdev touchscreen.
+- ``BackendSpec("dynamixel", port=DEVICE, motor_config=MOTOR_JSON, touch=EVDEV_DEVICE,
+  protocol=1.0 | 2.0)``: the real arm on a Dynamixel bus and an evdev touchscreen.
 """
 
 from __future__ import annotations
@@ -26,6 +24,65 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.robot.scene import nominal_screen_frame
 
 BACKENDS = ("twin", "dynamixel")
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendSpec:
+    """Which backend a run opens, with its options (those another backend does not use stay
+    None). Stored in ``run.json`` as :meth:`to_dict` gives it; a resumed run reads it back."""
+
+    backend: str = "twin"
+    profile: str | None = None  # twin: profile TOML (None: the default fitted profile)
+    seed: int | None = None  # twin: noise seed (None: the profile's)
+    session: int | None = None  # twin: which session of the profile's screen moves (None: 1)
+    port: str | None = None  # dynamixel: the serial port
+    motor_config: str | None = None  # dynamixel: the motor-config JSON
+    touch: str | None = None  # dynamixel: the touchscreen's event device
+    protocol: float | None = None  # dynamixel: 1.0 or 2.0 (None: 1.0)
+
+    def __post_init__(self):
+        if self.profile is not None:  # a Path is stored as its string
+            object.__setattr__(self, "profile", str(self.profile))
+
+    @classmethod
+    def of(cls, backend: BackendSpec | str) -> BackendSpec:
+        """``backend`` as a spec: a spec as it is, a backend's name with no options."""
+        if isinstance(backend, cls):
+            return backend
+        if isinstance(backend, str):
+            return cls(backend)
+        raise InvalidValueError(
+            f"backend must be a BackendSpec or one of {', '.join(BACKENDS)}; got {backend!r}"
+        )
+
+    def to_dict(self) -> dict:
+        """The run file's form (``config``: the motor config; ``session`` and ``protocol`` only
+        when set, as run files had them before)."""
+        out = {
+            "backend": self.backend,
+            "profile": self.profile,
+            "seed": self.seed,
+            "port": self.port,
+            "touch": self.touch,
+            "config": self.motor_config,
+        }
+        if self.session is not None:
+            out["session"] = self.session
+        if self.protocol is not None:
+            out["protocol"] = self.protocol
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BackendSpec:
+        known = {"backend", "profile", "seed", "session", "port", "touch", "config", "protocol"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InvalidValueError(
+                f"backend spec: unknown keys {unknown}; valid: {', '.join(sorted(known))}"
+            )
+        d = dict(d)
+        d["motor_config"] = d.pop("config", None)
+        return cls(**d)
 
 
 @dataclasses.dataclass
@@ -66,40 +123,41 @@ DYNAMIXEL_OPTIONS = {
 }
 
 
-def check_spec(spec: dict) -> None:
+def check_spec(spec: BackendSpec) -> None:
     """What can be checked before anything is opened or a run folder made: the backend, its
     session, every option it needs (all the missing ones at once), the files it names."""
-    check_choice("backend", spec.get("backend"), BACKENDS)
-    check_backend_session(spec["backend"], spec.get("session"))
-    if spec["backend"] == "twin":
-        if spec.get("profile"):
-            TwinProfile.load(spec["profile"])
+    check_choice("backend", spec.backend, BACKENDS)
+    check_backend_session(spec.backend, spec.session)
+    if spec.backend == "twin":
+        if spec.profile:
+            TwinProfile.load(spec.profile)
         return
-    missing = [f"--{k} ({what})" for k, what in DYNAMIXEL_OPTIONS.items() if not spec.get(k)]
+    given = spec.to_dict()
+    missing = [f"--{k} ({what})" for k, what in DYNAMIXEL_OPTIONS.items() if not given[k]]
     if missing:
         raise InvalidValueError(f"backend 'dynamixel' needs {'; '.join(missing)}")
-    absent = [f"--{k} {spec[k]}" for k in DYNAMIXEL_OPTIONS if not Path(spec[k]).exists()]
+    absent = [f"--{k} {given[k]}" for k in DYNAMIXEL_OPTIONS if not Path(given[k]).exists()]
     if absent:
         raise InvalidValueError(f"no such file or device: {'; '.join(absent)}")
 
 
-def open_backend(spec: dict) -> OpenBackend:
+def open_backend(spec: BackendSpec) -> OpenBackend:
     """Open the backend ``spec`` names (see the module docstring)."""
     check_spec(spec)
-    session = check_backend_session(spec["backend"], spec.get("session"))
-    if spec["backend"] == "twin":
-        profile = TwinProfile.load(spec["profile"]) if spec.get("profile") else default_profile()
-        arm, screen = make_twin(profile, seed=spec.get("seed"), session=session)
-        meta = {"twin_profile_id": profile.id, "twin_seed": spec.get("seed")}
+    session = check_backend_session(spec.backend, spec.session)
+    if spec.backend == "twin":
+        profile = TwinProfile.load(spec.profile) if spec.profile else default_profile()
+        arm, screen = make_twin(profile, seed=spec.seed, session=session)
+        meta = {"twin_profile_id": profile.id, "twin_seed": spec.seed}
         if session != 1:  # (session 1: the metadata every run had before sessions existed)
             meta["twin_session"] = session
         return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
     from jaxcal.backends.evdev.screen import EvdevTouchscreen  # evdev: Linux only
 
-    arm = DynamixelArm(spec["port"], spec["config"], protocol=float(spec.get("protocol", 1.0)))
+    arm = DynamixelArm(spec.port, spec.motor_config, protocol=float(spec.protocol or 1.0))
     try:
-        screen = EvdevTouchscreen.open(spec["touch"])
+        screen = EvdevTouchscreen.open(spec.touch)
     except BaseException:
         arm.close()
         raise
-    return OpenBackend(arm, screen, {"port": spec["port"], "touch": spec["touch"]}, None, False)
+    return OpenBackend(arm, screen, {"port": spec.port, "touch": spec.touch}, None, False)

@@ -17,13 +17,13 @@ import numpy as np
 from jaxcal import fileio
 from jaxcal.bench import _fault_rigs as R
 from jaxcal.calib import journal as J
-from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.fileio import WriteError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models import io as model_io
 from jaxcal.models.m1 import M1
+from jaxcal.runs.collect import calibrate
+from jaxcal.runs.folder import RunFolder
 
 BOUND_S = 900.0  # a trial past this is a hang [s] (a bus trial takes about 2 min)
 #: ``jaxcal calibrate`` for :data:`~jaxcal.bench._fault_rigs.SMALL` on the twin

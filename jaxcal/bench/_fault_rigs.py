@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.backends.dynamixel import DynamixelArm
-from jaxcal.backends.open import OpenBackend
+from jaxcal.backends.open import BackendSpec, OpenBackend
 from jaxcal.backends.twin import default_profile, make_twin
 from jaxcal.backends.twin.faults import TwinEventScreen
 from jaxcal.backends.twin.serve import TwinServer
@@ -69,20 +69,20 @@ def bounded(seconds: float):
 
 
 def evdev_rig(workdir: Path, faults: dict | None = None, profile=None):
-    """``open_with`` for :func:`jaxcal.calib.run.calibrate`: the in-process twin (``profile``,
+    """``open_with`` for :func:`jaxcal.runs.collect.calibrate`: the in-process twin (``profile``,
     default: the default profile), its touches through evdev (``faults``: press index -> kind,
     shared and editable while it runs)."""
     count = {"n": 0}
     faults = {} if faults is None else faults
     profile = default_profile() if profile is None else profile
 
-    def open_with(spec: dict) -> OpenBackend:
-        arm, screen = make_twin(profile, seed=spec.get("seed"))
+    def open_with(spec: BackendSpec) -> OpenBackend:
+        arm, screen = make_twin(profile, seed=spec.seed)
         count["n"] += 1
         path = Path(workdir) / f"touch-{count['n']}.events"
         ev = TwinEventScreen(screen, path, faults, seed=SEED)
         open_with.screen = ev
-        meta = {"twin_profile_id": profile.id, "twin_seed": spec.get("seed")}
+        meta = {"twin_profile_id": profile.id, "twin_seed": spec.seed}
         return OpenBackend(arm, ev, {**meta, "touch": "evdev FIFO"}, nominal_screen_frame(), True)
 
     return open_with
@@ -103,7 +103,7 @@ class BusRig:
         self.server.stop()
         return False
 
-    def open_with(self, spec: dict) -> OpenBackend:
+    def open_with(self, spec: BackendSpec) -> OpenBackend:
         arm = DynamixelArm(self.server.serial_port, protocol=1.0, **DRIVER)
         screen = self.server.touchscreen()
         meta = {"twin_profile_id": default_profile().id, "served": "virtual bus + FIFO"}

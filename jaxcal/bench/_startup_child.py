@@ -48,7 +48,7 @@ monitoring.register_event_duration_secs_listener(_on_duration)  # before the sta
 monitoring.register_event_listener(_on_event)
 
 import jaxcal.experiments.common as common  # noqa: E402
-from jaxcal.calib import progress  # noqa: E402
+from jaxcal.cli import progress  # noqa: E402
 
 T_IMPORTED = time.perf_counter()
 

@@ -19,14 +19,15 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import calibrate
 from jaxcal.cli.options import add_profile
 from jaxcal.experiments.metrics import PAPER_TABLE1, error_stats, quadrants_of, screen_error_mm
 from jaxcal.models.m1 import M1
+from jaxcal.runs.collect import calibrate
 
 PAPER_M1 = {
     "source": "Gavura et al., Table 1 (2 s, random targets per quadrant) and Sec. 4.1 (grid)",
@@ -75,10 +76,9 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             result = calibrate(
                 base / f"m1-{d:g}s",
-                "twin",
+                BackendSpec("twin", profile=args.profile),
                 CalibrationConfig(duration_s=d),
                 target_map=M1.from_calibration,
-                profile=args.profile,
                 record=False,
             )
             runs[f"{d:g}s"] = {

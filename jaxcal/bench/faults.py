@@ -38,13 +38,13 @@ import time
 import jax
 import numpy as np
 
-from jaxcal.backends.dynamixel import MotorConfig
 from jaxcal.bench import _fault_process as P
 from jaxcal.bench import _fault_rigs as R
 from jaxcal.bench._common import emit
-from jaxcal.calib.run import calibrate
 from jaxcal.errors import HardwareError
 from jaxcal.models.m1 import M1
+from jaxcal.robot.servo_table import MotorConfig
+from jaxcal.runs.collect import calibrate
 
 BUS_FAULTS = {
     "reply-lost": {"drop": 2},

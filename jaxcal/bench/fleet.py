@@ -27,12 +27,11 @@ import jax
 import numpy as np
 from scipy import stats
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin.profile import random_profile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.run import collect_spread
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.experiments.workers import worker_pool
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
@@ -42,6 +41,8 @@ from jaxcal.refine.params import parse_groups
 from jaxcal.refine.solve import LINEAR_SOLVERS
 from jaxcal.robot import load_nico
 from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.runs.collect import collect_spread
+from jaxcal.runs.folder import RunFolder
 
 #: the kinematic fleet's touch noise without a physics fleet [mm per axis on the glass]: the
 #: median fitted noise of the default run's 32-robot physics fleet, 1.49 mm (seed 0, severities
@@ -65,7 +66,11 @@ def _twin_robot(i: int, seed: int, severity: float, n: int, out: str) -> str:
     path = random_profile(seed, severity=severity).save(folder / "profile.toml")
     cfg = CalibrationConfig(seed=seed)
     collect_spread(
-        folder / "run", "twin", cfg, n_touches=n, profile=str(path), seed=seed, record=False
+        folder / "run",
+        BackendSpec("twin", profile=str(path), seed=seed),
+        cfg,
+        n_touches=n,
+        record=False,
     )
     return str(RunFolder(folder / "run").dataset)
 

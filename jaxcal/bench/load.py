@@ -34,11 +34,11 @@ import jax
 from jaxcal.bench._common import emit
 from jaxcal.calib.journal import read_journal
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.recording import read_recording
-from jaxcal.calib.run import calibrate
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.models.m1 import M1
+from jaxcal.recording.run_recording import read_recording
+from jaxcal.runs.collect import calibrate
+from jaxcal.runs.folder import RunFolder
 
 SIZES = {"grid_shape": (2, 2), "line_counts": (0, 0, 0, 0, 0, 0, 0)}
 

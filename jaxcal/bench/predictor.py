@@ -15,10 +15,10 @@ import jax
 import numpy as np
 
 from jaxcal.bench._common import emit, timeit
-from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.train import TrainConfig
 from jaxcal.paths import nico_dataset
+from jaxcal.runs.training import train_model, training_data
 
 
 def main(argv: list[str] | None = None) -> int:

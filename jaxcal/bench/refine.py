@@ -42,18 +42,18 @@ from jaxcal.data.dataset import from_nico
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.experiments.twin_fit import fit_geometry
 from jaxcal.experiments.twin_replay import NOISE_BASE
-from jaxcal.models.fitting import nico_grid
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of
-from jaxcal.refine.job import forward_errors_mm, plausibility
+from jaxcal.refine.iterations import forward_errors_mm
 from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.noise import fit_with_noise
-from jaxcal.refine.observe import observe
+from jaxcal.refine.observe import observe, plausibility
 from jaxcal.refine.params import parse_groups
 from jaxcal.refine.solve import Refinement
 from jaxcal.refine.targets import RefinedTargets
 from jaxcal.robot import load_nico
+from jaxcal.runs.training import nico_grid
 
 #: the groups of the real-data figures unless --params says otherwise
 REAL_GROUPS = "default,gains,links"

@@ -42,11 +42,11 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.bench._common import emit
 from jaxcal.data.nico2d import load_xy_runs
 from jaxcal.errors import check_choice
-from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import KINDS, load_predictor, save_model
 from jaxcal.models.relocate import fit_relocation, spanning_touches
-from jaxcal.models.relocate_files import Session
 from jaxcal.paths import nico_dataset
+from jaxcal.runs.relocation import Session
+from jaxcal.runs.training import train_model, training_data
 
 FOLDERS = ("1second", "3seconds")
 GOAL_MM = 8.0

@@ -23,9 +23,9 @@ import optax
 
 from jaxcal.bench._common import emit
 from jaxcal.data.dataset import from_nico
-from jaxcal.models.fitting import nico_grid
 from jaxcal.models.mlp import network
 from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
+from jaxcal.runs.training import nico_grid
 
 
 @functools.cache

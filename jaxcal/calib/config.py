@@ -9,11 +9,7 @@ import numpy as np
 
 from jaxcal.calib.checks import CHECK_MM
 from jaxcal.errors import InvalidValueError, check_choice
-
-#: how far under the glass a target is put [m]: gear play makes the contact height of one
-#: descent reproducible only to about +-2 mm (twin), so a target exactly on the glass can miss.
-#: The height grid's nodes, M4's physics and the refined targets all press this deep.
-PRESS_M = 0.006
+from jaxcal.kinematics.reach import MIN_CLEARANCE_M, PRESS_M
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +31,7 @@ class CalibrationConfig:
     max_depth_m: float = 0.025
     #: a node's height is the contact z minus this (:data:`PRESS_M`)
     press_m: float = PRESS_M
-    min_clearance_m: float = 0.004  # palm and wrist at least this far above the finger pad
+    min_clearance_m: float = MIN_CLEARANCE_M  # palm and wrist this far above the finger pad
     step_duration_s: float = 0.2  # one descent step
     step_wait_s: float = 0.1  # wait for a touch after each descent step
     #: reference points (auto mode, jaxcal.calib.search): the first descent's window reaches this

@@ -30,13 +30,14 @@ from jaxcal.calib import targets as T
 from jaxcal.calib.checks import ScreenCheck
 from jaxcal.calib.config import CalibrationConfig as CalibrationConfig
 from jaxcal.calib.journal import JournaledIO
-from jaxcal.calib.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
+from jaxcal.calib.motion import Motion
 from jaxcal.calib.search import ReferenceSearch, taught_points
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import InvalidValueError, LimitError
+from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.geometry.workspace import Workspace, compute_workspace, largest_triangle
+from jaxcal.kinematics.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
 
 #: The caller's choice of how touch pixels become simulator targets, built from the located
 #: screen and the measured height grid: ``target_map(screen, heights)`` returns a function
@@ -68,14 +69,14 @@ class CalibrationResult:
     dataset: CalibrationDataset
 
 
-class Calibration:
+class Calibration(Motion):
     """One run of the procedure on ``io`` (a :class:`JournaledIO` around the arm and screen).
 
     Args:
         robot: the simulator's robot model (:func:`jaxcal.load_nico`).
         screen_guess: where the screen roughly is (auto reference mode aims there).
         confirm: teach mode: called with a prompt; returns when the user has placed the finger.
-        recorder: a :class:`jaxcal.calib.recording.Recorder` or None.
+        recorder: a :class:`jaxcal.recording.run_recording.Recorder` or None.
         progress: called as ``progress(step, done, total)``.
         aim_robot: the robot model whose IK the touches of :meth:`touch_all` are aimed with
             (e.g. a refined MJCF); default ``robot``. Workspace and targets stay ``robot``'s.
@@ -127,69 +128,6 @@ class Calibration:
             accept=self.reach.finger_lowest,
             solve_glass=self.reach.solve_glass,
         )
-
-    def move(self, q, duration):
-        """A move whose duration is stretched to respect the speed limits from where the arm is
-        (the first move of a run or after a lift). Once the screen is located, a goal whose
-        fingertip would lie more than ``max_depth_m`` under its plane is refused (LimitError)
-        before anything is sent."""
-        self.check_depth(q)
-        q_now = self.io.read_joints()
-        need = float(np.max(np.abs(q - q_now) / self.arm.max_speed)) * 1.05
-        self.io.move_to(q, max(duration, need))
-
-    def _fingertip(self, q) -> np.ndarray:
-        """The simulator's fingertip [m] at joints ``q``: MuJoCo on the host (microseconds; an
-        eager JAX FK call costs ~80 ms)."""
-        m, d = self.robot.mj_model, self._mj_data
-        d.qpos[:] = m.qpos0
-        d.qpos[self.robot.qpos_adr] = q
-        mujoco.mj_kinematics(m, d)
-        i = self.fk.frame_id
-        return (d.site_xpos[i] if self.fk.frame_kind == "site" else d.xpos[i]).copy()
-
-    def check_depth(self, q) -> None:
-        """Raise :class:`LimitError` if the joint goal ``q`` puts the fingertip more than the
-        configured ``max_depth_m`` under the located screen plane (no check before the screen
-        is located: the reference search's descents are bounded by ``search_max_m``)."""
-        if self.frame is None:
-            return
-        q = np.asarray(q, float)
-        if not np.all(np.isfinite(q)):
-            raise LimitError(f"refused the goal {q.tolist()} [rad]: it contains NaN or inf")
-        depth = -float((self._fingertip(q) - self.frame.origin) @ self.frame.normal)
-        if not depth <= self.cfg.max_depth_m:  # NaN refused too
-            raise LimitError(
-                f"refused the goal {np.round(q, 4).tolist()} [rad]: its "
-                f"fingertip would be {depth * 1e3:.1f} mm under the located screen plane, more "
-                f"than max_depth_m = {self.cfg.max_depth_m * 1e3:.1f} mm; nothing was sent"
-            )
-
-    def descend(
-        self, point: np.ndarray, normal: np.ndarray, above_m: float, below_m: float, step_m: float
-    ):
-        """Lower the target from ``above_m`` above ``point`` to ``below_m`` below it in
-        ``step_m`` steps until a touch, coming from ``DESCENT_CLEARANCE_M`` above the start.
-        Returns (touch or None, the commanded point at the touch, joints read back, IK
-        residual)."""
-        c = self.cfg
-        heights = np.arange(above_m, -below_m - 1e-12, -step_m)
-        pts = point + heights[:, None] * normal
-        above = point + (above_m + DESCENT_CLEARANCE_M) * normal
-        # every step in the finger-down posture found on the glass (no jumps between postures)
-        q_glass, _ = self.reach.solve_glass(point[None])
-        qs, res = self.reach.solve(np.r_[above[None], pts], q_init=q_glass[0])
-        self.move(qs[0], c.duration_s)
-        self.io.flush()
-        hit = None
-        for k in range(1, len(qs)):
-            self.move(qs[k], c.step_duration_s)
-            touch = self.io.wait_touch(c.step_wait_s)
-            if touch is not None:
-                hit = (touch, pts[k - 1], self.io.read_joints(), res[k])
-                break
-        self.move(qs[0], c.step_duration_s * 3)  # lift
-        return hit if hit is not None else (None, pts[-1], None, res[-1])
 
     # -- step 2 -----------------------------------------------------------------------------------
     def reference_pixels(self) -> list:

@@ -277,19 +277,17 @@ class ReferenceSearch:
         if io.wait_touch(c.step_wait_s) is not None:
             outcome = "above"
         else:
-            lag_min = np.inf
-            for k in range(1, len(qs)):
-                cal.move(qs[k], c.step_duration_s)
-                touch = io.wait_touch(c.step_wait_s)
-                q = io.read_joints()
-                if touch is not None:
-                    outcome, at, hit = "touch", heights[k - 1], (touch, q)
-                    break
-                lag = float((self._tip(q) - tips[k]) @ normal)
-                lag_min = min(lag_min, lag)
-                if lag - lag_min > c.search_block_m:
-                    outcome, at = "blocked", heights[k - 1]
-                    break
+            lags = []
+
+            def blocked(k, q) -> bool:  # the finger lags its goal by more than it did so far
+                lags.append(float((self._tip(q) - tips[k]) @ normal))
+                return lags[-1] - min(lags) > c.search_block_m
+
+            k, touch, q = cal.step_down(qs, blocked)
+            if touch is not None:
+                outcome, at, hit = "touch", heights[k - 1], (touch, q)
+            elif q is not None:
+                outcome, at = "blocked", heights[k - 1]
         cal.move(qs[0], c.step_duration_s * 3)  # lift
         bottom = heights[-1] if outcome == "free" else at if at is not None else heights[0]
         attempt = self._record(i, stage, px, heights[0], bottom, outcome, at)

@@ -8,8 +8,8 @@ jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded 
 jaxcal relocate --model M.eqx --data SESSION --out M2.eqx   the model for a moved screen
 jaxcal refine --data PATH --out DIR        identify the arm and the screen from the touches
 
-May import (tests/test_architecture.py): experiments, bench, models, refine, fleet, calib,
-backends, kinematics, robot, modelio, data, geometry, errors, paths, fileio."""
+May import (tests/test_architecture.py): experiments, bench, runs, recording, models, refine,
+fleet, calib, backends, kinematics, robot, modelio, data, geometry, errors, paths, fileio."""
 
 from __future__ import annotations
 

@@ -9,22 +9,22 @@ import json
 import signal
 from pathlib import Path
 
-from jaxcal.backends.open import check_spec
+from jaxcal.backends.open import BackendSpec, check_spec
 from jaxcal.backends.twin import default_profile, random_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.serve import serve_twin
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.run import calibrate, collect_spread
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError
-from jaxcal.models.fitting import train_model, training_data
 from jaxcal.models.io import save_model
 from jaxcal.models.m1 import M1
-from jaxcal.models.relocate_files import read_session, relocate_model
-from jaxcal.refine.active import collect_active
-from jaxcal.refine.job import run_refinement
 from jaxcal.refine.params import parse_groups
+from jaxcal.runs.active import ActiveSettings, collect_active
+from jaxcal.runs.collect import calibrate, collect_spread
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.refine_job import run_refinement
+from jaxcal.runs.relocation import read_session, relocate_model
+from jaxcal.runs.training import train_model, training_data
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
@@ -93,19 +93,37 @@ def cmd_twin_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _backend_spec(args: argparse.Namespace) -> BackendSpec:
+    """The backend ``jaxcal calibrate``'s options name."""
+    return BackendSpec(
+        args.backend,
+        profile=args.profile,
+        seed=args.seed,
+        session=args.session,
+        port=args.port,
+        motor_config=args.config,
+        touch=args.touch,
+    )
+
+
 def _collect(args: argparse.Namespace, cfg: CalibrationConfig, progress) -> int:
     """``--strategy spread|active``: the screen located, then ``--budget`` touches to refine."""
     if args.budget is None and not args.resume:
         raise InvalidValueError(f"--strategy {args.strategy} needs --budget N (touches)")
     if args.stop_mm is not None and args.strategy != "active":
         raise InvalidValueError("--stop-mm applies to --strategy active only")
-    out, how = Path(args.out), dict(profile=args.profile, seed=args.seed, port=args.port)
-    how.update(motor_config=args.config, touch=args.touch, resume=args.resume, progress=progress)
+    out, spec, how = (
+        Path(args.out),
+        _backend_spec(args),
+        dict(resume=args.resume, progress=progress),
+    )
     if args.strategy == "spread":
-        ds = collect_spread(out, args.backend, cfg, n_touches=args.budget or 1, **how)
+        ds = collect_spread(out, spec, cfg, n_touches=args.budget or 1, **how)
     else:
-        how.update(budget=args.budget, seed_touches=args.seed_touches, stop_mm=args.stop_mm)
-        ds = collect_active(out, args.backend, cfg, **how)
+        settings = None
+        if not args.resume:
+            settings = ActiveSettings(args.budget, args.seed_touches, args.stop_mm)
+        ds = collect_active(out, spec, cfg, settings, **how)
     miss, late = (int((ds.status == k).sum()) for k in ("miss", "timeout"))
     print(f"{len(ds)} touches ({miss} misses, {late} timeouts); next: jaxcal refine --data {out}")
     return 0
@@ -125,33 +143,18 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         check_mm=args.check_mm,
     )
     if not args.resume:  # a missing option or file: said before the progress display starts
-        check_spec(
-            dict(
-                backend=args.backend,
-                session=args.session,
-                profile=args.profile,
-                port=args.port,
-                config=args.config,
-                touch=args.touch,
-            )
-        )
+        check_spec(_backend_spec(args))
     with progress_bars() as progress:
         args.progress = progress  # what the run reached, for the message on Ctrl-C
         if args.strategy != "paper":
             return _collect(args, cfg, progress)
         result = calibrate(
             Path(args.out),
-            args.backend,
+            _backend_spec(args),
             cfg,
             target_map=M1.from_calibration,
-            profile=args.profile,
-            seed=args.seed,
-            port=args.port,
-            motor_config=args.config,
-            touch=args.touch,
             resume=args.resume,
             progress=progress,
-            session=args.session,
         )
     summary = json.loads(RunFolder(args.out).summary.read_text())
     m1 = summary["m1_error_mm"]

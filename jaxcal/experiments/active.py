@@ -4,9 +4,9 @@ targets, on the twin, closed loop, as the touch count grows.
 For each strategy, one collection of the largest count (the same twin, seed and located screen
 for all three: the reference touches come first and are the same):
 
-- ``active``: :func:`jaxcal.refine.active.collect_active` (``--seed-touches`` spread touches,
+- ``active``: :func:`jaxcal.runs.active.collect_active` (``--seed-touches`` spread touches,
   then each next target chosen by the D-optimal criterion, or ``--criterion``);
-- ``grid``: :func:`jaxcal.calib.run.collect_spread` (:func:`jaxcal.calib.targets.spread_targets`:
+- ``grid``: :func:`jaxcal.runs.collect.collect_spread` (:func:`jaxcal.calib.targets.spread_targets`:
   farthest-point sampling, so that its first n targets are the n-target set);
 - ``random``: targets uniform over the reachable screen (``collect_active`` with only seed
   touches, drawn at random).
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -37,20 +38,20 @@ import numpy as np
 
 from jaxcal._cache import use_compilation_cache
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
-from jaxcal.experiments.common import default_out
+from jaxcal.experiments.common import TwinEvaluation, default_out
 from jaxcal.experiments.figures import pyplot
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.experiments.refine import evaluate_refined
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.refine.active import MIN_GAP_MM, SPREAD, collect_active
-from jaxcal.refine.job import run_refinement
+from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.selection import CRITERIA
+from jaxcal.runs.active import MIN_GAP_MM, SPREAD, ActiveSettings, collect_active
+from jaxcal.runs.collect import collect_spread
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.refine_job import run_refinement
 
 STRATEGIES = ("active", "grid", "random")
 #: the touch counts compared by default; 25 and 40 answer the goal
@@ -59,24 +60,17 @@ COUNTS = (10, 20, 25, 40, 80)
 GOAL_ACTIVE, GOAL_GRID = 25, 40
 
 
-def collect(strategy: str, out: Path, cfg, n: int, seed_touches: int, active: dict, twin: dict):
+def collect(strategy: str, out: Path, cfg, n: int, active: ActiveSettings, twin: dict):
     """One collection of ``n`` touches by ``strategy`` into ``out`` (``active``: the active
-    collection's settings); returns its dataset."""
+    collection's settings, its budget and seed touches set here; ``twin``: the backend spec
+    and the run options); returns its dataset."""
     if strategy == "grid":
-        return collect_spread(out, "twin", cfg, n_touches=n, **twin)
+        return collect_spread(out, config=cfg, n_touches=n, **twin)
     if strategy == "random":
-        return collect_active(
-            out, "twin", cfg, budget=n, seed_touches=n, seed_targets="random", **twin
-        )
-    return collect_active(
-        out,
-        "twin",
-        cfg,
-        budget=n,
-        seed_touches=min(seed_touches, n),
-        **active,
-        **twin,
-    )
+        active = ActiveSettings(budget=n, seed_touches=n, seed_targets="random")
+    else:
+        active = dataclasses.replace(active, budget=n, seed_touches=min(active.seed_touches, n))
+    return collect_active(out, config=cfg, settings=active, **twin)
 
 
 def stats(err_mm: np.ndarray) -> dict:
@@ -115,11 +109,7 @@ def run(
     seed: int = 0,
     counts=COUNTS,
     strategies=STRATEGIES,
-    seed_touches: int = 8,
-    criterion: str = "d_optimal",
-    candidates=(24, 15),
-    min_gap_mm: float = MIN_GAP_MM,
-    spread: float = SPREAD,
+    active: ActiveSettings | None = None,
     n_random: int = 200,
     n_edge: int = 50,
     duration: float = 2.0,
@@ -134,7 +124,10 @@ def run(
         raise InvalidValueError(f"touch counts must be >= 1, got {counts}")
     for s in strategies:
         check_choice("strategy", s, STRATEGIES)
-    check_choice("selection criterion", criterion, CRITERIA)
+    # the budget is each count's; the other settings are checked before any folder is made
+    active = active or ActiveSettings(counts[-1])
+    n = counts[-1]
+    dataclasses.replace(active, budget=n, seed_touches=min(active.seed_touches, n)).to_task()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
@@ -147,35 +140,19 @@ def run(
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
             stack.callback(rec.close)
-        results, targets, frame = _strategies(
-            out,
-            strategies,
-            counts,
-            seed_touches,
-            criterion,
-            candidates,
-            min_gap_mm,
-            spread,
-            n_random,
-            n_edge,
-            seed,
-            profile,
-            cfg,
-            rec,
-            log,
-            bars,
-        )
+        how = TwinEvaluation.of(profile, seed, cfg, n_random, n_edge)
+        results, targets, frame = _strategies(out, strategies, counts, active, how, rec, log, bars)
     summary = {
         "backend": "twin",
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
         "duration_s": duration,
         "counts": counts,
-        "seed_touches": seed_touches,
-        "criterion": criterion,
-        "candidates": list(candidates),
-        "min_gap_mm": min_gap_mm,
-        "spread": spread,
+        "seed_touches": active.seed_touches,
+        "criterion": active.criterion,
+        "candidates": list(active.candidates),
+        "min_gap_mm": active.min_gap_mm,
+        "spread": active.spread,
         "n_random": n_random,
         "n_edge": n_edge,
         "results": results,
@@ -188,28 +165,12 @@ def run(
 
 
 def _strategies(
-    out,
-    strategies,
-    counts,
-    seed_touches,
-    criterion,
-    candidates,
-    min_gap_mm,
-    spread,
-    n_random,
-    n_edge,
-    seed,
-    profile,
-    cfg,
-    rec,
-    log,
-    bars,
+    out, strategies, counts, active: ActiveSettings, how: TwinEvaluation, rec, log, bars
 ):
-    """Each strategy's collection, refinements and evaluations: (results, targets, frame)."""
-    twin = dict(profile=profile, seed=seed, record=rec or False)
-    active = dict(
-        criterion=criterion, candidates=tuple(candidates), min_gap_mm=min_gap_mm, spread=spread
-    )
+    """Each strategy's collection, refinements and evaluations (``how``: the twin and the
+    evaluation): (results, targets, frame)."""
+    cfg, seed = how.cfg, how.twin.seed
+    twin = dict(backend=how.twin, record=rec or False)
     results: dict = {}
     targets: dict = {}
     for s in strategies:
@@ -217,7 +178,7 @@ def _strategies(
         if rec is not None:
             rec.rename = {"collection": f"collection/{s}"}
         twin["progress"] = bars.prefixed(f"{s}: collection")
-        ds = collect(s, out / s / "collection", cfg, counts[-1], seed_touches, active, twin)
+        ds = collect(s, out / s / "collection", cfg, counts[-1], active, twin)
         targets[s] = ds.target_px
         frame = ScreenFrame.from_dict(ds.meta["screen"])
         results[s] = {}
@@ -242,11 +203,7 @@ def _strategies(
                     out / s / f"eval-{n}",
                     refined,
                     ds,
-                    cfg,
-                    n_random,
-                    n_edge,
-                    seed,
-                    profile,
+                    how,
                     rec or False,
                     bars.prefixed(f"{s}: evaluation, {n} touches"),
                 )
@@ -337,11 +294,14 @@ def main(argv: list[str] | None = None) -> int:
             args.seed,
             args.counts,
             [s.strip() for s in args.strategies.split(",") if s.strip()],
-            args.seed_touches,
-            args.criterion,
-            tuple(args.candidates),
-            args.min_gap_mm,
-            args.spread,
+            ActiveSettings(
+                max(args.counts),
+                args.seed_touches,
+                criterion=args.criterion,
+                candidates=tuple(args.candidates),
+                min_gap_mm=args.min_gap_mm,
+                spread=args.spread,
+            ),
             args.eval_random,
             args.eval_edge,
             args.duration,

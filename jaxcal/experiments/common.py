@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import time
 from datetime import UTC, datetime
@@ -24,15 +25,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import calibrate, evaluate
 from jaxcal.cli.options import add_profile, add_seed, option_names
+from jaxcal.cli.progress import progress_bars
 from jaxcal.data.dataset import from_nico
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.experiments.figures import (
     fig_boxplot,
     fig_contour,
@@ -49,10 +48,13 @@ from jaxcal.experiments.metrics import (
     screen_error_mm,
     table1,
 )
-from jaxcal.models.fitting import TrainingData, nico_grid, train_model
 from jaxcal.models.io import load_model, save_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.runs.collect import calibrate, evaluate
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.training import TrainingData, nico_grid, train_model
 
 
 def default_out(name: str) -> Path:
@@ -102,35 +104,45 @@ def train_on_collection(
     return path, report
 
 
+@dataclasses.dataclass(frozen=True)
+class TwinEvaluation:
+    """The closed-loop evaluation every twin experiment shares: ``n_random`` + ``n_edge`` new
+    targets on the twin ``twin`` (its noise seed also seeds the targets, ``seed + 1000``), with
+    the procedure's settings ``cfg``; models calibrated from the same seed are compared on the
+    same targets."""
+
+    twin: BackendSpec
+    cfg: CalibrationConfig
+    n_random: int = 200
+    n_edge: int = 50
+
+    @classmethod
+    def of(cls, profile, seed: int, cfg: CalibrationConfig, n_random=200, n_edge=50):
+        return cls(BackendSpec("twin", profile=profile, seed=seed), cfg, n_random, n_edge)
+
+
 def evaluate_on_twin(
     out,
     model_path,
     collection,
-    cfg,
     load_model,
-    n_random,
-    n_edge,
-    seed,
-    profile,
+    how: TwinEvaluation,
     record,
     aim_robot_xml=None,
     progress=None,
 ):
-    """The closed-loop evaluation every twin experiment shares: ``n_random`` + ``n_edge`` new
-    targets drawn with seed ``seed + 1000`` on the collection's located screen, so that models
-    calibrated from the same seed are compared on the same targets."""
+    """The evaluation ``how`` of a saved model on the screen ``collection`` located; returns
+    its dataset (see :func:`jaxcal.runs.collect.evaluate`)."""
     return evaluate(
         out,
         model_path,
         collection,
-        "twin",
-        cfg,
+        how.twin,
+        how.cfg,
         load_model=load_model,
-        n_random=n_random,
-        n_edge=n_edge,
-        targets_seed=seed + 1000,
-        profile=profile,
-        seed=seed,
+        n_random=how.n_random,
+        n_edge=how.n_edge,
+        targets_seed=how.twin.seed + 1000,
         record=record,
         aim_robot_xml=aim_robot_xml,
         progress=progress,
@@ -173,11 +185,9 @@ def run_twin(
             log(f"collecting with M1 on the twin (profile {prof.id}, seed {seed}, {duration:g} s)")
             collection = calibrate(
                 out / "collection",
-                "twin",
+                BackendSpec("twin", profile=profile, seed=seed),
                 cfg,
                 target_map=M1.from_calibration,
-                profile=profile,
-                seed=seed,
                 record=rec or False,
                 progress=bars.prefixed("collection"),
             )
@@ -192,12 +202,8 @@ def run_twin(
             out / "evaluation",
             model_path,
             collection,
-            cfg,
             load_model,
-            n_random,
-            n_edge,
-            seed,
-            profile,
+            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge),
             rec or False,
             progress=bars.prefixed("evaluation"),
         )

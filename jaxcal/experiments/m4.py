@@ -24,16 +24,14 @@ import jax
 import numpy as np
 
 from jaxcal._cache import use_compilation_cache
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
-from jaxcal.experiments.common import default_out, evaluate_on_twin
+from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
     fig_boxplot,
     fig_contour,
@@ -48,12 +46,15 @@ from jaxcal.experiments.metrics import (
     table1,
 )
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.models.fitting import training_data
 from jaxcal.models.io import save_model
 from jaxcal.models.m4_fit import fit_m4, m4_groups
-from jaxcal.refine.job import IterationLog
+from jaxcal.recording.refine_views import record_fit, refine_series
+from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.refine.iterations import IterationLog
 from jaxcal.refine.params import UNITS
-from jaxcal.refine.recording import refine_series
+from jaxcal.runs.collect import collect_spread
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.training import training_data
 
 
 def run_twin(
@@ -138,11 +139,9 @@ def _run(
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
         out / "collection",
-        "twin",
+        BackendSpec("twin", profile=profile_path, seed=seed),
         cfg,
         n_touches=n_touches,
-        profile=profile_path,
-        seed=seed,
         record=record,
         progress=bars.prefixed("collection"),
     )
@@ -159,7 +158,7 @@ def _run(
         iterations=iterations,
     )
     if record:
-        iterations.record(None, record).close()
+        record_fit(iterations, None, record).close()
         record.training("M4 residual", curves)
     path = save_model(
         out / "m4.eqx",
@@ -176,12 +175,8 @@ def _run(
         out / "evaluation",
         path,
         collection,
-        cfg,
         load_m4,
-        n_random,
-        n_edge,
-        seed,
-        profile_path,
+        TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge),
         record,
         progress=bars.prefixed("evaluation"),
     )

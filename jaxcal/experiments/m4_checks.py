@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxcal.calib.run import evaluate
+from jaxcal.backends.open import BackendSpec
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.models.io import load_predictor
-from jaxcal.models.relocate_files import relocate_model
+from jaxcal.runs.collect import evaluate
+from jaxcal.runs.relocation import relocate_model
 
 
 def load_m4(path):
@@ -27,14 +28,12 @@ def repeatability(out, path, collection, cfg, first, n_random, n_edge, seed, pro
         out / "repeat",
         path,
         collection,
-        "twin",
+        BackendSpec("twin", profile=profile, seed=seed + 1),
         cfg,
         load_model=load_m4,
         n_random=n_random,
         n_edge=n_edge,
         targets_seed=seed + 1000,
-        profile=profile,
-        seed=seed + 1,
         record=False,
     )
     same = np.allclose(again.c_s, first.c_s, atol=1e-12, equal_nan=True)
@@ -61,15 +60,12 @@ def moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, re
             out / name,
             model_path,
             collection,
-            "twin",
+            BackendSpec("twin", profile=profile, seed=seed, session=2),
             cfg,
             load_model=load_m4,
             n_random=n_random,
             n_edge=n_edge,
             targets_seed=seed + 1000,
-            profile=profile,
-            seed=seed,
-            session=2,
             record=record,
             phase=f"relocation/{name}",
         )

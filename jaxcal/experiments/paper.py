@@ -29,15 +29,13 @@ import numpy as np
 
 import jaxcal  # noqa: F401  (XLA workaround before jax starts)
 from jaxcal._cache import use_compilation_cache
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import calibrate
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.cli.options import add_profile, add_seed
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments.m4_replay import run_replay as m4_replay
@@ -45,6 +43,9 @@ from jaxcal.experiments.workers import worker_pool
 from jaxcal.models.io import KINDS, load_model
 from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
+from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.runs.collect import calibrate
+from jaxcal.runs.folder import RunFolder
 
 #: the paper's sizes: 36 height-grid nodes, 130 patterned + 120 random touches per M1
 #: collection; 200 random + 50 edge targets per evaluation
@@ -59,7 +60,7 @@ PAPER_SIZES = {
 
 def _part(record, fn):
     """``fn(record)`` with ``record`` False or a part of the run's recording (a spec from
-    :meth:`jaxcal.calib.recording.Recording.part_spec`), opened and closed here."""
+    :meth:`jaxcal.recording.run_recording.Recording.part_spec`), opened and closed here."""
     if not record:
         return fn(False)
     rec = Recording.part(record)
@@ -82,7 +83,11 @@ def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict
     return _part(
         record,
         lambda rec: calibrate(
-            out, "twin", cfg, target_map=M1.from_calibration, profile=profile, seed=seed, record=rec
+            out,
+            BackendSpec("twin", profile=profile, seed=seed),
+            cfg,
+            target_map=M1.from_calibration,
+            record=rec,
         ),
     )
 
@@ -97,12 +102,8 @@ def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, recor
             out,
             model_path,
             collection,
-            cfg,
             load_model,
-            sizes["eval_random"],
-            sizes["eval_edge"],
-            seed,
-            profile,
+            common.TwinEvaluation.of(profile, seed, cfg, sizes["eval_random"], sizes["eval_edge"]),
             rec,
         ),
     )

@@ -1,10 +1,10 @@
 """``python -m jaxcal.experiments.refine``: calibrate the twin by refinement and evaluate it.
 
 1. Collect: the reference points locate the screen, then ``--touches`` (default 40) targets
-   spread over the reachable screen (:func:`jaxcal.calib.run.collect_spread`); with
+   spread over the reachable screen (:func:`jaxcal.runs.collect.collect_spread`); with
    ``--active``, as many touches chosen one by one after 8 spread ones
-   (:func:`jaxcal.refine.active.collect_active`).
-2. Refine: :func:`jaxcal.refine.job.run_refinement` on those touches (``refinement/``).
+   (:func:`jaxcal.runs.active.collect_active`).
+2. Refine: :func:`jaxcal.runs.refine_job.run_refinement` on those touches (``refinement/``).
 3. Evaluate closed loop on the same 250 targets as the M1-M3 experiments (200 random, 50 near
    the edge, the same seed and located screen): each target is the refined screen's point,
    and the joint goals come from the procedure's finger-down IK on the refined model
@@ -27,24 +27,25 @@ import jax
 import numpy as np
 
 from jaxcal._cache import use_compilation_cache
+from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.calib.progress import progress_bars
-from jaxcal.calib.recording import Recording, recording_id
-from jaxcal.calib.run import collect_spread
 from jaxcal.cli.options import add_profile, add_seed
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
-from jaxcal.experiments.common import default_out, evaluate_on_twin
+from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
 from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.refine.active import collect_active
-from jaxcal.refine.job import run_refinement
+from jaxcal.recording.refine_views import refine_series
+from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parse_groups
-from jaxcal.refine.recording import refine_series
 from jaxcal.refine.targets import load_glass_targets, load_refined
+from jaxcal.runs.active import ActiveSettings, collect_active
+from jaxcal.runs.collect import collect_spread
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.refine_job import run_refinement
 
 #: M3's row of the twin table (2-s moves, default twin; BENCHMARKS.md), for the side-by-side
 M3_TWIN_MEAN_MM = 3.2
@@ -74,22 +75,17 @@ def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) ->
     }
 
 
-def evaluate_refined(
-    out, refinement, ds, cfg, n_random, n_edge, seed, profile, record, progress=None
-):
-    """Step 3: the closed-loop evaluation through a refinement folder (its ``refined.json``
-    and ``refined.xml``) on the screen the collection ``ds`` located; returns its dataset."""
+def evaluate_refined(out, refinement, ds, how: TwinEvaluation, record, progress=None):
+    """Step 3: the closed-loop evaluation ``how`` through a refinement folder (its
+    ``refined.json`` and ``refined.xml``) on the screen the collection ``ds`` located; returns
+    its dataset."""
     refinement = Path(refinement)
     return evaluate_on_twin(
         out,
         refinement / "refined.json",
         CalibrationResult(ScreenFrame.from_dict(ds.meta["screen"]), None, None, 0, ds),
-        cfg,
-        lambda p: load_glass_targets(p, press_m=cfg.press_m),
-        n_random,
-        n_edge,
-        seed,
-        profile,
+        lambda p: load_glass_targets(p, press_m=how.cfg.press_m),
+        how,
         record,
         aim_robot_xml=str(refinement / "refined.xml"),
         progress=progress,
@@ -128,12 +124,12 @@ def run(
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
             stack.callback(rec.close)
-        twin = dict(profile=profile, seed=seed, record=rec or False)
-        twin["progress"] = bars.prefixed("collection")
+        twin = BackendSpec("twin", profile=profile, seed=seed)
+        opts = dict(record=rec or False, progress=bars.prefixed("collection"))
         if active:
-            ds = collect_active(out / "collection", "twin", cfg, budget=n_touches, **twin)
+            ds = collect_active(out / "collection", twin, cfg, ActiveSettings(n_touches), **opts)
         else:
-            ds = collect_spread(out / "collection", "twin", cfg, n_touches=n_touches, **twin)
+            ds = collect_spread(out / "collection", twin, cfg, n_touches=n_touches, **opts)
         report = run_refinement(
             out / "collection",
             out / "refinement",
@@ -148,11 +144,7 @@ def run(
             out / "evaluation",
             out / "refinement",
             ds,
-            cfg,
-            n_random,
-            n_edge,
-            seed,
-            profile,
+            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge),
             rec or False,
             bars.prefixed("evaluation"),
         )

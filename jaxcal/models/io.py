@@ -183,7 +183,7 @@ def load_predictor(path, kind: str | None = None, *, checked: bool = False, marg
     further than ``margin_px`` outside the calibrated area (the convex hull of the training
     touches), then calls the jitted one; it cannot run inside ``jax.jit``.
 
-    A file written by :func:`jaxcal.models.relocate_files.relocate_model` (a screen that moved)
+    A file written by :func:`jaxcal.runs.relocation.relocate_model` (a screen that moved)
     records a relocation T: the predictor is then ``model(T(px))`` (z plus the relocation's
     dz), and its domain is the screen's bounds on the pixels given and the calibrated area on
     T(px).

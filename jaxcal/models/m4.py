@@ -42,11 +42,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcal.calib.config import PRESS_M
-from jaxcal.calib.reach import reach_for
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
+from jaxcal.kinematics.reach import PRESS_M, reach_for
 from jaxcal.models.inputs import check_px_shape
 from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.robot import load_nico
@@ -67,7 +66,7 @@ class Physics:
     and the press depth. Its methods are pure JAX functions of ``theta`` (the refined
     parameters, leaves of :class:`M4`).
 
-    The nominal IK is the solver the procedure's :class:`~jaxcal.calib.reach.FingerReach` runs
+    The nominal IK is the solver the procedure's :class:`~jaxcal.kinematics.reach.FingerReach` runs
     first; the procedure then checks on the host that the palm stays above the finger and, for
     the few targets where it does not, solves again from other finger-down starts. That check
     cannot run inside a jitted function, so for those targets M4's posture (and its target) can

@@ -24,15 +24,15 @@ import numpy as np
 import optax
 from scipy.spatial import cKDTree
 
-from jaxcal.calib.config import PRESS_M
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics.reach import PRESS_M
 from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
-from jaxcal.refine.job import IterationLog
+from jaxcal.refine.iterations import IterationLog
 from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
@@ -166,7 +166,7 @@ def fit_m4(
     is one epoch) of the chosen weight decay's folds (``"fold 1"`` ..) and of the deployed
     network (``"all rows"``). ``progress(step, done, total)``: told of the refinement's
     iterations and the residual training. ``iterations``: an
-    :class:`~jaxcal.refine.job.IterationLog` that gets every refinement iteration (to record
+    :class:`~jaxcal.runs.refine_job.IterationLog` that gets every refinement iteration (to record
     them). With either, the refinement's second fit is driven step by step
     (:meth:`~jaxcal.refine.solve.Refinement.iterate`, the same fit: its parameters agree with
     the one-call fit's to 1e-6, tests/test_refine_job.py)."""

@@ -1,38 +1,16 @@
-"""What a refinement reads: a calibration dataset (a run folder, a dataset file, or the real NICO
-measurements) as :class:`~jaxcal.refine.model.TouchData`, and where its screen was believed to be.
-"""
+"""What a refinement reads of a calibration dataset: its usable rows as
+:class:`~jaxcal.refine.model.TouchData`, and where its screen was believed to be (reading the
+dataset from a run folder or file: :func:`jaxcal.runs.folder.load_dataset`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from jaxcal.data.dataset import CalibrationDataset, from_nico
-from jaxcal.data.runfolder import RunFolder
+from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.model import TouchData
 from jaxcal.robot.scene import nominal_screen_frame
-
-
-def load_dataset(path) -> CalibrationDataset:
-    """A calibration run folder (its ``dataset.parquet``), a dataset file (``.parquet``), or a
-    folder of the real NICO measurements (nico-2d-calibration, its root or the ``2seconds``
-    folder: the 2-s runs, the ones with read-back joints)."""
-    path = Path(path)
-    if path.is_file() and path.suffix == ".parquet":
-        return CalibrationDataset.load(path)
-    if path.is_dir():
-        if RunFolder(path).dataset.is_file():
-            return CalibrationDataset.load(RunFolder(path).dataset)
-        for root in (path / "model1" / "2seconds", path / "2seconds", path):
-            if root.is_dir() and any(root.rglob("*_cartesian_targets.txt")):
-                return from_nico(root, duration_s=2.0)
-    raise InvalidValueError(
-        f"{path} is not a calibration dataset: give a run folder (with dataset.parquet), a "
-        ".parquet dataset file, or the nico-2d-calibration folder"
-    )
 
 
 def usable_rows(ds: CalibrationDataset) -> np.ndarray:

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.calib.reach import reach_for
+from jaxcal.kinematics.reach import reach_for
 from jaxcal.refine.model import TouchData
 from jaxcal.refine.solve import Refinement
 

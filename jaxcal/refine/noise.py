@@ -36,7 +36,7 @@ def refit_at_noise(refinement: Refinement, data: TouchData, scatter=None, iterat
     """(refinement at the estimated noise, its fit) on the host: ``refinement`` fitted once,
     then again from there at the noise its fit shows (``scatter(theta, data)``: a jitted
     :func:`~jaxcal.refine.errormap.scatter_mm` of the caller's, else the eager one), driven
-    step by step into ``iterations`` (an :class:`~jaxcal.refine.job.IterationLog`) if given.
+    step by step into ``iterations`` (an :class:`~jaxcal.runs.refine_job.IterationLog`) if given.
     The second fit reuses the first's compiled program (the noise is one of its arguments)."""
     first = refinement.fit(data)
     scatter = functools.partial(scatter_mm, refinement.model) if scatter is None else scatter

@@ -152,3 +152,24 @@ def outliers(refinement: Refinement, theta: dict, data: TouchData, k_sigma: floa
     idx = np.flatnonzero(hit & (err > k_sigma * refinement.model.settings.noise_mm))
     idx = idx[np.argsort(-err[idx])]
     return idx, err[idx]
+
+
+def plausibility(ref: Refinement, theta: dict, obs) -> dict:
+    """Whether every fitted parameter lies in its physical range and within 3 sigma of its
+    prior; the ones that do not, by name."""
+    names = parameter_names(ref.model.groups, ref.model.joint_names, ref.model.bodies)
+    value = np.asarray(ref.flatten(theta), float)
+    p = ref.priors
+    cat = {
+        k: np.concatenate([np.ravel(getattr(p[g], k)) for g in ref.model.groups])
+        for k in ("mean", "sd", "lower", "upper")
+    }
+    z = (value - cat["mean"]) / cat["sd"]
+    out_range = (value < cat["lower"]) | (value > cat["upper"])
+    beyond = np.abs(z) > 3
+    return {
+        "plausible": bool(not out_range.any() and not beyond.any()),
+        "outside_range": [names[i] for i in np.flatnonzero(out_range)],
+        "beyond_3_sigma": [{"name": names[i], "z": float(z[i])} for i in np.flatnonzero(beyond)],
+        "max_abs_z": float(np.abs(z).max()),
+    }

@@ -1,4 +1,4 @@
-"""The selection step of an active collection (:mod:`jaxcal.refine.active`): which screen point
+"""The selection step of an active collection (:mod:`jaxcal.runs.active`): which screen point
 to touch next, so that its touch teaches the current fit the most (optimal experimental design
 on the identification Jacobian).
 
@@ -28,7 +28,7 @@ scores lower from then on; but once the fit is good to about its noise, the same
 stay the most informative and are chosen again and again (optimal designs replicate their
 support points), while what the model does not explain repeats at a spot (on the twin,
 targets 7 mm apart differ in their residual by 2.8 mm only, BENCHMARKS.md) and a second touch
-there teaches less than the model believes. :mod:`jaxcal.refine.active` therefore leaves out
+there teaches less than the model believes. :mod:`jaxcal.runs.active` therefore leaves out
 candidates within ``min_gap_mm`` of an earlier touch.
 
 Two postures per candidate: the rows a touch adds are predicted at the joint goals the

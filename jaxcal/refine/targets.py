@@ -9,7 +9,7 @@ fixed-point iteration ``C_S <- C_S + P - FK_refined(IK_nominal(C_S))`` from ``C_
 refined and nominal arms differ by millimetres, so a few rounds reach micrometres).
 
 :class:`RefinedTargets` is such a map (pixels -> ``C_S``), a target map for
-:func:`jaxcal.calib.run.evaluate`; :func:`save_refined` / :func:`load_refined` store it. Where
+:func:`jaxcal.runs.collect.evaluate`; :func:`save_refined` / :func:`load_refined` store it. Where
 the refined model can be written as an MJCF, aiming with IK on that MJCF itself
 (:class:`GlassTargets`, ``evaluate(..., aim_robot_xml=...)``) needs no fixed point: the nominal
 IK's posture can jump between nearby targets, and there the fixed point may not settle (on the
@@ -24,10 +24,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.calib.config import PRESS_M
-from jaxcal.calib.reach import FingerReach, reach_for
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics.reach import PRESS_M, FingerReach, reach_for
 from jaxcal.refine.model import ResidualSettings, TouchModel, gravity_torques
 from jaxcal.robot import load_nico
 

@@ -1,7 +1,8 @@
 """NICO's arm on Dynamixel servos (real ``dynamixel_sdk``), and a virtual bus to test it on.
 
-- ``control_table``: Protocol 1.0 / 2.0 registers, model numbers, speed units, error bits.
-- ``motor_config``: NICO's JSON motor config and joint [rad] <-> tick conversions.
+- ``control_table``: Protocol 1.0 / 2.0 registers, speed units, error bits (the servo models
+  and their model numbers: :mod:`jaxcal.robot.servo_models`; the arm's servo table, NICO's JSON
+  motor config with its joint [rad] <-> tick conversions: :mod:`jaxcal.robot.servo_table`).
 - ``client``: retries and error decoding over the SDK (incl. the P1.0 bulk-read fix).
 - ``driver``: :class:`DynamixelArm`, an :class:`~jaxcal.backends.base.Arm`.
 - ``packets``, ``servos``, ``bus_server``, ``virtual_bus``: the virtual bus on a pty, with a
@@ -22,8 +23,6 @@ from jaxcal.backends.dynamixel.control_table import Register as Register
 from jaxcal.backends.dynamixel.control_table import table_for as table_for
 from jaxcal.backends.dynamixel.driver import DynamixelArm as DynamixelArm
 from jaxcal.backends.dynamixel.driver import ServoState as ServoState
-from jaxcal.backends.dynamixel.motor_config import Motor as Motor
-from jaxcal.backends.dynamixel.motor_config import MotorConfig as MotorConfig
 from jaxcal.backends.dynamixel.servos import KinematicServos as KinematicServos
 from jaxcal.backends.dynamixel.servos import ServoFault as ServoFault
 from jaxcal.backends.dynamixel.servos import ServoModel as ServoModel

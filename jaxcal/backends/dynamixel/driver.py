@@ -38,7 +38,6 @@ import numpy as np
 from jaxcal.backends.base import Arm
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel.client import DxlClient, ServoError, log
-from jaxcal.backends.dynamixel.motor_config import MAX_TICK, MotorConfig
 from jaxcal.errors import HardwareError, InvalidValueError
 from jaxcal.robot.constants import (
     JOINT_LOWER_RAD,
@@ -46,6 +45,8 @@ from jaxcal.robot.constants import (
     JOINT_UPPER_RAD,
     MAX_JOINT_SPEED_RAD_S,
 )
+from jaxcal.robot.servo_models import expected_model_number
+from jaxcal.robot.servo_table import MAX_TICK, MotorConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +120,7 @@ class DynamixelArm(Arm):
         self.table = ct.table_for(protocol)
         joints = self.config.joints
         for m in self.config.motors:  # a type that cannot speak this protocol fails here
-            ct.expected_model_number(m.type, protocol)
+            expected_model_number(m.type, protocol)
         lo = _default(JOINT_LOWER_RAD, joints, "lower") if lower is None else lower
         hi = _default(JOINT_UPPER_RAD, joints, "upper") if upper is None else upper
         speed = (
@@ -155,7 +156,7 @@ class DynamixelArm(Arm):
             bus.ping(m.id)
             self._ensure_status_return(m.id)
             number = bus.read(m.id, t.model_number)
-            expected = ct.expected_model_number(m.type, self.protocol)
+            expected = expected_model_number(m.type, self.protocol)
             if expected is None:
                 log.info("%s: %s answers model number %d (accepted)", bus.who(m.id), m.type, number)
             elif number != expected:

@@ -29,7 +29,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from jaxcal.backends.dynamixel.control_table import expected_model_number
+from jaxcal.robot.servo_models import expected_model_number
 
 
 class ServoFault(enum.IntFlag):
@@ -122,7 +122,7 @@ class KinematicServos:
 
     @classmethod
     def from_config(cls, config, protocol: float = 1.0, q_rad=None, **kwargs) -> KinematicServos:
-        """Servos for a :class:`~jaxcal.backends.dynamixel.MotorConfig`, at joint angles ``q_rad``
+        """Servos for a :class:`~jaxcal.robot.servo_table.MotorConfig`, at joint angles ``q_rad``
         (default: the middle of the config's joint limits). Seed Robotics boards answer with the
         MX-28 model number."""
         if q_rad is None:

@@ -32,9 +32,9 @@ from multiprocessing.connection import Connection
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel.bus_server import BusServer, Instruction
 from jaxcal.backends.dynamixel.child import start_child
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
 from jaxcal.backends.dynamixel.servos import KinematicServos, ServoModel
 from jaxcal.errors import HardwareError
+from jaxcal.robot.servo_table import MotorConfig
 
 _HUP_POLL_S = 0.002  # while no one holds the slave
 _STALE_S = 0.05  # an incomplete packet older than this is dropped

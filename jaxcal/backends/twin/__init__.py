@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.backends.base import Arm, Touch, Touchscreen
-from jaxcal.backends.dynamixel.motor_config import MAX_TICK, MotorConfig, ticks_to_joint
 from jaxcal.backends.twin.profile import TwinProfile, random_profile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.backends.twin.servos import bus_command, servo_grid
 from jaxcal.robot import constants as C
+from jaxcal.robot.servo_table import MAX_TICK, MotorConfig, ticks_to_joint
 
 DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
 

@@ -49,12 +49,13 @@ import numpy as np
 
 from jaxcal.backends.base import Touch
 from jaxcal.backends.dynamixel import control_table as ct
-from jaxcal.backends.dynamixel import motor_config as mc
 from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
 from jaxcal.errors import HardwareError
+from jaxcal.robot import servo_table as mc
 from jaxcal.robot.constants import JOINT_NAMES
+from jaxcal.robot.servo_models import expected_model_number
 
 #: A joint turning faster than this is "moving" even when its set-point ramp has ended [rad/s].
 MOVING_THRESHOLD_RAD_S = 0.05
@@ -209,8 +210,8 @@ class TwinServos:
             raise ValueError(f"TwinServos needs the joints {JOINT_NAMES}, got {self.config.joints}")
         self._index = {m.id: j for j, m in enumerate(self.config.motors)}
         self._models = {
-            m.id: ct.expected_model_number(m.type, protocol)
-            or ct.expected_model_number("MX-28", protocol)
+            m.id: expected_model_number(m.type, protocol)
+            or expected_model_number("MX-28", protocol)
             for m in self.config.motors
         }
         self.touch_sink = touch_sink

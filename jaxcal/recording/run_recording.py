@@ -30,7 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jaxcal.calib.rerun_parts import (  # noqa: F401  (the recording's API, in one place)
+from jaxcal.recording.parts import (  # noqa: F401  (the recording's API, in one place)
     EPOCH,
     ERROR_SCALE_MM,
     PHASES,

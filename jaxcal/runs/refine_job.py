@@ -28,75 +28,22 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.errors import InvalidValueError, require_float64
-from jaxcal.refine import export, figures
-from jaxcal.refine.data import load_dataset, screen_guess_of, touches_of, usable_rows
+from jaxcal.recording import refine_figures as figures
+from jaxcal.recording.refine_views import record_fit
+from jaxcal.recording.run_recording import Recording
+from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import error_map, fit_scatter_mm
-from jaxcal.refine.model import ResidualSettings, TouchData, TouchModel
+from jaxcal.refine.iterations import IterationLog, forward_errors_mm
+from jaxcal.refine.model import ResidualSettings
 from jaxcal.refine.noise import fit_with_noise
-from jaxcal.refine.observe import observe, outliers
-from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parameter_names
-from jaxcal.refine.recording import RefineRecorder
-from jaxcal.refine.solve import Refinement
+from jaxcal.refine.observe import observe, outliers, plausibility
+from jaxcal.refine.params import DEFAULT_GROUPS, UNITS
 from jaxcal.refine.targets import save_refined
 from jaxcal.robot import load_nico
-
-
-def forward_errors_mm(model: TouchModel, theta: dict, data: TouchData) -> np.ndarray:
-    """Per touched row: the distance on the glass between predicted and measured touch [mm]."""
-    glass, _ = model.row_residuals(theta, data)
-    err = np.linalg.norm(np.asarray(glass), axis=1)
-    return err[np.asarray(data.touched) > 0]
-
-
-class IterationLog:
-    """Every Levenberg-Marquardt iteration of a fit: ``(step, cost, flattened parameters)`` in
-    :attr:`rows`. Given to :func:`fit_with_noise` (``log(refinement)`` is the step callback of
-    :meth:`~jaxcal.refine.solve.Refinement.iterate`); each iteration is
-    printed with ``print_fn`` (its touch error on ``data``) and reported to ``progress(step,
-    done, total)`` (total ``None``: the step count is not known before the fit ends)."""
-
-    def __init__(self, data: TouchData, print_fn=None, progress=None, step: str = "refinement"):
-        self.data, self.print_fn, self.progress, self.step = data, print_fn, progress, step
-        self.rows: list = []
-        self.refinement: Refinement | None = None
-
-    def __call__(self, ref: Refinement):
-        self.refinement = ref
-
-        def callback(step, cost, theta):
-            self.rows.append((step, cost, np.asarray(ref.flatten(theta), float)))
-            if self.print_fn is not None:
-                err = forward_errors_mm(ref.model, theta, self.data)
-                self.print_fn(
-                    f"iteration {step:3d}  cost {cost:12.4f}  touch error {err.mean():6.2f} mm"
-                )
-            if self.progress is not None:
-                self.progress(self.step, step, None)
-
-        return callback
-
-    def finished(self, fit) -> None:
-        """The fit ended (after ``fit.steps`` steps): the progress display says so."""
-        if self.progress is not None:
-            self.progress(self.step, int(fit.steps), int(fit.steps))
-
-    def record(self, path, recording: Recording | None, sd=None) -> RefineRecorder:
-        """A recorder of this fit (its own file at ``path``, or ``recording``'s refinement
-        phase) with every iteration logged (``sd``: the parameters' posterior sd, drawn as a
-        95 % band); the caller logs more and closes it."""
-        m = self.refinement.model
-        names = parameter_names(m.groups, m.joint_names, m.bodies)
-        groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
-        units = [UNITS[g] for g in groups]
-        rec = RefineRecorder(path, recording_id("refine"), names, units, groups, recording)
-        steps = np.array([h[0] for h in self.rows])
-        values = np.stack([h[2] for h in self.rows])
-        sds = None if sd is None else np.broadcast_to(sd, values.shape)
-        rec.iterations(steps, np.array([h[1] for h in self.rows]), values, sds)
-        return rec
+from jaxcal.robot.servo_table import MotorConfig
+from jaxcal.runs import export
+from jaxcal.runs.folder import load_dataset
 
 
 def run_refinement(
@@ -117,7 +64,7 @@ def run_refinement(
     and return the report (see the module docstring). ``joints``: ``'readback'`` (the touches
     as the read-back joints say) or ``'goal'`` (as the joint goals alone say: the model to aim
     with; ``servo_blend`` then means nothing and is not fitted). ``record``: True (``refine.rrd``
-    in ``out``), False, or a run's :class:`~jaxcal.calib.recording.Recording` to log into.
+    in ``out``), False, or a run's :class:`~jaxcal.recording.run_recording.Recording` to log into.
     ``progress(step, done, total)``: told of every iteration (a progress display's callback)."""
     require_float64("the refinement job")
     t0 = time.perf_counter()
@@ -193,27 +140,6 @@ def _as_mask(rows, n: int) -> np.ndarray:
     return mask
 
 
-def plausibility(ref: Refinement, theta: dict, obs) -> dict:
-    """Whether every fitted parameter lies in its physical range and within 3 sigma of its
-    prior; the ones that do not, by name."""
-    names = parameter_names(ref.model.groups, ref.model.joint_names, ref.model.bodies)
-    value = np.asarray(ref.flatten(theta), float)
-    p = ref.priors
-    cat = {
-        k: np.concatenate([np.ravel(getattr(p[g], k)) for g in ref.model.groups])
-        for k in ("mean", "sd", "lower", "upper")
-    }
-    z = (value - cat["mean"]) / cat["sd"]
-    out_range = (value < cat["lower"]) | (value > cat["upper"])
-    beyond = np.abs(z) > 3
-    return {
-        "plausible": bool(not out_range.any() and not beyond.any()),
-        "outside_range": [names[i] for i in np.flatnonzero(out_range)],
-        "beyond_3_sigma": [{"name": names[i], "z": float(z[i])} for i in np.flatnonzero(beyond)],
-        "max_abs_z": float(np.abs(z).max()),
-    }
-
-
 def _export(model, theta, guess, obs, report, out: Path, motor_config, print_fn) -> dict:
     """Write params.json, refined.xml and the motor table where the fit may be exported."""
     try:
@@ -276,7 +202,7 @@ def _figures(model, start, theta, data, obs, emap, out: Path) -> None:
 def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> None:
     m = ref.model
     run = record if isinstance(record, Recording) else None
-    rec = history.record(out / "refine.rrd", run, obs.sd)
+    rec = record_fit(history, out / "refine.rrd", run, obs.sd)
     try:
         frame = m.screen_frame(theta)
         rec.screen(frame.origin, frame.u, frame.v, m.resolution_px)

@@ -15,10 +15,10 @@ implausible parameters (the shoulder's offset 4 prior sd out) that spread touche
 Prefer ``collect_spread`` on an arm like the twin, whose touches the model explains only to
 about 2.5 mm; choosing pays where the model explains its touches to about their noise.
 
-The run folder is the procedure's (:mod:`jaxcal.calib.run`): ``run.json``, ``journal.jsonl``,
-``dataset.parquet``, ``recording.rrd``. Every choice is a journal record (``choice``: the step,
-the candidate and its pixel, the criterion's value, the predicted error map and its median and
-worst 95 % before and after the touch, the fit's noise; ``stop`` where the rule ended the run).
+The run folder is the procedure's (:mod:`jaxcal.runs.collect`). Every choice is a journal
+record (``choice``: the step, the candidate and its pixel, the criterion's value, the predicted
+error map and its median and worst 95 % before and after the touch, the fit's noise; ``stop``
+where the rule ended the run).
 A resumed run replays the journaled choices instead of refitting (checking that its candidate
 grid is the journal's) and only refits from where the journal ends, so it makes the same
 choices; each step refits from the prior means on its touches alone, so that a step computed
@@ -26,33 +26,33 @@ after a resume is the one an uninterrupted run computes.
 
 The recording adds, on the ``touch`` timeline at the chosen touch: ``px/PHASE/active/candidates``
 (the candidate map coloured by its predicted 95 % error, the scale of
-:data:`jaxcal.refine.recording.ERROR_SCALE_MM`), ``px/PHASE/active/chosen`` and
+:data:`jaxcal.recording.refine_views.ERROR_SCALE_MM`), ``px/PHASE/active/chosen`` and
 ``errors/predicted_p95_mm/{worst,median}_{before,after}``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.calib import targets as T
 from jaxcal.calib.journal import JournalError
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
-from jaxcal.calib.reach import WORKSPACE_TOL_M
-from jaxcal.calib.recording import TIMELINE
-
-# the run folder's plumbing, shared with the procedure's own collections
-from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, check_choice
+from jaxcal.kinematics.reach import WORKSPACE_TOL_M
+from jaxcal.recording.refine_views import error_colors
+from jaxcal.recording.run_recording import TIMELINE
 from jaxcal.refine.data import screen_guess_of, touches_of
 from jaxcal.refine.params import check_groups
-from jaxcal.refine.recording import error_colors
 from jaxcal.refine.selection import CRITERIA, ActiveSelector, candidate_grid, fingerprint
 from jaxcal.refine.selection import score_candidates as score_candidates
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.session import prepare_run, run_session
 
 SEED_TARGETS = ("spread", "random")
 #: candidates nearer than this to an earlier touch are left out [mm] (see
@@ -77,105 +77,103 @@ def random_targets(ws, frame, n: int, margin_px: float, rng: np.random.Generator
     raise InvalidValueError(f"the workspace has no room {margin_px:g} px inside its edge")
 
 
-def check_settings(
-    budget,
-    seed_touches,
-    stop_mm,
-    candidates,
-    criterion,
-    seed_targets,
-    min_gap_mm=MIN_GAP_MM,
-    spread=SPREAD,
-) -> dict:
-    """The collection's settings, validated (before a run folder is made), as ``run.json``
-    keeps them."""
-    budget, seed_touches = int(budget), int(seed_touches)
-    if seed_touches < 1:
-        raise InvalidValueError(
-            f"seed_touches must be >= 1 (a fit needs touches), got {seed_touches}"
-        )
-    if budget < seed_touches:
-        raise InvalidValueError(
-            f"the budget ({budget} touches) is smaller than the seed touches ({seed_touches}): "
-            "the budget counts them too; give budget >= seed_touches"
-        )
-    if stop_mm is not None and not (np.isfinite(stop_mm) and stop_mm > 0):
-        raise InvalidValueError(f"stop_mm must be > 0 [mm] or None, got {stop_mm}")
-    check_choice("selection criterion", criterion, CRITERIA)
-    check_choice("seed targets", seed_targets, SEED_TARGETS)
-    if not (np.isfinite(min_gap_mm) and min_gap_mm >= 0):
-        raise InvalidValueError(f"min_gap_mm must be >= 0 [mm], got {min_gap_mm}")
-    if not (np.isfinite(spread) and 0 <= spread <= 1):
-        raise InvalidValueError(f"spread must be in [0, 1] (0: no spacing rule), got {spread}")
-    shape = [int(n) for n in candidates]
-    if len(shape) != 2 or min(shape) < 2:
-        raise InvalidValueError(f"candidates is a grid shape (gx, gy), each >= 2; got {candidates}")
-    return {
-        "kind": "collect_active",
-        "budget": budget,
-        "seed_touches": seed_touches,
-        "stop_mm": None if stop_mm is None else float(stop_mm),
-        "candidates": shape,
-        "criterion": criterion,
-        "seed_targets": seed_targets,
-        "min_gap_mm": float(min_gap_mm),
-        "spread": float(spread),
-    }
+@dataclasses.dataclass(frozen=True)
+class ActiveSettings:
+    """How an active collection chooses its touches. ``budget`` touches (the seed touches
+    included; the reference touches that locate the screen are not in the dataset), each after
+    the first ``seed_touches`` chosen by ``criterion`` among a ``candidates`` = (gx, gy) grid
+    over the reachable screen; stop early once the predicted 95 % error is under ``stop_mm``
+    [mm] at every reachable candidate. ``seed_targets``: ``'spread'``
+    (:func:`jaxcal.calib.targets.spread_targets`) or ``'random'`` (uniform over the reachable
+    screen); with ``budget == seed_touches`` nothing is chosen (a plain spread or random
+    collection). ``min_gap_mm``: candidates nearer than this to an earlier touch are left out,
+    and so are those nearer than ``spread`` times the farthest candidate's distance to its
+    nearest touch (:func:`_apart`). ``groups``: what the refits fit (default: the
+    refinement's)."""
+
+    budget: int
+    seed_touches: int = 8
+    stop_mm: float | None = None
+    candidates: tuple[int, int] = (24, 15)
+    criterion: str = "d_optimal"
+    seed_targets: str = "spread"
+    min_gap_mm: float = MIN_GAP_MM
+    spread: float = SPREAD
+    groups: tuple[str, ...] | None = None
+
+    def to_task(self) -> dict:
+        """The settings, validated (before a run folder is made), as ``run.json`` keeps them."""
+        budget, seed_touches = int(self.budget), int(self.seed_touches)
+        stop_mm, candidates = self.stop_mm, self.candidates
+        min_gap_mm, spread = self.min_gap_mm, self.spread
+        if seed_touches < 1:
+            raise InvalidValueError(
+                f"seed_touches must be >= 1 (a fit needs touches), got {seed_touches}"
+            )
+        if budget < seed_touches:
+            raise InvalidValueError(
+                f"the budget ({budget} touches) is smaller than the seed touches "
+                f"({seed_touches}): the budget counts them too; give budget >= seed_touches"
+            )
+        if stop_mm is not None and not (np.isfinite(stop_mm) and stop_mm > 0):
+            raise InvalidValueError(f"stop_mm must be > 0 [mm] or None, got {stop_mm}")
+        check_choice("selection criterion", self.criterion, CRITERIA)
+        check_choice("seed targets", self.seed_targets, SEED_TARGETS)
+        if not (np.isfinite(min_gap_mm) and min_gap_mm >= 0):
+            raise InvalidValueError(f"min_gap_mm must be >= 0 [mm], got {min_gap_mm}")
+        if not (np.isfinite(spread) and 0 <= spread <= 1):
+            raise InvalidValueError(f"spread must be in [0, 1] (0: no spacing rule), got {spread}")
+        shape = [int(n) for n in candidates]
+        if len(shape) != 2 or min(shape) < 2:
+            raise InvalidValueError(
+                f"candidates is a grid shape (gx, gy), each >= 2; got {candidates}"
+            )
+        return {
+            "kind": "collect_active",
+            "budget": budget,
+            "seed_touches": seed_touches,
+            "stop_mm": None if stop_mm is None else float(stop_mm),
+            "candidates": shape,
+            "criterion": self.criterion,
+            "seed_targets": self.seed_targets,
+            "min_gap_mm": float(min_gap_mm),
+            "spread": float(spread),
+            "groups": None if self.groups is None else list(check_groups(self.groups)),
+        }
 
 
 def collect_active(
     out: Path,
-    backend: str = "twin",
+    backend: BackendSpec | str = "twin",
     config: CalibrationConfig | None = None,
+    settings: ActiveSettings | None = None,
     *,
-    budget: int | None = None,
-    seed_touches: int = 8,
-    stop_mm: float | None = None,
-    candidates: tuple[int, int] = (24, 15),
-    criterion: str = "d_optimal",
-    seed_targets: str = "spread",
-    min_gap_mm: float = MIN_GAP_MM,
-    spread: float = SPREAD,
-    groups=None,
-    profile: str | None = None,
-    seed: int | None = None,
-    port: str | None = None,
-    motor_config: str | None = None,
-    touch: str | None = None,
     resume: bool = False,
     record: bool = True,
     progress: Callable[[str, int, int], None] | None = None,
     confirm: Callable[[str], None] | None = None,
 ) -> CalibrationDataset:
-    """Collect ``budget`` touches (the seed touches included; the reference touches that
-    locate the screen are not in the dataset), each after the first ``seed_touches`` chosen
-    by ``criterion`` among a ``candidates`` = (gx, gy) grid over the reachable screen; stop
-    early once the predicted 95 % error is under ``stop_mm`` [mm] at every reachable candidate.
-    ``seed_targets``: ``'spread'`` (:func:`jaxcal.calib.targets.spread_targets`) or
-    ``'random'`` (uniform over the reachable screen); with ``budget == seed_touches`` nothing
-    is chosen (a plain spread or random collection). ``min_gap_mm``: candidates nearer than
-    this to an earlier touch are left out, and so are those nearer than ``spread`` times the
-    farthest candidate's distance to its nearest touch (:func:`_apart`). ``groups``: what the
-    refits fit (default: the refinement's). Journaled and resumable like
-    :func:`jaxcal.calib.run.calibrate` (a resumed run takes its settings from ``run.json``);
-    returns the dataset (also ``out/dataset.parquet``)."""
+    """Collect touches chosen online as ``settings`` say (:class:`ActiveSettings`; a resumed
+    run takes its settings from the run folder). ``backend``: a
+    :class:`~jaxcal.backends.open.BackendSpec` or a backend's name. Journaled and resumable
+    like :func:`jaxcal.runs.collect.calibrate`; returns the dataset (also the run folder's
+    dataset file)."""
     out = Path(out)
     task = None
     if not resume:
-        if budget is None:
-            raise InvalidValueError("collect_active needs a budget (the number of touches)")
-        task = check_settings(
-            budget, seed_touches, stop_mm, candidates, criterion, seed_targets, min_gap_mm, spread
-        )
-        task["groups"] = None if groups is None else list(check_groups(groups))
-    opts = backend_options(profile, seed, port, motor_config, touch)
-    opts, config, task = prepare_run(out, resume, backend, config, opts, task)
+        if not isinstance(settings, ActiveSettings):
+            raise InvalidValueError(
+                "collect_active needs settings=ActiveSettings(budget=N, ...) (at least the "
+                f"number of touches); got {settings!r}"
+            )
+        task = settings.to_task()
+    spec, config, task = prepare_run(out, resume, backend, config, task)
     if task.get("kind") != "collect_active":
         raise InvalidValueError(
             f"{out} holds a {task.get('kind') or 'calibrate'} run, not an active collection: "
             "resume it with the strategy it was started with"
         )
-    ds = run_session(out, opts, config, record, progress, confirm, lambda c: _run(c, config, task))
+    ds = run_session(out, spec, config, record, progress, confirm, lambda c: _run(c, config, task))
     ds.save(RunFolder(out).dataset)
     return ds
 
@@ -304,7 +302,7 @@ def _touch(cal: Calibration, px, c_s, j_s, ik_res, index: int) -> dict:
 
 
 def record_choice(recorder, kind: str, entry: dict, px, valid) -> None:
-    """Log a choice to the run's recording (a :class:`jaxcal.calib.recording.Recorder`, or
+    """Log a choice to the run's recording (a :class:`jaxcal.recording.run_recording.Recorder`, or
     None): the candidate map, the chosen point, the predicted error before and after."""
     if recorder is None:
         return

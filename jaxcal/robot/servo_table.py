@@ -24,9 +24,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from jaxcal.backends.dynamixel.control_table import check_motor_type
 from jaxcal.errors import InvalidValueError, LimitError, ShapeError, check_choice
 from jaxcal.robot.constants import JOINT_NAMES, MOTORS, NICO_DEG_SCALE, TICKS_PER_REV
+from jaxcal.robot.servo_models import check_motor_type
 
 #: Raw tick of motor angle 0 deg, and the valid tick range.
 CENTER_TICK = TICKS_PER_REV // 2

@@ -22,9 +22,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jaxcal.calib.recording import Recording, arm_capsules, log_screen
-from jaxcal.calib.recording import error_colors as touch_error_colors
 from jaxcal.errors import ShapeError, check_choice
+from jaxcal.recording.run_recording import Recording, arm_capsules, log_screen, recording_id
+from jaxcal.recording.run_recording import error_colors as touch_error_colors
+from jaxcal.refine.iterations import IterationLog
+from jaxcal.refine.params import UNITS, parameter_names
 from jaxcal.robot.constants import FINGERTIP_SITE, JOINT_NAMES
 
 TIMELINE = "iteration"
@@ -54,7 +56,7 @@ PALETTE = np.array(
 
 def error_colors(err_mm, scale_mm: float = ERROR_SCALE_MM) -> np.ndarray:
     """RGB colours (k, 3) uint8 of errors [mm] on the fixed scale 0 .. ``scale_mm`` (the
-    refinement's scale; the touches' ramp, :func:`jaxcal.calib.recording.error_colors`)."""
+    refinement's scale; the touches' ramp, :func:`jaxcal.recording.run_recording.error_colors`)."""
     return touch_error_colors(err_mm, scale_mm)
 
 
@@ -332,9 +334,25 @@ class RefineRecorder:
             self.rec.disconnect()
 
 
+def record_fit(log: IterationLog, path, recording: Recording | None, sd=None) -> RefineRecorder:
+    """A recorder of the fit ``log`` followed (its own file at ``path``, or ``recording``'s
+    refinement phase) with every iteration logged (``sd``: the parameters' posterior sd, drawn
+    as a 95 % band); the caller logs more and closes it."""
+    m = log.refinement.model
+    names = parameter_names(m.groups, m.joint_names, m.bodies)
+    groups = [g for g in m.groups for _ in range(int(np.prod(m.shapes[g])))]
+    units = [UNITS[g] for g in groups]
+    rec = RefineRecorder(path, recording_id("refine"), names, units, groups, recording)
+    steps = np.array([h[0] for h in log.rows])
+    values = np.stack([h[2] for h in log.rows])
+    sds = None if sd is None else np.broadcast_to(sd, values.shape)
+    rec.iterations(steps, np.array([h[1] for h in log.rows]), values, sds)
+    return rec
+
+
 def _posed_capsules(model, q):
     """The capsules of ``model`` posed at ``q`` (calib's posing, see
-    :func:`jaxcal.calib.recording.arm_capsules`) and the fingertip site [m]."""
+    :func:`jaxcal.recording.run_recording.arm_capsules`) and the fingertip site [m]."""
     adr = np.array([int(model.joint(n).qposadr[0]) for n in JOINT_NAMES])
     data = mujoco.MjData(model)
     start, quat, length, radius = arm_capsules(model, data, adr, q)

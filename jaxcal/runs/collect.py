@@ -1,9 +1,11 @@
-"""A calibration run folder: ``jaxcal calibrate`` and its library form :func:`calibrate`.
+"""Collections into a run folder: ``jaxcal calibrate`` and its library form :func:`calibrate`
+(the paper's procedure), :func:`evaluate` (a saved model on new targets) and
+:func:`collect_spread` (the touches a refinement needs).
 
-``DIR/run.json`` (backend and options, procedure settings), ``DIR/journal.jsonl`` (append-only,
-see :mod:`jaxcal.calib.journal`), ``DIR/dataset.parquet`` + ``dataset.json``, ``DIR/recording.rrd``
-and ``DIR/summary.json``. ``resume=True`` continues a killed run from its journal with the
-settings in ``run.json``. A run computes in float64: the caller enables ``jax_enable_x64`` (the
+The run folder (:class:`jaxcal.runs.folder.RunFolder` names its files) holds the backend spec
+and settings, the append-only journal of every hardware call (:mod:`jaxcal.calib.journal`), the
+dataset, the recording and the summary. ``resume=True`` continues a killed run from its journal
+with the saved settings. A run computes in float64: the caller enables ``jax_enable_x64`` (the
 command line and experiments do; else :class:`jaxcal.errors.Float64Required` names the line).
 """
 
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.backends.open import OpenBackend, check_backend_session
+from jaxcal.backends.open import BackendSpec, OpenBackend
 from jaxcal.calib import targets as T
 from jaxcal.calib.procedure import (
     Calibration,
@@ -25,14 +27,14 @@ from jaxcal.calib.procedure import (
     TargetMap,
     check_target_map,
 )
-from jaxcal.calib.recording import Recording
-from jaxcal.calib.session import backend_options, prepare_run, run_session
 from jaxcal.data.dataset import CalibrationDataset, file_sha256
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.recording.run_recording import Recording
 from jaxcal.robot import RobotModel, load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.runs.folder import RunFolder
+from jaxcal.runs.session import prepare_run, run_session
 
 
 def _name_of(fn) -> str:
@@ -43,16 +45,10 @@ def _name_of(fn) -> str:
 
 def calibrate(
     out: Path,
-    backend: str = "twin",
+    backend: BackendSpec | str = "twin",
     config: CalibrationConfig | None = None,
     *,
     target_map: TargetMap,
-    profile: str | None = None,
-    seed: int | None = None,
-    session: int | None = None,
-    port: str | None = None,
-    motor_config: str | None = None,
-    touch: str | None = None,
     resume: bool = False,
     record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
@@ -62,7 +58,9 @@ def calibrate(
     """Run (or with ``resume`` continue) the procedure into the run folder ``out``; the touches
     aim with ``target_map(screen, heights)`` (the paper's: ``jaxcal.models.m1.M1.from_calibration``;
     see :data:`jaxcal.calib.procedure.TargetMap`). A resumed run needs the same target map.
-    ``session``: the twin's session (its profile's screen moves; default 1).
+    ``backend``: a :class:`~jaxcal.backends.open.BackendSpec` (the twin with a profile, seed
+    and session, or the Dynamixel arm with its port, motor config and touch device) or the name
+    of a backend with its defaults.
     ``config.check_every`` (and ``check_mm``): the screen-moved checks of
     :mod:`jaxcal.calib.checks`; a stop raises ``ScreenMovedError``, ``resume`` goes on from it.
     ``open_with(spec)``: opens the backend instead of :func:`jaxcal.backends.open.open_backend`
@@ -70,14 +68,12 @@ def calibrate(
     A hardware failure ends the run with its error; ``resume`` goes on from the failed call."""
     out = Path(out)
     check_target_map(target_map, "calibrate")  # before the run folder is made
-    check_backend_session(backend, session)
     name = _name_of(target_map)
-    opts, config, task = prepare_run(
+    spec, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        backend_options(profile, seed, port, motor_config, touch, session),
         {"kind": "calibrate", "target_map": name},
     )
     if task.get("target_map", name) != name:
@@ -88,7 +84,7 @@ def calibrate(
     t0 = time.time()
     result = run_session(
         out,
-        opts,
+        spec,
         config,
         record,
         progress,
@@ -105,19 +101,13 @@ def evaluate(
     out: Path,
     model_path: Path | None = None,
     collection: CalibrationResult | None = None,
-    backend: str = "twin",
+    backend: BackendSpec | str = "twin",
     config: CalibrationConfig | None = None,
     *,
     load_model: Callable[[str], tuple[Callable, dict]],
     n_random: int = 200,
     n_edge: int = 50,
     targets_seed: int = 1,
-    profile: str | None = None,
-    seed: int | None = None,
-    session: int | None = None,
-    port: str | None = None,
-    motor_config: str | None = None,
-    touch: str | None = None,
     resume: bool = False,
     record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
@@ -155,12 +145,11 @@ def evaluate(
             "targets_seed": targets_seed,
             "aim_robot": None if aim_robot_xml is None else str(Path(aim_robot_xml).resolve()),
         }
-    opts, config, task = prepare_run(
+    spec, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        backend_options(profile, seed, port, motor_config, touch, session),
         task,
     )
     model, header = load_model(task["model"])
@@ -201,23 +190,17 @@ def evaluate(
             meta["aim_robot_sha256"] = file_sha256(task["aim_robot"])
         return CalibrationDataset.from_records(meta, records)
 
-    ds = run_session(out, opts, config, record, progress, None, work, aim_robot, phase=phase)
+    ds = run_session(out, spec, config, record, progress, None, work, aim_robot, phase=phase)
     ds.save(RunFolder(out).dataset)
     return ds
 
 
 def collect_spread(
     out: Path,
-    backend: str = "twin",
+    backend: BackendSpec | str = "twin",
     config: CalibrationConfig | None = None,
     *,
     n_touches: int = 40,
-    profile: str | None = None,
-    seed: int | None = None,
-    session: int | None = None,
-    port: str | None = None,
-    motor_config: str | None = None,
-    touch: str | None = None,
     resume: bool = False,
     record: bool | Recording = True,
     progress: Callable[[str, int, int], None] | None = None,
@@ -231,12 +214,11 @@ def collect_spread(
     out = Path(out)
     if int(n_touches) < 1:
         raise InvalidValueError(f"n_touches must be >= 1, got {n_touches}")
-    opts, config, task = prepare_run(
+    spec, config, task = prepare_run(
         out,
         resume,
         backend,
         config,
-        backend_options(profile, seed, port, motor_config, touch, session),
         {"kind": "collect_spread", "n_touches": int(n_touches)},
     )
 
@@ -259,7 +241,7 @@ def collect_spread(
         )
         return CalibrationDataset.from_records(meta, records)
 
-    ds = run_session(out, opts, config, record, progress, confirm, work)
+    ds = run_session(out, spec, config, record, progress, confirm, work)
     ds.save(RunFolder(out).dataset)
     return ds
 

@@ -17,10 +17,17 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig
-from jaxcal.calib.config import CalibrationConfig
-from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
+from jaxcal.kinematics.fk import ForwardKinematics
+from jaxcal.kinematics.ik import IKOptions, IKSolver
+from jaxcal.robot.servo_table import MotorConfig
 
+#: how far under the glass a target is put [m]: gear play makes the contact height of one
+#: descent reproducible only to about +-2 mm (twin), so a target exactly on the glass can miss.
+#: The height grid's nodes, M4's physics and the refined targets all press this deep.
+PRESS_M = 0.006
+#: a posture counts as finger-lowest when palm, wrist and lower arm stay this far above the
+#: finger pad [m] (the procedure's default, ``CalibrationConfig.min_clearance_m``)
+MIN_CLEARANCE_M = 0.004
 #: a descent (reference points, height grid) starts from this far above its first step [m]
 DESCENT_CLEARANCE_M = 0.01
 #: IK residual [m] below which a point counts as reached (workspace, retries)
@@ -157,6 +164,6 @@ class FingerReach:
 def reach_for(robot) -> FingerReach:
     """The procedure's finger-down IK on a NICO arm, as a calibration run aims with it: the
     robot's limits within the servos' whole-tick range (NICO's motor config) and the default
-    palm clearance above the pad (``CalibrationConfig.min_clearance_m``)."""
+    palm clearance above the pad (:data:`MIN_CLEARANCE_M`)."""
     lower, upper = MotorConfig.default().within_limits(robot.lower, robot.upper)
-    return FingerReach(robot, lower, upper, CalibrationConfig().min_clearance_m)
+    return FingerReach(robot, lower, upper, MIN_CLEARANCE_M)

@@ -1,5 +1,6 @@
 """What the run recordings share: the timelines, the error colour scale, the recording id, the
-blueprint (the viewer's layout), the screen and the posed arm. See :mod:`jaxcal.calib.recording`."""
+blueprint (the viewer's layout), the screen and the posed arm. See
+:mod:`jaxcal.recording.run_recording`."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The files of a run folder, named here and nowhere else.
 
-A calibration run (``jaxcal calibrate``, :func:`jaxcal.calib.run.calibrate`, ``evaluate``,
+A calibration run (``jaxcal calibrate``, :func:`jaxcal.runs.collect.calibrate`, ``evaluate``,
 ``collect_spread``, ``collect_active``) writes into one folder:
 
 - ``run.json``: the backend and its options, the procedure's settings, the task;
@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+
+from jaxcal.data.dataset import CalibrationDataset, from_nico
+from jaxcal.errors import InvalidValueError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,3 +53,22 @@ class RunFolder:
     @property
     def summary(self) -> Path:
         return self.path / self.SUMMARY
+
+
+def load_dataset(path) -> CalibrationDataset:
+    """A calibration run folder (its ``dataset.parquet``), a dataset file (``.parquet``), or a
+    folder of the real NICO measurements (nico-2d-calibration, its root or the ``2seconds``
+    folder: the 2-s runs, the ones with read-back joints)."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".parquet":
+        return CalibrationDataset.load(path)
+    if path.is_dir():
+        if RunFolder(path).dataset.is_file():
+            return CalibrationDataset.load(RunFolder(path).dataset)
+        for root in (path / "model1" / "2seconds", path / "2seconds", path):
+            if root.is_dir() and any(root.rglob("*_cartesian_targets.txt")):
+                return from_nico(root, duration_s=2.0)
+    raise InvalidValueError(
+        f"{path} is not a calibration dataset: give a run folder (with dataset.parquet), a "
+        ".parquet dataset file, or the nico-2d-calibration folder"
+    )

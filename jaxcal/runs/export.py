@@ -25,9 +25,9 @@ from xml.etree import ElementTree
 import mujoco
 import numpy as np
 
-from jaxcal.backends.dynamixel.motor_config import MotorConfig, joint_to_ticks
 from jaxcal.errors import InvalidValueError
 from jaxcal.refine.model import TouchModel
+from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks
 
 #: a refinement whose mean touch error on the glass exceeds this does not export [mm]
 MAX_FORWARD_MM = 8.0

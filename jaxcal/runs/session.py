@@ -1,7 +1,7 @@
 """A run folder's session: its settings written (a new run) or read back (a resume), and the
 backend, journal and recording opened around the work of a collection and closed after it. The
-collection functions (:func:`jaxcal.calib.run.calibrate`, ``evaluate``, ``collect_spread``,
-:func:`jaxcal.refine.active.collect_active`) are built on it."""
+collection functions (:func:`jaxcal.runs.collect.calibrate`, ``evaluate``, ``collect_spread``,
+:func:`jaxcal.runs.active.collect_active`) are built on it."""
 
 from __future__ import annotations
 
@@ -12,18 +12,18 @@ from pathlib import Path
 import jax
 
 from jaxcal._version import __version__
-from jaxcal.backends.open import check_spec, open_backend
+from jaxcal.backends.open import BackendSpec, check_spec, open_backend
 from jaxcal.calib.journal import Journal, JournaledIO, check_same_meta
 from jaxcal.calib.procedure import Calibration, CalibrationConfig
-from jaxcal.calib.recording import Recording, recording_id
 from jaxcal.data.dataset import file_sha256
-from jaxcal.data.runfolder import RunFolder
 from jaxcal.errors import InvalidValueError, require_float64
+from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.robot import load_nico
 from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.runs.folder import RunFolder
 
 
-def _meta(opts: dict, screen, extra: dict) -> dict:
+def _meta(spec: BackendSpec, screen, extra: dict) -> dict:
     size = getattr(screen, "size_mm", None)
     res = list(screen.resolution_px)
     return {
@@ -31,7 +31,7 @@ def _meta(opts: dict, screen, extra: dict) -> dict:
         "mjcf_sha256": file_sha256(NICO_ARM_XML),
         "resolution_px": res,
         "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
-        "backend": opts["backend"],
+        "backend": spec.backend,
         "software_version": __version__,
         "twin_profile_id": None,
         "float64": bool(jax.config.jax_enable_x64),  # IK and models; a resume must match
@@ -42,14 +42,13 @@ def _meta(opts: dict, screen, extra: dict) -> dict:
 def prepare_run(
     out: Path,
     resume: bool,
-    backend: str,
+    backend: BackendSpec | str,
     config: CalibrationConfig | None,
-    opts: dict,
     task: dict | None = None,
-) -> tuple[dict, CalibrationConfig, dict]:
-    """The run folder's settings ``(backend options, procedure config, task)``: read back
-    (``resume``) or written (a new run). For the collection functions (:func:`calibrate`,
-    :func:`evaluate`, :func:`collect_spread`, ``jaxcal.refine.active.collect_active``)."""
+) -> tuple[BackendSpec, CalibrationConfig, dict]:
+    """The run folder's settings ``(backend spec, procedure config, task)``: read back
+    (``resume``: ``backend`` and ``config`` are the saved ones) or written (a new run). For the
+    collection functions (``calibrate``, ``evaluate``, ``collect_spread``, ``collect_active``)."""
     require_float64("a calibration run (the procedure's IK and target maps)")  # before any file
     folder = RunFolder(out)
     run_file, journal_path = folder.run_file, folder.journal
@@ -58,26 +57,26 @@ def prepare_run(
             raise InvalidValueError(f"--resume: {out} holds no run (no run.json)")
         saved = json.loads(run_file.read_text())
         config = CalibrationConfig.from_dict(saved["procedure"])
-        return saved["backend"], config, saved.get("task") or {}
-    check_spec({"backend": backend, **opts})  # before the run folder is made
+        return BackendSpec.from_dict(saved["backend"]), config, saved.get("task") or {}
+    spec = BackendSpec.of(backend)
+    check_spec(spec)  # before the run folder is made
     if journal_path.exists() and journal_path.stat().st_size:
         raise InvalidValueError(
             f"{out} already holds a run; continue it with --resume or give another --out"
         )
     config = config or CalibrationConfig()
-    if backend == "dynamixel" and config.reference == "auto":
+    if spec.backend == "dynamixel" and config.reference == "auto":
         config = CalibrationConfig.from_dict({**config.to_dict(), "reference": "teach"})
-    opts = {"backend": backend, **opts}
     out.mkdir(parents=True, exist_ok=True)
-    saved = {"backend": opts, "procedure": config.to_dict(), "task": task}
+    saved = {"backend": spec.to_dict(), "procedure": config.to_dict(), "task": task}
     saved["recording_id"] = recording_id((task or {}).get("kind", "run"))
     run_file.write_text(json.dumps(saved, indent=2))
-    return opts, config, task or {}
+    return spec, config, task or {}
 
 
 def run_session(
     out: Path,
-    opts: dict,
+    spec: BackendSpec,
     config: CalibrationConfig,
     record,
     progress,
@@ -88,14 +87,15 @@ def run_session(
     phase: str = "collection",
 ):
     """Open the backend, the journal and the recording (``record``: True, False, or a run's
-    :class:`~jaxcal.calib.recording.Recording`, logged into as ``phase``); work; close all."""
+    :class:`~jaxcal.recording.run_recording.Recording`, logged into as ``phase``); work; close
+    all."""
     folder = RunFolder(out)
     journal_path = folder.journal
-    backend = (open_with or open_backend)(opts)
+    backend = (open_with or open_backend)(spec)
     journal = Journal(journal_path)
     try:
         header = journal.of_kind("start")
-        meta = _meta(opts, backend.screen, backend.meta)
+        meta = _meta(spec, backend.screen, backend.meta)
         if header:
             check_same_meta(journal_path, header[0]["meta"], json.loads(json.dumps(meta)))
         else:
@@ -130,13 +130,3 @@ def run_session(
     finally:
         journal.close()
         backend.close()
-
-
-def backend_options(profile, seed, port, motor_config, touch, session=None) -> dict:
-    """The backend options of a run (the spec :func:`jaxcal.backends.open.open_backend` takes,
-    less its ``backend``), from the collection functions' keyword arguments."""
-    opts = dict(profile=str(profile) if profile else None, seed=seed, port=port, touch=touch)
-    opts["config"] = motor_config
-    if session is not None:  # the twin's session (its screen moves); none: 1, as before
-        opts["session"] = session
-    return opts
