@@ -80,7 +80,8 @@ def test_the_tests_import_only_what_the_install_step_installs():
     deps = declared()
     allowed = deps[""] | deps["dev"]
     tests = sorted((ROOT / "tests").rglob("*.py"))
-    local = {p.stem for p in tests} | {"jaxcal"}
+    folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir()}  # tests/support, ...
+    local = {p.stem for p in tests} | folders | {"jaxcal"}
     modules = imported_modules(tests)
     assert "pytest" in modules and "hypothesis" in modules  # the walk saw the tests
     assert undeclared(modules, allowed, local) == []

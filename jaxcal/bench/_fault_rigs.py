@@ -31,8 +31,8 @@ SMALL = CalibrationConfig(
     grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
 )
 SEED = 0  # the twin's noise seed
-#: the driver over the "move" clock (see tests/test_twin_hil.py): a wide arrival tolerance, fast
-#: polls; nothing in the physics changes
+#: the driver over the "move" clock (see tests/backends/test_twin_hil.py): a wide arrival
+#: tolerance, fast polls; nothing in the physics changes
 DRIVER = {"tolerance_ticks": 32, "poll_interval_s": 0.001}
 #: the rigs' twin's touch noise [px, std per axis] (the default profile's ``touch_noise_px``)
 TOUCH_NOISE_PX = float(default_profile().get("screen", "touch_noise_px"))

@@ -169,7 +169,7 @@ def fit_m4(
     :class:`~jaxcal.runs.refine_job.IterationLog` that gets every refinement iteration (to record
     them). With either, the refinement's second fit is driven step by step
     (:meth:`~jaxcal.refine.solve.Refinement.iterate`, the same fit: its parameters agree with
-    the one-call fit's to 1e-6, tests/test_refine_job.py)."""
+    the one-call fit's to 1e-6, tests/refine/test_refine_job.py)."""
     require_float64("fitting m4 (its refinement)")
     rows = _rows(ds) & usable_rows(ds)
     if rows.sum() < 10:

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from arm_models import generic_arm
 from conftest import IMPL_PARITY_M
+from support.arm_models import generic_arm
 
 import jaxcal
 from jaxcal.kinematics.params import KinematicParams
@@ -62,8 +62,8 @@ def test_chain_equals_mujoco_with_deviations(case):
         np.testing.assert_allclose(np.asarray(fk.position(q, params)), ref, atol=1e-12)
 
 
-# NICO through MJX is left out: its derivatives equal the chain's (tests/test_refine.py compares
-# the whole identification Jacobian of both paths), and the chain's are checked here
+# NICO through MJX is left out: its derivatives equal the chain's (tests/refine/test_refine.py
+# compares the whole identification Jacobian of both paths), and the chain's are checked here
 @pytest.mark.parametrize(
     "case, method",
     [("nico", "chain"), ("generic", "chain"), ("generic", "mjx")],
@@ -97,7 +97,7 @@ def test_jacobians_match_finite_differences(case, method):
     np.testing.assert_allclose(np.asarray(J), J_fd, atol=1e-8)
     np.testing.assert_allclose(np.asarray(jax.jit(jax.jacrev(pos))(q, params)), J_fd, atol=1e-8)
     if method == "mjx":
-        # the geometric parameters through MJX: tests/test_refine.py compares the whole
+        # the geometric parameters through MJX: tests/refine/test_refine.py compares the whole
         # identification Jacobian of the MJX path with the chain's, whose is checked below
         return
     # with respect to every geometric parameter calibration fits

@@ -42,7 +42,7 @@ from jaxcal.backends.evdev.events import (
 )
 from jaxcal.errors import HardwareError, InvalidValueError
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 RES = (1920, 1080)
 AX, AY = axis(0, 13760, resolution=40), axis(0, 7740, resolution=40)
 ABS = touch_absinfo(AX, AY)

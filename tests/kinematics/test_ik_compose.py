@@ -9,14 +9,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from arm_models import GENERIC_ARM
 from conftest import IK_SUCCESS_M
+from support.arm_models import GENERIC_ARM
 
 import jaxcal
 from jaxcal.bench.kinematics import screen_targets
 from jaxcal.kinematics.ik import IKOptions, IKSolver
 
-SHIPPED_M3 = Path(__file__).resolve().parents[1] / "models" / "nico_twin_m3.eqx"
+SHIPPED_M3 = Path(__file__).resolve().parents[2] / "models" / "nico_twin_m3.eqx"
 
 
 def _central_fd(f, x, h):

@@ -1,7 +1,7 @@
 """``python -m jaxcal.experiments.m4`` on the twin, end to end and small: collect, train M4,
 evaluate closed loop, evaluate again with another twin noise seed (the twin's repeatability).
 (``--move-screen``'s parts, the moved twin screen and the re-location, are tested in
-tests/test_screen_move.py and tests/test_relocate.py.)"""
+tests/calib/test_screen_move.py and tests/models/test_relocate.py.)"""
 
 import json
 

@@ -13,7 +13,7 @@ import pytest
 import jaxcal
 from jaxcal import _cache
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _python(code: str, env: dict | None = None, timeout: float = 300) -> str:

@@ -4,9 +4,9 @@ kinematics equals the URDF's (yourdfpy) for every kept site and every body."""
 import mujoco
 import numpy as np
 import pytest
-import urdf_fixtures as fx
 import yourdfpy
 from scipy.spatial.transform import Rotation
+from support import urdf_fixtures as fx
 
 from jaxcal.errors import ModelError, UnsupportedModelError
 from jaxcal.modelio import ConversionReport, convert_urdf

@@ -2,7 +2,7 @@
 
 import mujoco
 import pytest
-import urdf_fixtures as fx
+from support import urdf_fixtures as fx
 
 from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.modelio import Finding, convert_urdf, lint_model

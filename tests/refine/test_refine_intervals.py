@@ -4,8 +4,8 @@ the priors, the touches each makes with the noise the fit assumes, fitted; the t
 about 95 % of the intervals, pooled and parameter by parameter."""
 
 import numpy as np
-from refine_synth import prior_theta, synthetic_touches
 from scipy import stats
+from support.refine_synth import prior_theta, synthetic_touches
 
 import jaxcal
 from jaxcal.refine import Refinement, TouchModel

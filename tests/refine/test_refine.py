@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from refine_synth import DEG, synthetic_touches, truth_theta
+from support.refine_synth import DEG, synthetic_touches, truth_theta
 
 import jaxcal
 from jaxcal.errors import InvalidValueError

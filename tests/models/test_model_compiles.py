@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 from jax import monitoring
-from model_files import fitted_models, save_models, touches
+from support.model_files import fitted_models, save_models, touches
 
 import jaxcal
 from jaxcal.geometry.heights import HeightGrid

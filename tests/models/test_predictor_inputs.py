@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from model_files import RES, fitted_models, save_models, touches
 from scipy.spatial import Delaunay
+from support.model_files import RES, fitted_models, save_models, touches
 
 import jaxcal
 from jaxcal.geometry.heights import HeightGrid

@@ -5,8 +5,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from arm_models import generic_arm
 from conftest import IK_SUCCESS_M
+from support.arm_models import generic_arm
 
 import jaxcal
 from jaxcal.bench.kinematics import screen_targets
@@ -110,8 +110,8 @@ def test_jit_and_vmap_compose(solver):
 def test_other_arm_and_mjx_path():
     robot = generic_arm()
     qs = robot.sample_configurations(20, seed=9)
-    # the targets from the chain for both paths (they agree to 1e-9 m, tests/test_kinematics.py):
-    # MJX called op by op costs seconds per new batch shape
+    # the targets from the chain for both paths (they agree to 1e-9 m,
+    # tests/kinematics/test_kinematics.py): MJX called op by op costs seconds per new batch shape
     targets = np.asarray(jaxcal.ForwardKinematics(robot, "tip", method="chain").position(qs))
     for method in ("chain", "mjx"):
         fk = jaxcal.ForwardKinematics(robot, "tip", method=method)

@@ -2,23 +2,25 @@
 
 Item by item (the rest are tested where their code is):
 
-- malformed, unsupported URDF/MJCF, missing files: tests/test_lint.py (malformed XML, unknown
-  extension, missing file), tests/test_convert.py (floating joint, duplicate names, missing
-  URDF), here through ``jaxcal convert`` and ``RobotModel.from_xml``;
-- missing meshes: tests/test_convert.py::test_missing_mesh_is_reported_and_skipped;
-- wrong joint counts or names: here (robot models, arm commands), tests/test_dynamixel.py
-  (motor configs), tests/test_predictor_inputs.py (pixel arrays);
-- NaN/inf joints or targets: here (arm goals), tests/test_ik.py (IK targets),
-  tests/test_predictor_inputs.py (checked predictors);
-- pixels off the screen: tests/test_predictor_inputs.py (checked predictors), here (relocation);
+- malformed, unsupported URDF/MJCF, missing files: tests/modelio/test_lint.py (malformed XML,
+  unknown extension, missing file), tests/modelio/test_convert.py (floating joint, duplicate
+  names, missing URDF), here through ``jaxcal convert`` and ``RobotModel.from_xml``;
+- missing meshes: tests/modelio/test_convert.py::test_missing_mesh_is_reported_and_skipped;
+- wrong joint counts or names: here (robot models, arm commands), tests/backends/test_dynamixel.py
+  (motor configs), tests/models/test_predictor_inputs.py (pixel arrays);
+- NaN/inf joints or targets: here (arm goals), tests/kinematics/test_ik.py (IK targets),
+  tests/models/test_predictor_inputs.py (checked predictors);
+- pixels off the screen: tests/models/test_predictor_inputs.py (checked predictors), here
+  (relocation);
 - unreachable targets: here (the calibration refuses the goal before it is sent);
 - model files corrupt, truncated, of another robot, kind or format version: here and
-  tests/test_models.py;
+  tests/models/test_models.py;
 - datasets with missing or extra columns, NaN rows, missing sidecar: here;
-- profiles with unknown keys or out-of-range values: tests/test_twin.py;
-- a motor config naming servos the bus lacks: tests/test_dynamixel.py (missing servo);
-- a serial port that does not exist or is busy: tests/test_dynamixel.py; an input device that
-  does not exist, is not a touchscreen or is grabbed: tests/test_evdev_screen.py;
+- profiles with unknown keys or out-of-range values: tests/backends/test_twin.py;
+- a motor config naming servos the bus lacks: tests/backends/test_dynamixel.py (missing servo);
+- a serial port that does not exist or is busy: tests/backends/test_dynamixel.py; an input
+  device that does not exist, is not a touchscreen or is grabbed:
+  tests/backends/test_evdev_screen.py;
 - a float64 computation called with JAX in float32: here.
 """
 

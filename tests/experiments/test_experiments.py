@@ -27,7 +27,7 @@ SCHEMA = {
     "misses",
     "wall_s",
 }
-SMOKE = Path(__file__).resolve().parents[1] / "experiments" / "smoke.toml"
+SMOKE = Path(__file__).resolve().parents[2] / "experiments" / "smoke.toml"
 FIGURES = ("fig4_deviations.png", "fig6_joints.png", "fig7_errors.png", "fig8_contour.png")
 
 

@@ -25,7 +25,7 @@ from jaxcal.robot.constants import TICK_RAD
 from jaxcal.robot.servo_table import MotorConfig
 
 SEED = 3
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Screen points of the step [m]: the default profile's screen surface is about 1 cm above them,
 #: so each target presses into the glass.
 POINTS = np.array(
@@ -137,13 +137,13 @@ def test_slow_physics_does_not_hold_up_the_bus(goals, monkeypatch):
     reply (about 34 ms, 4 attempts; the bus used to answer only once the move had run): the bus
     answers the polls while the physics runs (the servos say they move), and the result is still
     exactly the in-process twin's."""
-    from slow_twin import SlowTwinServos
+    from support.slow_twin import SlowTwinServos
 
     sub = tuple(g[:2] for g in goals)  # two targets: four slow moves
     arm, screen = make_twin(default_profile(), seed=SEED)
     ref_touches, ref_joints = _step(arm, screen, sub)
     ref_time = arm.sim_time
-    tests_dir = str(Path(__file__).resolve().parent)  # the bus process unpickles SlowTwinServos
+    tests_dir = str(Path(__file__).resolve().parents[1])  # the bus process unpickles SlowTwinServos
     monkeypatch.setenv(
         "PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.getenv("PYTHONPATH")]))
     )

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from refine_synth import DEG, truth_theta
+from support.refine_synth import DEG, truth_theta
 
 import jaxcal
 from jaxcal.cli import main as cli
@@ -121,7 +121,8 @@ def fitted(robot):
     truth = truth_theta(model, seed=4)
     ds = _procedure_touches(model, guess, truth, 30, 5)
     # the refinement's groups (what the truth draws) rather than M4's default, which adds the
-    # gains and links (tests/test_m4_experiment.py runs that on the twin): a smaller compile
+    # gains and links (tests/experiments/test_m4_experiment.py runs that on the twin): a smaller
+    # compile
     m4, report = fit_m4(
         ds,
         groups=DEFAULT_GROUPS,

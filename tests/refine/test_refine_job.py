@@ -7,7 +7,7 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from refine_synth import DEG, synthetic_touches, truth_theta
+from support.refine_synth import DEG, synthetic_touches, truth_theta
 
 import jaxcal
 from jaxcal.calib.targets import spread_targets
@@ -98,7 +98,7 @@ def test_jaxcal_refine_writes_a_model_that_recovers_the_truth(truth, tmp_path, c
     assert report["forward_mm_before"] > 5 * report["forward_mm"]
     # every parameter's 95 % interval is value +- 1.96 sd, and each sd puts the truth within 4 of
     # it: a calibrated sd leaves |error| > 4 sd at 6.3e-5 a parameter, 1.5e-3 for the 23 (union
-    # bound, whatever their correlation); tests/test_refine_intervals.py checks the coverage
+    # bound, whatever their correlation); tests/refine/test_refine_intervals.py checks the coverage
     params = report["parameters"]
     names = [p["name"] for p in params]
     value, sd = (np.array([p[k] for p in params]) for k in ("value", "sd"))

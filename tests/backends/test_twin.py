@@ -231,5 +231,5 @@ def test_schema_doc_is_current():
 
     from jaxcal.backends.twin.profile import schema_markdown
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "twin_profile.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "twin_profile.md").read_text()
     assert schema_markdown() in doc, "regenerate the table in docs/twin_profile.md"

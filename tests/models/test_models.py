@@ -177,7 +177,7 @@ def test_shipped_predictors_load_and_agree_with_their_header():
     target that M2's and M3's normalisation records."""
     from pathlib import Path
 
-    folder = Path(__file__).resolve().parents[1] / "models"
+    folder = Path(__file__).resolve().parents[2] / "models"
     loaded = {}
     for kind in ("m1", "m2", "m3"):
         path = folder / f"nico_twin_{kind}.eqx"
