@@ -115,7 +115,7 @@ def _locate_only(profile_path: Path, run: Path, progress) -> None:
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration, CalibrationConfig
-    from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
 
     run.mkdir(parents=True, exist_ok=True)
     arm, screen = make_twin(profile_path)

@@ -21,7 +21,7 @@ from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 BACKENDS = ("twin", "dynamixel")
 
@@ -152,7 +152,7 @@ def open_backend(spec: BackendSpec) -> OpenBackend:
         if session != 1:  # (session 1: the metadata every run had before sessions existed)
             meta["twin_session"] = session
         return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
-    from jaxcal.backends.evdev.screen import EvdevTouchscreen  # evdev: Linux only
+    from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen  # evdev: Linux only
 
     arm = DynamixelArm(spec.port, spec.motor_config, protocol=float(spec.protocol or 1.0))
     try:

@@ -1,7 +1,7 @@
 """The rigs the fault benchmark runs a calibration on, and how it scores a run.
 
 - ``evdev``: the in-process twin with its touches through a FIFO and evdev's reader
-  (:class:`~jaxcal.backends.twin.faults.TwinEventScreen`), touchscreen faults injected there;
+  (:class:`~jaxcal.backends.twin.touch_faults.TwinEventScreen`), touchscreen faults injected there;
 - ``bus``: the twin served as hardware (:class:`~jaxcal.backends.twin.serve.TwinServer`: the
   real ``dynamixel_sdk`` on a virtual bus, the touches through its FIFO), bus faults injected
   into the virtual bus;
@@ -22,10 +22,10 @@ import numpy as np
 from jaxcal.backends.dynamixel import DynamixelArm
 from jaxcal.backends.open import BackendSpec, OpenBackend
 from jaxcal.backends.twin import default_profile, make_twin
-from jaxcal.backends.twin.faults import TwinEventScreen
 from jaxcal.backends.twin.serve import TwinServer
+from jaxcal.backends.twin.touch_faults import TwinEventScreen
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 SMALL = CalibrationConfig(
     grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1

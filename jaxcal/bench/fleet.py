@@ -37,10 +37,10 @@ from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import fleet_touches, profile_theta, truth_model
 from jaxcal.refine import Refinement, SolverSettings, TouchModel
 from jaxcal.refine.data import touches_of, usable_rows
-from jaxcal.refine.params import parse_groups
+from jaxcal.refine.groups import parse_groups
 from jaxcal.refine.solve import LINEAR_SOLVERS
 from jaxcal.robot import load_nico
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 
@@ -151,7 +151,7 @@ def _parameter_errors(model: TouchModel, theta: dict, truth: dict) -> dict:
     """RMS over the fleet of fit minus truth, per group, in display units."""
     scale = {
         "joint_offset": ("deg", np.degrees(1.0)),
-        "joint_gain": ("%", 100.0),
+        "joint_gain_error": ("%", 100.0),
         "fingertip": ("mm", 1e3),
         "screen_position": ("mm", 1e3),
         "screen_rotation": ("deg", np.degrees(1.0)),

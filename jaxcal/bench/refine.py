@@ -15,7 +15,7 @@ Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, c
   knows before the move), and ``real_goal_heldout_forward_mm``: a model fitted to the goals
   (``jaxcal refine --joints goal``), checked on them;
 - ``real_inverse_mm``: touch pixel -> simulator target C_S through the goal-fitted model
-  (:class:`jaxcal.refine.targets.RefinedTargets`, pressed as far as the training goals pressed,
+  (:class:`jaxcal.refine.aim.RefinedTargets`, pressed as far as the training goals pressed,
   their median) against the recorded C_S of the held-out rows, 3-D and x-y; beside it M1 fitted
   on the same training rows (the baseline, same run). The recorded C_S went through the
   paper's IK (PyBullet), whose postures differ from our finger-down IK's for the same C_S
@@ -44,14 +44,14 @@ from jaxcal.experiments.twin_fit import fit_geometry
 from jaxcal.experiments.twin_replay import NOISE_BASE
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+from jaxcal.refine.aim import RefinedTargets
 from jaxcal.refine.data import screen_guess_of, touches_of
+from jaxcal.refine.groups import parse_groups
 from jaxcal.refine.iterations import forward_errors_mm
-from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, plausibility
-from jaxcal.refine.params import parse_groups
 from jaxcal.refine.solve import Refinement
-from jaxcal.refine.targets import RefinedTargets
+from jaxcal.refine.touch_model import ResidualSettings, TouchModel
 from jaxcal.robot import load_nico
 from jaxcal.runs.training import nico_grid
 

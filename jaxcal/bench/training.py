@@ -23,7 +23,7 @@ import optax
 
 from jaxcal.bench._common import emit
 from jaxcal.data.dataset import from_nico
-from jaxcal.models.mlp import network
+from jaxcal.models.m2_m3 import network
 from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
 from jaxcal.runs.training import nico_grid
 

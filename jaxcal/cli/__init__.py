@@ -22,7 +22,7 @@ from jaxcal._cache import use_compilation_cache
 from jaxcal._version import __version__
 from jaxcal.cli.options import PROFILE_HELP, add_profile, add_seed
 from jaxcal.errors import HardwareError, run_command
-from jaxcal.refine.params import ALIASES, GROUPS
+from jaxcal.refine.groups import ALIASES, GROUPS
 
 
 def build_parser() -> argparse.ArgumentParser:

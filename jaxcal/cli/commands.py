@@ -18,7 +18,7 @@ from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError
 from jaxcal.models.io import save_model
 from jaxcal.models.m1 import M1
-from jaxcal.refine.params import parse_groups
+from jaxcal.refine.groups import parse_groups
 from jaxcal.runs.active import ActiveSettings, collect_active
 from jaxcal.runs.collect import calibrate, collect_spread
 from jaxcal.runs.folder import RunFolder

@@ -33,9 +33,9 @@ from jaxcal.cli.options import add_profile, add_seed, option_names
 from jaxcal.cli.progress import progress_bars
 from jaxcal.data.dataset import from_nico
 from jaxcal.experiments.figures import (
+    evaluation_figures,
     fig_boxplot,
     fig_contour,
-    fig_deviations,
     fig_joints,
     fig_sim_deviations,
 )
@@ -228,22 +228,7 @@ def run_twin(
         "paper_table1": PAPER_TABLE1.get(kind),
     }
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
-    name = kind.upper()
-    fig_deviations(
-        out / "fig4_deviations.png",
-        ev.target_px,
-        ev.c_r,
-        title=f"{name} on the twin: targets and touches",
-        subtitle=which,
-    )
-    fig_boxplot(out / "fig7_errors.png", {name: err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(
-        out / "fig8_contour.png",
-        ev.target_px,
-        err,
-        title=f"{name} error over the screen",
-        subtitle=which,
-    )
+    evaluation_figures(out, ev, err, kind.upper(), which)
     fig_joints(
         out / "fig6_joints.png",
         {f"{duration:g} s": joint_diffs_deg(ev)},

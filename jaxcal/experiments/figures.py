@@ -188,3 +188,29 @@ def fig_sim_deviations(path: Path, target_xy, pred_xy, title, subtitle=""):
     _titles(ax, title, subtitle)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def evaluation_figures(out: Path, ev, err, name: str, which: str, label: str | None = None):
+    """Figs. 4, 7 and 8 of the closed-loop evaluation ``ev`` of the model ``name`` (its errors
+    ``err`` [mm], NaN where a target was missed) into ``out``: targets and touches, the error's
+    box (labelled ``label``, default ``name``) and the error over the screen; ``which``: the
+    subtitle saying which targets they are."""
+    out = Path(out)
+    fig_deviations(
+        out / "fig4_deviations.png",
+        ev.target_px,
+        ev.c_r,
+        title=f"{name} on the twin: targets and touches",
+        subtitle=which,
+    )
+    ok = np.isfinite(err)
+    fig_boxplot(
+        out / "fig7_errors.png", {label or name: err[ok]}, title="2-D error", subtitle=which
+    )
+    fig_contour(
+        out / "fig8_contour.png",
+        ev.target_px,
+        err,
+        title=f"{name} error over the screen",
+        subtitle=which,
+    )

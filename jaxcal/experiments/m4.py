@@ -33,9 +33,7 @@ from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
 from jaxcal.experiments.figures import (
-    fig_boxplot,
-    fig_contour,
-    fig_deviations,
+    evaluation_figures,
 )
 from jaxcal.experiments.m4_checks import load_m4, moved_screen, repeatability
 from jaxcal.experiments.m4_replay import run_replay
@@ -50,8 +48,8 @@ from jaxcal.models.io import save_model
 from jaxcal.models.m4_fit import fit_m4, m4_groups
 from jaxcal.recording.refine_views import record_fit, refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.refine.groups import UNITS
 from jaxcal.refine.iterations import IterationLog
-from jaxcal.refine.params import UNITS
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.training import training_data
@@ -171,12 +169,13 @@ def _run(
     )
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)
+    how = TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge)
     ev = evaluate_on_twin(
         out / "evaluation",
         path,
         collection,
         load_m4,
-        TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge),
+        how,
         record,
         progress=bars.prefixed("evaluation"),
     )
@@ -201,30 +200,12 @@ def _run(
         "training": {k: v for k, v in report.items() if k != "hyper"},
     }
     if move is not None:
-        results["screen_move"] = moved_screen(
-            out, path, collection, cfg, profile_path, n_random, n_edge, seed, record, err, log
-        )
+        results["screen_move"] = moved_screen(out, path, collection, how, record, err, log)
         results["screen_move"]["move"] = move  # the experiment's own setting (not the twin's)
     if repeat:
-        results["repeatability"] = repeatability(
-            out, path, collection, cfg, ev, n_random, n_edge, seed, profile_path
-        )
+        results["repeatability"] = repeatability(out, path, collection, how, ev)
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
-    fig_deviations(
-        out / "fig4_deviations.png",
-        ev.target_px,
-        ev.c_r,
-        title="M4 on the twin: targets and touches",
-        subtitle=which,
-    )
-    fig_boxplot(out / "fig7_errors.png", {"M4": err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(
-        out / "fig8_contour.png",
-        ev.target_px,
-        err,
-        title="M4 error over the screen",
-        subtitle=which,
-    )
+    evaluation_figures(out, ev, err, "M4", which)
     return results
 
 

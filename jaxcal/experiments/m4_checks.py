@@ -4,9 +4,11 @@ read-back noise seed (``--repeat``: the twin's repeatability), and after the scr
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from jaxcal.backends.open import BackendSpec
+from jaxcal.experiments.common import TwinEvaluation
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.models.io import load_predictor
 from jaxcal.runs.collect import evaluate
@@ -19,21 +21,22 @@ def load_m4(path):
     return f, f.header
 
 
-def repeatability(out, path, collection, cfg, first, n_random, n_edge, seed, profile) -> dict:
+def repeatability(out, path, collection, how: TwinEvaluation, first) -> dict:
     """How far the twin itself repeats: the evaluation's targets given again, with the same
     simulator targets (the same model) and another twin noise seed. The mean distance between
     the two touches of a target over sqrt(2) is the mean error that the twin's own scatter
-    alone leaves to any model (for a scatter alike on both axes and in both runs)."""
+    alone leaves to any model (for a scatter alike on both axes and in both runs). ``how``:
+    the first evaluation's (``first``: its dataset)."""
     again = evaluate(
         out / "repeat",
         path,
         collection,
-        BackendSpec("twin", profile=profile, seed=seed + 1),
-        cfg,
+        dataclasses.replace(how.twin, seed=how.twin.seed + 1),
+        how.cfg,
         load_model=load_m4,
-        n_random=n_random,
-        n_edge=n_edge,
-        targets_seed=seed + 1000,
+        n_random=how.n_random,
+        n_edge=how.n_edge,
+        targets_seed=how.twin.seed + 1000,
         record=False,
     )
     same = np.allclose(again.c_s, first.c_s, atol=1e-12, equal_nan=True)
@@ -50,22 +53,22 @@ def repeatability(out, path, collection, cfg, first, n_random, n_edge, seed, pro
     }
 
 
-def moved_screen(out, path, collection, cfg, profile, n_random, n_edge, seed, record, err, log):
+def moved_screen(out, path, collection, how: TwinEvaluation, record, err, log):
     """Session 2 (the screen moved): the model as it is, then re-located from three of those
     touches (the largest triangle's, :func:`jaxcal.models.relocate.spanning_touches`), both on
-    the same targets as the first evaluation."""
+    the same targets as the first evaluation ``how`` (``err``: its errors [mm])."""
 
     def moved(name, model_path):
         ev = evaluate(
             out / name,
             model_path,
             collection,
-            BackendSpec("twin", profile=profile, seed=seed, session=2),
-            cfg,
+            dataclasses.replace(how.twin, session=2),
+            how.cfg,
             load_model=load_m4,
-            n_random=n_random,
-            n_edge=n_edge,
-            targets_seed=seed + 1000,
+            n_random=how.n_random,
+            n_edge=how.n_edge,
+            targets_seed=how.twin.seed + 1000,
             record=record,
             phase=f"relocation/{name}",
         )

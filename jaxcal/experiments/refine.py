@@ -35,13 +35,13 @@ from jaxcal.cli.options import add_profile, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
-from jaxcal.experiments.figures import fig_boxplot, fig_contour, fig_deviations
+from jaxcal.experiments.figures import evaluation_figures
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.recording.refine_views import refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
-from jaxcal.refine.params import DEFAULT_GROUPS, UNITS, parse_groups
-from jaxcal.refine.targets import load_glass_targets, load_refined
+from jaxcal.refine.aim import load_glass_targets, load_refined
+from jaxcal.refine.groups import DEFAULT_GROUPS, UNITS, parse_groups
 from jaxcal.runs.active import ActiveSettings, collect_active
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
@@ -192,21 +192,7 @@ def run(
         "hidden_profile": hidden_comparison(prof, params, refined.frame),
     }
     which = f"{len(ev)} new evaluation targets (seed {seed + 1000}), {duration:g}-s moves"
-    fig_deviations(
-        out / "fig4_deviations.png",
-        ev.target_px,
-        ev.c_r,
-        title="refined model on the twin",
-        subtitle=which,
-    )
-    fig_boxplot(out / "fig7_errors.png", {"refined": err[ok]}, title="2-D error", subtitle=which)
-    fig_contour(
-        out / "fig8_contour.png",
-        ev.target_px,
-        err,
-        title="refined model error over the screen",
-        subtitle=which,
-    )
+    evaluation_figures(out, ev, err, "refined model", which, label="refined")
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results

@@ -57,7 +57,7 @@ from jaxcal.refine import (
     TouchModel,
     nico_priors,
 )
-from jaxcal.refine.params import NICO_BODIES
+from jaxcal.refine.groups import NICO_BODIES
 from jaxcal.robot import load_nico
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
@@ -77,7 +77,7 @@ PRIOR_ROW_MM = 0.3
 #: the priors' standard deviations (physical units; the plausible range is 5 of them)
 PRIOR_SD = {
     "joint_offset": 0.05,
-    "joint_gain": 0.03,
+    "joint_gain_error": 0.03,
     "body_offset": 0.003,
     "fingertip": 0.005,
     "screen_position": 0.05,
@@ -200,7 +200,7 @@ class TwinGeometry:
         theta = {g: np.asarray(p.mean, float) for g, p in self.priors.items()}
         theta.update(
             joint_offset=np.asarray(profile.get("joints", "offset_rad"), float),
-            joint_gain=np.asarray(profile.get("joints", "gain"), float) - 1.0,
+            joint_gain_error=np.asarray(profile.get("joints", "gain"), float) - 1.0,
             body_offset=np.stack([bodies.get(b, np.zeros(3)) for b in FIT_BODIES]),
             fingertip=np.asarray(profile.get("geometry", "fingertip_offset_m"), float),
             screen_position=frame.origin - m.origin0,
@@ -228,7 +228,7 @@ class TwinGeometry:
         return base.replace(
             joints={
                 "offset_rad": _floats(theta["joint_offset"]),
-                "gain": _floats(1.0 + np.asarray(theta["joint_gain"], float)),
+                "gain": _floats(1.0 + np.asarray(theta["joint_gain_error"], float)),
             },
             geometry={"body_offset_m": bodies, "fingertip_offset_m": _floats(theta["fingertip"])},
             screen={

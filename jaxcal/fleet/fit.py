@@ -26,16 +26,16 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.refine.model import TouchData
+from jaxcal.refine.groups import DEFAULT_GROUPS
 from jaxcal.refine.noise import TwoStageFit as FleetFit
 from jaxcal.refine.noise import two_stage
-from jaxcal.refine.params import DEFAULT_GROUPS
 from jaxcal.refine.solve import Refinement
+from jaxcal.refine.touch_model import TouchData
 
 AXIS = "robots"
 #: what a fleet refines by default: the refinement's default groups, the joints' gains and the
 #: links' origins (a production arm's errors include both; what M4 fits, read-backs included)
-FLEET_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
+FLEET_GROUPS = (*DEFAULT_GROUPS, "joint_gain_error", "body_offset")
 
 
 def _pad(data: TouchData, extra: int) -> TouchData:

@@ -29,8 +29,8 @@ from jaxcal.backends.twin.profile import BODIES, TwinProfile
 from jaxcal.backends.twin.scene import build_model
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
-from jaxcal.refine.model import TouchData, TouchModel
-from jaxcal.refine.params import GROUPS
+from jaxcal.refine.groups import GROUPS
+from jaxcal.refine.touch_model import TouchData, TouchModel
 
 #: where the synthetic touches are drawn: x, y of the glass [m] (the NICO's reach on the
 #: scene's screen, as the procedure's workspace finds it)
@@ -97,7 +97,7 @@ def profile_theta(model: TouchModel, profile: TwinProfile) -> dict:
     offsets = g("geometry", "body_offset_m")
     th = {grp: np.zeros(model.shapes[grp]) for grp in GROUPS}
     th["joint_offset"] = np.asarray(g("joints", "offset_rad"), float)
-    th["joint_gain"] = np.asarray(g("joints", "gain"), float) - 1.0
+    th["joint_gain_error"] = np.asarray(g("joints", "gain"), float) - 1.0
     th["body_offset"] = np.array([offsets[b] for b in model.bodies], float)
     th["fingertip"] = np.asarray(g("geometry", "fingertip_offset_m"), float)
     th["screen_position"] = np.asarray(frame.origin, float) - model.origin0

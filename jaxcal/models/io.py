@@ -21,10 +21,10 @@ from jaxcal.errors import InvalidValueError, ModelError, check_choice
 from jaxcal.fileio import atomic_write
 from jaxcal.models.inputs import InputDomain, check_px_shape, host_array, padded_call
 from jaxcal.models.m1 import M1
+from jaxcal.models.m2_m3 import M2, M3
+from jaxcal.models.m2_m3 import skeleton as net_skeleton
 from jaxcal.models.m4 import M4, physics_header
 from jaxcal.models.m4 import skeleton as m4_skeleton
-from jaxcal.models.mlp import M2, M3
-from jaxcal.models.mlp import skeleton as net_skeleton
 from jaxcal.models.relocate import Relocation
 
 FORMAT = "jaxcal-model/1"

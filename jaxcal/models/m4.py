@@ -47,7 +47,7 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
 from jaxcal.kinematics.reach import PRESS_M, reach_for
 from jaxcal.models.inputs import check_px_shape
-from jaxcal.refine.model import ResidualSettings, TouchModel
+from jaxcal.refine.touch_model import ResidualSettings, TouchModel
 from jaxcal.robot import load_nico
 
 #: the residual network's default width: 2 -> HIDDEN -> 3, tanh (real NICO 2-s rows, 5-fold held
@@ -83,7 +83,7 @@ class Physics:
         if bad:
             raise InvalidValueError(
                 f"m4 cannot use the parameter groups {bad} (their effect needs MuJoCo on the "
-                f"host); valid: the other groups of jaxcal.refine.params.GROUPS"
+                f"host); valid: the other groups of jaxcal.refine.groups.GROUPS"
             )
         self.model, self.guess = model, guess
         self.press_m, self.iterations = float(press_m), int(iterations)

@@ -32,11 +32,11 @@ from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
 from jaxcal.models.train import fold_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
+from jaxcal.refine.groups import DEFAULT_GROUPS
 from jaxcal.refine.iterations import IterationLog
-from jaxcal.refine.model import ResidualSettings, TouchModel
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
-from jaxcal.refine.params import DEFAULT_GROUPS
+from jaxcal.refine.touch_model import ResidualSettings, TouchModel
 from jaxcal.robot import load_nico
 
 
@@ -108,7 +108,7 @@ _PHYSICS: dict = {}
 #: profiles draw them: with them, M4 on 40 touches of the default twin measured 3.05 mm
 #: against 3.38 mm without, and 5.08 / 7.24 mm against 5.54 / 8.48 mm on two severity-2
 #: profiles (seeds 12, 13), closed loop on 250 new targets.
-M4_GROUPS = (*DEFAULT_GROUPS, "joint_gain", "body_offset")
+M4_GROUPS = (*DEFAULT_GROUPS, "joint_gain_error", "body_offset")
 
 
 def m4_groups(joints: str = "goal", groups=None) -> tuple[str, ...]:

@@ -29,7 +29,7 @@ from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.kinematics.batching import batch_class
 from jaxcal.models.inputs import host_array, pad_rows, to_device
-from jaxcal.models.mlp import OUT, _build, network, with_params
+from jaxcal.models.m2_m3 import OUT, _build, network, with_params
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,8 +25,8 @@ import numpy as np
 from jaxcal.errors import ShapeError, check_choice
 from jaxcal.recording.run_recording import Recording, arm_capsules, log_screen, recording_id
 from jaxcal.recording.run_recording import error_colors as touch_error_colors
+from jaxcal.refine.groups import UNITS, parameter_names
 from jaxcal.refine.iterations import IterationLog
-from jaxcal.refine.params import UNITS, parameter_names
 from jaxcal.robot.constants import FINGERTIP_SITE, JOINT_NAMES
 
 TIMELINE = "iteration"

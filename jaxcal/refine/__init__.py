@@ -3,7 +3,7 @@ kinematics (joint offsets and gains, link origins, the fingertip, the screen's p
 pitch), with priors in physical units.
 
 The names load on first use (:mod:`jaxcal._lazy`): the command line reads the parameter groups
-of :mod:`jaxcal.refine.params` without importing JAX.
+of :mod:`jaxcal.refine.groups` without importing JAX.
 
 May import (tests/test_architecture.py): models, fleet, calib, backends, kinematics, robot,
 modelio, data, geometry, errors, paths, fileio."""
@@ -13,12 +13,12 @@ from typing import TYPE_CHECKING
 from jaxcal._lazy import lazy_exports
 
 _EXPORTS = {
-    "ResidualSettings": "jaxcal.refine.model",
-    "TouchData": "jaxcal.refine.model",
-    "TouchModel": "jaxcal.refine.model",
-    "GROUPS": "jaxcal.refine.params",
-    "Prior": "jaxcal.refine.params",
-    "nico_priors": "jaxcal.refine.params",
+    "ResidualSettings": "jaxcal.refine.touch_model",
+    "TouchData": "jaxcal.refine.touch_model",
+    "TouchModel": "jaxcal.refine.touch_model",
+    "GROUPS": "jaxcal.refine.groups",
+    "Prior": "jaxcal.refine.groups",
+    "nico_priors": "jaxcal.refine.groups",
     "FitOutput": "jaxcal.refine.solve",
     "Refinement": "jaxcal.refine.solve",
     "SolverSettings": "jaxcal.refine.solve",
@@ -26,12 +26,12 @@ _EXPORTS = {
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
-    from jaxcal.refine.model import ResidualSettings as ResidualSettings
-    from jaxcal.refine.model import TouchData as TouchData
-    from jaxcal.refine.model import TouchModel as TouchModel
-    from jaxcal.refine.params import GROUPS as GROUPS
-    from jaxcal.refine.params import Prior as Prior
-    from jaxcal.refine.params import nico_priors as nico_priors
+    from jaxcal.refine.groups import GROUPS as GROUPS
+    from jaxcal.refine.groups import Prior as Prior
+    from jaxcal.refine.groups import nico_priors as nico_priors
     from jaxcal.refine.solve import FitOutput as FitOutput
     from jaxcal.refine.solve import Refinement as Refinement
     from jaxcal.refine.solve import SolverSettings as SolverSettings
+    from jaxcal.refine.touch_model import ResidualSettings as ResidualSettings
+    from jaxcal.refine.touch_model import TouchData as TouchData
+    from jaxcal.refine.touch_model import TouchModel as TouchModel

@@ -1,5 +1,5 @@
 """What a refinement reads of a calibration dataset: its usable rows as
-:class:`~jaxcal.refine.model.TouchData`, and where its screen was believed to be (reading the
+:class:`~jaxcal.refine.touch_model.TouchData`, and where its screen was believed to be (reading the
 dataset from a run folder or file: :func:`jaxcal.runs.folder.load_dataset`)."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.refine.model import TouchData
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.refine.touch_model import TouchData
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 
 def usable_rows(ds: CalibrationDataset) -> np.ndarray:

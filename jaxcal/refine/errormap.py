@@ -22,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcal.kinematics.reach import reach_for
-from jaxcal.refine.model import TouchData
 from jaxcal.refine.solve import Refinement
+from jaxcal.refine.touch_model import TouchData
 
 #: fixed standard-normal draws (deterministic) for the mean and 95 % of |e|
 _DRAWS = np.random.default_rng(0).standard_normal((4096, 2))
@@ -60,7 +60,7 @@ def fit_scatter_mm(refinement: Refinement, theta: dict, data: TouchData) -> floa
 
 
 def scatter_mm(model, theta: dict, data: TouchData) -> jax.Array:
-    """:func:`fit_scatter_mm` of a :class:`~jaxcal.refine.model.TouchModel`, pure JAX."""
+    """:func:`fit_scatter_mm` of a :class:`~jaxcal.refine.touch_model.TouchModel`, pure JAX."""
     glass, _ = model.row_residuals(theta, data)
     w = data.weight * data.touched
     g2 = (glass**2).sum(axis=1)

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxcal.refine.model import TouchData, TouchModel
 from jaxcal.refine.solve import Refinement
+from jaxcal.refine.touch_model import TouchData, TouchModel
 
 
 def forward_errors_mm(model: TouchModel, theta: dict, data: TouchData) -> np.ndarray:

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxcal.refine.errormap import scatter_mm
-from jaxcal.refine.model import TouchData, TouchModel
 from jaxcal.refine.solve import FitOutput, Refinement
+from jaxcal.refine.touch_model import TouchData, TouchModel
 
 #: the noise estimate never goes below this [mm] (a noise-free twin would make it 0)
 MIN_NOISE_MM = 0.05

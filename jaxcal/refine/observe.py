@@ -19,9 +19,9 @@ import dataclasses
 
 import numpy as np
 
-from jaxcal.refine.model import TouchData
-from jaxcal.refine.params import UNITS, parameter_names
+from jaxcal.refine.groups import UNITS, parameter_names
 from jaxcal.refine.solve import Refinement
+from jaxcal.refine.touch_model import TouchData
 
 #: a singular direction whose data information is below the prior's (s < this) is reported
 WEAK_SINGULAR_VALUE = 1.0

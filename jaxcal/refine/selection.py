@@ -58,9 +58,9 @@ from jaxcal.refine.errormap import (
     scatter_mm,
     touch_jacobian,
 )
-from jaxcal.refine.model import TouchData, TouchModel, gravity_torques
 from jaxcal.refine.noise import refit_at_noise
 from jaxcal.refine.solve import FitOutput, Refinement
+from jaxcal.refine.touch_model import TouchData, TouchModel, gravity_torques
 
 CRITERIA = ("d_optimal", "max_error", "mean_error")
 

@@ -1,5 +1,5 @@
 """The refinement's solver: Levenberg-Marquardt (optimistix) on the stacked touch residuals and
-prior terms of a :class:`~jaxcal.refine.model.TouchModel`, in float64.
+prior terms of a :class:`~jaxcal.refine.touch_model.TouchModel`, in float64.
 
 :meth:`Refinement.fit` is the host entry; :attr:`Refinement.pure` is the same fit as one jitted
 function of ``(data, init, priors)`` (pytrees of arrays) that ``jax.vmap`` maps over many robots,
@@ -21,8 +21,8 @@ import numpy as np
 import optimistix as optx
 
 from jaxcal.errors import InvalidValueError, check_choice, require_float64
-from jaxcal.refine.model import TouchData, TouchModel, prior_arrays
-from jaxcal.refine.params import GROUPS, Prior, nico_priors
+from jaxcal.refine.groups import GROUPS, Prior, nico_priors
+from jaxcal.refine.touch_model import TouchData, TouchModel, prior_arrays
 
 #: how each Levenberg-Marquardt step solves its damped least-squares system
 LINEAR_SOLVERS = ("qr", "cholesky")

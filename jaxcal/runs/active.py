@@ -48,7 +48,7 @@ from jaxcal.kinematics.reach import WORKSPACE_TOL_M
 from jaxcal.recording.refine_views import error_colors
 from jaxcal.recording.run_recording import TIMELINE
 from jaxcal.refine.data import screen_guess_of, touches_of
-from jaxcal.refine.params import check_groups
+from jaxcal.refine.groups import check_groups
 from jaxcal.refine.selection import CRITERIA, ActiveSelector, candidate_grid, fingerprint
 from jaxcal.refine.selection import score_candidates as score_candidates
 from jaxcal.runs.folder import RunFolder

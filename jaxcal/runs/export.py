@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import InvalidValueError
-from jaxcal.refine.model import TouchModel
+from jaxcal.refine.touch_model import TouchModel
 from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks
 
 #: a refinement whose mean touch error on the glass exceeds this does not export [mm]
@@ -57,11 +57,12 @@ def check_exportable(converged: bool, forward_mm: float, max_forward_mm=MAX_FORW
 def calibrated_xml(model: TouchModel, theta: dict, xml_path) -> str:
     """The robot's MJCF ``xml_path`` with the fitted kinematics of ``theta`` written in (every
     other element and attribute as it was; numbers at full float64 precision)."""
-    gains = np.asarray(theta["joint_gain"], float)
+    gains = np.asarray(theta["joint_gain_error"], float)
     if np.any(np.abs(gains) > GAIN_TOL):
         raise ExportRefused(
             f"joint gains {(1 + gains).round(6).tolist()} differ from 1: MJCF kinematics has no "
-            "joint gain; they are in params.json and the motor table (or fit without joint_gain)"
+            "joint gain; they are in params.json and the motor table (or fit without "
+            "joint_gain_error)"
         )
     tree = ElementTree.parse(xml_path)
     root = tree.getroot()

@@ -8,7 +8,7 @@
   summary, what was exported or why not;
 - ``params.json``: the parameters with intervals and the motor-offset table (ticks and NICO
   motor-config offsets); ``refined.json``: the refined model as a target map
-  (:func:`jaxcal.refine.targets.load_refined`); ``refined.xml``: the calibrated MJCF (when the
+  (:func:`jaxcal.refine.aim.load_refined`); ``refined.xml``: the calibrated MJCF (when the
   fit may be exported and has no joint gains, which MJCF kinematics cannot hold); with
   ``motor_config``, a corrected copy of that NICO motor-config JSON;
 - figures (``residuals.png``, ``error_map.png``, ``spectrum.png``) and ``refine.rrd``.
@@ -32,14 +32,14 @@ from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.recording import refine_figures as figures
 from jaxcal.recording.refine_views import record_fit
 from jaxcal.recording.run_recording import Recording
+from jaxcal.refine.aim import save_refined
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import error_map, fit_scatter_mm
+from jaxcal.refine.groups import DEFAULT_GROUPS, UNITS
 from jaxcal.refine.iterations import IterationLog, forward_errors_mm
-from jaxcal.refine.model import ResidualSettings
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, outliers, plausibility
-from jaxcal.refine.params import DEFAULT_GROUPS, UNITS
-from jaxcal.refine.targets import save_refined
+from jaxcal.refine.touch_model import ResidualSettings
 from jaxcal.robot import load_nico
 from jaxcal.robot.servo_table import MotorConfig
 from jaxcal.runs import export
@@ -218,7 +218,7 @@ def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> N
             rec.touches(stage, measured, px, err, predicted_world=tips)
         refined = mujoco.MjModel.from_xml_string(
             export.calibrated_xml(
-                m, {**theta, "joint_gain": 0 * theta["joint_gain"]}, m.robot.source
+                m, {**theta, "joint_gain_error": 0 * theta["joint_gain_error"]}, m.robot.source
             )
         )
         rec.arms(m.robot.mj_model, refined, np.asarray(data.q)[0])

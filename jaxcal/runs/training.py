@@ -23,8 +23,8 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import KINDS
 from jaxcal.models.m1 import M1
+from jaxcal.models.m2_m3 import HIDDEN
 from jaxcal.models.m4_fit import fit_m4
-from jaxcal.models.mlp import HIDDEN
 from jaxcal.models.train import TrainConfig, cross_validate_and_fit, fit_final
 
 log = logging.getLogger(__name__)

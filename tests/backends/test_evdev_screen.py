@@ -266,7 +266,7 @@ class SimClock:
 
 
 def test_timeouts_return_none_after_the_timeout(pipe, screen, monkeypatch):
-    from jaxcal.backends.evdev import screen as screen_module
+    from jaxcal.backends.evdev import touchscreen as screen_module
 
     # on the wall clock only a lower bound: None not before the timeout (10 ms of slack for a
     # select that wakes a clock tick early)
@@ -586,7 +586,7 @@ def test_a_device_grabbed_by_another_program_is_busy(pipe):
 def test_a_device_unplugged_and_plugged_in_again_is_opened_again(monkeypatch):
     """``open(path)``: the node's reads end (unplugged); a new device at the same path is opened
     and grabbed within the wait, and the touches go on; the lost press is counted."""
-    from jaxcal.backends.evdev import screen as screen_module
+    from jaxcal.backends.evdev import touchscreen as screen_module
 
     caps = {e.EV_ABS: list(ABS), e.EV_KEY: [e.BTN_TOUCH]}
     pipes, devices = [os.pipe(), os.pipe()], []

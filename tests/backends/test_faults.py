@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from evdev import ecodes as e
 
-from jaxcal.backends.evdev.screen import EvdevTouchscreen
-from jaxcal.backends.twin.faults import GHOST_MIN_PX, FaultyTouchSink
+from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen
 from jaxcal.backends.twin.serve import touch_axes
+from jaxcal.backends.twin.touch_faults import GHOST_MIN_PX, FaultyTouchSink
 from jaxcal.bench._fault_rigs import SAME_TOUCH_PX, TOUCH_NOISE_PX, score
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError

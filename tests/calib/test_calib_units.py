@@ -13,7 +13,7 @@ from jaxcal.geometry import workspace as W
 from jaxcal.geometry.heights import HeightGrid, bilinear
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.models import M1
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 
 def _tilted_frame():

@@ -333,7 +333,7 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
     from jaxcal.geometry import workspace as W
-    from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
 
     arm, screen = make_twin()
     reality = arm._reality
@@ -391,7 +391,7 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
     from jaxcal.kinematics.reach import WORKSPACE_TOL_M, hand_clearance
-    from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
 
     arm, screen = make_twin()
     robot = jaxcal.load_nico()
@@ -424,7 +424,7 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
     from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
     from jaxcal.errors import LimitError
-    from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
 
     arm, screen = make_twin()
     robot = jaxcal.load_nico()

@@ -18,7 +18,7 @@ from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import HardwareError, InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame, estimate_frame
 from jaxcal.models.m1 import M1
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs.collect import calibrate
 
 #: profiles (seed, severity, drawn around the default), the search stage each one needs and the

@@ -79,7 +79,7 @@ def test_model_files_truncated_foreign_newer_or_of_another_robot(tmp_path):
 
 def test_a_model_of_another_robot_is_refused_before_the_run(tmp_path):
     from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-    from jaxcal.robot.scene import nominal_screen_frame
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
     from jaxcal.runs.collect import evaluate
 
     path = save_model(tmp_path / "m1.eqx", M1.fit(PX, PX / 5000.0, GRID), robot_sha256="b" * 64)
@@ -186,7 +186,7 @@ from jaxcal.runs.collect import calibrate
 from jaxcal.models import M1
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.refine import Refinement, TouchModel
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 out = Path({str(tmp_path / "run")!r})
 calls = [
     lambda: calibrate(out, "twin", target_map=M1.from_calibration),

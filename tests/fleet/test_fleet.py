@@ -25,9 +25,9 @@ from jaxcal.fleet.synth import (
     truth_model,
 )
 from jaxcal.refine import Refinement, SolverSettings, TouchModel
-from jaxcal.refine.model import ResidualSettings
 from jaxcal.refine.noise import fit_with_noise
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.refine.touch_model import ResidualSettings
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 ROWS = 24
 #: the fitted per-axis touch noise of the fixture's three robots [mm] (measured, seed 4)
@@ -114,7 +114,7 @@ def test_profile_truth_reproduces_the_twins_screen(nico):
         np.testing.assert_allclose(frame.u, want.u, atol=1e-15)
         np.testing.assert_allclose(frame.v, want.v, atol=1e-15)
     nominal = profile_theta(gen, random_profile(7, severity=0.0))
-    for g in ("joint_offset", "joint_gain", "fingertip", "screen_rotation"):
+    for g in ("joint_offset", "joint_gain_error", "fingertip", "screen_rotation"):
         np.testing.assert_allclose(nominal[g], 0.0, atol=1e-12)  # severity 0: the scene itself
     # the nominal profile's panel (0.2286 mm pitch) differs from the scene's active area by
     # 0.015 % in pitch and 0.02 mm in place
@@ -149,7 +149,7 @@ import numpy as np
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh
 from jaxcal.refine import Refinement, TouchData, TouchModel
 from jaxcal.robot import load_nico
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 z = np.load(sys.argv[1])
 batch = TouchData(**{{k: z[k] for k in z.files}})
 mesh = robot_mesh()

@@ -17,9 +17,9 @@ from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.m4 import Physics
 from jaxcal.models.m4_fit import ResidualConfig, fit_m4
 from jaxcal.refine import TouchModel
-from jaxcal.refine.params import DEFAULT_GROUPS
-from jaxcal.refine.targets import GlassTargets
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.refine.aim import GlassTargets
+from jaxcal.refine.groups import DEFAULT_GROUPS
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 PX = np.array([[960.0, 540.0], [700.0, 650.0], [1200.0, 450.0]])
 

@@ -18,10 +18,10 @@ from jaxcal.refine import (
     TouchModel,
     nico_priors,
 )
-from jaxcal.refine.model import prior_arrays
+from jaxcal.refine.groups import GROUPS, parameter_names
 from jaxcal.refine.observe import observe, outliers
-from jaxcal.refine.params import GROUPS, parameter_names
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.refine.touch_model import prior_arrays
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 
 @pytest.fixture(scope="module")

@@ -16,13 +16,13 @@ from jaxcal.modelio import lint_model
 from jaxcal.paths import nico_dataset, shared_path
 from jaxcal.refine import ResidualSettings, TouchModel
 from jaxcal.refine.data import screen_guess_of, touches_of
+from jaxcal.refine.groups import GROUPS, parse_groups
 from jaxcal.refine.iterations import forward_errors_mm
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, plausibility
-from jaxcal.refine.params import GROUPS, parse_groups
 from jaxcal.robot import RobotModel
 from jaxcal.robot.constants import NICO_ARM_XML
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks, ticks_to_joint
 from jaxcal.runs.export import (
     ExportRefused,
@@ -61,7 +61,10 @@ def test_the_calibrated_mjcf_has_the_fitted_kinematics_and_lints_clean(tmp_path)
     # gains cannot go into MJCF kinematics: refused, with the reason
     with pytest.raises(ExportRefused, match="joint gains"):
         write_mjcf(
-            model, {**theta, "joint_gain": jnp.full(6, 0.01)}, NICO_ARM_XML, tmp_path / "g.xml"
+            model,
+            {**theta, "joint_gain_error": jnp.full(6, 0.01)},
+            NICO_ARM_XML,
+            tmp_path / "g.xml",
         )
 
 

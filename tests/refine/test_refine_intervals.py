@@ -10,7 +10,7 @@ from support.refine_synth import prior_theta, synthetic_touches
 import jaxcal
 from jaxcal.refine import Refinement, TouchModel
 from jaxcal.refine.observe import observe
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 #: robots drawn, each fitted to its own touches (one compiled fit: the shapes never change)
 REPEATS = 30

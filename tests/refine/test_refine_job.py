@@ -18,10 +18,10 @@ from jaxcal.geometry.workspace import compute_workspace
 from jaxcal.kinematics.reach import FingerReach
 from jaxcal.modelio import lint_model
 from jaxcal.refine import Refinement, TouchModel
+from jaxcal.refine.aim import RefinedTargets, load_refined
 from jaxcal.refine.errormap import _DRAWS, error_map
-from jaxcal.refine.params import parameter_names, parse_groups
-from jaxcal.refine.targets import RefinedTargets, load_refined
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.refine.groups import parameter_names, parse_groups
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
 
 

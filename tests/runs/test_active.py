@@ -20,7 +20,7 @@ from jaxcal.experiments.active import run as run_experiment
 from jaxcal.refine import Refinement, TouchData, TouchModel
 from jaxcal.refine import selection as S
 from jaxcal.refine.errormap import predicted_error, touch_jacobian
-from jaxcal.robot.scene import nominal_screen_frame
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs import active as A
 from jaxcal.runs.active import ActiveSettings, collect_active
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from jaxcal.kinematics import IKSolver
 from jaxcal.refine import Refinement, TouchData, TouchModel
-from jaxcal.refine.params import GROUPS
+from jaxcal.refine.groups import GROUPS
 
 DEG = np.pi / 180
 

@@ -4,4 +4,4 @@ reader; ``tracker.py`` turns multitouch protocol A/B events into touches; ``even
 and writes event streams (the twin's touchscreen, the tests); ``evemu.py`` reads and writes
 evemu recordings. Needs python-evdev (Linux)."""
 
-from jaxcal.backends.evdev.screen import EvdevTouchscreen as EvdevTouchscreen
+from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen as EvdevTouchscreen

@@ -8,7 +8,7 @@ from evdev import ecodes as e
 
 from jaxcal.errors import HardwareError
 
-log = logging.getLogger("jaxcal.backends.evdev.screen")
+log = logging.getLogger("jaxcal.backends.evdev.touchscreen")
 
 MT_XY = (e.ABS_MT_POSITION_X, e.ABS_MT_POSITION_Y)
 ST_XY = (e.ABS_X, e.ABS_Y)

@@ -4,8 +4,8 @@ and their replay into a file descriptor (evemu files: :mod:`jaxcal.backends.evde
 A stream is what a Linux touchscreen's ``/dev/input/event*`` delivers: 24-byte records
 (``struct input_event`` on 64-bit Linux: ``timeval`` sec and usec as two longs, then type u16, code
 u16, value s32; ``struct`` format ``llHHi``). Writing them into a pipe, FIFO or socketpair gives a
-source that :class:`jaxcal.backends.evdev.screen.EvdevTouchscreen` reads with evdev's own C reader,
-exactly like a real screen. The digital twin emits its touches this way
+source that :class:`jaxcal.backends.evdev.touchscreen.EvdevTouchscreen` reads with evdev's own C
+reader, exactly like a real screen. The digital twin emits its touches this way
 (:class:`TouchEventWriter`).
 
 Axis convention (shared with the reader): an axis value ``v`` of an axis with ``min``/``max`` maps

@@ -8,7 +8,7 @@ What a client sees (printed by ``jaxcal twin serve``):
   protocol B, written with :class:`~jaxcal.backends.evdev.events.TouchEventWriter`);
 - ``touch axes: DIR/touch.evemu`` -- an evemu header (no events) giving the axis ranges; its
   device name carries the pixel resolution. :func:`open_touchscreen` reads both and returns an
-  :class:`~jaxcal.backends.evdev.screen.EvdevTouchscreen`.
+  :class:`~jaxcal.backends.evdev.touchscreen.EvdevTouchscreen`.
 
 Axes: ``x`` in ``0 .. 16 (width - 1)``, ``y`` in ``0 .. 16 (height - 1)`` (integer pixels map to
 axis values and back exactly), resolution 0 (unknown: the panel's size stays hidden, as with
@@ -76,11 +76,11 @@ _TICK_S = 0.02  # the wall-mode ticker's period [s]
 
 
 def _evdev():
-    """``jaxcal.backends.evdev``'s events, evemu and screen modules, imported on first use."""
+    """``jaxcal.backends.evdev``'s events, evemu and touchscreen modules, imported on first use."""
     # evdev: Linux only (python-evdev); importing this module does not need it
-    from jaxcal.backends.evdev import evemu, events, screen
+    from jaxcal.backends.evdev import evemu, events, touchscreen
 
-    return events, evemu, screen
+    return events, evemu, touchscreen
 
 
 def touch_axes(resolution_px) -> dict:
@@ -96,8 +96,8 @@ def _device_name(resolution_px) -> str:
 
 
 def open_touchscreen(touch_path, absinfo_path, resolution_px=None, **kwargs):
-    """An :class:`~jaxcal.backends.evdev.screen.EvdevTouchscreen` on the twin's touch FIFO, with
-    the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
+    """An :class:`~jaxcal.backends.evdev.touchscreen.EvdevTouchscreen` on the twin's touch FIFO,
+    with the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
     from evdev import ecodes as e
 
     _, evemu, screen = _evdev()
@@ -201,7 +201,7 @@ class TwinServer:
         q_start: initial joints [rad] (default: the ``home`` keyframe).
         touch_sink: what writes the touches into the FIFO, called as ``touch_sink(path,
             absinfo, resolution_px)`` in the bus process (picklable; default FifoTouchSink;
-            :class:`~jaxcal.backends.twin.faults.FaultyTouchSink` injects touchscreen faults).
+            :class:`~jaxcal.backends.twin.touch_faults.FaultyTouchSink` injects touchscreen faults).
 
     Attributes (after :meth:`start`): serial_port, touch_path, absinfo_path, resolution_px, bus
     (the :class:`~jaxcal.backends.dynamixel.VirtualBus`; prefer the methods here while a wall-mode

@@ -28,7 +28,7 @@ from evdev import ecodes as e
 
 from jaxcal.backends.base import Touch, Touchscreen
 from jaxcal.backends.evdev.events import down_events, event, px_to_axis
-from jaxcal.backends.evdev.screen import EvdevTouchscreen
+from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen
 from jaxcal.backends.twin.serve import touch_axes
 from jaxcal.backends.twin.servos import FifoTouchSink
 from jaxcal.errors import InvalidValueError
@@ -109,7 +109,7 @@ class FaultyTouchSink(FifoTouchSink):
 class TwinEventScreen(Touchscreen):
     """The in-process twin's touchscreen (:func:`~jaxcal.backends.twin.make_twin`) read the way
     hardware is: each press the twin registers is written by a :class:`FaultyTouchSink` into a
-    FIFO at ``path`` and read back by :class:`~jaxcal.backends.evdev.screen.EvdevTouchscreen`
+    FIFO at ``path`` and read back by :class:`~jaxcal.backends.evdev.touchscreen.EvdevTouchscreen`
     (its tracker, debounce, SYN_DROPPED recovery, replug). Without faults it gives the twin's
     touches on the twin's timeline (event times to the microsecond); ``read_s``: how long a
     read waits for the events just written [wall s]."""

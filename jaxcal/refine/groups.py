@@ -7,7 +7,8 @@ Every group is a deviation from the nominal robot and the screen guess (zero: no
 group                     shape      meaning
 ========================  =========  ===========================================================
 ``joint_offset``          (n,)       joint zero offsets [rad]: real angle = gain * q + offset
-``joint_gain``            (n,)       joint gain - 1 [-] (gear ratio / encoder scale)
+``joint_gain_error``      (n,)       joint gain - 1 [-] (gear ratio / encoder scale; the gain
+                                     itself is ``KinematicParams.q_gain``)
 ``body_offset``           (k, 3)     origin offsets of the named bodies in their parent's frame
                                      [m] (link lengths and joint positions)
 ``fingertip``             (3,)       the fingertip site's offset in its body's frame [m]
@@ -40,7 +41,7 @@ from jaxcal.errors import InvalidValueError, check_choice
 #: every group the measurement model knows, in the order of the parameter vector
 GROUPS = (
     "joint_offset",
-    "joint_gain",
+    "joint_gain_error",
     "body_offset",
     "fingertip",
     "screen_position",
@@ -63,7 +64,7 @@ DEFAULT_GROUPS = (
 NICO_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
 UNITS = {
     "joint_offset": "rad",
-    "joint_gain": "-",
+    "joint_gain_error": "-",
     "body_offset": "m",
     "fingertip": "m",
     "screen_position": "m",
@@ -124,7 +125,7 @@ def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str
     deg = np.pi / 180
     return {
         "joint_offset": Prior.normal(n_joints, 2 * deg, 10 * deg),
-        "joint_gain": Prior.normal(n_joints, 0.01, 0.05),
+        "joint_gain_error": Prior.normal(n_joints, 0.01, 0.05),
         "body_offset": Prior.normal((n_bodies, 3), 0.002, 0.01),
         "fingertip": Prior.normal(3, 0.005, 0.02),
         "screen_position": Prior.normal(3, 0.03, 0.15),
@@ -139,7 +140,7 @@ def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str
 #: short names the command line takes for groups (a name of :data:`GROUPS` works too)
 ALIASES = {
     "offsets": ("joint_offset",),
-    "gains": ("joint_gain",),
+    "gains": ("joint_gain_error",),
     "links": ("body_offset",),
     "screen": ("screen_position", "screen_rotation"),
     "pitch": ("pixel_pitch",),
@@ -179,7 +180,7 @@ def parameter_names(groups, joint_names, body_names=NICO_BODIES) -> list[str]:
     xyz = ("x", "y", "z")
     names: list[str] = []
     for g in check_groups(groups):
-        if g in ("joint_offset", "joint_gain", "servo_blend", "gravity_compliance"):
+        if g in ("joint_offset", "joint_gain_error", "servo_blend", "gravity_compliance"):
             names += [f"{g}[{j}]" for j in joint_names]
         elif g == "body_offset":
             names += [f"{g}[{b}].{a}" for b in body_names for a in xyz]

@@ -2,7 +2,7 @@
 pose and pixel pitch, into pixels; and the residuals a refinement minimises.
 
 A touch row gives the read-back joints ``q`` (n,) [rad] and, if the screen reported a touch, its
-pixel. With parameters ``theta`` (a dict of the groups in :mod:`jaxcal.refine.params`):
+pixel. With parameters ``theta`` (a dict of the groups in :mod:`jaxcal.refine.groups`):
 
 - the fingertip (the finger pad's centre) is ``FK(gain * q + offset)`` with the link and
   fingertip offsets;
@@ -33,7 +33,7 @@ from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import ForwardKinematics
 from jaxcal.kinematics.params import KinematicParams
-from jaxcal.refine.params import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, check_groups
+from jaxcal.refine.groups import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, check_groups
 
 
 class TouchData(eqx.Module):
@@ -158,7 +158,7 @@ class TouchModel:
     Args:
         robot: the simulator's robot model (:func:`jaxcal.load_nico`).
         screen_guess: where the screen is believed to be (a located screen, or the scene's).
-        groups: the parameter groups to fit (see :mod:`jaxcal.refine.params`); others stay at
+        groups: the parameter groups to fit (see :mod:`jaxcal.refine.groups`); others stay at
             their prior mean.
         bodies: the bodies whose origins ``body_offset`` moves.
         method: the FK path, ``'chain'`` (default) or ``'mjx'``.
@@ -206,7 +206,7 @@ class TouchModel:
         self.joint_names = tuple(robot.joint_names)
         self.shapes = {
             "joint_offset": (robot.n_joints,),
-            "joint_gain": (robot.n_joints,),
+            "joint_gain_error": (robot.n_joints,),
             "body_offset": (len(self.bodies), 3),
             "fingertip": (3,),
             "screen_position": (3,),
@@ -236,7 +236,7 @@ class TouchModel:
     # -- parameters -------------------------------------------------------------------------------
     def flatten(self, theta: dict) -> jax.Array:
         """The fitted groups of ``theta`` as one vector, in the model's group order (the order
-        of :func:`jaxcal.refine.params.parameter_names`)."""
+        of :func:`jaxcal.refine.groups.parameter_names`)."""
         return ravel_pytree([jnp.asarray(theta[g]) for g in self.groups])[0]
 
     def unflatten(self, x) -> dict:
@@ -258,7 +258,7 @@ class TouchModel:
         p0 = self.fk.nominal_params(jnp.float64)
         return p0.replace(
             q_offset=theta["joint_offset"],
-            q_gain=1.0 + theta["joint_gain"],
+            q_gain=1.0 + theta["joint_gain_error"],
             body_pos_delta=p0.body_pos_delta.at[self.body_ids].set(theta["body_offset"]),
             site_pos_delta=p0.site_pos_delta.at[self.tip_id].set(theta["fingertip"]),
         )

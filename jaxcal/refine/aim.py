@@ -27,7 +27,7 @@ import numpy as np
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics.reach import PRESS_M, FingerReach, reach_for
-from jaxcal.refine.model import ResidualSettings, TouchModel, gravity_torques
+from jaxcal.refine.touch_model import ResidualSettings, TouchModel, gravity_torques
 from jaxcal.robot import load_nico
 
 FORMAT = "jaxcal-refined-targets"
