@@ -37,6 +37,8 @@ _EXPORTS = {
     "KinematicParams": "jaxcal.kinematics",
     "RobotModel": "jaxcal.robot",
     "load_nico": "jaxcal.robot",
+    # a jitted touch px (..., 2) -> simulator target (..., 3) [m] function from a model file
+    "load_predictor": "jaxcal.models.io",
 }
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
@@ -56,20 +58,12 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
     from jaxcal.kinematics import (
         KinematicParams as KinematicParams,
     )
+    from jaxcal.models.io import (
+        load_predictor as load_predictor,
+    )
     from jaxcal.robot import (
         RobotModel as RobotModel,
     )
     from jaxcal.robot import (
         load_nico as load_nico,
     )
-
-
-def load_predictor(path, kind: str | None = None, *, checked: bool = False, margin_px=0.0):
-    """A jitted touch px (..., 2) -> simulator target xyz (..., 3) [m] function from a model
-    file; ``checked=True``: a host function that first checks every pixel (finite, on the
-    screen, inside the calibrated area). See :func:`jaxcal.models.io.load_predictor`; imported
-    on first use, so that ``import jaxcal`` does not load the models and calibration modules."""
-    # lazy: `import jaxcal` stays free of the models and calibration stack (optax, calib)
-    from jaxcal.models.io import load_predictor as load
-
-    return load(path, kind, checked=checked, margin_px=margin_px)

@@ -24,7 +24,7 @@ LAYERS = (
     ("errors", "_xla", "_lazy", "_cache", "paths", "_version", "fileio"),
 )
 MAX_LINES = 400
-MAX_LOCAL_IMPORTS = 14
+MAX_LOCAL_IMPORTS = 5
 
 
 def layer_of(name: str) -> int | None:

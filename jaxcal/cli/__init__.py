@@ -14,6 +14,7 @@ fleet, calib, backends, kinematics, robot, modelio, data, geometry, errors, path
 from __future__ import annotations
 
 import argparse
+import importlib
 import shlex
 import sys
 
@@ -43,12 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--min-mass", type=float, default=1e-6, help="mass floor [kg]")
     conv.add_argument("--min-inertia", type=float, default=1e-10, help="inertia floor [kg m^2]")
     conv.add_argument("--no-sites", action="store_true", help="keep frame links as bodies only")
-    conv.set_defaults(func="cmd_convert")
+    conv.set_defaults(func="model_commands:cmd_convert")
 
     lint = sub.add_parser("lint", help="check a URDF or MJCF model")
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
-    lint.set_defaults(func="cmd_lint")
+    lint.set_defaults(func="model_commands:cmd_lint")
 
     twin = sub.add_parser("twin", help="the NICO digital twin")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
@@ -63,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     prof.add_argument("--move-session", type=int, help="draw a screen move from this session on")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
-    prof.set_defaults(func="cmd_twin_profile")
+    prof.set_defaults(func="commands:cmd_twin_profile")
     serve = twin_sub.add_parser(
         "serve",
         help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
@@ -92,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.005,
         help="simulated seconds per packet (--time packet)",
     )
-    serve.set_defaults(func="cmd_twin_serve")
+    serve.set_defaults(func="commands:cmd_twin_serve")
 
     cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
@@ -138,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--stop-mm", type=float, help="active: stop once the predicted 95 %% error is under MM"
     )
-    cal.set_defaults(func="cmd_calibrate")
+    cal.set_defaults(func="commands:cmd_calibrate")
 
     tr = sub.add_parser("train", help="train M1, M2, M3 or M4 on recorded touches")
     tr.add_argument(
@@ -154,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
-    tr.set_defaults(func="cmd_train")
+    tr.set_defaults(func="commands:cmd_train")
 
     rel = sub.add_parser("relocate", help="a model for a moved screen, from three touches")
     rel.add_argument("--model", required=True, help="model file (NAME.eqx) to re-locate")
@@ -162,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
     rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: largest triangle)")
     rel.add_argument("--height", action="store_true", help="fit the height (needs targets' z)")
-    rel.set_defaults(func="cmd_relocate")
+    rel.set_defaults(func="commands:cmd_relocate")
 
     ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
     ref.add_argument(
@@ -187,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
     ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
-    ref.set_defaults(func="cmd_refine")
+    ref.set_defaults(func="commands:cmd_refine")
     return parser
 
 
@@ -204,15 +205,15 @@ def main(argv: list[str] | None = None) -> int:
         import jax
 
         # the subcommands' stacks (JAX, MuJoCo) load only here, so that parsing and --help
-        # stay fast: each subcommand is the function of jaxcal.cli.commands its parser names
-        from jaxcal.cli import commands
-
+        # stay fast: each parser names its handler, "MODULE:FUNCTION" of jaxcal.cli
+        module, handler = args.func.split(":")
+        handle = getattr(importlib.import_module(f"jaxcal.cli.{module}"), handler)
         use_compilation_cache()  # the compiled programs of earlier runs (jaxcal._cache)
         # the procedure's IK, the models and the refinement compute in float64: an entry point
         # switches it on (library functions only check, jaxcal.errors.require_float64)
         jax.config.update("jax_enable_x64", True)
         try:
-            return getattr(commands, args.func)(args)
+            return handle(args)
         except HardwareError:
             if hasattr(args, "resume") and args.out:
                 print(

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from jaxcal.backends.base import Arm, Touch, Touchscreen
+from jaxcal.backends.twin.profile import DEFAULT_PROFILE_PATH as DEFAULT_PROFILE_PATH
 from jaxcal.backends.twin.profile import TwinProfile, random_profile
+from jaxcal.backends.twin.profile import default_profile as default_profile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.backends.twin.servos import bus_command, servo_grid
 from jaxcal.robot import constants as C
 from jaxcal.robot.servo_table import MAX_TICK, MotorConfig, ticks_to_joint
-
-DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
 
 __all__ = [
     "TwinArm",
@@ -32,11 +32,6 @@ __all__ = [
     "random_profile",
     "DEFAULT_PROFILE_PATH",
 ]
-
-
-def default_profile() -> TwinProfile:
-    """The profile fitted to the real NICO data (``profiles/nico_default.toml``)."""
-    return TwinProfile.load(DEFAULT_PROFILE_PATH)
 
 
 class TwinArm(Arm):

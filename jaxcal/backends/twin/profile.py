@@ -374,3 +374,12 @@ def schema_markdown() -> str:
         rng = "" if lo is None else f"[{lo}, {hi}]"
         lines.append(f"| `{section}.{key}` | {types[kind]} | {rng} | `{default}` | {help_} |")
     return "\n".join(lines) + "\n"
+
+
+#: the profile fitted to the real NICO data, shipped with the package
+DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
+
+
+def default_profile() -> TwinProfile:
+    """The profile fitted to the real NICO data (``profiles/nico_default.toml``)."""
+    return TwinProfile.load(DEFAULT_PROFILE_PATH)

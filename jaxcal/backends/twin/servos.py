@@ -50,7 +50,7 @@ import numpy as np
 from jaxcal.backends.base import Touch
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.twin.moves import check_session
-from jaxcal.backends.twin.profile import TwinProfile
+from jaxcal.backends.twin.profile import TwinProfile, default_profile
 from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
 from jaxcal.errors import HardwareError
 from jaxcal.robot import servo_table as mc
@@ -195,8 +195,6 @@ class TwinServos:
         run_moves: bool = False,
         session: int = 1,
     ):
-        from jaxcal.backends.twin import default_profile  # cycle: twin/__init__ imports this module
-
         if profile is None:
             profile = default_profile()
         self.profile_toml = profile.to_toml() if isinstance(profile, TwinProfile) else str(profile)
