@@ -37,6 +37,8 @@ _EXPORTS = {
     "KinematicParams": "jaxcal.kinematics",
     "RobotModel": "jaxcal.robot",
     "load_nico": "jaxcal.robot",
+    "load_robot": "jaxcal.robot",
+    "robot_names": "jaxcal.robot",
     # a jitted touch px (..., 2) -> simulator target (..., 3) [m] function from a model file
     "load_predictor": "jaxcal.models.io",
 }
@@ -66,4 +68,10 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
     )
     from jaxcal.robot import (
         load_nico as load_nico,
+    )
+    from jaxcal.robot import (
+        load_robot as load_robot,
+    )
+    from jaxcal.robot import (
+        robot_names as robot_names,
     )

@@ -2,6 +2,7 @@
 
 jaxcal convert model.urdf -o model.xml     URDF -> MJCF keeping fixed end-effector frames
 jaxcal lint model.urdf|model.xml           report what breaks MuJoCo or calibration
+jaxcal robots                              the robot descriptions that come with jaxcal
 jaxcal twin serve [--protocol 2]           the twin as hardware: a Dynamixel bus + touch events
 jaxcal calibrate --backend twin --out DIR  the calibration procedure into a run folder
 jaxcal train --model m3 --data PATH --out MODEL.eqx   train a model on recorded touches
@@ -50,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
     lint.set_defaults(func="model_commands:cmd_lint")
+
+    robots = sub.add_parser("robots", help="list the robot descriptions that come with jaxcal")
+    robots.set_defaults(func="model_commands:cmd_robots")
 
     twin = sub.add_parser("twin", help="the NICO digital twin")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)

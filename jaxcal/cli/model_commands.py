@@ -1,4 +1,5 @@
-"""``jaxcal convert`` and ``jaxcal lint``: robot model files. A module of their own because
+"""``jaxcal convert``, ``jaxcal lint`` and ``jaxcal robots``: robot model files and
+descriptions. A module of their own because
 :mod:`jaxcal.modelio` loads yourdfpy and trimesh (about 1 s), which only these two need, while
 the other subcommands (:mod:`jaxcal.cli.commands`) load the calibration stack."""
 
@@ -9,6 +10,7 @@ from pathlib import Path
 
 from jaxcal.errors import JaxcalError
 from jaxcal.modelio import convert_urdf, lint_model
+from jaxcal.robot.description import load_robot, robot_names
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
@@ -43,3 +45,10 @@ def cmd_lint(args: argparse.Namespace) -> int:
     warnings = sum(f.severity == "warning" for f in findings)
     print(f"{args.model}: {errors} error(s), {warnings} warning(s), {len(findings)} finding(s)")
     return 1 if errors or (args.strict and warnings) else 0
+
+
+def cmd_robots(args: argparse.Namespace) -> int:
+    for name in robot_names():
+        robot = load_robot(name)
+        print(f"{name:<14} {robot.summary} ({robot.path})")
+    return 0

@@ -37,16 +37,20 @@ WORKSPACE_TOL_M = 5e-4
 RETRY_STARTS = 8
 
 
-def hand_clearance(robot, q) -> np.ndarray:
-    """How far [m] the lowest point of the hand's other parts (palm, wrist, lower arm) lies
-    above the lowest point of the finger pad, nominal geometry, per configuration (n, 6)."""
+#: NICO's finger pad, and the parts of its hand that must stay above the pad (the description's
+#: ``[tool]``: ``pad_geom``, ``clearance_geoms``)
+PAD_GEOM = "right_index_pad"
+CLEARANCE_GEOMS = ("right_palm", "right_wrist", "right_lower_arm")
+
+
+def hand_clearance(robot, q, pad_geom=PAD_GEOM, clearance_geoms=CLEARANCE_GEOMS) -> np.ndarray:
+    """How far [m] the lowest point of the hand's other parts (``clearance_geoms``: palm, wrist,
+    lower arm) lies above the lowest point of the finger pad, nominal geometry, per
+    configuration (n, n_joints)."""
     m = robot.mj_model
     d = mujoco.MjData(m)
-    ids = [
-        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
-        for n in ("right_palm", "right_wrist", "right_lower_arm")
-    ]
-    pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index_pad")
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in clearance_geoms]
+    pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, pad_geom)
     q = np.atleast_2d(q)
     # the loop only poses the model; the geometry is done on all configurations at once (per
     # configuration in Python it cost ~7 s for the reach's 65,536-posture table)

@@ -137,6 +137,33 @@ def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str
     }
 
 
+def priors_of(robot) -> dict[str, Prior]:
+    """The priors a robot description gives (its ``[priors]``, in physical units: degrees and
+    millimetres), in the units of the parameter groups (radians and metres)."""
+    p, n = robot.priors, robot.n_joints
+    deg, mm = np.pi / 180, 1e-3
+
+    def normal(key, shape, scale=1.0):
+        return Prior.normal(shape, p[key]["sd"] * scale, p[key]["bound"] * scale)
+
+    def ranged(key):
+        g = p[key]
+        return Prior(np.zeros(n), np.full(n, g["sd"]), g["lower"], g["upper"])
+
+    return {
+        "joint_offset": normal("joint_offset_deg", n, deg),
+        "joint_gain_error": normal("joint_gain_error", n),
+        "body_offset": normal("body_offset_mm", (len(robot.prior_bodies), 3), mm),
+        "fingertip": normal("fingertip_mm", 3, mm),
+        "screen_position": normal("screen_position_mm", 3, mm),
+        "screen_rotation": normal("screen_rotation_rad", 3),
+        "pixel_pitch": normal("pixel_pitch", 2),
+        "skew": normal("skew_deg", 1, deg),
+        "servo_blend": ranged("servo_blend"),
+        "gravity_compliance": ranged("gravity_compliance_rad_per_nm"),
+    }
+
+
 #: short names the command line takes for groups (a name of :data:`GROUPS` works too)
 ALIASES = {
     "offsets": ("joint_offset",),

@@ -1,0 +1,123 @@
+"""Robot descriptions: NICO's right arm as data gives today's numbers, and a wrong description is
+refused with its path in the file and the valid choices."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxcal.calib.config import CalibrationConfig
+from jaxcal.cli import main as cli
+from jaxcal.errors import InvalidValueError, ModelError, NameNotFoundError
+from jaxcal.kinematics.reach import CLEARANCE_GEOMS, PAD_GEOM
+from jaxcal.refine.groups import nico_priors, priors_of
+from jaxcal.robot import constants as C
+from jaxcal.robot.description import SHIPPED, load_robot, robot_names
+from jaxcal.robot.nominal_scene import nominal_screen_frame
+from jaxcal.robot.servo_table import MotorConfig
+
+NICO = SHIPPED["nico-right"]
+
+
+def test_nico_right_as_data_gives_todays_numbers():
+    d = load_robot("nico-right")
+    assert d.name == "nico-right" and d.joint_names == C.JOINT_NAMES
+    assert d.max_speed_rad_s == C.MAX_JOINT_SPEED_RAD_S
+    assert d.motor_config().motors == MotorConfig.default().motors
+    robot = d.model()
+    np.testing.assert_array_equal(robot.lower, C.JOINT_LOWER_RAD)
+    np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
+    assert d.tool.site == C.FINGERTIP_SITE and d.tool.pad_geom == PAD_GEOM
+    assert d.tool.clearance_geoms == CLEARANCE_GEOMS
+    assert d.tool.min_clearance_m == CalibrationConfig().min_clearance_m
+    assert d.height_grid == CalibrationConfig().grid_shape
+    assert (d.protocol, d.ticks_per_rev) == (1.0, C.TICKS_PER_REV)
+    frame, ours = nominal_screen_frame(d), nominal_screen_frame()
+    np.testing.assert_array_equal(frame.origin, ours.origin)
+    np.testing.assert_array_equal(frame.u, ours.u)
+    np.testing.assert_array_equal(frame.v, ours.v)
+    assert frame.resolution_px == ours.resolution_px == d.screen.resolution_px
+    want = nico_priors()
+    got = priors_of(d)
+    assert set(got) == set(want)
+    for g in want:
+        for k in ("mean", "sd", "lower", "upper"):
+            np.testing.assert_allclose(getattr(got[g], k), getattr(want[g], k), rtol=1e-15)
+
+
+def test_the_shipped_robots_are_listed_by_name_and_on_the_command_line(capsys):
+    assert robot_names() == sorted(SHIPPED) and "nico-right" in robot_names()
+    assert cli(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^nico-right +NICO humanoid's right arm", out, re.M), out
+
+
+def test_the_identity_follows_the_files(tmp_path):
+    d = load_robot("nico-right")
+    assert load_robot(NICO).sha256 == d.sha256  # by name and by path: one robot
+    model = tmp_path / "arm.xml"
+    model.write_text(d.model_path.read_text().replace("<compiler", "<!-- copy -->\n<compiler", 1))
+    text = NICO.read_text().replace('model = "nico_right_arm.xml"', f'model = "{model}"')
+    text = text.replace('scene = "scene.xml"', f'scene = "{d.scene_path}"')
+    (tmp_path / "copy.toml").write_text(text)
+    assert load_robot(tmp_path / "copy.toml").sha256 != d.sha256
+
+
+def _with(tmp_path, old: str, new: str) -> Path:
+    """nico-right's description with ``old`` replaced by ``new`` (models found where they are)."""
+    d = load_robot("nico-right")
+    text = NICO.read_text()
+    text = text.replace('model = "nico_right_arm.xml"', f'model = "{d.model_path}"')
+    text = text.replace('scene = "scene.xml"', f'scene = "{d.scene_path}"')
+    assert old in text, old
+    path = tmp_path / "robot.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    "old, new, error, message",
+    [
+        ("schema = 1", "schema = 1\ncolour = 3", InvalidValueError, r"unknown key colour; valid"),
+        (
+            "min_clearance_m = 0.004",
+            "min_clearence_m = 0.004",
+            InvalidValueError,
+            r"tool.min_clearance_m is missing; did you mean min_clearence_m",
+        ),
+        ('site = "fingertip"', 'site = "fingertop"', NameNotFoundError, r"fingertop.*fingertip"),
+        ('"r_wrist_x"]', '"r_wrist_y"]', NameNotFoundError, r"r_wrist_y.*r_wrist_x"),
+        ("direction = -1", "direction = 0", InvalidValueError, r"r_wrist_z.direction must be 1"),
+        ("id = 33", "id = 31", InvalidValueError, r"servo ids repeat"),
+        ('model = "MX-64"', 'model = "MX-65"', InvalidValueError, r"unknown motor type 'MX-65'"),
+        ("1.1, 0.55]", "1.1]", InvalidValueError, r"max_speed_rad_s needs 6 values"),
+        ("limit_deg = [-5.0, 70.0]", "limit_deg = [70.0, -5.0]", InvalidValueError, r"\[low"),
+        ("schema = 1", "schema = 2", InvalidValueError, r"schema 2 is not supported"),
+        ("height_grid = [4, 9]", "height_grid = [4]", InvalidValueError, r"needs 2 values"),
+        (
+            "direction = -1",
+            "direction = -1\nshadows = [{ id = 31, direction = -1 }]",
+            InvalidValueError,
+            r"a shadow has its primary's id 31",
+        ),
+        ('active_geom = "screen_active"', 'active_geom = "glass"', NameNotFoundError, "glass"),
+        ("skew_deg = { sd = 0.2,", "skew_deg = { sd = '0.2',", InvalidValueError, "a number"),
+    ],
+)
+def test_a_wrong_description_names_the_problem_and_the_choices(tmp_path, old, new, error, message):
+    with pytest.raises(error, match=message):
+        load_robot(_with(tmp_path, old, new))
+
+
+def test_a_missing_robot_or_model_is_a_clear_error(tmp_path):
+    with pytest.raises(InvalidValueError, match="no robot 'nico-middle': give one of nico-right"):
+        load_robot("nico-middle")
+    gone = tmp_path / "gone.toml"
+    gone.write_text(NICO.read_text())  # its model, nico_right_arm.xml, is not beside it
+    with pytest.raises(ModelError, match="gone.toml: the model file .*nico_right_arm.xml does not"):
+        load_robot(gone)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("schema = [")
+    with pytest.raises(InvalidValueError, match="cannot read the robot description"):
+        load_robot(bad)
