@@ -229,6 +229,8 @@ _META_FIX = {
     "before calibrate (jaxcal calibrate always does)",
     "software_version": "resume with the jaxcal version that started the run",
     "mjcf_sha256": "resume with the robot model that started the run",
+    "robot_name": "resume with the robot that started the run",
+    "robot_sha256": "resume with the robot description (and model files) that started the run",
 }
 
 

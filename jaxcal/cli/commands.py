@@ -143,6 +143,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         domain=data.domain,
         extra={"training": report},
         robot_sha256=data.robot_sha256,
+        robot=data.robot_name,
     )
     print(json.dumps(report))
     print(f"wrote {path}")

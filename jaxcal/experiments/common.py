@@ -100,6 +100,7 @@ def train_on_collection(
         domain=data.domain,
         extra={"training": report},
         robot_sha256=data.robot_sha256,
+        robot=data.robot_name,
     )
     return path, report
 

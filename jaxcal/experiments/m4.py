@@ -166,6 +166,7 @@ def _run(
         domain=data.domain,
         extra={"training": report},
         robot_sha256=data.robot_sha256,
+        robot=data.robot_name,
     )
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)

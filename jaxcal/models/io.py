@@ -60,11 +60,13 @@ def save_model(
     domain: InputDomain | None = None,
     extra: dict | None = None,
     robot_sha256: str | None = None,
+    robot: str | None = None,
 ) -> Path:
     """Write ``model`` to ``path``; ``domain`` (the screen and the calibrated area, e.g.
     ``InputDomain.from_touches(training_px, resolution)``) lets the loaded predictor check its
     inputs (``load_predictor(path, checked=True)``); ``robot_sha256``: the MJCF hash of the robot
-    whose simulator targets the model gives (a calibration run refuses a model of another)."""
+    whose simulator targets the model gives, ``robot`` its description's name (a calibration run
+    refuses a model of another robot)."""
     path = Path(path)
     kind = kind_of(model)
     grid = getattr(model, "z", None)
@@ -79,6 +81,7 @@ def save_model(
         "data_sha256": data_sha256,
         "input_domain": None if domain is None else domain.to_dict(),
         "robot_mjcf_sha256": robot_sha256,
+        "robot_name": robot,
         **(extra or {}),
     }
     if kind == "m4":

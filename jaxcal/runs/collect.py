@@ -31,7 +31,7 @@ from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.recording.run_recording import Recording
-from jaxcal.robot import RobotModel, load_nico
+from jaxcal.robot import RobotModel, load_nico, load_robot
 from jaxcal.robot.constants import NICO_ARM_XML
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.session import prepare_run, run_session
@@ -153,6 +153,12 @@ def evaluate(
         task,
     )
     model, header = load_model(task["model"])
+    name = load_robot("nico-right").name  # the one robot the backends run so far
+    if header.get("robot_name") not in (None, name):
+        raise InvalidValueError(
+            f"{task['model']}: trained on touches of the robot {header['robot_name']!r}, this "
+            f"run's is {name!r}; train the model on this robot's touches"
+        )
     robot = file_sha256(NICO_ARM_XML)
     if header.get("robot_mjcf_sha256") not in (None, robot):
         raise InvalidValueError(

@@ -18,17 +18,21 @@ from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.data.dataset import file_sha256
 from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.recording.run_recording import Recording, recording_id
-from jaxcal.robot import load_nico
+from jaxcal.robot import load_nico, load_robot
 from jaxcal.robot.constants import NICO_ARM_XML
 from jaxcal.runs.folder import RunFolder
 
 
 def _meta(spec: BackendSpec, screen, extra: dict) -> dict:
+    robot = load_robot("nico-right")  # the one robot the backends run so far
     size = getattr(screen, "size_mm", None)
     res = list(screen.resolution_px)
     return {
         "robot": "NICO right arm (jaxcal mjcf/nico/nico_right_arm.xml)",
         "mjcf_sha256": file_sha256(NICO_ARM_XML),
+        # the robot's description: its name and the hash of its files (a resume must match)
+        "robot_name": robot.name,
+        "robot_sha256": robot.sha256,
         "resolution_px": res,
         "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
         "backend": spec.backend,

@@ -52,6 +52,12 @@ class TrainingData:
         return None if self.dataset is None else self.dataset.meta.get("mjcf_sha256")
 
     @property
+    def robot_name(self) -> str | None:
+        """The name of the robot description these touches were made with (None: not recorded,
+        as in datasets made before descriptions and in the real NICO data)."""
+        return None if self.dataset is None else self.dataset.meta.get("robot_name")
+
+    @property
     def sha256(self) -> str:
         h = hashlib.sha256()
         for a in (self.px, self.c_s):

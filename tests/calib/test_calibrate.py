@@ -3,6 +3,7 @@ kill/resume guarantee (an interrupted run resumed equals an uninterrupted one)."
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError
 from jaxcal.models.m1 import M1
+from jaxcal.robot import load_robot
 from jaxcal.runs.collect import calibrate
 
 SMALL = CalibrationConfig(
@@ -66,6 +68,7 @@ def test_run_folder_holds_config_journal_dataset_recording_summary(reference):
     assert np.isnan(ds.c_r[miss]).all() and np.isfinite(ds.j_r[miss]).all()
     m = ds.meta
     assert m["backend"] == "twin" and len(m["mjcf_sha256"]) == 64 and m["twin_profile_id"]
+    assert m["robot_name"] == "nico-right" and m["robot_sha256"] == load_robot("nico-right").sha256
     assert m["resolution_px"] == [1920, 1080] and m["software_version"]
     assert len(m["heights"]["xs_m"]) == 2 and len(m["heights"]["ys_m"]) == 3
     # the records are what the procedure did: J_S solves C_S, and the touch is near the target
@@ -200,6 +203,23 @@ def test_resume_refuses_a_journal_of_another_twin(reference, tmp_path, monkeypat
         calibrate(out, resume=True, target_map=M1.from_calibration)
     with pytest.raises(Exception, match="--resume"):
         calibrate(out, "twin", SMALL, target_map=M1.from_calibration)
+
+
+def test_resume_refuses_a_run_of_another_robot_naming_both(reference, tmp_path):
+    """The journal records the robot description (name and files' hash): a run started with
+    another one (here: its header edited as if the description had changed) is not resumed."""
+    ref_out, _ = reference
+    out = tmp_path / "run"
+    shutil.copytree(ref_out, out)
+    lines = (out / "journal.jsonl").read_text().splitlines(keepends=True)
+    start = json.loads(lines[0])
+    start["meta"].update(robot_name="my-arm", robot_sha256="c" * 64)
+    (out / "journal.jsonl").write_text(json.dumps(start) + "\n" + "".join(lines[1:]))
+    with pytest.raises(J.JournalError) as err:
+        calibrate(out, resume=True, target_map=M1.from_calibration)
+    msg = str(err.value)
+    assert "robot_name: 'my-arm' in the run, 'nico-right' now" in msg
+    assert "resume with the robot that started the run" in msg
 
 
 def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):

@@ -90,6 +90,14 @@ def test_a_model_of_another_robot_is_refused_before_the_run(tmp_path):
             load_model=load_model, n_random=4, n_edge=0,
         )  # fmt: skip
     assert not (tmp_path / "ev" / "journal.jsonl").exists()
+    mine = save_model(tmp_path / "wx.eqx", M1.fit(PX, PX / 5000.0, GRID), robot="wx250s")
+    assert load_model(mine)[1]["robot_name"] == "wx250s"
+    with pytest.raises(InvalidValueError, match=r"robot 'wx250s', this run's is 'nico-right'"):
+        evaluate(
+            tmp_path / "ev2", mine, collection, "twin", CalibrationConfig(),
+            load_model=load_model, n_random=4, n_edge=0,
+        )  # fmt: skip
+    assert not (tmp_path / "ev2" / "journal.jsonl").exists()
 
 
 def test_datasets_with_missing_or_extra_columns_nan_rows_or_no_sidecar(tmp_path, capsys):
