@@ -55,10 +55,10 @@ from jaxcal.refine import (
     ResidualSettings,
     TouchData,
     TouchModel,
-    nico_priors,
+    priors_of,
 )
 from jaxcal.refine.groups import NICO_BODIES
-from jaxcal.robot import load_nico
+from jaxcal.robot import load_nico, load_robot
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
 R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -88,8 +88,9 @@ PRIOR_SD = {
 
 def twin_priors(n_joints: int = 6, n_bodies: int = len(FIT_BODIES)) -> dict[str, Prior]:
     """:data:`PRIOR_SD` on the fitted groups, zero mean; the groups the profile cannot hold keep
-    :func:`jaxcal.refine.nico_priors` (they are not fitted and stay at their zero mean)."""
-    priors = nico_priors(n_joints, n_bodies)
+    ``nico-right``'s (:func:`jaxcal.refine.priors_of`; they are not fitted and stay at their
+    zero mean)."""
+    priors = priors_of(load_robot("nico-right"), n_joints, n_bodies)
     for group, sd in PRIOR_SD.items():
         priors[group] = Prior.normal(priors[group].mean.shape, sd, 5 * sd)
     return priors

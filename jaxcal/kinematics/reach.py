@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 
 from jaxcal.kinematics.fk import ForwardKinematics
 from jaxcal.kinematics.ik import IKOptions, IKSolver
+from jaxcal.robot.description import RobotDescription, load_robot
 from jaxcal.robot.servo_table import MotorConfig
 
 #: how far under the glass a target is put [m]: gear play makes the contact height of one
@@ -84,17 +85,17 @@ class _Compiled:
 _COMPILED: dict = {}
 
 
-def _compiled(robot, lower, upper) -> _Compiled:
+def _compiled(robot, lower, upper, hand: tuple[str, tuple[str, ...]]) -> _Compiled:
     m = robot.mj_model
     fingerprint = b"".join(
         np.ascontiguousarray(a).tobytes()
         for a in (m.body_pos, m.body_quat, m.jnt_axis, m.jnt_pos, m.site_pos, m.key_qpos)
     )
-    key = (fingerprint, np.asarray(lower).tobytes(), np.asarray(upper).tobytes())
+    key = (fingerprint, np.asarray(lower).tobytes(), np.asarray(upper).tobytes(), hand)
     if key not in _COMPILED:
         home = np.clip(robot.keyframe("home"), lower, upper)
         table = np.clip(robot.sample_configurations(65536, seed=1), lower, upper)
-        table = table[hand_clearance(robot, table) > 0.02]
+        table = table[hand_clearance(robot, table, *hand) > 0.02]
         fk = ForwardKinematics(robot)
         solver = IKSolver(
             fk,
@@ -109,13 +110,23 @@ def _compiled(robot, lower, upper) -> _Compiled:
 
 
 class FingerReach:
-    """The procedure's IK for ``robot`` within the arm's limits ``lower``, ``upper`` (6,) [rad];
-    a solution counts as finger-lowest when palm, wrist and lower arm stay ``min_clearance_m``
-    above the finger pad. Built and compiled once per robot model and limits in a process."""
+    """The procedure's IK for ``robot`` within the arm's limits ``lower``, ``upper`` (n,) [rad];
+    a solution counts as finger-lowest when the hand's ``clearance_geoms`` (NICO's: palm, wrist,
+    lower arm) stay ``min_clearance_m`` above the ``pad_geom``. Built and compiled once per
+    robot model, limits and hand in a process."""
 
-    def __init__(self, robot, lower, upper, min_clearance_m: float):
+    def __init__(
+        self,
+        robot,
+        lower,
+        upper,
+        min_clearance_m: float,
+        pad_geom: str = PAD_GEOM,
+        clearance_geoms: tuple[str, ...] = CLEARANCE_GEOMS,
+    ):
         self.robot, self.min_clearance_m = robot, float(min_clearance_m)
-        self._c = _compiled(robot, lower, upper)
+        self.hand = (str(pad_geom), tuple(clearance_geoms))
+        self._c = _compiled(robot, lower, upper, self.hand)
         self.solver: IKSolver = self._c.solver
         self.fk: ForwardKinematics = self.solver.fk
 
@@ -131,7 +142,7 @@ class FingerReach:
 
     def finger_lowest(self, q) -> np.ndarray:
         """Whether only the finger would meet the glass in configurations ``q`` (n, 6)."""
-        return hand_clearance(self.robot, q) >= self.min_clearance_m
+        return hand_clearance(self.robot, q, *self.hand) >= self.min_clearance_m
 
     def solve_glass(self, points) -> tuple[np.ndarray, np.ndarray]:
         """IK for points on (or just above or below) the glass whose solution keeps the finger
@@ -165,9 +176,12 @@ class FingerReach:
         return q, res
 
 
-def reach_for(robot) -> FingerReach:
-    """The procedure's finger-down IK on a NICO arm, as a calibration run aims with it: the
-    robot's limits within the servos' whole-tick range (NICO's motor config) and the default
-    palm clearance above the pad (:data:`MIN_CLEARANCE_M`)."""
-    lower, upper = MotorConfig.default().within_limits(robot.lower, robot.upper)
-    return FingerReach(robot, lower, upper, MIN_CLEARANCE_M)
+def reach_for(robot, description: RobotDescription | None = None) -> FingerReach:
+    """The procedure's finger-down IK on the model ``robot`` of the arm ``description``
+    (default: ``nico-right``), as a calibration run aims with it: the model's limits within
+    the servos' whole-tick range and the description's tool (the pad, the hand's parts that
+    stay above it, by how much)."""
+    desc = description or load_robot("nico-right")
+    lower, upper = MotorConfig.from_description(desc).within_limits(robot.lower, robot.upper)
+    t = desc.tool
+    return FingerReach(robot, lower, upper, t.min_clearance_m, t.pad_geom, t.clearance_geoms)

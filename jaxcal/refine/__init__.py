@@ -18,7 +18,7 @@ _EXPORTS = {
     "TouchModel": "jaxcal.refine.touch_model",
     "GROUPS": "jaxcal.refine.groups",
     "Prior": "jaxcal.refine.groups",
-    "nico_priors": "jaxcal.refine.groups",
+    "priors_of": "jaxcal.refine.groups",
     "FitOutput": "jaxcal.refine.solve",
     "Refinement": "jaxcal.refine.solve",
     "SolverSettings": "jaxcal.refine.solve",
@@ -28,7 +28,7 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
     from jaxcal.refine.groups import GROUPS as GROUPS
     from jaxcal.refine.groups import Prior as Prior
-    from jaxcal.refine.groups import nico_priors as nico_priors
+    from jaxcal.refine.groups import priors_of as priors_of
     from jaxcal.refine.solve import FitOutput as FitOutput
     from jaxcal.refine.solve import Refinement as Refinement
     from jaxcal.refine.solve import SolverSettings as SolverSettings

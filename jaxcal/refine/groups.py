@@ -25,9 +25,9 @@ group                     shape      meaning
                                      own weight)
 ========================  =========  ===========================================================
 
-NICO defaults (:func:`nico_priors`): its Dynamixel encoders resolve 0.088 deg a tick and the
-gears leave about 0.3 deg of backlash, but the zero of an assembled joint is only known to a few
-degrees; the numbers below are where they come from.
+A robot's priors are data: its description's ``[priors]`` in physical units (degrees,
+millimetres), turned into these groups' units by :func:`priors_of`; the ``nico-right``
+description says where NICO's come from.
 """
 
 from __future__ import annotations
@@ -105,42 +105,13 @@ class Prior:
         return cls(z + mean, z + sd, z + mean - bound, z + mean + bound)
 
 
-def nico_priors(n_joints: int = 6, n_bodies: int = len(NICO_BODIES)) -> dict[str, Prior]:
-    """Priors that suit NICO (and arms like it) with a screen guess good to a few cm:
-
-    - joint offsets 0 +- 2 deg, plausible within 10 deg (an assembled Dynamixel joint's zero;
-      the encoder's 0.088 deg tick and the 0.3 deg backlash are far below it);
-    - gains 0 +- 1 %, within 5 %;
-    - link origins 0 +- 2 mm, within 1 cm (printed parts against their CAD);
-    - fingertip 0 +- 5 mm, within 2 cm (the finger's printed, tendon-driven pad);
-    - screen origin 0 +- 3 cm, within 15 cm; rotation 0 +- 0.05 rad, within 0.3 rad (where a
-      lab placed the screen, or the located screen's uncertainty);
-    - pixel pitch 0 +- 0.5 %, within 3 % (the panel's datasheet pitch);
-    - skew 0 +- 0.2 deg, within 1 deg (a rigid panel's axes are perpendicular);
-    - servo blend 0 +- 0.5, within [-0.25, 1.25] (between read-back and goal, with some
-      overshoot either way);
-    - gravity compliance 0 +- 0.02 rad/(N m), within [-0.02, 0.1] (a joint gives way *with*
-      gravity; about 1 deg under a 1 N m torque at one sd).
-    """
-    deg = np.pi / 180
-    return {
-        "joint_offset": Prior.normal(n_joints, 2 * deg, 10 * deg),
-        "joint_gain_error": Prior.normal(n_joints, 0.01, 0.05),
-        "body_offset": Prior.normal((n_bodies, 3), 0.002, 0.01),
-        "fingertip": Prior.normal(3, 0.005, 0.02),
-        "screen_position": Prior.normal(3, 0.03, 0.15),
-        "screen_rotation": Prior.normal(3, 0.05, 0.3),
-        "pixel_pitch": Prior.normal(2, 0.005, 0.03),
-        "skew": Prior.normal(1, 0.2 * deg, 1 * deg),
-        "servo_blend": Prior(np.zeros(n_joints), np.full(n_joints, 0.5), -0.25, 1.25),
-        "gravity_compliance": Prior(np.zeros(n_joints), np.full(n_joints, 0.02), -0.02, 0.1),
-    }
-
-
-def priors_of(robot) -> dict[str, Prior]:
+def priors_of(robot, n_joints: int | None = None, n_bodies: int | None = None) -> dict[str, Prior]:
     """The priors a robot description gives (its ``[priors]``, in physical units: degrees and
-    millimetres), in the units of the parameter groups (radians and metres)."""
-    p, n = robot.priors, robot.n_joints
+    millimetres), in the units of the parameter groups (radians and metres); ``n_joints``,
+    ``n_bodies``: for a model with other counts than the description's (default: its)."""
+    p = robot.priors
+    n = robot.n_joints if n_joints is None else int(n_joints)
+    k = len(robot.prior_bodies) if n_bodies is None else int(n_bodies)
     deg, mm = np.pi / 180, 1e-3
 
     def normal(key, shape, scale=1.0):
@@ -153,7 +124,7 @@ def priors_of(robot) -> dict[str, Prior]:
     return {
         "joint_offset": normal("joint_offset_deg", n, deg),
         "joint_gain_error": normal("joint_gain_error", n),
-        "body_offset": normal("body_offset_mm", (len(robot.prior_bodies), 3), mm),
+        "body_offset": normal("body_offset_mm", (k, 3), mm),
         "fingertip": normal("fingertip_mm", 3, mm),
         "screen_position": normal("screen_position_mm", 3, mm),
         "screen_rotation": normal("screen_rotation_rad", 3),

@@ -21,8 +21,9 @@ import numpy as np
 import optimistix as optx
 
 from jaxcal.errors import InvalidValueError, check_choice, require_float64
-from jaxcal.refine.groups import GROUPS, Prior, nico_priors
+from jaxcal.refine.groups import GROUPS, Prior, priors_of
 from jaxcal.refine.touch_model import TouchData, TouchModel, prior_arrays
+from jaxcal.robot.description import load_robot
 
 #: how each Levenberg-Marquardt step solves its damped least-squares system
 LINEAR_SOLVERS = ("qr", "cholesky")
@@ -99,8 +100,9 @@ def _shared_programs(ref: Refinement) -> dict:
 
 
 class Refinement:
-    """Fits ``model``'s groups to touches, with ``priors`` (default :func:`nico_priors` for the
-    model's robot and bodies)."""
+    """Fits ``model``'s groups to touches, with ``priors`` (default: the ``nico-right``
+    description's, :func:`~jaxcal.refine.groups.priors_of`, for the model's joints and
+    bodies)."""
 
     def __init__(
         self,
@@ -110,7 +112,9 @@ class Refinement:
     ):
         require_float64("the refinement")
         self.model = model
-        self.priors = priors or nico_priors(model.robot.n_joints, len(model.bodies))
+        if priors is None:  # nico-right's, for the model's joints and bodies
+            priors = priors_of(load_robot("nico-right"), model.robot.n_joints, len(model.bodies))
+        self.priors = priors
         model.check_priors(self.priors)
         self.solver = solver or SolverSettings()
         self._programs = _shared_programs(self)

@@ -2,8 +2,8 @@
 
 Sources (facts, cited where they come from):
 - Joint order, origins, axes and URDF limits: ``nico_upper_rh6d_r.urdf`` of the public NICO release.
-- Dynamixel ids, motor types, offsets, orientations and motor-space angle limits:
-  ``nico_humanoid_upper_rh7d_ukba.json`` (NICO motor config).
+- The servo table (ids, motor types, offsets, orientations, motor-space angle limits) is data:
+  the ``nico-right`` description (``mjcf/nico/nico-right.toml``, from the NICO motor config).
 - NICO degree conventions (wrist_z = motor degrees / 2, wrist_x = motor degrees / 4, elbow 180 =
   straight): the README of the nico-2d-calibration dataset and the NICO motor config.
 - Ticks per revolution and the Protocol 1.0 control table: the ROBOTIS MX-28/MX-64 e-manual.
@@ -11,7 +11,6 @@ Sources (facts, cited where they come from):
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -53,28 +52,6 @@ JOINT_UPPER_RAD: tuple[float, ...] = (1.3963, 3.14005, 1.2217, 3.1416, 1.5707, 0
 #: ROBOTIS e-manual); we stay at a third of it, and the wrist's gear reduction lowers it further.
 MAX_JOINT_SPEED_RAD_S: tuple[float, ...] = (2.2, 2.2, 2.2, 2.2, 1.1, 0.55)
 
-
-@dataclasses.dataclass(frozen=True)
-class MotorSpec:
-    """One Dynamixel servo of the arm, as in the NICO motor config."""
-
-    joint: str
-    id: int
-    type: str
-    offset_deg: float
-    orientation: str  # "direct" or "indirect"
-    angle_limit_deg: tuple[float, float]  # motor space, as in the config
-
-
-#: The right arm's motors (NICO motor config ``nico_humanoid_upper_rh7d_ukba.json``).
-MOTORS: tuple[MotorSpec, ...] = (
-    MotorSpec("r_shoulder_z", 21, "MX-64", 0.0, "direct", (-25.0, 80.0)),
-    MotorSpec("r_shoulder_y", 1, "MX-64", 0.0, "direct", (-30.0, 180.0)),
-    MotorSpec("r_arm_x", 3, "MX-64", 0.0, "direct", (-5.0, 70.0)),
-    MotorSpec("r_elbow_y", 5, "MX-64", -136.0, "direct", (-86.0, 45.0)),
-    MotorSpec("r_wrist_z", 31, "SR-SEED28", 0.0, "indirect", (-180.0, 180.0)),
-    MotorSpec("r_wrist_x", 33, "SR-SEED28", 0.0, "direct", (-180.0, 180.0)),
-)
 
 #: Root of the repository's MJCF sources.
 MJCF_DIR = Path(__file__).resolve().parents[2] / "mjcf"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import tomllib
 from pathlib import Path
@@ -24,7 +25,6 @@ from jaxcal.paths import shared_path
 from jaxcal.robot.constants import MJCF_DIR
 from jaxcal.robot.model import RobotModel, name_to_id
 from jaxcal.robot.servo_models import check_motor_type
-from jaxcal.robot.servo_table import Motor, MotorConfig
 
 SCHEMA = 1
 #: the descriptions that come with jaxcal, by name
@@ -114,21 +114,11 @@ class RobotDescription:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def motor_config(self) -> MotorConfig:
-        """The servo table as the Dynamixel driver and the twin's servos read it."""
-        motors = tuple(
-            Motor(
-                s.joint,
-                s.id,
-                s.model,
-                s.offset_deg,
-                "direct" if s.direction == 1 else "indirect",
-                s.limit_deg,
-                s.deg_scale,
-            )
-            for s in self.servos
-        )
-        return MotorConfig(motors, source=str(self.path))
+
+def load_nico(scene: bool = False) -> RobotModel:
+    """NICO's right arm (the ``nico-right`` description's model), optionally inside the
+    touchscreen scene."""
+    return load_robot("nico-right").model(scene)
 
 
 def robot_names() -> list[str]:
@@ -146,6 +136,13 @@ def load_robot(robot: str | Path = "nico-right") -> RobotDescription:
                 f"no robot {str(robot)!r}: give one of {', '.join(robot_names())} or the path of "
                 "a description (.toml)"
             )
+    stat = path.stat()
+    return _load(path.resolve(), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=32)
+def _load(path: Path, mtime_ns: int, size: int) -> RobotDescription:
+    """One version of a description file, read and checked once (its model compiled twice)."""
     try:
         doc = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:

@@ -15,7 +15,6 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import ModelError, NameNotFoundError
-from jaxcal.robot.constants import JOINT_NAMES, NICO_ARM_XML, NICO_SCENE_XML
 
 _OBJ = {
     "joint": mujoco.mjtObj.mjOBJ_JOINT,
@@ -144,8 +143,3 @@ class RobotModel:
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
         return rng.uniform(lo, hi, size=(n, self.n_joints))
-
-
-def load_nico(scene: bool = False) -> RobotModel:
-    """Our NICO right arm (``mjcf/nico``), optionally inside the touchscreen scene."""
-    return RobotModel.from_xml(NICO_SCENE_XML if scene else NICO_ARM_XML, JOINT_NAMES)

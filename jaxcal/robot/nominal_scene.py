@@ -1,34 +1,24 @@
-"""Where our NICO scene (``mjcf/nico/scene.xml``) puts things the calibration needs a guess of."""
+"""Where a robot's scene puts the things the calibration needs a guess of."""
 
 from __future__ import annotations
 
 import mujoco
 
+from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.robot.constants import NICO_SCENE_XML
+from jaxcal.robot.description import RobotDescription, load_robot
 
 
-def nominal_screen_frame(robot=None) -> ScreenFrame:
+def nominal_screen_frame(robot: RobotDescription | None = None) -> ScreenFrame:
     """Where a robot description's scene puts the screen (its ``[screen]``: the pixel frame's
-    site, the active area's geom, the resolution); no description: our NICO scene
-    (``mjcf/nico/scene.xml``: site ``screen_px_origin``, geom ``screen_active``, 1920 x 1080).
-    A lab's rough knowledge of where it placed the screen: the auto reference mode aims there."""
-    if robot is None:
-        path, site_name, geom, (w, h) = (
-            NICO_SCENE_XML,
-            "screen_px_origin",
-            "screen_active",
-            (1920, 1080),
-        )
-    else:
-        s = robot.screen
-        path, site_name, geom, (w, h) = (
-            robot.scene_path,
-            s.origin_site,
-            s.active_geom,
-            s.resolution_px,
-        )
-    m = mujoco.MjModel.from_xml_path(str(path))
+    site, the active area's geom, the resolution; default: ``nico-right``'s). A lab's rough
+    knowledge of where it placed the screen: the auto reference mode aims there."""
+    robot = robot or load_robot("nico-right")
+    if robot.screen is None:
+        raise InvalidValueError(f"robot {robot.name!r} ({robot.path}) describes no screen")
+    s = robot.screen
+    site_name, geom, (w, h) = s.origin_site, s.active_geom, s.resolution_px
+    m = mujoco.MjModel.from_xml_path(str(robot.scene_path))
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     site = d.site(site_name)

@@ -25,7 +25,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, LimitError, ShapeError, check_choice
-from jaxcal.robot.constants import JOINT_NAMES, MOTORS, NICO_DEG_SCALE, TICKS_PER_REV
+from jaxcal.robot.constants import JOINT_NAMES, NICO_DEG_SCALE, TICKS_PER_REV
+from jaxcal.robot.description import RobotDescription, load_robot
 from jaxcal.robot.servo_models import check_motor_type
 
 #: Raw tick of motor angle 0 deg, and the valid tick range.
@@ -127,7 +128,7 @@ class MotorConfig:
 
     Attributes:
         motors: one :class:`Motor` per joint, in ``joints`` order.
-        source: where it came from (a path, or "jaxcal.robot.constants.MOTORS").
+        source: where it came from (a motor-config JSON or a robot description).
     """
 
     motors: tuple[Motor, ...]
@@ -144,20 +145,26 @@ class MotorConfig:
     # -- construction ----------------------------------------------------------------------------
     @classmethod
     def default(cls) -> MotorConfig:
-        """NICO's right arm from ``jaxcal.robot.constants.MOTORS`` (no file needed)."""
+        """NICO's right arm: the servo table of the ``nico-right`` description."""
+        return cls.from_description(load_robot("nico-right"))
+
+    @classmethod
+    def from_description(cls, robot: RobotDescription) -> MotorConfig:
+        """The servo table of a robot description, as the Dynamixel driver and the twin's
+        servos read it."""
         motors = tuple(
             Motor(
-                m.joint,
-                m.id,
-                m.type,
-                m.offset_deg,
-                m.orientation,
-                tuple(m.angle_limit_deg),
-                default_deg_scale(m.joint),
+                s.joint,
+                s.id,
+                s.model,
+                s.offset_deg,
+                "direct" if s.direction == 1 else "indirect",
+                s.limit_deg,
+                s.deg_scale,
             )
-            for m in MOTORS
+            for s in robot.servos
         )
-        return cls(motors, source="jaxcal.robot.constants.MOTORS")
+        return cls(motors, source=str(robot.path))
 
     @classmethod
     def from_json(

@@ -22,7 +22,8 @@ from jaxcal.backends.dynamixel import (
 )
 from jaxcal.errors import HardwareError, InvalidValueError, LimitError
 from jaxcal.paths import shared_path
-from jaxcal.robot.constants import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, MOTORS, TICK_RAD
+from jaxcal.robot import load_robot
+from jaxcal.robot.constants import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, TICK_RAD
 from jaxcal.robot.servo_table import Motor, MotorConfig
 
 CFG = MotorConfig.default()
@@ -88,7 +89,7 @@ def test_default_config_matches_the_nico_json():
     path = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
     from_file = MotorConfig.from_json(path)
     assert from_file.motors == CFG.motors
-    assert [m.id for m in MOTORS] == list(from_file.ids)
+    assert [s.id for s in load_robot("nico-right").servos] == list(from_file.ids)
     left = MotorConfig.from_json(path, joints=["l_elbow_y", "l_wrist_x"])
     assert left.motor("l_elbow_y").orientation == "indirect"
     assert left.motor("l_wrist_x").deg_scale == 4.0

@@ -16,11 +16,12 @@ from jaxcal.refine import (
     ResidualSettings,
     TouchData,
     TouchModel,
-    nico_priors,
+    priors_of,
 )
 from jaxcal.refine.groups import GROUPS, parameter_names
 from jaxcal.refine.observe import observe, outliers
 from jaxcal.refine.touch_model import prior_arrays
+from jaxcal.robot import load_robot
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 
@@ -138,7 +139,7 @@ def test_forty_touches_recover_the_screen_pose_once_the_unobservable_pairs_are_p
     within 0.5 deg (measured: 0.3 deg; the plane rests on the pad's height, weighted 0.2), and
     every joint offset within 0.2 deg."""
     theta, data = forty
-    priors = nico_priors()
+    priors = priors_of(load_robot("nico-right"))
     off = priors["joint_offset"]
     sd = np.asarray(off.sd).copy()
     sd[[0, 5]] = 1e-6
@@ -190,7 +191,7 @@ def test_wrong_inputs_get_clear_errors(nico_model):
         TouchData.from_arrays(np.full((2, 6), np.nan), np.zeros((2, 2)))
     with pytest.raises(InvalidValueError, match="robust loss"):
         ResidualSettings(robust="l1")
-    priors = nico_priors()
+    priors = priors_of(load_robot("nico-right"))
     del priors["skew"]
     with pytest.raises(InvalidValueError, match="no prior for group 'skew'"):
         Refinement(nico_model, priors)

@@ -11,20 +11,23 @@ from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
 from jaxcal.errors import InvalidValueError, ModelError, NameNotFoundError
 from jaxcal.kinematics.reach import CLEARANCE_GEOMS, PAD_GEOM
-from jaxcal.refine.groups import nico_priors, priors_of
+from jaxcal.paths import shared_path
+from jaxcal.refine.groups import priors_of
 from jaxcal.robot import constants as C
 from jaxcal.robot.description import SHIPPED, load_robot, robot_names
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
 
 NICO = SHIPPED["nico-right"]
+NICO_MOTOR_JSON = shared_path("nico", "nico_humanoid_upper_rh7d_ukba.json")
 
 
 def test_nico_right_as_data_gives_todays_numbers():
     d = load_robot("nico-right")
     assert d.name == "nico-right" and d.joint_names == C.JOINT_NAMES
     assert d.max_speed_rad_s == C.MAX_JOINT_SPEED_RAD_S
-    assert d.motor_config().motors == MotorConfig.default().motors
+    from_json = MotorConfig.from_json(NICO_MOTOR_JSON) if NICO_MOTOR_JSON.is_file() else None
+    assert from_json is None or MotorConfig.from_description(d).motors == from_json.motors
     robot = d.model()
     np.testing.assert_array_equal(robot.lower, C.JOINT_LOWER_RAD)
     np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
@@ -38,12 +41,32 @@ def test_nico_right_as_data_gives_todays_numbers():
     np.testing.assert_array_equal(frame.u, ours.u)
     np.testing.assert_array_equal(frame.v, ours.v)
     assert frame.resolution_px == ours.resolution_px == d.screen.resolution_px
-    want = nico_priors()
+    deg = np.pi / 180  # the priors jaxcal had in code before they were data, unit by unit
+    want = {  # group: (shape, sd, lower, upper)
+        "joint_offset": (6, 2 * deg, -10 * deg, 10 * deg),
+        "joint_gain_error": (6, 0.01, -0.05, 0.05),
+        "body_offset": ((4, 3), 0.002, -0.01, 0.01),
+        "fingertip": (3, 0.005, -0.02, 0.02),
+        "screen_position": (3, 0.03, -0.15, 0.15),
+        "screen_rotation": (3, 0.05, -0.3, 0.3),
+        "pixel_pitch": (2, 0.005, -0.03, 0.03),
+        "skew": (1, 0.2 * deg, -1 * deg, 1 * deg),
+        "servo_blend": (6, 0.5, -0.25, 1.25),
+        "gravity_compliance": (6, 0.02, -0.02, 0.1),
+    }
     got = priors_of(d)
     assert set(got) == set(want)
-    for g in want:
-        for k in ("mean", "sd", "lower", "upper"):
-            np.testing.assert_allclose(getattr(got[g], k), getattr(want[g], k), rtol=1e-15)
+    for g, (shape, sd, lower, upper) in want.items():
+        p = got[g]
+        assert p.mean.shape == np.zeros(shape).shape and not p.mean.any(), g
+        np.testing.assert_allclose(
+            [p.sd, p.lower, p.upper],
+            np.broadcast_to(np.array([sd, lower, upper])[:, None], (3, p.mean.size)).reshape(
+                3, *p.mean.shape
+            ),
+            rtol=1e-12,
+            err_msg=g,
+        )
 
 
 def test_the_shipped_robots_are_listed_by_name_and_on_the_command_line(capsys):

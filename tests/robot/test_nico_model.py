@@ -10,6 +10,7 @@ from conftest import FK_PARITY_M
 
 import jaxcal
 from jaxcal.robot import constants as C
+from jaxcal.robot import load_robot
 
 
 def load_urdf(path):
@@ -76,15 +77,16 @@ def test_fk_of_recorded_goals_reproduces_commanded_targets(nico, nico_dataset_pa
 def test_motor_table_matches_shared_config(nico_urdf_path):
     config_path = nico_urdf_path.parents[1] / "nico_humanoid_upper_rh7d_ukba.json"
     motors = json.loads(config_path.read_text())["motors"]
-    for spec in C.MOTORS:
+    for spec in load_robot("nico-right").servos:
         entry = motors[spec.joint]
+        orientation = "direct" if spec.direction == 1 else "indirect"
         assert (entry["id"], entry["type"], entry["offset"], entry["orientation"]) == (
             spec.id,
-            spec.type,
+            spec.model,
             spec.offset_deg,
-            spec.orientation,
+            orientation,
         )
-        assert tuple(entry["angle_limit"]) == spec.angle_limit_deg
+        assert tuple(entry["angle_limit"]) == spec.limit_deg
 
 
 def test_urdf_limits_contain_ours(nico, nico_urdf_path):
