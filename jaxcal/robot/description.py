@@ -212,6 +212,18 @@ def _numbers(t: _Table, key: str, n: int | None = None, default=dataclasses.MISS
     return tuple(float(v) for v in values)
 
 
+def _per_joint(t: _Table, names: tuple[str, ...]) -> tuple[float, ...]:
+    """A table keyed by joint name with a number for each of ``names``."""
+    values = tuple(float(t.get(n, (int, float))) for n in names)
+    extra = sorted(set(t.doc) - set(names))
+    if extra:
+        raise InvalidValueError(
+            f"{t.path}: {t.where} has {', '.join(extra)}, which joints.names does not list "
+            f"({', '.join(names)})"
+        )
+    return values
+
+
 def _file(path: Path, name: str) -> Path:
     """A model file named in the description: ``shared:REL`` in ``../shared``, else beside it."""
     if name.startswith("shared:"):
@@ -240,7 +252,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     if not names or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
         raise InvalidValueError(f"{path}: joints.names must be distinct joint names, got {names}")
     RobotModel.from_xml(model_path, names)  # a joint the model lacks: its joints listed
-    speeds = _numbers(joints, "max_speed_rad_s", len(names))
+    speeds = _per_joint(joints.table("max_speed_rad_s"), names)
     if not all(s > 0 for s in speeds):
         raise InvalidValueError(f"{path}: joints.max_speed_rad_s must be > 0, got {speeds}")
     joints.done()
