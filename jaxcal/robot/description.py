@@ -24,7 +24,7 @@ from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.paths import shared_path
 from jaxcal.robot.constants import MJCF_DIR
 from jaxcal.robot.model import RobotModel, name_to_id
-from jaxcal.robot.servo_models import check_motor_type
+from jaxcal.robot.motor import Motor
 
 SCHEMA = 1
 #: the descriptions that come with jaxcal, by name
@@ -56,22 +56,6 @@ class Tool:
 
 
 @dataclasses.dataclass(frozen=True)
-class Servo:
-    """One joint's servo: ``direction`` +1 or -1, ``offset_deg`` and ``limit_deg`` in the
-    table's unit, ``deg_scale`` servo degrees per joint degree (a gear between them),
-    ``shadows``: ``(id, direction)`` of servos that follow this one."""
-
-    joint: str
-    id: int
-    model: str
-    direction: int
-    offset_deg: float
-    limit_deg: tuple[float, float]
-    deg_scale: float = 1.0
-    shadows: tuple[tuple[int, int], ...] = ()
-
-
-@dataclasses.dataclass(frozen=True)
 class Screen:
     """Where the scene puts the touchscreen: the site at its pixel origin, the geom of its active
     area, its resolution."""
@@ -97,7 +81,7 @@ class RobotDescription:
     protocol: float
     ticks_per_rev: int
     servo_unit: str
-    servos: tuple[Servo, ...]
+    servos: tuple[Motor, ...]
     screen: Screen | None
     height_grid: tuple[int, int]
     prior_bodies: tuple[str, ...]
@@ -329,40 +313,32 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     return desc
 
 
-def _servo(table: _Table, joint: str) -> Servo:
+def _servo(table: _Table, joint: str) -> Motor:
     t = table.table(joint)
     direction = t.get("direction", int)
     if direction not in (1, -1):
         raise InvalidValueError(f"{t.path}: {t.where}.direction must be 1 or -1, got {direction}")
-    lo, hi = _numbers(t, "limit_deg", 2)
-    if not lo < hi:
-        raise InvalidValueError(
-            f"{t.path}: {t.where}.limit_deg must be [low, high], got {[lo, hi]}"
-        )
-    model = check_motor_type(t.get("model", str))
     shadows = []
     for k, sh in enumerate(t.get("shadows", list, [])):
         st = _Table(sh, f"{t.where}.shadows[{k}]", t.path)
-        sid, sdir = st.get("id", int), st.get("direction", int)
-        if sdir not in (1, -1):
-            raise InvalidValueError(f"{t.path}: {st.where}.direction must be 1 or -1, got {sdir}")
+        shadows.append((st.get("id", int), st.get("direction", int)))
         st.done()
-        shadows.append((sid, sdir))
-    servo = Servo(
-        joint,
-        t.get("id", int),
-        model,
-        direction,
-        float(t.get("offset_deg", (int, float))),
-        (lo, hi),
-        float(t.get("deg_scale", (int, float), 1.0)),
-        tuple(shadows),
-    )
+    try:
+        servo = Motor(
+            joint,
+            t.get("id", int),
+            t.get("model", str),
+            float(t.get("offset_deg", (int, float))),
+            "direct" if direction == 1 else "indirect",
+            _numbers(t, "limit_deg", 2),
+            float(t.get("deg_scale", (int, float), 1.0)),
+            tuple(shadows),
+        )
+    except InvalidValueError as exc:
+        if str(exc).startswith(str(t.path)):
+            raise
+        raise InvalidValueError(f"{t.path}: {t.where}: {exc}") from exc
     t.done()
-    if not 0 <= servo.id <= 252 or any(not 0 <= i <= 252 for i, _ in servo.shadows):
-        raise InvalidValueError(f"{t.path}: {t.where}: Dynamixel ids are 0..252")
-    if any(i == servo.id for i, _ in servo.shadows):
-        raise InvalidValueError(f"{t.path}: {t.where}: a shadow has its primary's id {servo.id}")
     return servo
 
 

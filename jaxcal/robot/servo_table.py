@@ -1,38 +1,32 @@
-"""NICO motor configuration (ids, types, offsets, orientations, angle limits) and the conversions
-between joint angles [rad] and raw servo ticks.
+"""An arm's servo table (:class:`MotorConfig`: one :class:`~jaxcal.robot.motor.Motor` per
+joint, in joint order), from its robot description or from a NICO motor-config JSON, and the
+conversions of whole joint vectors to ticks and back within its limits.
 
-NICO's convention (pypot-derived, as in NICO's ``nico_humanoid_*.json`` configs):
-
-- NICO degrees ``d`` of a joint are joint degrees times the joint's NICO degree scale (2 for
-  ``wrist_z``, 4 for ``wrist_x``, else 1; ``jaxcal.robot.constants.NICO_DEG_SCALE``).
-- The raw motor angle ``m`` [deg] is ``m = (d + offset) * sign`` and ``d = sign * m - offset``,
-  with ``sign = +1`` for ``"direct"`` and ``-1`` for ``"indirect"`` orientation.
-- Raw ticks ``t = round(2048 + m * 4096 / 360)``: 0..4095 is -180..+179.91 deg (ROBOTIS: 2048 is
-  the centre, 0.088 deg per tick). pypot itself scales by 4095 instead of 4096; the two differ by
-  at most one tick (0.088 deg) at the ends of the range.
-- ``angle_limit`` in the config is in raw motor degrees ``m`` (r_elbow_y: offset -136, NICO 180 deg
-  = straight arm is m = 44, inside its limit [-86, 45]).
+NICO's JSON (``nico_humanoid_*.json``, pypot-derived) keeps ``angle_limit`` in raw motor degrees
+``m`` (r_elbow_y: offset -136, NICO 180 deg = straight arm is m = 44, inside its limit
+[-86, 45]); its wrists' degree scales come from the joints' roles (2 for ``wrist_z``, 4 for
+``wrist_x``). pypot itself scales ticks by 4095 instead of 4096; the two differ by at most one
+tick (0.088 deg) at the ends of the range.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, LimitError, ShapeError, check_choice
-from jaxcal.robot.constants import JOINT_NAMES, NICO_DEG_SCALE, TICKS_PER_REV
+from jaxcal.robot.constants import JOINT_NAMES, NICO_DEG_SCALE
 from jaxcal.robot.description import RobotDescription, load_robot
-from jaxcal.robot.servo_models import check_motor_type
-
-#: Raw tick of motor angle 0 deg, and the valid tick range.
-CENTER_TICK = TICKS_PER_REV // 2
-MAX_TICK = TICKS_PER_REV - 1
-ORIENTATIONS = ("direct", "indirect")
+from jaxcal.robot.motor import (
+    MAX_TICK,
+    Motor,
+    joint_to_ticks,
+    ticks_to_joint,
+)
 
 
 def default_deg_scale(joint: str) -> float:
@@ -45,81 +39,6 @@ def default_deg_scale(joint: str) -> float:
     if joint.endswith("wrist_x"):
         return 4.0
     return 1.0
-
-
-def motor_deg_to_ticks(m_deg) -> np.ndarray:
-    """Raw motor angle [deg] -> raw ticks, unrounded (float)."""
-    return CENTER_TICK + np.asarray(m_deg, dtype=float) * TICKS_PER_REV / 360.0
-
-
-def ticks_to_motor_deg(ticks) -> np.ndarray:
-    """Raw ticks -> raw motor angle [deg]."""
-    return (np.asarray(ticks, dtype=float) - CENTER_TICK) * 360.0 / TICKS_PER_REV
-
-
-@dataclasses.dataclass(frozen=True)
-class Motor:
-    """One servo of the config.
-
-    Attributes:
-        joint: joint name.
-        id: Dynamixel id.
-        type: motor type ("MX-64", "MX-28", "SR-SEED28", ...).
-        offset_deg: NICO offset [NICO deg].
-        orientation: "direct" or "indirect".
-        angle_limit_deg: (low, high) [raw motor deg].
-        deg_scale: NICO degrees per joint degree.
-    """
-
-    joint: str
-    id: int
-    type: str
-    offset_deg: float
-    orientation: str
-    angle_limit_deg: tuple[float, float]
-    deg_scale: float = 1.0
-
-    def __post_init__(self):
-        check_choice(f"orientation of {self.joint}", self.orientation, ORIENTATIONS)
-        check_motor_type(self.type)
-        if not 0 <= self.id <= 252:
-            raise InvalidValueError(f"{self.joint}: Dynamixel id {self.id} not in 0..252")
-        lo, hi = self.angle_limit_deg
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise InvalidValueError(f"{self.joint}: angle_limit {self.angle_limit_deg} not [lo<hi]")
-        if not self.deg_scale > 0:
-            raise InvalidValueError(f"{self.joint}: deg_scale {self.deg_scale} must be > 0")
-
-    @property
-    def sign(self) -> float:
-        return 1.0 if self.orientation == "direct" else -1.0
-
-    def tick_limits(self) -> tuple[int, int]:
-        """The integer ticks inside ``angle_limit_deg`` and inside 0..4095: (low, high)."""
-        lo, hi = motor_deg_to_ticks(self.angle_limit_deg)
-        lo_t = max(math.ceil(float(lo) - 1e-9), 0)
-        hi_t = min(math.floor(float(hi) + 1e-9), MAX_TICK)
-        if lo_t > hi_t:
-            raise InvalidValueError(f"{self.joint}: angle_limit {self.angle_limit_deg} is empty")
-        return lo_t, hi_t
-
-    def joint_limits_rad(self) -> tuple[float, float]:
-        """Joint-space limits [rad] of :meth:`tick_limits`: every joint angle inside rounds to a
-        tick inside the limits."""
-        a, b = (float(ticks_to_joint(self, t)) for t in self.tick_limits())
-        return min(a, b), max(a, b)
-
-
-def joint_to_ticks(motor: Motor, q_rad) -> np.ndarray:
-    """Joint angle [rad] -> raw ticks (float, unrounded)."""
-    d = np.rad2deg(np.asarray(q_rad, dtype=float)) * motor.deg_scale
-    return motor_deg_to_ticks((d + motor.offset_deg) * motor.sign)
-
-
-def ticks_to_joint(motor: Motor, ticks) -> np.ndarray:
-    """Raw ticks -> joint angle [rad]."""
-    d = motor.sign * ticks_to_motor_deg(ticks) - motor.offset_deg
-    return np.deg2rad(d / motor.deg_scale)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,19 +71,7 @@ class MotorConfig:
     def from_description(cls, robot: RobotDescription) -> MotorConfig:
         """The servo table of a robot description, as the Dynamixel driver and the twin's
         servos read it."""
-        motors = tuple(
-            Motor(
-                s.joint,
-                s.id,
-                s.model,
-                s.offset_deg,
-                "direct" if s.direction == 1 else "indirect",
-                s.limit_deg,
-                s.deg_scale,
-            )
-            for s in robot.servos
-        )
-        return cls(motors, source=str(robot.path))
+        return cls(robot.servos, source=str(robot.path))
 
     @classmethod
     def from_json(

@@ -27,7 +27,8 @@ import numpy as np
 
 from jaxcal.errors import InvalidValueError
 from jaxcal.refine.touch_model import TouchModel
-from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks
+from jaxcal.robot.motor import joint_to_ticks
+from jaxcal.robot.servo_table import MotorConfig
 
 #: a refinement whose mean touch error on the glass exceeds this does not export [mm]
 MAX_FORWARD_MM = 8.0

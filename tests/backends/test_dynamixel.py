@@ -24,7 +24,8 @@ from jaxcal.errors import HardwareError, InvalidValueError, LimitError
 from jaxcal.paths import shared_path
 from jaxcal.robot import load_robot
 from jaxcal.robot.constants import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, TICK_RAD
-from jaxcal.robot.servo_table import Motor, MotorConfig
+from jaxcal.robot.motor import Motor
+from jaxcal.robot.servo_table import MotorConfig
 
 CFG = MotorConfig.default()
 TIME_SCALE = 20.0  # a 1 s move takes 50 ms of wall time

@@ -22,8 +22,9 @@ from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, plausibility
 from jaxcal.robot import RobotModel
 from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot.motor import joint_to_ticks, ticks_to_joint
 from jaxcal.robot.nominal_scene import nominal_screen_frame
-from jaxcal.robot.servo_table import MotorConfig, joint_to_ticks, ticks_to_joint
+from jaxcal.robot.servo_table import MotorConfig
 from jaxcal.runs.export import (
     ExportRefused,
     check_exportable,

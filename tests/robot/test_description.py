@@ -121,7 +121,12 @@ def _with(tmp_path, old: str, new: str) -> Path:
             InvalidValueError,
             r"max_speed_rad_s has r_wrist_y, which joints.names does not list",
         ),
-        ("limit_deg = [-5.0, 70.0]", "limit_deg = [70.0, -5.0]", InvalidValueError, r"\[low"),
+        (
+            "limit_deg = [-5.0, 70.0]",
+            "limit_deg = [70.0, -5.0]",
+            InvalidValueError,
+            r"servos.joints.r_arm_x: r_arm_x: angle_limit \(70.0, -5.0\) not \[lo<hi\]",
+        ),
         ("schema = 1", "schema = 2", InvalidValueError, r"schema 2 is not supported"),
         ("height_grid = [4, 9]", "height_grid = [4]", InvalidValueError, r"needs 2 values"),
         (

@@ -79,14 +79,13 @@ def test_motor_table_matches_shared_config(nico_urdf_path):
     motors = json.loads(config_path.read_text())["motors"]
     for spec in load_robot("nico-right").servos:
         entry = motors[spec.joint]
-        orientation = "direct" if spec.direction == 1 else "indirect"
         assert (entry["id"], entry["type"], entry["offset"], entry["orientation"]) == (
             spec.id,
-            spec.model,
+            spec.type,
             spec.offset_deg,
-            orientation,
+            spec.orientation,
         )
-        assert tuple(entry["angle_limit"]) == spec.limit_deg
+        assert tuple(entry["angle_limit"]) == spec.angle_limit_deg
 
 
 def test_urdf_limits_contain_ours(nico, nico_urdf_path):

@@ -45,8 +45,9 @@ from jaxcal.robot.constants import (
     JOINT_UPPER_RAD,
     MAX_JOINT_SPEED_RAD_S,
 )
+from jaxcal.robot.motor import MAX_TICK
 from jaxcal.robot.servo_models import expected_model_number
-from jaxcal.robot.servo_table import MAX_TICK, MotorConfig
+from jaxcal.robot.servo_table import MotorConfig
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,7 +21,8 @@ from jaxcal.backends.twin.profile import default_profile as default_profile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.backends.twin.servos import bus_command, servo_grid
 from jaxcal.robot import constants as C
-from jaxcal.robot.servo_table import MAX_TICK, MotorConfig, ticks_to_joint
+from jaxcal.robot.motor import MAX_TICK, ticks_to_joint
+from jaxcal.robot.servo_table import MotorConfig
 
 __all__ = [
     "TwinArm",

@@ -53,8 +53,9 @@ from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile, default_profile
 from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
 from jaxcal.errors import HardwareError
+from jaxcal.robot import motor as mk
 from jaxcal.robot import servo_table as mc
-from jaxcal.robot.constants import JOINT_NAMES
+from jaxcal.robot.constants import JOINT_NAMES, TICKS_PER_REV
 from jaxcal.robot.servo_models import expected_model_number
 
 #: A joint turning faster than this is "moving" even when its set-point ramp has ended [rad/s].
@@ -71,16 +72,16 @@ MOVE_LIMIT_S = 120.0
 def command_from_bus(motor, goal_ticks: float, speed_ticks_s: float) -> tuple[float, float]:
     """A servo's goal [ticks] and speed [motor ticks/s] (``inf``: no limit) -> the twin's goal
     [rad] and set-point speed [rad/s] in joint space."""
-    goal = float(mc.ticks_to_joint(motor, float(goal_ticks)))
+    goal = float(mk.ticks_to_joint(motor, float(goal_ticks)))
     speed = float(speed_ticks_s)
     if math.isfinite(speed):
-        speed = speed * (2.0 * math.pi / mc.TICKS_PER_REV) / motor.deg_scale
+        speed = speed * (2.0 * math.pi / TICKS_PER_REV) / motor.deg_scale
     return goal, speed
 
 
 def bus_speed_ticks_s(table, units: int) -> float:
     """``goal_speed`` units -> [motor ticks/s] as the virtual bus passes them (0: ``inf``)."""
-    return units * table.speed_rpm_per_unit / 60.0 * mc.TICKS_PER_REV if units else math.inf
+    return units * table.speed_rpm_per_unit / 60.0 * TICKS_PER_REV if units else math.inf
 
 
 def bus_command(
@@ -115,8 +116,8 @@ def servo_grid(q_rad, config=None) -> np.ndarray:
     saturated at the encoder's range (a link pushed past its last tick reads that tick)."""
     config = config or mc.MotorConfig.default()
     q = np.asarray(q_rad, dtype=float)
-    ticks = np.stack([mc.joint_to_ticks(m, q[..., i]) for i, m in enumerate(config.motors)], -1)
-    return config.ticks_to_joints(np.clip(np.rint(ticks), 0, mc.MAX_TICK).astype(np.int64))
+    ticks = np.stack([mk.joint_to_ticks(m, q[..., i]) for i, m in enumerate(config.motors)], -1)
+    return config.ticks_to_joints(np.clip(np.rint(ticks), 0, mk.MAX_TICK).astype(np.int64))
 
 
 class FifoTouchSink:
@@ -281,7 +282,7 @@ class TwinServos:
         if self._read_t != r.data.time:  # one encoder sample per simulated instant
             self._read_t, self._reading = r.data.time, r.read_encoder()
         j = self._index[dxl_id]
-        return float(mc.joint_to_ticks(self.config.motors[j], self._reading[j]))
+        return float(mk.joint_to_ticks(self.config.motors[j], self._reading[j]))
 
     def moving(self, dxl_id: int) -> bool:
         if not self._torque[dxl_id]:
