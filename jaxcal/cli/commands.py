@@ -16,7 +16,6 @@ from jaxcal.backends.twin.serve import serve_twin
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError
-from jaxcal.models.io import save_model
 from jaxcal.models.m1 import M1
 from jaxcal.refine.groups import parse_groups
 from jaxcal.runs.active import ActiveSettings, collect_active
@@ -24,7 +23,7 @@ from jaxcal.runs.collect import calibrate, collect_spread
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.refine_job import run_refinement
 from jaxcal.runs.relocation import read_session, relocate_model
-from jaxcal.runs.training import train_model, training_data
+from jaxcal.runs.training import save_trained, train_model, training_data
 
 
 def cmd_twin_profile(args: argparse.Namespace) -> int:
@@ -135,16 +134,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         model, report = train_model(
             args.model, data, seed=args.seed, progress=bars.prefixed(training)
         )
-    path = save_model(
-        args.out,
-        model,
-        hyper=report.get("hyper"),
-        data_sha256=data.sha256,
-        domain=data.domain,
-        extra={"training": report},
-        robot_sha256=data.robot_sha256,
-        robot=data.robot_name,
-    )
+    path = save_trained(args.out, model, report, data)
     print(json.dumps(report))
     print(f"wrote {path}")
     return 0

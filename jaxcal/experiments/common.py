@@ -48,13 +48,13 @@ from jaxcal.experiments.metrics import (
     screen_error_mm,
     table1,
 )
-from jaxcal.models.io import load_model, save_model
+from jaxcal.models.io import load_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.runs.collect import calibrate, evaluate
 from jaxcal.runs.folder import RunFolder
-from jaxcal.runs.training import TrainingData, nico_grid, train_model
+from jaxcal.runs.training import TrainingData, nico_grid, save_trained, train_model
 
 
 def default_out(name: str) -> Path:
@@ -92,16 +92,7 @@ def train_on_collection(
     model, report = train_model(kind, data, seed=seed, curves=curves, progress=progress)
     if recording is not None and curves:
         recording.training(kind.upper(), curves)
-    path = save_model(
-        Path(out) / f"{kind}.eqx",
-        model,
-        hyper=report.get("hyper"),
-        data_sha256=data.sha256,
-        domain=data.domain,
-        extra={"training": report},
-        robot_sha256=data.robot_sha256,
-        robot=data.robot_name,
-    )
+    path = save_trained(Path(out) / f"{kind}.eqx", model, report, data)
     return path, report
 
 

@@ -44,7 +44,6 @@ from jaxcal.experiments.metrics import (
     table1,
 )
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.models.io import save_model
 from jaxcal.models.m4_fit import fit_m4, m4_groups
 from jaxcal.recording.refine_views import record_fit, refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
@@ -52,7 +51,7 @@ from jaxcal.refine.groups import UNITS
 from jaxcal.refine.iterations import IterationLog
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
-from jaxcal.runs.training import training_data
+from jaxcal.runs.training import save_trained, training_data
 
 
 def run_twin(
@@ -158,16 +157,7 @@ def _run(
     if record:
         record_fit(iterations, None, record).close()
         record.training("M4 residual", curves)
-    path = save_model(
-        out / "m4.eqx",
-        model,
-        hyper=report.get("hyper"),
-        data_sha256=data.sha256,
-        domain=data.domain,
-        extra={"training": report},
-        robot_sha256=data.robot_sha256,
-        robot=data.robot_name,
-    )
+    path = save_trained(out / "m4.eqx", model, report, data)
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)
     how = TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge)

@@ -21,7 +21,7 @@ from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.models.inputs import InputDomain
-from jaxcal.models.io import KINDS
+from jaxcal.models.io import KINDS, save_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.m2_m3 import HIDDEN
 from jaxcal.models.m4_fit import fit_m4
@@ -164,3 +164,19 @@ def train_model(
         curves["all rows"] = hist
     report["final_loss"] = float(hist[-1])
     return model, report
+
+
+def save_trained(path, model, report: dict, data: TrainingData) -> Path:
+    """Write a model trained on ``data`` (``report``: its training report) with what a model
+    file records of its data: their hash, the calibrated area, the robot (its MJCF hash and
+    description name) and the training report."""
+    return save_model(
+        path,
+        model,
+        hyper=report.get("hyper"),
+        data_sha256=data.sha256,
+        domain=data.domain,
+        extra={"training": report},
+        robot_sha256=data.robot_sha256,
+        robot=data.robot_name,
+    )

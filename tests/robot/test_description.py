@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_shared
 
 from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
@@ -19,15 +20,14 @@ from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
 
 NICO = SHIPPED["nico-right"]
-NICO_MOTOR_JSON = shared_path("nico", "nico_humanoid_upper_rh7d_ukba.json")
 
 
 def test_nico_right_as_data_gives_todays_numbers():
     d = load_robot("nico-right")
     assert d.name == "nico-right" and d.joint_names == C.JOINT_NAMES
     assert d.max_speed_rad_s == C.MAX_JOINT_SPEED_RAD_S
-    from_json = MotorConfig.from_json(NICO_MOTOR_JSON) if NICO_MOTOR_JSON.is_file() else None
-    assert from_json is None or MotorConfig.from_description(d).motors == from_json.motors
+    motor_json = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
+    assert MotorConfig.from_description(d).motors == MotorConfig.from_json(motor_json).motors
     robot = d.model()
     np.testing.assert_array_equal(robot.lower, C.JOINT_LOWER_RAD)
     np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
