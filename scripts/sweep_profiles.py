@@ -3,9 +3,11 @@
     python scripts/sweep_profiles.py --seeds 1-50 --severity 2            # the whole procedure
     python scripts/sweep_profiles.py --seeds 1-50 --severity 1.5 --step1   # step 1 only (locate)
     python scripts/sweep_profiles.py --seeds 1-8 --severity 1.5 2 --workers 2 --out logs/sweep
+    python scripts/sweep_profiles.py --robot wx250s --seeds 1-20 --severity 2  # another arm
 
-Each profile is ``jaxcal twin profile --seed S --severity V`` (drawn around the default
-profile) and runs as ``jaxcal calibrate --backend twin --profile p.toml --out DIR`` does (without
+Each profile is ``jaxcal twin profile --robot R --seed S --severity V`` (drawn around the
+robot's default profile) and runs as ``jaxcal calibrate --backend twin --robot R --profile p.toml
+--out DIR`` does (without
 the Rerun recording unless ``--record``), in a fresh twin. One row per profile: seed, severity,
 the step-1 search's attempts (descents and skipped pixels, from the journal), passed or failed,
 where it failed and the error, touches, misses and M1's mean error. Exit status 1 if any failed.
@@ -23,6 +25,7 @@ import traceback
 from pathlib import Path
 
 from jaxcal.backends.open import BackendSpec
+from jaxcal.cli.options import add_robot
 
 STEPS = {"locate": "step 1 (locate)", "heights": "height grid", "touch": "touches"}
 
@@ -57,7 +60,8 @@ def _where(last) -> str:
 
 
 def run_one(job: tuple) -> dict:
-    """One profile: ``(seed, severity, out_dir, step1, record)`` -> a row of the table."""
+    """One profile: ``(seed, severity, out_dir, step1, record, robot)`` -> a row of the
+    table."""
     import jax
 
     import jaxcal  # noqa: F401  (before any JAX computation)
@@ -65,10 +69,11 @@ def run_one(job: tuple) -> dict:
     jax.config.update("jax_enable_x64", True)  # as `jaxcal calibrate` runs
     from jaxcal.backends.twin import default_profile, random_profile
 
-    seed, severity, out_dir, step1, record = job
+    seed, severity, out_dir, step1, record, robot = job
     out = Path(out_dir) / f"s{severity:g}-seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
-    profile_path = random_profile(seed, severity, base=default_profile()).save(out / "p.toml")
+    base = default_profile(robot)
+    profile_path = random_profile(seed, severity, base=base).save(out / "p.toml")
     row = {"seed": seed, "severity": severity, "ok": False, "where": "", "error": ""}
     last = None
 
@@ -80,14 +85,14 @@ def run_one(job: tuple) -> dict:
     run = out / "run"
     try:
         if step1:
-            _locate_only(profile_path, run, progress)
+            _locate_only(profile_path, run, progress, robot)
         else:
             from jaxcal.models.m1 import M1
             from jaxcal.runs.collect import calibrate
 
             result = calibrate(
                 run,
-                BackendSpec("twin", profile=str(profile_path)),
+                BackendSpec("twin", profile=str(profile_path), robot=robot),
                 target_map=M1.from_calibration,
                 record=record,
                 progress=progress,
@@ -109,25 +114,26 @@ def run_one(job: tuple) -> dict:
     return row
 
 
-def _locate_only(profile_path: Path, run: Path, progress) -> None:
-    """Step 1 as the procedure runs it, on a fresh twin, journaled into ``run``."""
-    import jaxcal
+def _locate_only(profile_path: Path, run: Path, progress, robot: str) -> None:
+    """Step 1 as the procedure runs it, on a fresh twin of ``robot``, journaled into ``run``."""
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration, CalibrationConfig
+    from jaxcal.robot.description import load_robot
     from jaxcal.robot.nominal_scene import nominal_screen_frame
 
     run.mkdir(parents=True, exist_ok=True)
-    arm, screen = make_twin(profile_path)
+    desc = load_robot(robot)
+    arm, screen = make_twin(profile_path, robot=desc)
     journal = Journal(run / JOURNAL_NAME)
     try:
         io = JournaledIO(arm, screen, journal, reenact=True)
         cal = Calibration(
             io,
-            jaxcal.load_nico(),
+            desc.model(),
             CalibrationConfig(),
             {},
-            nominal_screen_frame(),
+            nominal_screen_frame(desc),
             progress=progress,
         )
         cal.locate()
@@ -151,6 +157,7 @@ def _fmt(row: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_robot(ap)
     ap.add_argument("--seeds", default="1-8", help="e.g. 1-50 or 1,3,5-8")
     ap.add_argument("--severity", type=float, nargs="+", default=[2.0])
     ap.add_argument("--step1", action="store_true", help="step 1 (locate) only")
@@ -161,10 +168,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="sweep-"))
     jobs = [
-        (s, v, str(out), args.step1, args.record) for v in args.severity for s in _seeds(args.seeds)
+        (s, v, str(out), args.step1, args.record, args.robot or "nico-right")
+        for v in args.severity
+        for s in _seeds(args.seeds)
     ]
     what = "step 1 only" if args.step1 else "whole procedure"
-    print(f"{len(jobs)} profiles, {what}, run folders in {out}", flush=True)
+    robot = args.robot or "nico-right"
+    print(f"{len(jobs)} profiles of {robot}, {what}, run folders in {out}", flush=True)
     head = "seed  sev attempts  result wall_s"
     print(head + ("" if args.step1 else "  touch  miss hmiss  m1_mm"), flush=True)
     rows = []

@@ -2,11 +2,15 @@
 functions of :mod:`jaxcal.runs` record in a run folder's ``run.json``) and :func:`open_backend`,
 which turns it into an open arm and touchscreen.
 
-- ``BackendSpec("twin", profile=PATH | None, seed=INT | None, session=INT | None)``: the NICO
-  digital twin (:func:`jaxcal.backends.twin.make_twin`; no profile: the default fitted one;
+- ``BackendSpec("twin", profile=PATH | None, seed=INT | None, session=INT | None)``: the arm's
+  digital twin (:func:`jaxcal.backends.twin.make_twin`; no profile: the robot's default one;
   ``session``, default 1: which session of the profile's screen moves this run is).
-- ``BackendSpec("dynamixel", port=DEVICE, motor_config=MOTOR_JSON, touch=EVDEV_DEVICE,
-  protocol=1.0 | 2.0)``: the real arm on a Dynamixel bus and an evdev touchscreen.
+- ``BackendSpec("dynamixel", port=DEVICE, touch=EVDEV_DEVICE, motor_config=MOTOR_JSON | None,
+  protocol=1.0 | 2.0 | None)``: the real arm on a Dynamixel bus (its servo table: the robot
+  description's, or NICO's motor-config JSON) and an evdev touchscreen.
+
+Either one is of the arm ``robot`` names (a shipped description's name or a description's path;
+None: ``nico-right``).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from jaxcal.backends.twin.moves import check_session
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.robot.description import load_robot
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 BACKENDS = ("twin", "dynamixel")
@@ -38,11 +43,13 @@ class BackendSpec:
     port: str | None = None  # dynamixel: the serial port
     motor_config: str | None = None  # dynamixel: the motor-config JSON
     touch: str | None = None  # dynamixel: the touchscreen's event device
-    protocol: float | None = None  # dynamixel: 1.0 or 2.0 (None: 1.0)
+    protocol: float | None = None  # dynamixel: 1.0 or 2.0 (None: the robot's)
+    robot: str | None = None  # the arm: a description's name or path (None: nico-right)
 
     def __post_init__(self):
-        if self.profile is not None:  # a Path is stored as its string
-            object.__setattr__(self, "profile", str(self.profile))
+        for key in ("profile", "robot"):  # a Path is stored as its string
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, str(getattr(self, key)))
 
     @classmethod
     def of(cls, backend: BackendSpec | str) -> BackendSpec:
@@ -56,8 +63,8 @@ class BackendSpec:
         )
 
     def to_dict(self) -> dict:
-        """The run file's form (``config``: the motor config; ``session`` and ``protocol`` only
-        when set, as run files had them before)."""
+        """The run file's form (``config``: the motor config; ``session``, ``protocol`` and
+        ``robot`` only when set, as run files had them before)."""
         out = {
             "backend": self.backend,
             "profile": self.profile,
@@ -70,11 +77,14 @@ class BackendSpec:
             out["session"] = self.session
         if self.protocol is not None:
             out["protocol"] = self.protocol
+        if self.robot is not None:
+            out["robot"] = self.robot
         return out
 
     @classmethod
     def from_dict(cls, d: dict) -> BackendSpec:
         known = {"backend", "profile", "seed", "session", "port", "touch", "config", "protocol"}
+        known.add("robot")
         unknown = sorted(set(d) - known)
         if unknown:
             raise InvalidValueError(
@@ -115,10 +125,10 @@ def check_backend_session(backend: str, session) -> int:
     return check_session(session)
 
 
-#: what each option of the dynamixel backend is
+#: what each option of the dynamixel backend is (``config`` may be left out: the servo table of
+#: the robot's description)
 DYNAMIXEL_OPTIONS = {
     "port": "the serial port, e.g. /dev/ttyUSB0",
-    "config": "NICO's motor-config JSON",
     "touch": "the touchscreen's event device, /dev/input/eventN",
 }
 
@@ -128,15 +138,17 @@ def check_spec(spec: BackendSpec) -> None:
     session, every option it needs (all the missing ones at once), the files it names."""
     check_choice("backend", spec.backend, BACKENDS)
     check_backend_session(spec.backend, spec.session)
+    robot = load_robot(spec.robot or "nico-right")
     if spec.backend == "twin":
         if spec.profile:
-            TwinProfile.load(spec.profile)
+            TwinProfile.load(spec.profile, robot)
         return
     given = spec.to_dict()
     missing = [f"--{k} ({what})" for k, what in DYNAMIXEL_OPTIONS.items() if not given[k]]
     if missing:
         raise InvalidValueError(f"backend 'dynamixel' needs {'; '.join(missing)}")
-    absent = [f"--{k} {given[k]}" for k in DYNAMIXEL_OPTIONS if not Path(given[k]).exists()]
+    named = [k for k in ("port", "touch", "config") if given[k]]
+    absent = [f"--{k} {given[k]}" for k in named if not Path(given[k]).exists()]
     if absent:
         raise InvalidValueError(f"no such file or device: {'; '.join(absent)}")
 
@@ -145,16 +157,17 @@ def open_backend(spec: BackendSpec) -> OpenBackend:
     """Open the backend ``spec`` names (see the module docstring)."""
     check_spec(spec)
     session = check_backend_session(spec.backend, spec.session)
+    robot = load_robot(spec.robot or "nico-right")
     if spec.backend == "twin":
-        profile = TwinProfile.load(spec.profile) if spec.profile else default_profile()
+        profile = TwinProfile.load(spec.profile, robot) if spec.profile else default_profile(robot)
         arm, screen = make_twin(profile, seed=spec.seed, session=session)
         meta = {"twin_profile_id": profile.id, "twin_seed": spec.seed}
         if session != 1:  # (session 1: the metadata every run had before sessions existed)
             meta["twin_session"] = session
-        return OpenBackend(arm, screen, meta, nominal_screen_frame(), True)
+        return OpenBackend(arm, screen, meta, nominal_screen_frame(robot), True)
     from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen  # evdev: Linux only
 
-    arm = DynamixelArm(spec.port, spec.motor_config, protocol=float(spec.protocol or 1.0))
+    arm = DynamixelArm(spec.port, spec.motor_config, protocol=spec.protocol, robot=robot)
     try:
         screen = EvdevTouchscreen.open(spec.touch)
     except BaseException:

@@ -1,7 +1,8 @@
 """``python -m jaxcal.bench calibration``: the whole procedure on the twin and M1's error.
 
 For each movement duration (default 1, 2, 3 s) the procedure runs with the paper's numbers
-(4 x 9 height grid, 130 patterned + 120 random touches) on the default twin (or ``--profile``)
+(4 x 9 height grid, 130 patterned + 120 random touches) on the default twin of ``--robot``
+(default ``nico-right``; or ``--profile``)
 and the 2-D error of every touch (target pixel -> touch pixel) is reported in mm: in the located
 screen's metric (what the procedure knows) and in the twin's true pixel pitch (what a ruler
 would say), overall, for the grid, for the random targets and per quadrant (mean +- std), next to
@@ -24,9 +25,10 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.cli.options import add_profile
+from jaxcal.cli.options import add_profile, add_robot
 from jaxcal.experiments.metrics import PAPER_TABLE1, error_stats, quadrants_of, screen_error_mm
 from jaxcal.models.m1 import M1
+from jaxcal.robot.description import load_robot
 from jaxcal.runs.collect import calibrate
 
 PAPER_M1 = {
@@ -63,12 +65,14 @@ def figures_of(result, profile) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench calibration")
+    add_robot(ap)
     add_profile(ap)
     ap.add_argument("--durations", default="1,2,3", help="comma-separated move durations [s]")
     ap.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
-    profile = TwinProfile.load(args.profile) if args.profile else default_profile()
+    robot = load_robot(args.robot or "nico-right")
+    profile = TwinProfile.load(args.profile, robot) if args.profile else default_profile(robot)
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(args.out) if args.out else Path(tmp)
@@ -76,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             result = calibrate(
                 base / f"m1-{d:g}s",
-                BackendSpec("twin", profile=args.profile),
+                BackendSpec("twin", profile=args.profile, robot=args.robot),
                 CalibrationConfig(duration_s=d),
                 target_map=M1.from_calibration,
                 record=False,
@@ -92,7 +96,11 @@ def main(argv: list[str] | None = None) -> int:
             f"(grid {g['mean_mm']:.1f} mm), misses {r['misses']}, {r['wall_s']} s",
             flush=True,
         )
-    emit("calibration", {"profile_id": profile.id, "m1_on_twin": runs, "paper_m1": PAPER_M1})
+    robot_key = {} if args.robot is None else {"robot": robot.name}  # NICO's keys as they were
+    emit(
+        "calibration",
+        {**robot_key, "profile_id": profile.id, "m1_on_twin": runs, "paper_m1": PAPER_M1},
+    )
     return 0
 
 

@@ -28,7 +28,7 @@ import numpy as np
 from scipy import stats
 
 from jaxcal.backends.open import BackendSpec
-from jaxcal.backends.twin.profile import random_profile
+from jaxcal.backends.twin.random_profile import random_profile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.data.dataset import CalibrationDataset

@@ -26,17 +26,20 @@ import numpy as np
 
 import jaxcal
 from jaxcal.bench._common import emit, timeit
+from jaxcal.cli.options import add_robot
 from jaxcal.paths import SharedDataMissing, nico_urdf
-from jaxcal.robot.constants import NICO_SCENE_XML
+from jaxcal.robot.description import load_robot
 
 SUCCESS_M = 1e-4
 QUICK_TARGETS = 200  # --quick: a smoke test of every figure, at small sizes
 
 
-def screen_box(z_margin: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned box over the touchscreen's active area in the nominal scene [m]: its footprint,
-    and z within ``z_margin`` of the touch surface."""
-    m = mujoco.MjModel.from_xml_path(str(NICO_SCENE_XML))
+def screen_box(z_margin: float = 0.02, robot=None) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box over the touchscreen's active area in ``robot``'s nominal scene (a
+    description; default ``nico-right``) [m]: its footprint, and z within ``z_margin`` of the
+    touch surface."""
+    robot = robot or load_robot("nico-right")
+    m = robot.model(scene=True).mj_model
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen_active")
@@ -49,7 +52,7 @@ def screen_box(z_margin: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
 def screen_targets(fk: jaxcal.ForwardKinematics, n: int, seed: int = 0) -> np.ndarray:
     """``n`` reachable targets over the screen: FK of random in-limit configurations (rejection
     sampling), shape (n, 3) [m]."""
-    lo, hi = screen_box()
+    lo, hi = screen_box(robot=fk.robot.description)
     pos = jax.jit(fk.position)
     out, draws = [], 0
     while sum(len(o) for o in out) < n:
@@ -217,9 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--skip-pybullet", action="store_true", help="leave the baseline out")
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
+    add_robot(ap)
     args = ap.parse_args(argv)
     n = QUICK_TARGETS if args.quick else args.targets
-    robot = jaxcal.load_nico()
+    desc = load_robot(args.robot or "nico-right")
+    robot = desc.model()
     fk = jaxcal.ForwardKinematics(robot)
     figures: dict = {"fk": bench_fk(robot, (1,) if args.quick else (1, 100, 10_000))}
     targets = screen_targets(fk, n, seed=11)
@@ -230,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.skip_pybullet:
             figures["pybullet"] = {"available": False, "reason": "--skip-pybullet"}
+        elif desc.name != "nico-right":
+            figures["pybullet"] = {"available": False, "reason": f"no URDF of {desc.name}"}
         else:
             figures["pybullet"] = bench_pybullet(fk, targets[:n_pb], nico_urdf())
     except SharedDataMissing as exc:
@@ -246,5 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         figures["ratio_jaxcal_over_pybullet_batch1"] = (
             figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"]
         )
+    if args.robot is not None:  # NICO's figures keep their keys
+        figures["robot"] = desc.name
     emit("kinematics", figures, extra_versions=("pybullet",))
     return 0

@@ -125,7 +125,7 @@ class ScreenCheck:
             "moved": bool(moved),
         }
         replayed = cal.io.replaying  # this check's record is in the journal: a resumed run
-        j_r = np.full(6, np.nan) if j_r is None else j_r
+        j_r = np.full(cal.robot.n_joints, np.nan) if j_r is None else j_r
         record = {
             **entry,
             "j_r": [None if not np.isfinite(x) else float(x) for x in j_r],

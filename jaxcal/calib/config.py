@@ -9,7 +9,7 @@ import numpy as np
 
 from jaxcal.calib.checks import CHECK_MM
 from jaxcal.errors import InvalidValueError, check_choice
-from jaxcal.kinematics.reach import MIN_CLEARANCE_M, PRESS_M
+from jaxcal.kinematics.reach import PRESS_M
 
 
 @dataclasses.dataclass(frozen=True)
@@ -18,7 +18,8 @@ class CalibrationConfig:
 
     duration_s: float = 2.0  # move duration of every touch (1, 2 or 3 s in the paper)
     seed: int = 0  # random targets
-    grid_shape: tuple[int, int] = (4, 9)  # height grid nodes along simulator x, y (paper: 4 x 9)
+    #: height grid nodes along simulator x, y (paper: 4 x 9); None: the robot description's
+    grid_shape: tuple[int, int] | None = None
     line_counts: tuple[int, ...] = (11, 11, 18, 18, 12, 12, 12)  # see targets.line_targets
     random_per_quadrant: int = 30  # paper: 120 random targets
     n_edge: int = 0  # edge targets (the paper's M1 set has none)
@@ -31,7 +32,9 @@ class CalibrationConfig:
     max_depth_m: float = 0.025
     #: a node's height is the contact z minus this (:data:`PRESS_M`)
     press_m: float = PRESS_M
-    min_clearance_m: float = MIN_CLEARANCE_M  # palm and wrist this far above the finger pad
+    #: the hand's other parts (NICO: palm, wrist) this far above the tool's pad [m]; None: the
+    #: robot description's ``tool.min_clearance_m`` (NICO: :data:`MIN_CLEARANCE_M`)
+    min_clearance_m: float | None = None
     step_duration_s: float = 0.2  # one descent step
     step_wait_s: float = 0.1  # wait for a touch after each descent step
     #: reference points (auto mode, jaxcal.calib.search): the first descent's window reaches this
@@ -43,8 +46,9 @@ class CalibrationConfig:
     search_max_m: float = 0.12
     search_inward_px: float = 120.0  # the search's pixel step inward (and sideways)
     #: a search descent stops when the arm read back lags the command by this much more than it
-    #: did before in that descent (the finger rests on something that reports no touch)
-    search_block_m: float = 0.005
+    #: did before in that descent (the finger rests on something that reports no touch); None:
+    #: the robot description's ``procedure.search_block_m`` (NICO: 5 mm)
+    search_block_m: float | None = None
     touch_wait_s: float = 0.5  # wait for the touch after a move has ended
     #: a touch farther than this from where the read-back joints put the fingertip on the
     #: located screen is a ghost (an event while the finger was elsewhere): skipped, noted in
@@ -87,6 +91,8 @@ class CalibrationConfig:
         )
         for name in positive:
             v = getattr(self, name)
+            if v is None and name == "search_block_m":  # the robot's
+                continue
             if not (np.isfinite(v) and v > 0):
                 raise InvalidValueError(f"CalibrationConfig.{name} must be > 0, got {v}")
         if not self.search_max_m >= self.search_m:
@@ -140,7 +146,7 @@ class CalibrationConfig:
             )
         d = dict(d)
         for k in ("grid_shape", "line_counts"):
-            if k in d:
+            if d.get(k) is not None:
                 d[k] = tuple(d[k])
         if "reference_px" in d:
             d["reference_px"] = tuple(tuple(p) for p in d["reference_px"])

@@ -231,6 +231,7 @@ _META_FIX = {
     "mjcf_sha256": "resume with the robot model that started the run",
     "robot_name": "resume with the robot that started the run",
     "robot_sha256": "resume with the robot description (and model files) that started the run",
+    "robot_ref": "resume with --robot naming the robot that started the run",
 }
 
 

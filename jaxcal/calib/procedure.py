@@ -38,6 +38,7 @@ from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.geometry.workspace import Workspace, compute_workspace, largest_triangle
 from jaxcal.kinematics.reach import DESCENT_CLEARANCE_M, WORKSPACE_TOL_M, FingerReach
+from jaxcal.robot.description import load_robot
 
 #: The caller's choice of how touch pixels become simulator targets, built from the located
 #: screen and the measured height grid: ``target_map(screen, heights)`` returns a function
@@ -98,16 +99,23 @@ class Calibration(Motion):
         self.arm: Arm = io.arm
         self.screen_dev: Touchscreen = io.screen
         self.home = robot.keyframe("home")
-        self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, config.min_clearance_m)
+        desc = robot.description or load_robot("nico-right")
+        tool = desc.tool
+        clearance = config.min_clearance_m
+        clearance = tool.min_clearance_m if clearance is None else clearance
+        pointing = None if tool.axis is None else (tool.site, tool.axis, tool.max_tilt_deg)
+        hand = (clearance, tool.pad_geom, tool.clearance_geoms, pointing)
+        self.grid_shape = config.grid_shape or desc.height_grid
+        block = config.search_block_m
+        self.search_block_m = desc.search_block_m if block is None else block
+        self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, *hand)
         self.solver = self.reach.solver
         self.fk = self.reach.fk
         self.frame: ScreenFrame | None = None  # the located screen, once step 2 has run
         self._mj_data = mujoco.MjData(robot.mj_model)  # for check_depth's fingertip
         self.aim = self.reach
         if aim_robot is not None:
-            self.aim = FingerReach(
-                aim_robot, self.arm.lower, self.arm.upper, config.min_clearance_m
-            )
+            self.aim = FingerReach(aim_robot, self.arm.lower, self.arm.upper, *hand)
         self.guess, self.confirm = screen_guess, confirm
         self.rec = recorder
         self.progress = progress or (lambda step, done, total: None)
@@ -308,7 +316,7 @@ class Calibration(Motion):
         self.io.log("workspace", polygon_px=ws.polygon_px.tolist())
         if self.rec:
             self.rec.workspace(ws, frame)
-        xs, ys, inside = T.height_grid_nodes(area, *self.cfg.grid_shape)
+        xs, ys, inside = T.height_grid_nodes(area, *self.grid_shape)
         grid, misses = self.measure_heights(frame, xs, ys, inside)
         sets = self.make_targets(area, grid)
         if self.rec:

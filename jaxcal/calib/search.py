@@ -136,8 +136,8 @@ class ReferenceSearch:
         self._position = _jit_position(calibration.fk)
 
     def _tip(self, q) -> np.ndarray:
-        """Fingertip position(s) [m] of joints ``q`` (6,) or (n, 6), nominal kinematics (one
-        compiled batch size for both: a path's, at least)."""
+        """Fingertip position(s) [m] of joints ``q`` (n_joints,) or (n, n_joints), nominal
+        kinematics (one compiled batch size for both: a path's, at least)."""
         q = np.asarray(q, float)
         rows = np.atleast_2d(q)
         tips = np.asarray(self._position(_padded(rows, _PATH_BATCH)), float)[: len(rows)]
@@ -281,7 +281,7 @@ class ReferenceSearch:
 
             def blocked(k, q) -> bool:  # the finger lags its goal by more than it did so far
                 lags.append(float((self._tip(q) - tips[k]) @ normal))
-                return lags[-1] - min(lags) > c.search_block_m
+                return lags[-1] - min(lags) > cal.search_block_m
 
             k, touch, q = cal.step_down(qs, blocked)
             if touch is not None:

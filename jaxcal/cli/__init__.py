@@ -22,7 +22,7 @@ import sys
 from jaxcal._cache import ENV as CACHE_ENV
 from jaxcal._cache import use_compilation_cache
 from jaxcal._version import __version__
-from jaxcal.cli.options import PROFILE_HELP, add_profile, add_seed
+from jaxcal.cli.options import PROFILE_HELP, ROBOT_OF_DATA, add_profile, add_robot, add_seed
 from jaxcal.errors import HardwareError, run_command
 from jaxcal.refine.groups import ALIASES, GROUPS
 
@@ -55,16 +55,45 @@ def build_parser() -> argparse.ArgumentParser:
     robots = sub.add_parser("robots", help="list the robot descriptions that come with jaxcal")
     robots.set_defaults(func="model_commands:cmd_robots")
 
-    twin = sub.add_parser("twin", help="the NICO digital twin")
+    robot = sub.add_parser("robot", help="robot descriptions: write one for your own arm")
+    robot_sub = robot.add_subparsers(dest="robot_command", metavar="ROBOT_COMMAND", required=True)
+    init = robot_sub.add_parser(
+        "init",
+        help="write a robot description for an arm from its MJCF or URDF",
+        description="Writes DIR/NAME.toml: the joints along the chain to the tip's body, their "
+        "limits, the tip, servos for the twin where the model has none, a screen placed where "
+        "the arm reaches it, priors from the link lengths and a servo table to fill in. It runs "
+        "on the twin as written (see docs/new_robot.md).",
+    )
+    init.add_argument("model", help="the arm's .xml (MJCF) or .urdf")
+    init.add_argument(
+        "--tip",
+        required=True,
+        metavar="BODY:X,Y,Z",
+        help="the touching point: a body of the model and the offset in its frame [m]",
+    )
+    init.add_argument(
+        "--tip-axis",
+        metavar="X,Y,Z",
+        help="the direction the tip points along, in BODY's frame (a stylus): it touches "
+        "pointing down (default: any posture that keeps the tip lowest)",
+    )
+    init.add_argument("--out", required=True, metavar="DIR", help="folder for the description")
+    init.add_argument("--name", help="the robot's name (default: from the model's file name)")
+    init.add_argument("--force", action="store_true", help="overwrite DIR/NAME.toml")
+    init.set_defaults(func="model_commands:cmd_robot_init")
+
+    twin = sub.add_parser("twin", help="an arm's digital twin (default: NICO's right arm)")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
     prof = twin_sub.add_parser("profile", help="write a random plausible twin profile (TOML)")
     prof.add_argument("--seed", type=int, default=0)
+    add_robot(prof)
     prof.add_argument("--severity", type=float, default=1.0, help="0 = base, 1 = typical, <= 3")
     prof.add_argument(
         "--around",
         choices=("default", "nominal"),
         default="default",
-        help="draw around the default (fitted) profile or the nominal MJCF",
+        help="draw around the robot's default profile or its nominal model",
     )
     prof.add_argument("--move-session", type=int, help="draw a screen move from this session on")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
@@ -74,9 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
     )
     add_profile(serve)
+    add_robot(serve)
     add_seed(serve, None, "noise seed (default: profile's)")
     serve.add_argument(
-        "--protocol", choices=("1", "2", "1.0", "2.0"), default="1", help="Dynamixel protocol"
+        "--protocol",
+        choices=("1", "2", "1.0", "2.0"),
+        help="Dynamixel protocol (default: the robot's)",
     )
     serve.add_argument("--dir", help="folder for the touch FIFO and header (default: temporary)")
     serve.add_argument(
@@ -102,10 +134,13 @@ def build_parser() -> argparse.ArgumentParser:
     cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
     cal.add_argument("--out", required=True, help="run folder")
+    add_robot(cal)
     add_profile(cal, "twin: " + PROFILE_HELP)
     add_seed(cal, None, "twin: noise seed (default: profile's)")
     cal.add_argument("--port", help="dynamixel: serial device, e.g. /dev/ttyUSB0")
-    cal.add_argument("--config", help="dynamixel: NICO motor-config JSON")
+    cal.add_argument(
+        "--config", help="dynamixel: NICO motor-config JSON (default: the robot's servo table)"
+    )
     cal.add_argument("--touch", help="dynamixel: touchscreen event device /dev/input/eventN")
     cal.add_argument("--resume", action="store_true", help="continue the run in --out")
     cal.add_argument("--duration", type=float, default=2.0, help="move duration [s] (default 2)")
@@ -113,9 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--grid",
         type=int,
         nargs=2,
-        default=(4, 9),
         metavar=("NX", "NY"),
-        help="height grid nodes along x and y (default 4 9)",
+        help="height grid nodes along x and y (default: the robot's, NICO's 4 9)",
     )
     cal.add_argument(
         "--lines",
@@ -159,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
+    add_robot(tr, ROBOT_OF_DATA)
     tr.set_defaults(func="commands:cmd_train")
 
     rel = sub.add_parser("relocate", help="a model for a moved screen, from three touches")
@@ -167,6 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
     rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: largest triangle)")
     rel.add_argument("--height", action="store_true", help="fit the height (needs targets' z)")
+    add_robot(rel, ROBOT_OF_DATA)
     rel.set_defaults(func="commands:cmd_relocate")
 
     ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
@@ -192,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ref.add_argument("--motor-config", help="a NICO motor-config JSON to write a corrected copy of")
     ref.add_argument("--no-record", action="store_true", help="no Rerun recording")
+    add_robot(ref, ROBOT_OF_DATA)
     ref.set_defaults(func="commands:cmd_refine")
     return parser
 

@@ -16,8 +16,10 @@ from jaxcal.backends.twin.serve import serve_twin
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError
+from jaxcal.models.io import read_header
 from jaxcal.models.m1 import M1
 from jaxcal.refine.groups import parse_groups
+from jaxcal.robot.description import expect_robot
 from jaxcal.runs.active import ActiveSettings, collect_active
 from jaxcal.runs.collect import calibrate, collect_spread
 from jaxcal.runs.folder import RunFolder
@@ -27,7 +29,8 @@ from jaxcal.runs.training import save_trained, train_model, training_data
 
 
 def cmd_twin_profile(args: argparse.Namespace) -> int:
-    base = TwinProfile.nominal() if args.around == "nominal" else default_profile()
+    robot = args.robot
+    base = TwinProfile.nominal(robot) if args.around == "nominal" else default_profile(robot)
     profile = random_profile(args.seed, args.severity, base=base, move_session=args.move_session)
     path = profile.save(args.output)
     print(f"wrote {path} (profile id {profile.id})")
@@ -42,8 +45,9 @@ def cmd_twin_serve(args: argparse.Namespace) -> int:
     serve_twin(
         args.profile,
         args.seed,
-        float(args.protocol),
+        None if args.protocol is None else float(args.protocol),
         args.dir,
+        robot=args.robot,
         announce=lambda line: print(line, flush=True),
         time_mode=args.time,
         time_scale=args.time_scale,
@@ -62,6 +66,7 @@ def _backend_spec(args: argparse.Namespace) -> BackendSpec:
         port=args.port,
         motor_config=args.config,
         touch=args.touch,
+        robot=args.robot,
     )
 
 
@@ -94,7 +99,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     cfg = CalibrationConfig(
         duration_s=args.duration,
         seed=args.targets_seed,
-        grid_shape=tuple(args.grid),
+        grid_shape=None if args.grid is None else tuple(args.grid),
         random_per_quadrant=args.random_per_quadrant,
         line_counts=tuple(args.lines),
         n_edge=args.edge,
@@ -129,6 +134,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     data = training_data(args.data)
+    expect_robot(args.robot, data.dataset.meta if data.dataset else {}, f"the data {args.data}")
     training = f"training {args.model.upper()}"
     with progress_bars() as bars:
         model, report = train_model(
@@ -146,6 +152,10 @@ def cmd_relocate(args: argparse.Namespace) -> int:
     except ValueError:
         raise JaxcalError(f"--touches takes row numbers like 0,8,30: {args.touches!r}") from None
     s = read_session(args.data)
+    header = read_header(args.model)
+    model_robot = {"robot_ref": header.get("robot_ref"), "robot_name": header.get("robot")}
+    robot = expect_robot(args.robot, model_robot, f"the model {args.model}")
+    expect_robot(robot, s.meta, f"the session {args.data}")
     r = relocate_model(args.model, s.px, s.target_m, args.out, height=args.height, touches=touches)
     how = "as given" if touches else "the three spanning the largest triangle"
     print(f"session {s.name}: {len(s.px)} rows; touches rows {r['rows']} ({how})")
@@ -170,6 +180,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
             record=not args.no_record,
             joints=args.joints,
             progress=bars,
+            robot=args.robot,
         )
     if report.get("export_refused"):
         print(f"jaxcal refine: the fit was not exported: {report['export_refused']}")

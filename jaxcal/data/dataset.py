@@ -21,6 +21,8 @@ from jaxcal.paths import nico_dataset
 
 STATUSES = ("touch", "miss", "timeout")
 
+#: the trailing size of the per-joint columns: the arm's number of joints
+JOINTS = -1
 #: column -> (trailing shape, dtype); float columns use NaN for "not recorded"
 COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
     "index": ((), "int64"),
@@ -28,8 +30,8 @@ COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
     "status": ((), "str"),  # touch | miss (no touch after the move) | timeout (move failed)
     "target_px": ((2,), "float64"),  # the target on the screen [px]
     "c_s": ((3,), "float64"),  # simulator target given to IK [m]
-    "j_s": ((6,), "float64"),  # joint goals from IK [rad]
-    "j_r": ((6,), "float64"),  # joints read back after the move [rad]
+    "j_s": ((JOINTS,), "float64"),  # joint goals from IK [rad]
+    "j_r": ((JOINTS,), "float64"),  # joints read back after the move [rad]
     "c_r": ((2,), "float64"),  # real touch [px], NaN for a miss
     "duration_s": ((), "float64"),
     "ik_residual_m": ((), "float64"),
@@ -39,6 +41,22 @@ COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
 }
 #: columns that depend on the host's clock, not on what the robot did
 WALL_CLOCK = ("wall_start", "wall_end")
+#: the joints of a dataset that does not say (NICO's arm)
+DEFAULT_JOINTS = 6
+
+
+def _dims(shape: tuple[int, ...], n_joints: int) -> tuple[int, ...]:
+    return tuple(n_joints if d == JOINTS else d for d in shape)
+
+
+def _n_joints(meta: dict, records=()) -> int:
+    """A dataset's number of joints: its metadata's, else its records', else NICO's."""
+    if meta.get("n_joints"):
+        return int(meta["n_joints"])
+    for r in records:
+        if isinstance(r.get("j_s"), list | tuple):
+            return len(r["j_s"])
+    return DEFAULT_JOINTS
 
 
 @dataclasses.dataclass
@@ -59,8 +77,11 @@ class CalibrationDataset:
                 f"valid: {list(COLUMNS)}"
             )
         n = len(self.columns["index"])
+        j_s = np.asarray(self.columns["j_s"])
+        joints = j_s.shape[1] if j_s.ndim == 2 else _n_joints(self.meta)
         for k, (shape, dtype) in COLUMNS.items():
             a = np.asarray(self.columns[k], dtype=object if dtype == "str" else dtype)
+            shape = _dims(shape, joints)
             if a.shape != (n, *shape):
                 raise InvalidValueError(
                     f"dataset column {k!r} has shape {a.shape}, not {(n, *shape)}"
@@ -90,7 +111,9 @@ class CalibrationDataset:
     @classmethod
     def from_records(cls, meta: dict, records: list[dict]) -> CalibrationDataset:
         cols = {}
+        joints = _n_joints(meta, records)
         for k, (shape, dtype) in COLUMNS.items():
+            shape = _dims(shape, joints)
             vals = [np.nan if r.get(k) is None else r[k] for r in records]
             if shape:
                 vals = [
@@ -138,7 +161,7 @@ class CalibrationDataset:
         for k, (shape, dtype) in COLUMNS.items():
             a = self.columns[k]
             if shape:
-                arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), shape[0])
+                arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), a.shape[1])
             else:
                 arrays[k] = pa.array(a.tolist() if dtype == "str" else a)
         # each file whole or not at all (a failed write keeps the old one): the journal the
@@ -184,7 +207,7 @@ class CalibrationDataset:
             try:
                 if shape:
                     flat = np.asarray(c.combine_chunks().flatten(), float)
-                    cols[k] = flat.reshape(len(c), *shape)
+                    cols[k] = flat.reshape(len(c), -1)
                 else:
                     cols[k] = np.asarray(c.to_pylist(), dtype=object if dtype == "str" else dtype)
             except (TypeError, ValueError) as exc:
@@ -229,7 +252,7 @@ def from_nico(root=None, duration_s: float = 2.0) -> CalibrationDataset:
     n = len(recorded["set"])
     # every float column not recorded there is NaN ("not recorded")
     cols = {
-        k: np.full((n, *shape), np.nan)
+        k: np.full((n, *_dims(shape, DEFAULT_JOINTS)), np.nan)
         for k, (shape, dtype) in COLUMNS.items()
         if dtype == "float64"
     }

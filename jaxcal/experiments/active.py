@@ -38,7 +38,7 @@ import numpy as np
 
 from jaxcal._cache import use_compilation_cache
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out
@@ -48,6 +48,7 @@ from jaxcal.experiments.refine import evaluate_refined
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.selection import CRITERIA
+from jaxcal.robot.description import load_robot
 from jaxcal.runs.active import MIN_GAP_MM, SPREAD, ActiveSettings, collect_active
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
@@ -116,9 +117,14 @@ def run(
     record: bool = False,
     log=print,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict:
+    """Every strategy's collection, refinements and closed-loop evaluations on the twin of
+    ``robot`` (a description's name or path; None: ``nico-right``); the summary (also in
+    ``out/results.json``)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
+    load_robot(robot or "nico-right")  # a wrong robot: refused before any folder
     counts = sorted({int(n) for n in counts})
     if not counts or counts[0] < 1:
         raise InvalidValueError(f"touch counts must be >= 1, got {counts}")
@@ -140,10 +146,11 @@ def run(
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
             stack.callback(rec.close)
-        how = TwinEvaluation.of(profile, seed, cfg, n_random, n_edge)
+        how = TwinEvaluation.of(profile, seed, cfg, n_random, n_edge, robot)
         results, targets, frame = _strategies(out, strategies, counts, active, how, rec, log, bars)
     summary = {
         "backend": "twin",
+        **({} if robot is None else {"robot": load_robot(robot).name}),
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
         "duration_s": duration,
@@ -251,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.active",
         description="touches chosen online against a grid and random targets, on the twin",
     )
+    add_robot(ap)
     add_profile(ap)
     add_seed(ap)
     ap.add_argument("--counts", type=int, nargs="+", default=list(COUNTS), help="touch counts")
@@ -306,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
             args.eval_edge,
             args.duration,
             record=args.record,
+            robot=args.robot,
         )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.active: error: {exc}", file=sys.stderr)

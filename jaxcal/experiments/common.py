@@ -29,7 +29,7 @@ from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.cli.options import add_profile, add_seed, option_names
+from jaxcal.cli.options import add_profile, add_robot, add_seed, option_names
 from jaxcal.cli.progress import progress_bars
 from jaxcal.data.dataset import from_nico
 from jaxcal.experiments.figures import (
@@ -52,6 +52,7 @@ from jaxcal.models.io import load_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.robot.description import load_robot
 from jaxcal.runs.collect import calibrate, evaluate
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.training import TrainingData, nico_grid, save_trained, train_model
@@ -109,8 +110,9 @@ class TwinEvaluation:
     n_edge: int = 50
 
     @classmethod
-    def of(cls, profile, seed: int, cfg: CalibrationConfig, n_random=200, n_edge=50):
-        return cls(BackendSpec("twin", profile=profile, seed=seed), cfg, n_random, n_edge)
+    def of(cls, profile, seed: int, cfg: CalibrationConfig, n_random=200, n_edge=50, robot=None):
+        spec = BackendSpec("twin", profile=profile, seed=seed, robot=robot)
+        return cls(spec, cfg, n_random, n_edge)
 
 
 def evaluate_on_twin(
@@ -154,14 +156,16 @@ def run_twin(
     collection=None,
     log=print,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict:
     """Collect with M1 (unless ``collection`` is given), train ``kind``, evaluate; returns the
     results dictionary (also written to ``out/results.json``). ``progress``: show progress bars
-    (on stderr)."""
+    (on stderr). ``robot``: the arm (a description's name or path; None: ``nico-right``)."""
     jax.config.update("jax_enable_x64", True)
 
     t0 = time.perf_counter()
-    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
+    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = collect_config or CalibrationConfig(duration_s=duration, seed=seed)
@@ -177,7 +181,7 @@ def run_twin(
             log(f"collecting with M1 on the twin (profile {prof.id}, seed {seed}, {duration:g} s)")
             collection = calibrate(
                 out / "collection",
-                BackendSpec("twin", profile=profile, seed=seed),
+                BackendSpec("twin", profile=profile, seed=seed, robot=robot),
                 cfg,
                 target_map=M1.from_calibration,
                 record=rec or False,
@@ -195,7 +199,7 @@ def run_twin(
             model_path,
             collection,
             load_model,
-            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge),
+            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge, robot),
             rec or False,
             progress=bars.prefixed("evaluation"),
         )
@@ -205,6 +209,7 @@ def run_twin(
     results = {
         "model": kind,
         "backend": "twin",
+        **({} if robot is None else {"robot": desc.name}),
         "profile": prof.id,
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
@@ -226,6 +231,7 @@ def run_twin(
         {f"{duration:g} s": joint_diffs_deg(ev)},
         title="joint deviation",
         subtitle=which,
+        joints=desc.joint_names,
     )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
@@ -307,6 +313,7 @@ def main(kind: str, argv: list[str] | None = None) -> int:
         description=f"model {kind.upper()}: collect, train, evaluate",
     )
     add_profile(ap)
+    add_robot(ap)
     add_seed(ap, help="targets, training and twin noise seed")
     ap.add_argument("--duration", type=float, default=2.0, choices=(1.0, 2.0, 3.0))
     ap.add_argument("--out", help=f"run folder (default logs/{kind}-<timestamp>)")
@@ -317,7 +324,9 @@ def main(kind: str, argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     small = ap.add_argument_group("collection and evaluation size (default: the paper's)")
-    small.add_argument("--grid", type=int, nargs=2, default=(4, 9), metavar=("NX", "NY"))
+    small.add_argument(
+        "--grid", type=int, nargs=2, metavar=("NX", "NY"), help="default: the robot's"
+    )
     small.add_argument(
         "--lines", type=int, nargs=7, default=(11, 11, 18, 18, 12, 12, 12), metavar="N"
     )
@@ -351,7 +360,7 @@ def main(kind: str, argv: list[str] | None = None) -> int:
         cfg = CalibrationConfig(
             duration_s=args.duration,
             seed=args.seed,
-            grid_shape=tuple(args.grid),
+            grid_shape=None if args.grid is None else tuple(args.grid),
             line_counts=tuple(args.lines),
             random_per_quadrant=args.random_per_quadrant,
         )
@@ -365,6 +374,7 @@ def main(kind: str, argv: list[str] | None = None) -> int:
             collect_config=cfg,
             n_random=args.eval_random,
             n_edge=args.eval_edge,
+            robot=args.robot,
         )
     print(table1({kind.upper(): r}))
     print(f"misses {r['misses']}; results in {out / 'results.json'}")

@@ -142,18 +142,21 @@ def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title=""
     _save(fig, path)
 
 
-def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], title="", subtitle=""):
+def fig_joints(
+    path: Path, diffs_deg: dict[str, np.ndarray], title="", subtitle="", joints=JOINT_NAMES
+):
     """Fig. 6: joint deviation (goal - read-back) per joint [deg of the joint], one box per
-    duration."""
+    duration; ``joints``: the arm's joint names (default NICO's right arm's)."""
     plt = pyplot()
+    nj = len(joints)
     fig, ax = plt.subplots(figsize=(9, 4))
     n = len(diffs_deg)
     width = 0.8 / max(n, 1)
     for k, (label, d) in enumerate(diffs_deg.items()):
         d = d[np.all(np.isfinite(d), axis=1)]
-        pos = np.arange(6) + (k - (n - 1) / 2) * width
+        pos = np.arange(nj) + (k - (n - 1) / 2) * width
         b = ax.boxplot(
-            [d[:, j] for j in range(6)],
+            [d[:, j] for j in range(nj)],
             positions=pos,
             widths=width * 0.9,
             patch_artist=True,
@@ -162,7 +165,7 @@ def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], title="", subtitle=
         for patch in b["boxes"]:
             patch.set_facecolor(f"C{k}")
         ax.plot([], [], color=f"C{k}", lw=6, label=label)
-    ax.set_xticks(np.arange(6), [j.removeprefix("r_") for j in JOINT_NAMES])
+    ax.set_xticks(np.arange(nj), [j.removeprefix("r_") for j in joints])
     ax.set_xlabel("joint")
     ax.set_ylabel("goal - read-back [deg of the joint]")
     ax.axhline(0, color="0.5", lw=0.5)

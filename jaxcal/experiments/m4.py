@@ -28,7 +28,7 @@ from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
@@ -49,6 +49,7 @@ from jaxcal.recording.refine_views import record_fit, refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.groups import UNITS
 from jaxcal.refine.iterations import IterationLog
+from jaxcal.robot.description import expect_robot, load_robot
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.training import save_trained, training_data
@@ -67,15 +68,19 @@ def run_twin(
     repeat: bool = False,
     log=print,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict:
-    """``move`` = (dx [mm], dy [mm], yaw [deg]): the twin's screen moves by it after the
-    calibration (from session 2, along its pixel axes); the model is evaluated on the moved
-    screen before and after a relocation from three touches (``results['screen_move']``).
+    """M4 on the twin of ``robot`` (a description's name or path; None: ``nico-right``) with
+    ``profile`` (None: the robot's default). ``move`` = (dx [mm], dy [mm], yaw [deg]): the
+    twin's screen moves by it after the calibration (from session 2, along its pixel axes); the
+    model is evaluated on the moved screen before and after a relocation from three touches
+    (``results['screen_move']``).
     ``repeat``: the evaluation again with another twin noise seed, the same targets and
     simulator targets (``results['repeatability']``, :func:`_repeatability`)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
-    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
+    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
@@ -110,6 +115,7 @@ def run_twin(
             cfg,
             log,
             bars,
+            robot,
         )
     results["wall_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=2))
@@ -132,11 +138,12 @@ def _run(
     cfg,
     log,
     bars,
+    robot,
 ) -> dict:
     log(f"collecting {n_touches} spread touches on the twin (profile {prof.id}, seed {seed}) ...")
     ds = collect_spread(
         out / "collection",
-        BackendSpec("twin", profile=profile_path, seed=seed),
+        BackendSpec("twin", profile=profile_path, seed=seed, robot=robot),
         cfg,
         n_touches=n_touches,
         record=record,
@@ -160,7 +167,7 @@ def _run(
     path = save_trained(out / "m4.eqx", model, report, data)
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     collection = CalibrationResult(frame, None, None, 0, ds)
-    how = TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge)
+    how = TwinEvaluation.of(profile_path, seed, cfg, n_random, n_edge, robot)
     ev = evaluate_on_twin(
         out / "evaluation",
         path,
@@ -177,6 +184,7 @@ def _run(
     results = {
         "model": "m4",
         "backend": "twin",
+        **({} if robot is None else {"robot": prof.robot.name}),
         "profile": prof.id,
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
@@ -205,6 +213,11 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.m4",
         description="M4 (refined physics + learned residual): collect, train, evaluate",
     )
+    add_robot(
+        ap,
+        "the arm on the twin: a robot description's name (jaxcal robots) or its .toml "
+        "path (default: nico-right; --replay: NICO's data, nico-right only)",
+    )
     add_profile(ap)
     add_seed(ap)
     ap.add_argument("--touches", type=int, default=40, help="spread touches to calibrate from")
@@ -231,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else default_out("m4")
     try:
         if args.replay:
+            expect_robot(args.robot, {}, f"the real NICO data {args.replay}")
             r = run_replay(Path(args.replay), out, args.seed)
         else:
             r = run_twin(
@@ -244,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
                 n_edge=args.eval_edge,
                 move=args.move_screen,
                 repeat=args.repeat,
+                robot=args.robot,
             )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)

@@ -33,17 +33,18 @@ from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
-from jaxcal.calib.targets import QUADRANTS
-from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments.m4_replay import run_replay as m4_replay
+from jaxcal.experiments.paper_figures import collection_results
 from jaxcal.experiments.workers import worker_pool
 from jaxcal.models.io import KINDS, load_model
 from jaxcal.models.m1 import M1
 from jaxcal.paths import nico_dataset
 from jaxcal.recording.run_recording import Recording, recording_id
+from jaxcal.robot.description import load_robot
 from jaxcal.runs.collect import calibrate
 from jaxcal.runs.folder import RunFolder
 
@@ -70,7 +71,7 @@ def _part(record, fn):
         rec.close()
 
 
-def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict):
+def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict, robot=None):
     """One M1 collection (a task for a worker): the run folder and its result."""
 
     cfg = CalibrationConfig(
@@ -84,7 +85,7 @@ def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict
         record,
         lambda rec: calibrate(
             out,
-            BackendSpec("twin", profile=profile, seed=seed),
+            BackendSpec("twin", profile=profile, seed=seed, robot=robot),
             cfg,
             target_map=M1.from_calibration,
             record=rec,
@@ -92,7 +93,9 @@ def _collect(out: Path, duration: float, profile, seed: int, record, sizes: dict
     )
 
 
-def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, record, sizes: dict):
+def _evaluate(
+    out: Path, model_path: Path, collection, profile, seed: int, record, sizes: dict, robot=None
+):
     """Closed-loop evaluation of one model on the 250 new targets (a task for a worker)."""
 
     cfg = CalibrationConfig(duration_s=2.0, seed=seed)
@@ -103,7 +106,9 @@ def _evaluate(out: Path, model_path: Path, collection, profile, seed: int, recor
             model_path,
             collection,
             load_model,
-            common.TwinEvaluation.of(profile, seed, cfg, sizes["eval_random"], sizes["eval_edge"]),
+            common.TwinEvaluation.of(
+                profile, seed, cfg, sizes["eval_random"], sizes["eval_edge"], robot
+            ),
             rec,
         ),
     )
@@ -135,8 +140,11 @@ def run(
     sizes: dict | None = None,
     models: tuple[str, ...] = KINDS,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict:
-    """The whole experiment into ``out`` (``progress``: progress bars on stderr). The twin runs
+    """The whole experiment into ``out`` (``progress``: progress bars on stderr), on the twin
+    of ``robot`` (a description's name or path; None: ``nico-right``; the real-data replay is
+    NICO's right arm's, run for it alone). The twin runs
     (three collections, an evaluation per model of ``models``) are independent simulations,
     each with its own twin and seed, so ``workers`` processes (default :func:`default_workers`)
     run them side by side; the results do not depend on ``workers``. ``sizes`` overrides
@@ -146,9 +154,10 @@ def run(
     jax.config.update("jax_enable_x64", True)
 
     t0 = time.perf_counter()
+    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    prof = TwinProfile.load(profile) if profile else default_profile()
     workers = default_workers() if workers is None else int(workers)
     if workers < 1:
         raise InvalidValueError(f"workers must be at least 1 (1: one process), not {workers}")
@@ -162,6 +171,7 @@ def run(
         raise InvalidValueError(f"unknown models {wrong or '(none)'}; valid choices: {list(KINDS)}")
     results: dict = {
         "backend": "twin",
+        **({} if robot is None else {"robot": desc.name}),
         "profile": prof.id,
         "seed": seed,
         "workers": workers,
@@ -169,7 +179,8 @@ def run(
         "models": list(models),
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
-    runs = len(durations) + 2 * len(models)  # collections, evaluations, real-data replays
+    replaying = desc.name == "nico-right"  # the real data: NICO's right arm's
+    runs = len(durations) + (1 + replaying) * len(models)  # collections, evaluations, replays
     done = []
     rec, parts = None, []
     if record:  # one recording: each worker writes its run's part, merged here at the end
@@ -203,14 +214,21 @@ def run(
         for d in durations:
             log(f"M1 collection at {d:g} s ...")
             futures[d] = pool.submit(
-                _collect, out / f"m1-{d:g}s", d, profile, seed, part(f"collection/{d:g}s"), sizes
+                _collect,
+                out / f"m1-{d:g}s",
+                d,
+                profile,
+                seed,
+                part(f"collection/{d:g}s"),
+                sizes,
+                robot,
             )
             futures[d].add_done_callback(finished)
         real = Path(replay) if replay else nico_dataset() / "model1" / "2seconds"
         replays = {}  # independent of the twin: they fill the workers' idle time
 
         def submit_replays(kinds) -> None:
-            for kind in kinds:
+            for kind in kinds if desc.name == "nico-right" else ():  # the data are its
                 replays[kind] = pool.submit(_replay, kind, real, out, seed)
                 replays[kind].add_done_callback(finished)
 
@@ -235,14 +253,15 @@ def run(
                 seed,
                 part(f"evaluation/{kind}"),
                 sizes,
+                robot,
             )
             evals[kind].add_done_callback(finished)
         submit_replays([k for k in models if k != "m4"])
         collections = {d: futures[d].result() for d in sorted(durations)}
         # drawn here while the workers evaluate and replay (the end waits on them)
-        results["m1_by_duration"] = _collection_results(out, collections)
+        results["m1_by_duration"] = collection_results(out, collections, desc.joint_names)
         evals = {kind: f.result() for kind, f in evals.items()}
-        replayed = {kind: replays[kind].result() for kind in models}
+        replayed = {kind: replays[kind].result() for kind in replays}
     if rec is not None:
         for path in parts:
             rec.merge(path)
@@ -278,69 +297,6 @@ def run(
     return results
 
 
-def _collection_results(out: Path, collections: dict) -> dict:
-    """M1 by duration (the results' ``m1_by_duration``) and Figs. 4-6 of the three
-    collections."""
-    by_duration = {}
-    diffs, grid_dev = {}, {}
-    for d, c in collections.items():
-        ds = c.dataset
-        err = metrics.screen_error_mm(ds, c.screen)
-        quad = metrics.quadrants_of(ds, c.screen)
-        ok = np.isfinite(err)
-        rnd = ok & np.char.startswith(ds.set.astype(str), "random")
-        by_duration[f"{d:g}s"] = {
-            "all": metrics.error_stats(err[ok], quad[ok]),
-            "random": metrics.error_stats(err[rnd], quad[rnd]),
-            "grid_mean_mm": float(np.nanmean(err[ds.set == "grid"])),
-            "misses": int((ds.status == "miss").sum()),
-        }
-        diffs[f"{d:g} s"] = metrics.joint_diffs_deg(ds)
-        g = ds.set == "grid"
-        grid_dev[d] = (ds.target_px[g], ds.c_r[g])
-    for d in (1.0, 2.0):
-        figures.fig_deviations(
-            out / f"fig4_grid_{d:g}s.png",
-            *grid_dev[d],
-            title=f"M1, grid targets, {d:g}-s moves (twin)",
-            subtitle=f"the {len(grid_dev[d][0])} height-grid targets of the collection",
-        )
-    figures.fig_joints(
-        out / "fig6_joints.png",
-        diffs,
-        title="joint deviation by movement duration (M1)",
-        subtitle="every touch of each duration's collection (their targets differ in number)",
-    )
-    _fig_quadrants(out / "fig5_quadrants.png", collections)
-
-    return by_duration
-
-
-def _fig_quadrants(path: Path, collections: dict) -> None:
-    """Fig. 5: M1's 2-D error on the random targets per quadrant, one box per duration."""
-
-    plt = figures.pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
-    n = len(collections)
-    for k, (d, col) in enumerate(collections.items()):
-        ds = col.dataset
-        err = metrics.screen_error_mm(ds, col.screen)
-        data = [err[(ds.set == f"random_{q}") & np.isfinite(err)] for q in QUADRANTS]
-        pos = np.arange(4) + (k - (n - 1) / 2) * 0.25
-        b = ax.boxplot(data, positions=pos, widths=0.22, patch_artist=True, manage_ticks=False)
-        for patch in b["boxes"]:
-            patch.set_facecolor(f"C{k}")
-        ax.plot([], [], color=f"C{k}", lw=6, label=f"{d:g} s")
-    ax.set_xticks(np.arange(4), QUADRANTS)
-    ax.set_xlabel("quadrant of the target")
-    ax.set_ylabel("2-D error [mm]")
-    ax.set_title("M1, random targets per quadrant (twin)\neach duration's own random targets")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.experiments.paper")
     add_profile(ap)
@@ -361,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         choices=KINDS,
         help="the models of Table 1 and the replay (default: all)",
     )
+    add_robot(ap, "the arm on the twin (default: nico-right; the real-data replay is NICO's)")
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error(f"--workers must be at least 1, not {args.workers}")
@@ -373,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
         args.replay,
         workers=args.workers,
         models=tuple(args.models),
+        robot=args.robot,
     )
     print("M1 on the twin by movement duration (all touches):")
     for d, v in r["m1_by_duration"].items():
@@ -383,8 +341,9 @@ def main(argv: list[str] | None = None) -> int:
     print("Table 1 (twin, 2 s, the same new targets for every model, incl. edge points; the")
     print("paper's rows: the real NICO, Gavura et al. Table 1):")
     print(metrics.table1(r["table1_twin_2s"]))
-    print("Real NICO 2-s data, 5-fold held out (x, y error against the commanded targets):")
-    print(metrics.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}, paper=False))
+    if r["replay_real_2s"]:
+        print("Real NICO 2-s data, 5-fold held out (x, y error against the commanded targets):")
+        print(metrics.table1({k.upper(): v for k, v in r["replay_real_2s"].items()}, paper=False))
     print(f"wall {r['wall_s']:.0f} s; results in {out / 'results.json'}")
     return 0
 

@@ -31,7 +31,7 @@ from jaxcal.backends.open import BackendSpec
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
-from jaxcal.cli.options import add_profile, add_seed
+from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import JaxcalError, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
@@ -42,6 +42,7 @@ from jaxcal.recording.refine_views import refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.aim import load_glass_targets, load_refined
 from jaxcal.refine.groups import DEFAULT_GROUPS, UNITS, parse_groups
+from jaxcal.robot.description import load_robot
 from jaxcal.runs.active import ActiveSettings, collect_active
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
@@ -105,10 +106,15 @@ def run(
     log=print,
     active: bool = False,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict:
+    """Steps 1-4 (the module docstring) on the twin of ``robot`` (a description's name or
+    path; None: ``nico-right``) with ``profile`` (None: the robot's default); returns the
+    results (also in ``out/results.json``)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
-    prof = TwinProfile.load(profile) if profile else default_profile()  # before any folder
+    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = CalibrationConfig(duration_s=duration, seed=seed)
@@ -124,7 +130,7 @@ def run(
         bars = stack.enter_context(progress_bars(progress))
         if rec is not None:
             stack.callback(rec.close)
-        twin = BackendSpec("twin", profile=profile, seed=seed)
+        twin = BackendSpec("twin", profile=profile, seed=seed, robot=robot)
         opts = dict(record=rec or False, progress=bars.prefixed("collection"))
         if active:
             ds = collect_active(out / "collection", twin, cfg, ActiveSettings(n_touches), **opts)
@@ -144,7 +150,7 @@ def run(
             out / "evaluation",
             out / "refinement",
             ds,
-            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge),
+            TwinEvaluation.of(profile, seed, cfg, n_random, n_edge, robot),
             rec or False,
             bars.prefixed("evaluation"),
         )
@@ -159,6 +165,7 @@ def run(
         "model": "refine",
         "collection": how,
         "backend": "twin",
+        **({} if robot is None else {"robot": desc.name}),
         "profile": prof.id,
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
@@ -203,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m jaxcal.experiments.refine",
         description="calibrate the twin by kinematic refinement and evaluate it closed loop",
     )
+    add_robot(ap)
     add_profile(ap)
     add_seed(ap)
     ap.add_argument("--touches", type=int, default=40, help="spread touches to refine from")
@@ -231,14 +239,16 @@ def main(argv: list[str] | None = None) -> int:
             n_random=args.eval_random,
             n_edge=args.eval_edge,
             active=args.active,
+            robot=args.robot,
         )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)
         return 2
     print(table1({"refined": r}))
+    m3 = f"; NICO's M3 on its twin: {M3_TWIN_MEAN_MM} mm" if "robot" not in r else ""
     print(
         f"{r['n_train']} touches (+{r['reference_points']} reference points); misses "
-        f"{r['misses']}; M3 on the twin: {M3_TWIN_MEAN_MM} mm; results in {out / 'results.json'}"
+        f"{r['misses']}{m3}; results in {out / 'results.json'}"
     )
     return 0
 

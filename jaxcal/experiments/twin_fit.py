@@ -43,7 +43,6 @@ from scipy.spatial.transform import Rotation
 
 from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.backends.twin.reality import FINGER_PAD_RADIUS_M
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments.twin_replay import NOISE_BASE, replay_goals, train_mask, tune_servos
@@ -58,7 +57,7 @@ from jaxcal.refine import (
     priors_of,
 )
 from jaxcal.refine.groups import NICO_BODIES
-from jaxcal.robot import load_nico, load_robot
+from jaxcal.robot import load_robot
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
 R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -125,7 +124,7 @@ class TwinGeometry:
         goal_press_mm: float = GOAL_PRESS_MM,
     ):
         jax.config.update("jax_enable_x64", True)
-        self.robot = load_nico()
+        self.robot = base.robot.model()
         self._guess = screen_guess(base)
         self.settings = ResidualSettings(plane_weight=plane_weight, goal_press_mm=goal_press_mm)
         self.model = self._model(self.settings)
@@ -138,7 +137,6 @@ class TwinGeometry:
             self._guess,
             groups=FIT_GROUPS,
             bodies=FIT_BODIES,
-            pad_radius_m=FINGER_PAD_RADIUS_M,
             settings=settings,
         )
 

@@ -25,12 +25,13 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from jaxcal.backends.twin.profile import BODIES, TwinProfile
+from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.scene import build_model
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
 from jaxcal.refine.groups import GROUPS
 from jaxcal.refine.touch_model import TouchData, TouchModel
+from jaxcal.robot.description import load_robot
 
 #: where the synthetic touches are drawn: x, y of the glass [m] (the NICO's reach on the
 #: scene's screen, as the procedure's workspace finds it)
@@ -80,13 +81,15 @@ TRUTH_GROUPS = tuple(g for g in GROUPS if g not in ("servo_blend", "gravity_comp
 
 
 def truth_model(robot, screen_guess: ScreenFrame) -> TouchModel:
-    """The model that generates touches: every body a profile moves (:data:`BODIES`)."""
-    return TouchModel(robot, screen_guess, groups=TRUTH_GROUPS, bodies=BODIES)
+    """The model that generates touches: every body a profile moves (the robot description's
+    ``[twin] bodies``; a model without a description: ``nico-right``'s)."""
+    bodies = (robot.description or load_robot("nico-right")).twin.bodies
+    return TouchModel(robot, screen_guess, groups=TRUTH_GROUPS, bodies=bodies)
 
 
 def profile_theta(model: TouchModel, profile: TwinProfile) -> dict:
     """``profile``'s kinematic truth as the parameters of ``model`` (built on the fleet's
-    screen guess, with ``model.bodies`` among :data:`BODIES`)."""
+    screen guess, with ``model.bodies`` among the profile's bodies)."""
     g = profile.get
     frame = screen_frame_of(profile)
     u, v = np.asarray(frame.u), np.asarray(frame.v)

@@ -22,7 +22,7 @@ from jaxcal.kinematics.batching import (
 from jaxcal.kinematics.chain import Chain
 from jaxcal.kinematics.mjx_fk import MjxKinematics
 from jaxcal.kinematics.params import KinematicParams
-from jaxcal.robot.model import RobotModel
+from jaxcal.robot.model import RobotModel, tool_site
 
 METHODS = ("auto", "chain", "mjx")
 
@@ -54,14 +54,16 @@ class ForwardKinematics:
 
     Args:
         robot: the model and its commanded joints.
-        frame: a site or body name (default: the NICO ``fingertip`` site).
+        frame: a site or body name (default: the tool's site of the robot's description, else
+            ``fingertip``).
         method: ``'chain'`` (fast, hinge/slide chains), ``'mjx'`` (``mjx.kinematics``, any model),
             or ``'auto'``: the chain where the model allows it (measured faster on CPU: see
             BENCHMARKS.md), else MJX.
     """
 
-    def __init__(self, robot: RobotModel, frame: str = "fingertip", method: str = "auto"):
+    def __init__(self, robot: RobotModel, frame: str | None = None, method: str = "auto"):
         check_choice("FK method", method, METHODS)
+        frame = tool_site(robot) if frame is None else frame
         self.robot = robot
         self.frame = frame
         self.frame_kind, self.frame_id = robot.frame_id(frame)

@@ -74,10 +74,26 @@ def hand_clearance(robot, q, pad_geom=PAD_GEOM, clearance_geoms=CLEARANCE_GEOMS)
     return low - (z[:, -1] - m.geom_size[pad][0])
 
 
+def tool_tilt_deg(robot, q, site: str, axis) -> np.ndarray:
+    """How far [deg] the tool's ``axis`` (in ``site``'s frame) points away from straight down,
+    nominal geometry, per configuration (n, n_joints)."""
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+    q = np.atleast_2d(q)
+    down = np.empty(len(q))
+    a = np.asarray(axis, dtype=float)
+    for k, qk in enumerate(q):
+        d.qpos[robot.qpos_adr] = qk
+        mujoco.mj_kinematics(m, d)
+        down[k] = -(d.site_xmat[sid].reshape(3, 3) @ a)[2]
+    return np.degrees(np.arccos(np.clip(down, -1.0, 1.0)))
+
+
 @dataclasses.dataclass(frozen=True)
 class _Compiled:
     solver: IKSolver
-    seeds_q: np.ndarray  # (m, 6) finger-down postures
+    seeds_q: np.ndarray  # (m, n_joints) finger-down postures
     seeds_tree: cKDTree  # of their fingertip positions
 
 
@@ -85,17 +101,20 @@ class _Compiled:
 _COMPILED: dict = {}
 
 
-def _compiled(robot, lower, upper, hand: tuple[str, tuple[str, ...]]) -> _Compiled:
+def _compiled(robot, lower, upper, hand: tuple[str, tuple[str, ...]], pointing) -> _Compiled:
     m = robot.mj_model
     fingerprint = b"".join(
         np.ascontiguousarray(a).tobytes()
         for a in (m.body_pos, m.body_quat, m.jnt_axis, m.jnt_pos, m.site_pos, m.key_qpos)
     )
-    key = (fingerprint, np.asarray(lower).tobytes(), np.asarray(upper).tobytes(), hand)
+    key = (fingerprint, np.asarray(lower).tobytes(), np.asarray(upper).tobytes(), hand, pointing)
     if key not in _COMPILED:
         home = np.clip(robot.keyframe("home"), lower, upper)
         table = np.clip(robot.sample_configurations(65536, seed=1), lower, upper)
         table = table[hand_clearance(robot, table, *hand) > 0.02]
+        if pointing is not None:  # starts with the tool pointing down: the solutions do too
+            site, axis, max_tilt = pointing
+            table = table[tool_tilt_deg(robot, table, site, axis) <= max_tilt]
         fk = ForwardKinematics(robot)
         solver = IKSolver(
             fk,
@@ -123,26 +142,35 @@ class FingerReach:
         min_clearance_m: float,
         pad_geom: str = PAD_GEOM,
         clearance_geoms: tuple[str, ...] = CLEARANCE_GEOMS,
+        pointing: tuple[str, tuple[float, float, float], float] | None = None,
     ):
         self.robot, self.min_clearance_m = robot, float(min_clearance_m)
         self.hand = (str(pad_geom), tuple(clearance_geoms))
-        self._c = _compiled(robot, lower, upper, self.hand)
+        self.pointing = (
+            None if pointing is None else (str(pointing[0]), tuple(pointing[1]), float(pointing[2]))
+        )
+        self._c = _compiled(robot, lower, upper, self.hand, self.pointing)
         self.solver: IKSolver = self._c.solver
         self.fk: ForwardKinematics = self.solver.fk
 
     @property
     def start_table(self) -> np.ndarray:
-        """The finger-down postures (m, 6) the solver starts from."""
+        """The finger-down postures (m, n_joints) the solver starts from."""
         return self._c.seeds_q
 
     def solve(self, points, q_init=None) -> tuple[np.ndarray, np.ndarray]:
-        """(q (n, 6), residual (n,) [m]) of position IK for ``points`` (n, 3)."""
+        """(q (n, n_joints), residual (n,) [m]) of position IK for ``points`` (n, 3)."""
         res = self.solver.solve(np.asarray(points, float), q_init=q_init)
         return np.asarray(res.q, float), np.asarray(res.residual, float)
 
     def finger_lowest(self, q) -> np.ndarray:
-        """Whether only the finger would meet the glass in configurations ``q`` (n, 6)."""
-        return hand_clearance(self.robot, q, *self.hand) >= self.min_clearance_m
+        """Whether only the finger would meet the glass in configurations ``q`` (n, n_joints),
+        and a tool with an axis points down (within its ``max_tilt_deg``)."""
+        low = hand_clearance(self.robot, q, *self.hand) >= self.min_clearance_m
+        if self.pointing is not None:
+            site, axis, max_tilt = self.pointing
+            low &= tool_tilt_deg(self.robot, q, site, axis) <= max_tilt
+        return low
 
     def solve_glass(self, points) -> tuple[np.ndarray, np.ndarray]:
         """IK for points on (or just above or below) the glass whose solution keeps the finger
@@ -165,8 +193,9 @@ class FingerReach:
             pts = np.r_[pts, np.repeat(pts[:1], size - n, axis=0)]
             qi = np.r_[qi, np.repeat(qi[:1], size - n, axis=0)]
             q2, r2 = self.solve(pts, q_init=qi)
-            q2, r2 = q2[:n].reshape(len(bad), k, 6), r2[:n].reshape(len(bad), k)
-            good = (r2 < WORKSPACE_TOL_M) & self.finger_lowest(q2.reshape(-1, 6)).reshape(
+            nj = self.fk.n_joints
+            q2, r2 = q2[:n].reshape(len(bad), k, nj), r2[:n].reshape(len(bad), k)
+            good = (r2 < WORKSPACE_TOL_M) & self.finger_lowest(q2.reshape(-1, nj)).reshape(
                 len(bad), k
             )
             for row, i in enumerate(bad):
@@ -181,7 +210,10 @@ def reach_for(robot, description: RobotDescription | None = None) -> FingerReach
     (default: ``nico-right``), as a calibration run aims with it: the model's limits within
     the servos' whole-tick range and the description's tool (the pad, the hand's parts that
     stay above it, by how much)."""
-    desc = description or load_robot("nico-right")
+    desc = description or robot.description or load_robot("nico-right")
     lower, upper = MotorConfig.from_description(desc).within_limits(robot.lower, robot.upper)
     t = desc.tool
-    return FingerReach(robot, lower, upper, t.min_clearance_m, t.pad_geom, t.clearance_geoms)
+    pointing = None if t.axis is None else (t.site, t.axis, t.max_tilt_deg)
+    return FingerReach(
+        robot, lower, upper, t.min_clearance_m, t.pad_geom, t.clearance_geoms, pointing
+    )

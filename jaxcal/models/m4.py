@@ -48,7 +48,7 @@ from jaxcal.kinematics import IKSolver
 from jaxcal.kinematics.reach import PRESS_M, reach_for
 from jaxcal.models.inputs import check_px_shape
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel
-from jaxcal.robot import load_nico
+from jaxcal.robot.description import load_recorded
 
 #: the residual network's default width: 2 -> HIDDEN -> 3, tanh (real NICO 2-s rows, 5-fold held
 #: out: 4.81 mm at 32 wide and 1000 steps, 4.9 mm at 64 and 2000)
@@ -111,13 +111,13 @@ class Physics:
         return o + px[:, :1] * u + px[:, 1:2] * v + (m.pad_radius_m - self.press_m) * n
 
     def tip(self, theta: dict, C):
-        """(refined fingertip (n, 3), joints (n, 6)) when the nominal IK aims at ``C``."""
+        """(refined fingertip (n, 3), joints (n, n_joints)) when the nominal IK aims at ``C``."""
         q = self.solver.solve(C).q
         return self.model.fingertip(theta, q), q
 
     def invert(self, theta: dict, P, offset):
-        """(C (n, 3), q (n, 6), miss (n,) [m], J (n, 3, 3)): the targets whose nominal IK puts
-        the refined fingertip at ``P`` (n, 3), the best of the Newton iterates from two starts,
+        """(C (n, 3), q (n, n_joints), miss (n,) [m], J (n, 3, 3)): the targets whose nominal IK
+        puts the refined fingertip at ``P`` (n, 3), the best of the Newton iterates from two starts,
         ``C = P`` and ``C = P + offset`` (3,) (the typical ``C - P`` of the calibration
         touches: the nominal IK's start table, hence its posture, depends on where ``C``
         lies), with the Jacobian ``d FK_refined(IK_nominal(C)) / d C`` there. No derivative
@@ -162,7 +162,7 @@ class Physics:
         )
 
     def target(self, theta: dict, px, offset):
-        """(C (n, 3), q (n, 6), miss (n,) [m]) for pixels ``px`` (n, 2), with the implicit
+        """(C (n, 3), q (n, n_joints), miss (n,) [m]) for pixels ``px`` (n, 2), with the implicit
         derivative ``dC = J^-1 (dP - d FK_refined)`` with respect to ``px`` and ``theta`` (the
         exact derivative of the root where the iteration settled, a first-order estimate where
         it did not)."""
@@ -173,7 +173,7 @@ class Physics:
         return C + h - sg(h), q, miss
 
     def glass_mm(self, theta: dict, q):
-        """Where the refined fingertip at joints ``q`` (n, 6) projects on the glass, in mm
+        """Where the refined fingertip at joints ``q`` (n, n_joints) projects on the glass, in mm
         along the pixel axes (n, 2): what the parameters' covariance is propagated through."""
         px, _ = self.model.predict(theta, q)
         _, _, pitch, _ = self.model.screen(theta)
@@ -218,7 +218,7 @@ class M4(eqx.Module):
         return jax.vmap(self.mlp)((px - self.in_mean) / self.in_std) * self.out_scale
 
     def physics_variance(self, q):
-        """Per-axis variance [mm^2] (n,) of the physics' touch at joints ``q`` (n, 6): the
+        """Per-axis variance [mm^2] (n,) of the physics' touch at joints ``q`` (n, n_joints): the
         parameters' posterior propagated to the glass, plus what it leaves on the touches."""
         theta = jax.lax.stop_gradient(self.theta)
 
@@ -278,9 +278,8 @@ def skeleton(header: dict, dtype) -> M4:
     """An M4 of the file's shapes (values to be read from the file's leaves)."""
     h = header["m4"]
     guess = ScreenFrame.from_dict(h["screen_guess"])
-    model = TouchModel(
-        load_nico(), guess, groups=h["groups"], settings=ResidualSettings(**h["settings"])
-    )
+    robot = load_recorded(header).model()
+    model = TouchModel(robot, guess, groups=h["groups"], settings=ResidualSettings(**h["settings"]))
     physics = Physics(model, guess, press_m=h["press_m"], iterations=h["iterations"])
     theta = {g: jnp.zeros(s, dtype) for g, s in model.shapes.items()}
     p = sum(int(np.prod(model.shapes[g])) for g in model.groups)

@@ -37,7 +37,7 @@ from jaxcal.refine.iterations import IterationLog
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel
-from jaxcal.robot import load_nico
+from jaxcal.robot.description import RobotDescription, load_recorded
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,10 +119,11 @@ def m4_groups(joints: str = "goal", groups=None) -> tuple[str, ...]:
 
 
 @functools.cache
-def _nico():
-    """The NICO of every M4 fit in this process: the fits of one screen guess on one robot share
-    their compiled refinement (a cross-validation's folds; :mod:`jaxcal.refine.solve`)."""
-    return load_nico()
+def _robot(description: RobotDescription):
+    """The robot model of every M4 fit of one robot in this process: the fits of one screen
+    guess on one robot share their compiled refinement (a cross-validation's folds;
+    :mod:`jaxcal.refine.solve`)."""
+    return description.model()
 
 
 def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
@@ -177,7 +178,7 @@ def fit_m4(
             f"m4 needs >= 10 touches with pixels, targets and read-back joints; these data have "
             f"{int(rows.sum())}"
         )
-    robot = _nico()
+    robot = _robot(load_recorded(ds.meta))
     guess = screen_guess_of(ds)
     groups = m4_groups(joints, groups)
     data = touches_of(ds, usable_rows(ds), robot=robot, joints=joints)

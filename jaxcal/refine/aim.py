@@ -28,7 +28,7 @@ from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics.reach import PRESS_M, FingerReach, reach_for
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel, gravity_torques
-from jaxcal.robot import load_nico
+from jaxcal.robot.description import load_recorded, robot_ref
 
 FORMAT = "jaxcal-refined-targets"
 VERSION = 1
@@ -65,7 +65,7 @@ class RefinedTargets:
         return self.glass(px)
 
     def fingertip(self, q) -> np.ndarray:
-        """The refined model's fingertip at goals ``q`` (n, 6), the read-back taken equal to
+        """The refined model's fingertip at goals ``q`` (n, n_joints), the read-back taken equal to
         the goal (plus the fitted gravity deflection, if any)."""
         q = np.asarray(q, float)
         if "gravity_compliance" in self.model.groups:
@@ -108,11 +108,13 @@ class GlassTargets:
 
 
 def save_refined(path, model: TouchModel, theta: dict, guess: ScreenFrame, extra=None) -> Path:
-    """Write what :func:`load_refined` needs: the groups, the screen guess, the settings and
-    ``theta`` (JSON)."""
+    """Write what :func:`load_refined` needs: the robot, the groups, the screen guess, the
+    settings and ``theta`` (JSON)."""
+    desc = model.robot.description
     doc = {
         "format": FORMAT,
         "version": VERSION,
+        "robot_ref": None if desc is None else robot_ref(desc),
         "groups": list(model.groups),
         "screen_guess": guess.to_dict(),
         "settings": {k: getattr(model.settings, k) for k in ("noise_mm", "plane_weight", "robust")},
@@ -138,7 +140,7 @@ def load_refined(path, press_m: float = PRESS_M) -> tuple[RefinedTargets, dict]:
         raise InvalidValueError(
             f"{path} has format version {doc['version']}; this jaxcal reads up to {VERSION}"
         )
-    robot = load_nico()
+    robot = load_recorded(doc).model()
     model = TouchModel(
         robot,
         ScreenFrame.from_dict(doc["screen_guess"]),

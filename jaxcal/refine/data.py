@@ -10,6 +10,7 @@ from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine.touch_model import TouchData
+from jaxcal.robot.description import load_recorded
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 
@@ -51,7 +52,7 @@ def screen_guess_of(ds: CalibrationDataset) -> ScreenFrame:
     located, else our scene's placement; with the panel's pixel pitch (the dataset's
     ``pixel_pitch_mm`` if recorded, else our scene's panel), since the refinement's pitch prior
     is the datasheet's (a pitch located from three reference touches is good to about 10 %)."""
-    scene = nominal_screen_frame()
+    scene = nominal_screen_frame(load_recorded(ds.meta))
     res = tuple(int(r) for r in ds.meta.get("resolution_px") or scene.resolution_px)
     pitch_mm = ds.meta.get("pixel_pitch_mm")
     if pitch_mm is None:

@@ -112,8 +112,9 @@ class Refinement:
     ):
         require_float64("the refinement")
         self.model = model
-        if priors is None:  # nico-right's, for the model's joints and bodies
-            priors = priors_of(load_robot("nico-right"), model.robot.n_joints, len(model.bodies))
+        if priors is None:  # the robot description's (a bare model: nico-right's)
+            desc = model.robot.description or load_robot("nico-right")
+            priors = priors_of(desc, model.robot.n_joints, len(model.bodies))
         self.priors = priors
         model.check_priors(self.priors)
         self.solver = solver or SolverSettings()

@@ -34,6 +34,7 @@ from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import ForwardKinematics
 from jaxcal.kinematics.params import KinematicParams
 from jaxcal.refine.groups import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, check_groups
+from jaxcal.robot.model import tool_pad, tool_site
 
 
 class TouchData(eqx.Module):
@@ -156,14 +157,17 @@ class TouchModel:
     """The touch measurement model for ``robot`` (fingertip site ``frame``) and a screen guess.
 
     Args:
-        robot: the simulator's robot model (:func:`jaxcal.load_nico`).
+        robot: the simulator's robot model (``jaxcal.load_robot(NAME).model()``).
         screen_guess: where the screen is believed to be (a located screen, or the scene's).
         groups: the parameter groups to fit (see :mod:`jaxcal.refine.groups`); others stay at
             their prior mean.
-        bodies: the bodies whose origins ``body_offset`` moves.
+        bodies: the bodies whose origins ``body_offset`` moves (default: the robot
+            description's prior bodies; a model without a description: NICO's).
         method: the FK path, ``'chain'`` (default) or ``'mjx'``.
-        pad_radius_m: the finger pad's radius; default: the size of the MJCF geom
-            ``right_index_pad`` if the model has one, else 0 (the fingertip site on the glass).
+        frame: the touching site (default: the description's tool site, else ``fingertip``).
+        pad_radius_m: the pad's radius; default: the size of the description's pad geom (a
+            model without a description: ``right_index_pad``) if the model has it, else 0
+            (the site on the glass).
     """
 
     def __init__(
@@ -171,12 +175,16 @@ class TouchModel:
         robot,
         screen_guess: ScreenFrame,
         groups=None,
-        bodies=NICO_BODIES,
+        bodies=None,
         method: str = "chain",
-        frame: str = "fingertip",
+        frame: str | None = None,
         pad_radius_m: float | None = None,
         settings: ResidualSettings | None = None,
     ):
+        desc = robot.description
+        if bodies is None:  # the description's prior bodies (a bare model: NICO's)
+            bodies = NICO_BODIES if desc is None else desc.prior_bodies
+        frame = tool_site(robot) if frame is None else frame
         self.robot = robot
         self.groups = check_groups(DEFAULT_GROUPS if groups is None else groups)
         self.fk = ForwardKinematics(robot, frame, method=method)
@@ -189,7 +197,8 @@ class TouchModel:
         if kind != "site" and "fingertip" in self.groups:
             raise InvalidValueError(f"the fingertip group needs a site frame, {frame} is a {kind}")
         if pad_radius_m is None:
-            pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_index_pad")
+            pad_name = tool_pad(robot) or "right_index_pad"
+            pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, pad_name)
             pad_radius_m = float(m.geom_size[pad][0]) if pad >= 0 else 0.0
         self.pad_radius_m = float(pad_radius_m)
         # the screen guess as a rigid pixel frame: R0 columns px_x, px_y, their normal

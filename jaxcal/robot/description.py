@@ -7,6 +7,11 @@ directions, zero offsets and limits in the servos' own units, shadow servos), wh
 puts the touchscreen, the height grid's shape and the refinement's priors in physical units.
 Every per-joint table is keyed by the model's joint name; every unit is in its key's name.
 
+A model of the arm's geometry alone gets what the twin needs from the description: position
+servos (``[joints.servo_kp_nm_per_rad]``) and the ``home`` keyframe (``[joints.home_rad]``);
+a servo table's placeholders are marked ``todo`` (``jaxcal robot init`` writes such a
+description; the Dynamixel backend refuses them).
+
 Shipped descriptions are found by name (:func:`robot_names`); any other by its path. A wrong key,
 joint, site or geom is refused with its path in the file and the valid choices.
 """
@@ -14,21 +19,43 @@ joint, site or geom is refused with its path in the file and the valid choices.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import hashlib
 import tomllib
 from pathlib import Path
 
+import mujoco
+
 from jaxcal.errors import InvalidValueError, ModelError
-from jaxcal.paths import shared_path
+from jaxcal.robot.assembly import (
+    add_home,
+    add_screen,
+    add_servos,
+    add_tool,
+    compile_spec,
+    load_spec,
+)
 from jaxcal.robot.constants import MJCF_DIR
+from jaxcal.robot.description_parts import (
+    Screen,
+    Tool,
+    Twin,
+    read_screen,
+    read_tool,
+    read_twin,
+    resolve_file,
+)
 from jaxcal.robot.model import RobotModel, name_to_id
 from jaxcal.robot.motor import Motor
+from jaxcal.robot.toml_table import Table, numbers, per_joint
 
 SCHEMA = 1
 #: the descriptions that come with jaxcal, by name
-SHIPPED = {"nico-right": MJCF_DIR / "nico" / "nico-right.toml"}
+SHIPPED = {
+    "nico-right": MJCF_DIR / "nico" / "nico-right.toml",
+    "nico-left": MJCF_DIR / "nico" / "nico-left.toml",
+    "wx250s": MJCF_DIR / "wx250s" / "wx250s.toml",
+}
 #: the refinement's prior groups a description gives, with their keys
 PRIOR_KEYS = {
     "joint_offset_deg": ("sd", "bound"),
@@ -44,28 +71,7 @@ PRIOR_KEYS = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
-class Tool:
-    """The touching point: ``site`` (the pad's centre), the ``pad_geom`` that meets the glass,
-    and the ``clearance_geoms`` that must stay ``min_clearance_m`` above the pad."""
-
-    site: str
-    pad_geom: str
-    clearance_geoms: tuple[str, ...]
-    min_clearance_m: float
-
-
-@dataclasses.dataclass(frozen=True)
-class Screen:
-    """Where the scene puts the touchscreen: the site at its pixel origin, the geom of its active
-    area, its resolution."""
-
-    origin_site: str
-    active_geom: str
-    resolution_px: tuple[int, int]
-
-
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class RobotDescription:
     """A loaded, checked description (see the module docstring). ``sha256``: of the TOML file
     and the model files, the robot's identity in run folders and model files."""
@@ -86,13 +92,37 @@ class RobotDescription:
     height_grid: tuple[int, int]
     prior_bodies: tuple[str, ...]
     priors: dict
+    twin: Twin
     sha256: str
+    home_rad: tuple[float, ...] | None = None
+    servo_kp: tuple[float, ...] | None = None
+    search_block_m: float = 0.005
+
+    def spec(self, scene: bool = False, warn: bool = False) -> mujoco.MjSpec:
+        """The arm's model as a MuJoCo spec (``scene``: with the touchscreen), assembled as
+        :mod:`jaxcal.robot.assembly` says; ``warn``: warn of missing meshes."""
+        if scene and self.scene_path is None and self.screen is None:
+            raise InvalidValueError(
+                f"robot {self.name!r} ({self.path}) has no scene: it names no scene file and "
+                "no [screen]"
+            )
+        path = self.scene_path if scene and self.scene_path is not None else self.model_path
+        spec = load_spec(path, warn=warn)
+        if self.servo_kp is not None:
+            add_servos(spec, self.joint_names, self.servo_kp)
+        if self.home_rad is not None:
+            add_home(spec, self.joint_names, self.home_rad)
+        if self.tool.body is not None:
+            add_tool(spec, self.tool)
+        if scene and self.scene_path is None:
+            add_screen(spec, self.screen)
+        return spec
 
     def model(self, scene: bool = False) -> RobotModel:
         """The arm's model (``scene``: inside its scene with the touchscreen)."""
-        if scene and self.scene_path is None:
-            raise InvalidValueError(f"robot {self.name!r} ({self.path}) names no scene")
-        return RobotModel.from_xml(self.scene_path if scene else self.model_path, self.joint_names)
+        path = self.scene_path if scene and self.scene_path is not None else self.model_path
+        m = compile_spec(self.spec(scene), path)
+        return RobotModel.from_mj_model(m, self.joint_names, source=path, description=self)
 
     @property
     def n_joints(self) -> int:
@@ -124,6 +154,38 @@ def load_robot(robot: str | Path = "nico-right") -> RobotDescription:
     return _load(path.resolve(), stat.st_mtime_ns, stat.st_size)
 
 
+def robot_ref(robot: RobotDescription) -> str:
+    """How files refer to ``robot``: a shipped robot's name, any other's description path."""
+    shipped = SHIPPED.get(robot.name)
+    ours = shipped is not None and shipped.resolve() == robot.path
+    return robot.name if ours else str(robot.path)
+
+
+def load_recorded(record: dict) -> RobotDescription:
+    """The robot a run's metadata or a model file's header records (``robot_ref``, else a
+    shipped ``robot_name``); a record from before robots were data (the real NICO dataset,
+    older files): ``nico-right``."""
+    ref = record.get("robot_ref") or record.get("robot_name") or "nico-right"
+    return load_robot(ref)
+
+
+def expect_robot(requested: RobotDescription | str | None, record: dict, what: str):
+    """The robot that ``what`` (data, a model file) records in ``record`` (see
+    :func:`load_recorded`); with ``requested`` (``--robot``: a description, a name or a path),
+    another robot than that is refused, with a message naming both. ``None``: what it records."""
+    have = load_recorded(record)
+    if requested is None:
+        return have
+    want = requested if isinstance(requested, RobotDescription) else load_robot(requested)
+    if want.name != have.name or want.path != have.path:
+        raise InvalidValueError(
+            f"{what} is of robot {have.name!r} ({robot_ref(have)}), not of "
+            f"{want.name!r} ({robot_ref(want)}): give --robot {robot_ref(have)}, or leave "
+            "--robot out to use the robot it records"
+        )
+    return want
+
+
 @functools.lru_cache(maxsize=32)
 def _load(path: Path, mtime_ns: int, size: int) -> RobotDescription:
     """One version of a description file, read and checked once (its model compiled twice)."""
@@ -134,89 +196,8 @@ def _load(path: Path, mtime_ns: int, size: int) -> RobotDescription:
     return _parse(doc, path)
 
 
-class _Table:
-    """One TOML table, its keys taken one by one; :meth:`done` refuses those left over."""
-
-    def __init__(self, doc, where: str, path: Path):
-        if not isinstance(doc, dict):
-            raise InvalidValueError(f"{path}: {where or 'the file'} must be a table")
-        self.doc, self.where, self.path, self.seen = doc, where, path, set()
-
-    def _name(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def get(self, key: str, kind, default=dataclasses.MISSING):
-        self.seen.add(key)
-        if key not in self.doc:
-            if default is dataclasses.MISSING:
-                near = difflib.get_close_matches(key, [k for k in self.doc if k not in self.seen])
-                hint = f"; did you mean {near[0]}?" if near else ""
-                raise InvalidValueError(f"{self.path}: {self._name(key)} is missing{hint}")
-            return default
-        value = self.doc[key]
-        ok = isinstance(value, kind) and not (kind in (int, float) and isinstance(value, bool))
-        if not ok:
-            raise InvalidValueError(
-                f"{self.path}: {self._name(key)} must be {_kind_name(kind)}, got {value!r}"
-            )
-        return value
-
-    def table(self, key: str, required: bool = True) -> _Table | None:
-        if key not in self.doc and not required:
-            self.seen.add(key)
-            return None
-        return _Table(self.get(key, dict), self._name(key), self.path)
-
-    def done(self) -> None:
-        extra = sorted(set(self.doc) - self.seen)
-        if extra:
-            unknown = ", ".join(self._name(k) for k in extra)
-            raise InvalidValueError(
-                f"{self.path}: unknown key{'s' * (len(extra) > 1)} {unknown}; valid here: "
-                f"{', '.join(sorted(self.seen))}"
-            )
-
-
-def _kind_name(kind) -> str:
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    names = {str: "a string", int: "an integer", float: "a number", list: "a list", dict: "a table"}
-    return " or ".join(names.get(k, k.__name__) for k in kinds)
-
-
-def _numbers(t: _Table, key: str, n: int | None = None, default=dataclasses.MISSING):
-    values = t.get(key, list, default)
-    if values is default and default is not dataclasses.MISSING:
-        return default
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-        raise InvalidValueError(f"{t.path}: {t._name(key)} must be numbers, got {values!r}")
-    if n is not None and len(values) != n:
-        raise InvalidValueError(
-            f"{t.path}: {t._name(key)} needs {n} values (one per joint), got {len(values)}"
-        )
-    return tuple(float(v) for v in values)
-
-
-def _per_joint(t: _Table, names: tuple[str, ...]) -> tuple[float, ...]:
-    """A table keyed by joint name with a number for each of ``names``."""
-    values = tuple(float(t.get(n, (int, float))) for n in names)
-    extra = sorted(set(t.doc) - set(names))
-    if extra:
-        raise InvalidValueError(
-            f"{t.path}: {t.where} has {', '.join(extra)}, which joints.names does not list "
-            f"({', '.join(names)})"
-        )
-    return values
-
-
-def _file(path: Path, name: str) -> Path:
-    """A model file named in the description: ``shared:REL`` in ``../shared``, else beside it."""
-    if name.startswith("shared:"):
-        return shared_path(*name.removeprefix("shared:").split("/"))
-    return (path.parent / name).resolve()
-
-
 def _parse(doc: dict, path: Path) -> RobotDescription:
-    top = _Table(doc, "", path)
+    top = Table(doc, "", path)
     schema = top.get("schema", int)
     if schema != SCHEMA:
         raise InvalidValueError(
@@ -224,9 +205,9 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         )
     name = top.get("name", str)
     summary = top.get("summary", str, "")
-    model_path = _file(path, top.get("model", str))
+    model_path = resolve_file(path, top.get("model", str))
     scene = top.get("scene", str, None)
-    scene_path = None if scene is None else _file(path, scene)
+    scene_path = None if scene is None else resolve_file(path, scene)
     for p in (model_path, scene_path):
         if p is not None and not p.is_file():
             raise ModelError(f"{path}: the model file {p} does not exist")
@@ -235,21 +216,19 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     names = tuple(joints.get("names", list))
     if not names or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
         raise InvalidValueError(f"{path}: joints.names must be distinct joint names, got {names}")
-    RobotModel.from_xml(model_path, names)  # a joint the model lacks: its joints listed
-    speeds = _per_joint(joints.table("max_speed_rad_s"), names)
+    RobotModel.from_mj_model(  # a joint the model lacks: its joints listed
+        compile_spec(load_spec(model_path, warn=True), model_path), names, model_path
+    )
+    speeds = per_joint(joints.table("max_speed_rad_s"), names)
     if not all(s > 0 for s in speeds):
         raise InvalidValueError(f"{path}: joints.max_speed_rad_s must be > 0, got {speeds}")
+    home, kp = (joints.table(k, required=False) for k in ("home_rad", "servo_kp_nm_per_rad"))
+    home, kp = (None if t is None else per_joint(t, names) for t in (home, kp))
+    if kp is not None and not all(k > 0 for k in kp):
+        raise InvalidValueError(f"{path}: joints.servo_kp_nm_per_rad must be > 0, got {kp}")
     joints.done()
 
-    t = top.table("tool")
-    tool = Tool(
-        t.get("site", str),
-        t.get("pad_geom", str),
-        tuple(t.get("clearance_geoms", list, [])),
-        float(t.get("min_clearance_m", (int, float))),
-    )
-    t.done()
-
+    tool = read_tool(top.table("tool"))
     s = top.table("servos")
     protocol = float(s.get("protocol", (int, float)))
     if protocol not in (1.0, 2.0):
@@ -271,14 +250,12 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     if len(set(ids)) != len(ids):
         raise InvalidValueError(f"{path}: servo ids repeat: {sorted(ids)}")
 
-    sc = top.table("screen", required=False)
-    screen = None
-    if sc is not None:
-        res = tuple(int(v) for v in _numbers(sc, "resolution_px", 2))
-        screen = Screen(sc.get("origin_site", str), sc.get("active_geom", str), res)
-        sc.done()
+    screen = read_screen(top.table("screen", required=False))
     proc = top.table("procedure")
-    grid = tuple(int(v) for v in _numbers(proc, "height_grid", 2))
+    grid = tuple(int(v) for v in numbers(proc, "height_grid", 2))
+    block = float(proc.get("search_block_m", (int, float), 0.005))
+    if not block > 0:
+        raise InvalidValueError(f"{path}: procedure.search_block_m must be > 0, got {block}")
     proc.done()
     pr = top.table("priors")
     bodies = tuple(pr.get("bodies", list, []))
@@ -288,6 +265,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         priors[key] = {f: float(g.get(f, (int, float))) for f in fields}
         g.done()
     pr.done()
+    twin = read_twin(top.table("twin", required=False), names, bodies)
     top.done()
 
     desc = RobotDescription(
@@ -307,20 +285,24 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         grid,
         bodies,
         priors,
-        _sha256(path, model_path, scene_path),
+        twin,
+        _sha256(path, model_path, scene_path, twin.default_profile),
+        home,
+        kp,
+        block,
     )
     _check_names(desc)
     return desc
 
 
-def _servo(table: _Table, joint: str) -> Motor:
+def _servo(table: Table, joint: str) -> Motor:
     t = table.table(joint)
     direction = t.get("direction", int)
     if direction not in (1, -1):
         raise InvalidValueError(f"{t.path}: {t.where}.direction must be 1 or -1, got {direction}")
     shadows = []
     for k, sh in enumerate(t.get("shadows", list, [])):
-        st = _Table(sh, f"{t.where}.shadows[{k}]", t.path)
+        st = Table(sh, f"{t.where}.shadows[{k}]", t.path)
         shadows.append((st.get("id", int), st.get("direction", int)))
         st.done()
     try:
@@ -330,9 +312,11 @@ def _servo(table: _Table, joint: str) -> Motor:
             t.get("model", str),
             float(t.get("offset_deg", (int, float))),
             "direct" if direction == 1 else "indirect",
-            _numbers(t, "limit_deg", 2),
+            numbers(t, "limit_deg", 2),
             float(t.get("deg_scale", (int, float), 1.0)),
             tuple(shadows),
+            t.get("drive_mode", str, "normal"),
+            _todo(t),
         )
     except InvalidValueError as exc:
         if str(exc).startswith(str(t.path)):
@@ -342,19 +326,33 @@ def _servo(table: _Table, joint: str) -> Motor:
     return servo
 
 
+#: the servo fields a description may mark as still to fill in (``todo = [...]``)
+TODO_FIELDS = ("id", "model", "direction", "offset_deg", "limit_deg", "drive_mode", "shadows")
+
+
+def _todo(t: Table) -> tuple[str, ...]:
+    todo = tuple(t.get("todo", list, []))
+    bad = [f for f in todo if f not in TODO_FIELDS]
+    if bad:
+        raise InvalidValueError(
+            f"{t.path}: {t.where}.todo names {bad}; valid fields: {', '.join(TODO_FIELDS)}"
+        )
+    return todo
+
+
 def _check_names(desc: RobotDescription) -> None:
-    """Every joint, site and geom the description names is in its model (the errors list the
-    model's names)."""
+    """Every joint, site, body and geom the description names is in its model (the errors list
+    the model's names)."""
     robot = desc.model()  # the joints: RobotModel refuses unknown ones, listing the valid
     m = robot.mj_model
     name_to_id(m, "site", desc.tool.site)
-    for g in (desc.tool.pad_geom, *desc.tool.clearance_geoms):
+    for g in (desc.tool.pad_geom, *desc.tool.clearance_geoms, *desc.tool.side_geoms):
         name_to_id(m, "geom", g)
-    for b in desc.prior_bodies:
+    for b in (*desc.prior_bodies, *desc.twin.bodies, *desc.twin.unreachable_from_table):
         name_to_id(m, "body", b)
+    if desc.twin.finger_body is not None:
+        name_to_id(m, "body", desc.twin.finger_body)
     if desc.screen is not None:
-        if desc.scene_path is None:
-            raise InvalidValueError(f"{desc.path}: [screen] needs the scene that holds it")
         s = desc.model(scene=True).mj_model
         name_to_id(s, "site", desc.screen.origin_site)
         name_to_id(s, "geom", desc.screen.active_geom)

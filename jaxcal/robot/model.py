@@ -10,11 +10,15 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from jaxcal.errors import ModelError, NameNotFoundError
+
+if TYPE_CHECKING:
+    from jaxcal.robot.description import RobotDescription
 
 _OBJ = {
     "joint": mujoco.mjtObj.mjOBJ_JOINT,
@@ -59,6 +63,8 @@ class RobotModel:
         qpos_adr: their addresses in ``qpos``.
         lower, upper: joint limits [rad], shape (n,); +-inf where a joint has no limit.
         source: the file the model was read from, if any.
+        description: the robot description it was built from (its tool, servos, priors), if
+            any (:meth:`jaxcal.robot.description.RobotDescription.model`).
     """
 
     mj_model: mujoco.MjModel
@@ -68,6 +74,7 @@ class RobotModel:
     lower: np.ndarray
     upper: np.ndarray
     source: Path | None = None
+    description: RobotDescription | None = None
 
     @classmethod
     def from_xml(cls, path: str | Path, joint_names: Sequence[str] | None = None) -> RobotModel:
@@ -87,6 +94,7 @@ class RobotModel:
         model: mujoco.MjModel,
         joint_names: Sequence[str] | None = None,
         source: Path | None = None,
+        description: RobotDescription | None = None,
     ) -> RobotModel:
         movable = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         if joint_names is None:
@@ -114,6 +122,7 @@ class RobotModel:
             lower=lower,
             upper=upper,
             source=source,
+            description=description,
         )
 
     @property
@@ -143,3 +152,14 @@ class RobotModel:
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
         return rng.uniform(lo, hi, size=(n, self.n_joints))
+
+
+def tool_site(robot: RobotModel) -> str:
+    """The site that touches: its description's tool site (``fingertip`` for a model without a
+    description)."""
+    return "fingertip" if robot.description is None else robot.description.tool.site
+
+
+def tool_pad(robot: RobotModel) -> str | None:
+    """The geom of the tool's pad: its description's (None for a model without one)."""
+    return None if robot.description is None else robot.description.tool.pad_geom

@@ -26,6 +26,7 @@ from jaxcal.robot.servo_models import check_motor_type
 CENTER_TICK = TICKS_PER_REV // 2
 MAX_TICK = TICKS_PER_REV - 1
 ORIENTATIONS = ("direct", "indirect")
+DRIVE_MODES = ("normal", "reverse")
 
 
 def motor_deg_to_ticks(m_deg) -> np.ndarray:
@@ -52,6 +53,10 @@ class Motor:
         deg_scale: NICO degrees per joint degree.
         shadows: ``(id, direction)`` of the servos that follow this one (a WidowX's shoulder
             and elbow have two), ``direction`` relative to this one's.
+        drive_mode: ``"normal"`` or ``"reverse"``: the X series' Drive_Mode bit 0, the direction
+            the servo's firmware turns (Protocol 2.0); jaxcal's ticks are the same either way.
+        todo: the fields still to fill in (a template's placeholders: ``jaxcal robot init``);
+            hardware refuses a servo with any.
     """
 
     joint: str
@@ -62,9 +67,12 @@ class Motor:
     angle_limit_deg: tuple[float, float]
     deg_scale: float = 1.0
     shadows: tuple[tuple[int, int], ...] = ()
+    drive_mode: str = "normal"
+    todo: tuple[str, ...] = ()
 
     def __post_init__(self):
         check_choice(f"orientation of {self.joint}", self.orientation, ORIENTATIONS)
+        check_choice(f"drive_mode of {self.joint}", self.drive_mode, DRIVE_MODES)
         check_motor_type(self.type)
         if not 0 <= self.id <= 252:
             raise InvalidValueError(f"{self.joint}: Dynamixel id {self.id} not in 0..252")

@@ -18,7 +18,7 @@ def nominal_screen_frame(robot: RobotDescription | None = None) -> ScreenFrame:
         raise InvalidValueError(f"robot {robot.name!r} ({robot.path}) describes no screen")
     s = robot.screen
     site_name, geom, (w, h) = s.origin_site, s.active_geom, s.resolution_px
-    m = mujoco.MjModel.from_xml_path(str(robot.scene_path))
+    m = robot.model(scene=True).mj_model
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     site = d.site(site_name)

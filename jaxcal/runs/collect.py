@@ -11,6 +11,7 @@ command line and experiments do; else :class:`jaxcal.errors.Float64Required` nam
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -31,10 +32,10 @@ from jaxcal.data.dataset import CalibrationDataset, file_sha256
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.recording.run_recording import Recording
-from jaxcal.robot import RobotModel, load_nico, load_robot
-from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot import RobotModel
+from jaxcal.robot.assembly import compile_spec, load_spec
 from jaxcal.runs.folder import RunFolder
-from jaxcal.runs.session import prepare_run, run_session
+from jaxcal.runs.session import prepare_run, run_session, spec_robot
 
 
 def _name_of(fn) -> str:
@@ -153,23 +154,27 @@ def evaluate(
         task,
     )
     model, header = load_model(task["model"])
-    name = load_robot("nico-right").name  # the one robot the backends run so far
-    if header.get("robot_name") not in (None, name):
+    desc = spec_robot(spec)
+    if header.get("robot_name") not in (None, desc.name):
         raise InvalidValueError(
             f"{task['model']}: trained on touches of the robot {header['robot_name']!r}, this "
-            f"run's is {name!r}; train the model on this robot's touches"
+            f"run's is {desc.name!r}; train the model on this robot's touches"
         )
-    robot = file_sha256(NICO_ARM_XML)
+    robot = file_sha256(desc.model_path)
     if header.get("robot_mjcf_sha256") not in (None, robot):
         raise InvalidValueError(
             f"{task['model']}: trained on touches of another robot model (MJCF sha256 "
-            f"{header['robot_mjcf_sha256'][:12]}...), this run's is {NICO_ARM_XML.name} "
+            f"{header['robot_mjcf_sha256'][:12]}...), this run's is {desc.model_path.name} "
             f"({robot[:12]}...); train the model on this robot's touches"
         )
     frame = ScreenFrame.from_dict(task["screen"])
     aim_robot = None
     if task.get("aim_robot"):
-        aim_robot = RobotModel.from_xml(task["aim_robot"], load_nico().joint_names)
+        xml = Path(task["aim_robot"])  # its missing meshes stood in for, as the arm's
+        aim = RobotModel.from_mj_model(
+            compile_spec(load_spec(xml, warn=False), xml), desc.joint_names, source=xml
+        )
+        aim_robot = dataclasses.replace(aim, description=desc)  # its tool and servos: the arm's
 
     def work(cal: Calibration):
         cal.frame = frame

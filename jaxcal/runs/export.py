@@ -25,8 +25,9 @@ from xml.etree import ElementTree
 import mujoco
 import numpy as np
 
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.refine.touch_model import TouchModel
+from jaxcal.robot.assembly import compile_spec, load_spec, tool_parts
 from jaxcal.robot.motor import joint_to_ticks
 from jaxcal.robot.servo_table import MotorConfig
 
@@ -80,6 +81,10 @@ def calibrated_xml(model: TouchModel, theta: dict, xml_path) -> str:
 
     if root.find(".//compiler[@angle='radian']") is None:
         raise InvalidValueError(f"{xml_path}: the export writes joint refs in radians only")
+    _assets_from(root, Path(xml_path).parent)
+    desc = model.robot.description
+    if desc is not None:
+        _write_assembled(root, desc, model.robot.mj_model, element)
     for name, off in zip(model.joint_names, np.asarray(theta["joint_offset"], float), strict=True):
         joint = element("joint", name)
         joint.set("ref", repr(float(joint.get("ref", "0")) - float(off)))
@@ -87,19 +92,77 @@ def calibrated_xml(model: TouchModel, theta: dict, xml_path) -> str:
         shift(element("body", name), "pos", delta)
     tip = np.asarray(theta["fingertip"], float)
     shift(element("site", model.fk.frame), "pos", tip)
-    pad = root.find(".//geom[@name='right_index_pad']")
+    pad_name = desc.tool.pad_geom if desc is not None else "right_index_pad"
+    pad = root.find(f".//geom[@name='{pad_name}']")
     if pad is not None:
         shift(pad, "pos", tip)
     return ElementTree.tostring(root, encoding="unicode")
+
+
+def _text(value) -> str:
+    if isinstance(value, str | int):
+        return str(value)
+    return " ".join(repr(float(v)) for v in np.ravel(value))
+
+
+def _assets_from(root: ElementTree.Element, folder: Path) -> None:
+    """Make the model's asset folders absolute: the calibrated file lives elsewhere."""
+    compiler = root.find("compiler")
+    if compiler is None:
+        compiler = ElementTree.SubElement(root, "compiler")
+    given = [a for a in ("assetdir", "meshdir", "texturedir") if compiler.get(a)]
+    for attr in given:
+        if not Path(compiler.get(attr)).is_absolute():
+            compiler.set(attr, str((folder / compiler.get(attr)).resolve()))
+    if not given:
+        compiler.set("assetdir", str(folder.resolve()))
+
+
+def _write_assembled(root, desc, m: mujoco.MjModel, element) -> None:
+    """What the description adds to its model (:mod:`jaxcal.robot.assembly`), written into the
+    MJCF: the tool, the twin's servos (and their armature), ``home`` (values from the
+    assembled model ``m``)."""
+    tool = desc.tool
+    if tool.body is not None and root.find(f".//site[@name='{tool.site}']") is None:
+        body = element("body", tool.body)
+        for kind, attrs in tool_parts(tool):
+            ElementTree.SubElement(body, kind, {k: _text(v) for k, v in attrs.items()})
+    if desc.servo_kp is not None:
+        acts = root.find("actuator")
+        acts = ElementTree.SubElement(root, "actuator") if acts is None else acts
+        driven = {el.get("joint") for el in acts}
+        for joint, kp in zip(desc.joint_names, desc.servo_kp):
+            if joint in driven:
+                continue
+            ElementTree.SubElement(
+                acts, "position", name=f"{joint}_servo", joint=joint, kp=repr(float(kp))
+            )
+            el = element("joint", joint)
+            if el.get("armature") is None:
+                el.set("armature", repr(float(m.dof_armature[m.jnt_dofadr[m.joint(joint).id]])))
+    if desc.home_rad is not None:
+        keys = root.find("keyframe")
+        keys = ElementTree.SubElement(root, "keyframe") if keys is None else keys
+        for old in keys.findall("key[@name='home']"):
+            keys.remove(old)
+        k = m.key("home")
+        attrs = {"name": "home", "qpos": _text(k.qpos)}
+        if m.nu:
+            attrs["ctrl"] = _text(k.ctrl)
+        ElementTree.SubElement(keys, "key", attrs)
 
 
 def write_mjcf(model: TouchModel, theta: dict, xml_path, out_path) -> Path:
     """Write the calibrated MJCF (see :func:`calibrated_xml`) to ``out_path``; MuJoCo must
     compile it."""
     text = calibrated_xml(model, theta, xml_path)
-    mujoco.MjModel.from_xml_string(text)
     out = Path(out_path)
     out.write_text(text)
+    try:  # as jaxcal loads a model: its missing meshes stood in for
+        compile_spec(load_spec(out, warn=False), out)
+    except ModelError:
+        out.unlink()
+        raise
     return out
 
 

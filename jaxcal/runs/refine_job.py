@@ -40,7 +40,7 @@ from jaxcal.refine.iterations import IterationLog, forward_errors_mm
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, outliers, plausibility
 from jaxcal.refine.touch_model import ResidualSettings
-from jaxcal.robot import load_nico
+from jaxcal.robot.description import expect_robot
 from jaxcal.robot.servo_table import MotorConfig
 from jaxcal.runs import export
 from jaxcal.runs.folder import load_dataset
@@ -58,6 +58,7 @@ def run_refinement(
     figures: bool = True,
     joints: str = "readback",
     progress=None,
+    robot=None,
 ) -> dict:
     """Refine from the dataset at ``data_path`` (a run folder, a .parquet dataset or the
     nico-2d-calibration folder), optionally only its ``rows``; write everything into ``out``
@@ -65,13 +66,15 @@ def run_refinement(
     as the read-back joints say) or ``'goal'`` (as the joint goals alone say: the model to aim
     with; ``servo_blend`` then means nothing and is not fitted). ``record``: True (``refine.rrd``
     in ``out``), False, or a run's :class:`~jaxcal.recording.run_recording.Recording` to log into.
-    ``progress(step, done, total)``: told of every iteration (a progress display's callback)."""
+    ``progress(step, done, total)``: told of every iteration (a progress display's callback).
+    ``robot``: the arm the data must be of (a name or a description's path; refused, naming
+    both, when the data record another; None: the one they record)."""
     require_float64("the refinement job")
     t0 = time.perf_counter()
     ds = load_dataset(data_path)
+    robot = expect_robot(robot, ds.meta, f"the data {data_path}").model()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    robot = load_nico()
     guess = screen_guess_of(ds)
     sel = usable_rows(ds)
     if rows is not None:
@@ -148,7 +151,11 @@ def _export(model, theta, guess, obs, report, out: Path, motor_config, print_fn)
         print_fn(f"not exported: {exc}")
         return {"export_refused": str(exc)}
     done: dict = {"exported": []}
-    config = MotorConfig.default() if motor_config is None else MotorConfig.from_json(motor_config)
+    desc = model.robot.description
+    if motor_config is None:
+        config = MotorConfig.from_description(desc)
+    else:
+        config = MotorConfig.from_json(motor_config, desc.joint_names)
     table = export.motor_offsets(model, theta, config)
     extra = {
         "groups": list(model.groups),

@@ -22,12 +22,14 @@ from jaxcal.models.relocate import MIN_TOUCHES, WHY_THREE, fit_relocation, spann
 class Session:
     """The touches of one session (one screen placement): its ``name``, the ``source`` it was
     read from, ``px`` (n, 2) touches [px] (NaN where a row has none; row i is line i of the
-    session's files) and ``target_m`` (n, 3) simulator targets [m] (z NaN where not recorded)."""
+    session's files) and ``target_m`` (n, 3) simulator targets [m] (z NaN where not recorded);
+    ``meta``: the dataset's metadata (its robot; empty for NICO-format folders, NICO's)."""
 
     name: str
     source: str
     px: np.ndarray
     target_m: np.ndarray
+    meta: dict = dataclasses.field(default_factory=dict)
 
 
 def read_session(path) -> Session:
@@ -51,7 +53,7 @@ def _read_session(path: Path) -> Session:
             raise InvalidValueError(f"{path}: a session is a jaxcal dataset (.parquet) or a folder")
         ds = CalibrationDataset.load(path)
         px = np.where(ds.touched[:, None], ds.c_r, np.nan)
-        return Session(path.stem, str(path), px, np.asarray(ds.c_s, float))
+        return Session(path.stem, str(path), px, np.asarray(ds.c_s, float), ds.meta)
     if any(path.rglob("*_cartesian_targets.txt")):
         runs = load_2s_runs(path)
         names, px, target = runs.session, runs.touch_px, runs.target_m

@@ -18,21 +18,27 @@ from jaxcal.calib.procedure import Calibration, CalibrationConfig
 from jaxcal.data.dataset import file_sha256
 from jaxcal.errors import InvalidValueError, require_float64
 from jaxcal.recording.run_recording import Recording, recording_id
-from jaxcal.robot import load_nico, load_robot
-from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot import RobotDescription, load_robot
+from jaxcal.robot.description import robot_ref
 from jaxcal.runs.folder import RunFolder
 
 
+def spec_robot(spec: BackendSpec) -> RobotDescription:
+    """The robot a run's backend spec names (none: ``nico-right``)."""
+    return load_robot(spec.robot or "nico-right")
+
+
 def _meta(spec: BackendSpec, screen, extra: dict) -> dict:
-    robot = load_robot("nico-right")  # the one robot the backends run so far
+    robot = spec_robot(spec)
     size = getattr(screen, "size_mm", None)
     res = list(screen.resolution_px)
     return {
-        "robot": "NICO right arm (jaxcal mjcf/nico/nico_right_arm.xml)",
-        "mjcf_sha256": file_sha256(NICO_ARM_XML),
+        "robot": f"{robot.summary or robot.name} ({robot.model_path.name})",
+        "mjcf_sha256": file_sha256(robot.model_path),
         # the robot's description: its name and the hash of its files (a resume must match)
         "robot_name": robot.name,
         "robot_sha256": robot.sha256,
+        "robot_ref": robot_ref(robot),
         "resolution_px": res,
         "pixel_pitch_mm": None if not size else [size[0] / res[0], size[1] / res[1]],
         "backend": spec.backend,
@@ -106,17 +112,18 @@ def run_session(
             header = {"kind": "start", "meta": meta, "config": config.to_dict()}
             journal.append(header, durable=True)
         io = JournaledIO(backend.arm, backend.screen, journal, reenact=backend.reenact)
+        robot = spec_robot(spec).model()
         recorder, own = None, None
         if isinstance(record, Recording):  # one phase of the caller's recording
-            recorder = record.phase(phase, load_nico())
+            recorder = record.phase(phase, robot)
         elif record:
             rid = json.loads(folder.run_file.read_text()).get("recording_id")
             own = Recording(folder.recording, rid or recording_id(out.name), (phase,))
-            recorder = own.phase(phase, load_nico())
+            recorder = own.phase(phase, robot)
         try:
             cal = Calibration(
                 io,
-                load_nico(),
+                robot,
                 config,
                 meta,
                 screen_guess=backend.screen_guess,

@@ -58,6 +58,11 @@ class TrainingData:
         return None if self.dataset is None else self.dataset.meta.get("robot_name")
 
     @property
+    def robot_ref(self) -> str | None:
+        """How the run's metadata refers to its robot (a shipped name or a description path)."""
+        return None if self.dataset is None else self.dataset.meta.get("robot_ref")
+
+    @property
     def sha256(self) -> str:
         h = hashlib.sha256()
         for a in (self.px, self.c_s):
@@ -176,7 +181,7 @@ def save_trained(path, model, report: dict, data: TrainingData) -> Path:
         hyper=report.get("hyper"),
         data_sha256=data.sha256,
         domain=data.domain,
-        extra={"training": report},
+        extra={"training": report, "robot_ref": data.robot_ref},
         robot_sha256=data.robot_sha256,
         robot=data.robot_name,
     )

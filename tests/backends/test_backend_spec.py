@@ -37,7 +37,7 @@ def test_bad_specs_name_the_problem_and_the_choices():
         BackendSpec.from_dict({"backend": "dynamixel", "baud": 1_000_000})
     with pytest.raises(InvalidValueError, match="valid choices.*twin"):
         check_spec(BackendSpec("gazebo"))
-    with pytest.raises(InvalidValueError, match="--port .*; --config .*; --touch"):
+    with pytest.raises(InvalidValueError, match="--port .*; --touch"):
         check_spec(BackendSpec("dynamixel"))
     with pytest.raises(InvalidValueError, match="only the twin backend has sessions"):
         check_spec(BackendSpec("dynamixel", session=2))

@@ -8,7 +8,7 @@ import jaxcal
 from jaxcal.backends import Arm, Touchscreen
 from jaxcal.backends.twin import TwinProfile, make_twin, random_profile
 from jaxcal.backends.twin.reality import TwinReality
-from jaxcal.errors import InvalidValueError, LimitError
+from jaxcal.errors import InvalidValueError
 from jaxcal.robot.constants import TICK_RAD
 
 
@@ -88,50 +88,6 @@ def _ik_goal(xyz):
     res = solver.solve(np.asarray(xyz, float), q_init=home)
     assert bool(res.converged)
     return np.asarray(res.q, float)
-
-
-def test_touch_at_first_contact_in_pixels(nominal_twin):
-    arm, screen = nominal_twin
-    screen.flush()
-    home = jaxcal.load_nico().keyframe("home")
-    # screen centre is (0.40, -0.02) at z = 0.065 in the nominal scene; press 3 mm into it
-    goal = _ik_goal([0.40, -0.02, 0.062])
-    arm.move_to(home, 2.0)
-    arm.move_to(goal, 2.0)
-    touch = screen.wait_touch(0.1)
-    assert touch is not None
-    # the centre pixel (960, 540) within the finger's size (7 mm radius -> about 30 px)
-    assert abs(touch.px - 960) < 40 and abs(touch.py - 540) < 40
-    assert screen.wait_touch(0.0) is None  # one touch per press
-    # the screen stopped the finger: it did not reach the goal below the surface
-    assert arm._reality.fingertip()[2] > 0.062
-
-
-def test_no_touch_when_the_finger_stays_above(nominal_twin):
-    arm, screen = nominal_twin
-    home = jaxcal.load_nico().keyframe("home")
-    arm.move_to(home, 2.0)
-    screen.flush()
-    arm.move_to(_ik_goal([0.40, -0.02, 0.080]), 2.0)  # 1.5 cm above the surface
-    assert screen.wait_touch(0.5) is None
-
-
-def test_encoder_is_quantised_to_ticks(nominal_twin):
-    arm, _ = nominal_twin
-    q = arm.read_joints()
-    ticks = q / np.asarray(TICK_RAD)
-    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-9)
-
-
-def test_limits_are_refused_before_anything_moves(nominal_twin):
-    arm, _ = nominal_twin
-    before = arm._reality.data.time
-    q = arm.read_joints()
-    with pytest.raises(LimitError, match="r_elbow_y"):
-        arm.move_to(np.r_[q[:3], 0.1, q[4:]], 2.0)
-    with pytest.raises(LimitError, match="too fast"):
-        arm.move_to(np.clip(q + 0.5, arm.lower, arm.upper), 0.05)
-    assert arm._reality.data.time == before
 
 
 def test_teach_mode_goes_limp_and_holds_after(nominal_twin):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.touch_step import touch_step
 
 import jaxcal
 from jaxcal.backends.dynamixel import DynamixelArm, ServoModel
@@ -65,24 +66,10 @@ def goals():
     return q[: len(POINTS)], q[len(POINTS) :]
 
 
-def _step(arm, screen, goals):
-    """A short calibration step: for each target, above it, then down onto it (2-s moves), then
-    the touch and the joints."""
-    targets, above = goals
-    screen.flush()
-    touches, joints = [], []
-    for q_target, q_above in zip(targets, above):
-        arm.move_to(q_above, 2.0)
-        arm.move_to(q_target, 2.0)
-        touches.append(screen.wait_touch(2.0))
-        joints.append(arm.read_joints())
-    return touches, np.array(joints)
-
-
 @pytest.fixture(scope="module")
 def in_process(goals):
     arm, screen = make_twin(default_profile(), seed=SEED)
-    touches, joints = _step(arm, screen, goals)
+    touches, joints = touch_step(arm, screen, goals)
     assert all(t is not None for t in touches), touches  # every target touches the screen
     return touches, joints, arm.sim_time
 
@@ -93,7 +80,7 @@ def test_step_over_the_bus_and_the_event_stream_matches_the_in_process_twin(goal
         with DynamixelArm(server.serial_port, protocol=1.0, **DRIVER) as arm:
             screen = server.touchscreen()
             try:
-                touches, joints = _step(arm, screen, goals)
+                touches, joints = touch_step(arm, screen, goals)
                 stats = screen.stats
             finally:
                 screen.close()
@@ -141,7 +128,7 @@ def test_slow_physics_does_not_hold_up_the_bus(goals, monkeypatch):
 
     sub = tuple(g[:2] for g in goals)  # two targets: four slow moves
     arm, screen = make_twin(default_profile(), seed=SEED)
-    ref_touches, ref_joints = _step(arm, screen, sub)
+    ref_touches, ref_joints = touch_step(arm, screen, sub)
     ref_time = arm.sim_time
     tests_dir = str(Path(__file__).resolve().parents[1])  # the bus process unpickles SlowTwinServos
     monkeypatch.setenv(
@@ -154,7 +141,7 @@ def test_slow_physics_does_not_hold_up_the_bus(goals, monkeypatch):
             _record_polls(arm, seen)
             screen = server.touchscreen()
             try:
-                touches, joints = _step(arm, screen, sub)
+                touches, joints = touch_step(arm, screen, sub)
             finally:
                 screen.close()
         sent, sim_time = server.touch_log(), server.sim_time()

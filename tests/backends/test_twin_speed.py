@@ -2,15 +2,17 @@
 loop, the deadband control in place, contacts scanned only when there are any, screen moves
 checked only once armed) against a plain reference: each time step on its own, by the control
 law's formula, ramps checked every 0.05 s, every contact looked at in Python, and the MJCF's
-contact pairs in full (no ``UNREACHABLE_FROM_TABLE`` exclusion). Both twins get the same
+contact pairs in full (no ``[twin] unreachable_from_table`` exclusion). Both twins get the same
 commands and must give the same touches (pixels and times equal, touch-down joints within
 1e-9 rad) and end in the same state."""
+
+import dataclasses
 
 import mujoco
 import numpy as np
 import pytest
 
-from jaxcal.backends.twin import default_profile, scene
+from jaxcal.backends.twin import TwinProfile, default_profile
 from jaxcal.backends.twin.reality import DEBOUNCE_S, MoveReport, TwinReality
 
 #: two recorded 2-s goals of the real NICO (rows 0 and 60 of nico-2d-calibration) and poses 3 cm
@@ -81,9 +83,11 @@ class Reference(TwinReality):
 
 def _pair(profile, monkeypatch):
     fast = TwinReality(profile, seed=3)
-    with monkeypatch.context() as mp:
-        mp.setattr(scene, "UNREACHABLE_FROM_TABLE", ())
-        ref = Reference(profile, seed=3)
+    robot = profile.robot  # the same arm with every contact pair computed
+    every_pair = dataclasses.replace(robot.twin, unreachable_from_table=())
+    ref = Reference(
+        TwinProfile(profile.values, dataclasses.replace(robot, twin=every_pair)), seed=3
+    )
     assert fast.model.nexclude == 2 and ref.model.nexclude == 0
     return fast, ref
 
@@ -158,15 +162,18 @@ def test_goals_in_odd_chunks_of_time_as_the_plain_loop(monkeypatch):
 def test_bodies_left_out_of_table_contacts_never_come_near_it(seed):
     """The exclusion changes no contact: at any joint angles within the limits and any body
     offsets of a profile (<= 0.02 m a coordinate, here the worst), the lowest point of every
-    geom of ``UNREACHABLE_FROM_TABLE`` stays 0.1 m above the table's top."""
+    geom of the description's ``[twin] unreachable_from_table`` stays 0.1 m above the table's
+    top."""
     rng = np.random.default_rng(seed)
-    worst = {b: [float(x) for x in rng.uniform(-0.02, 0.02, 2)] + [-0.02] for b in scene.BODIES}
-    m = TwinReality._build(default_profile().replace(geometry={"body_offset_m": worst}))
+    profile = default_profile()
+    twin = profile.robot.twin
+    worst = {b: [float(x) for x in rng.uniform(-0.02, 0.02, 2)] + [-0.02] for b in twin.bodies}
+    m = TwinReality._build(profile.replace(geometry={"body_offset_m": worst}))
     d = mujoco.MjData(m)
     table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
     top = m.geom_pos[table][2] + m.geom_size[table][2]
     bodies = [
-        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in scene.UNREACHABLE_FROM_TABLE
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in twin.unreachable_from_table
     ]
     geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
     assert len(geoms) == 2 and all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms)

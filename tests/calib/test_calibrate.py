@@ -423,7 +423,7 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     points = np.array([[x, y, z] for x in np.arange(0.26, 0.40, 0.02) for y in (-0.05, 0.0)])
     q_plain, _ = cal.reach.solve(points)
     q, res = cal.reach.solve_glass(points)
-    low = cal.cfg.min_clearance_m
+    low = cal.reach.min_clearance_m  # the robot's, as the config leaves it None
     plain_ok = hand_clearance(robot, q_plain) >= low
     assert not plain_ok.all()  # the case exists here (else this test shows nothing)
     assert np.all(hand_clearance(robot, q) >= low)

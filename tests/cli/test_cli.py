@@ -60,7 +60,8 @@ def test_user_errors_are_one_line_and_nothing_is_left_behind(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["calibrate", "--backend", "dynamixel", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert all(f"--{k}" in err for k in ("port", "config", "touch")) and "Traceback" not in err
+    assert all(f"--{k}" in err for k in ("port", "touch")) and "Traceback" not in err
+    assert "--config" not in err  # optional: the robot description's servo table
     assert not out.exists()
     bad = tmp_path / "bad.toml"
     bad.write_text("[screen\n")

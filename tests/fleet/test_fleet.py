@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxcal.backends.twin.profile import random_profile
+from jaxcal.backends.twin.random_profile import random_profile
 from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
 from jaxcal.fleet.synth import (
@@ -162,8 +162,11 @@ print(json.dumps({{"devices": mesh.devices.size, "processes": jax.process_count(
 """
     run = subprocess.run(
         [sys.executable, "-c", script, str(tmp_path / "batch.npz")],
-        capture_output=True, text=True, env=env, timeout=900,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     got = json.loads(run.stdout.strip().splitlines()[-1])
     assert got["devices"] == 8 and got["processes"] == 1 and got["shards"] == 8

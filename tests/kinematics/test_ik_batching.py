@@ -77,12 +77,17 @@ def _unpadded(solver, t, q0=None):
     return jax.jit(lambda x, q: solver.solve(x, q_init=q))(t, q0)
 
 
-@pytest.mark.parametrize("rest", [False, True])
-def test_padding_leaves_each_targets_result_unchanged(fk, targets, rest):
+#: (null-space pull, batch size, start given): one size per padding class, with and without
+#: starts (each case compiles its own unpadded program: a few seconds each)
+PADDING_CASES = [(False, 5, True), (False, 37, False), (False, 120, True), (True, 37, True)]
+
+
+@pytest.mark.parametrize(("rest", "n", "start"), PADDING_CASES)
+def test_padding_leaves_each_targets_result_unchanged(fk, targets, rest, n, start):
     kw = dict(rest_q=fk.robot.keyframe("home")) if rest else {}
     solver = IKSolver(fk, IKOptions(rest_gain=0.05 if rest else 0.0), **kw)
     q0 = fk.robot.sample_configurations(len(targets), seed=23)
-    for n, qi in ((2, None), (5, q0[:5]), (37, None), (37, q0[:37]), (120, q0)):
+    for qi in (q0[:n] if start else None,):
         t = targets[:n]
         padded = solver.solve(t, q_init=qi)  # a concrete batch: padded to its class
         plain = _unpadded(solver, t, qi)

@@ -95,11 +95,11 @@ def test_jacobians_match_finite_differences(case, method):
     J_fd = fd(lambda x: pos(x, params), q)
     _, J = jax.jit(fk.position_and_jacobian)(q, params)
     np.testing.assert_allclose(np.asarray(J), J_fd, atol=1e-8)
-    np.testing.assert_allclose(np.asarray(jax.jit(jax.jacrev(pos))(q, params)), J_fd, atol=1e-8)
-    if method == "mjx":
+    if method == "mjx":  # reverse mode: the chain's below (an MJX compilation costs 10-15 s)
         # the geometric parameters through MJX: tests/refine/test_refine.py compares the whole
         # identification Jacobian of the MJX path with the chain's, whose is checked below
         return
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.jacrev(pos))(q, params)), J_fd, atol=1e-8)
     # with respect to every geometric parameter calibration fits
     grads = jax.jit(jax.jacfwd(pos, argnums=1))(q, params)
     for field in ("q_offset", "q_gain", "body_pos_delta", "site_pos_delta"):

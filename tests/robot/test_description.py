@@ -2,8 +2,10 @@
 refused with its path in the file and the valid choices."""
 
 import re
+import warnings
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from conftest import require_shared
@@ -11,10 +13,11 @@ from conftest import require_shared
 from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
 from jaxcal.errors import InvalidValueError, ModelError, NameNotFoundError
-from jaxcal.kinematics.reach import CLEARANCE_GEOMS, PAD_GEOM
+from jaxcal.kinematics.reach import CLEARANCE_GEOMS, MIN_CLEARANCE_M, PAD_GEOM
 from jaxcal.paths import shared_path
 from jaxcal.refine.groups import priors_of
 from jaxcal.robot import constants as C
+from jaxcal.robot.assembly import MissingMeshWarning
 from jaxcal.robot.description import SHIPPED, load_robot, robot_names
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
@@ -33,8 +36,11 @@ def test_nico_right_as_data_gives_todays_numbers():
     np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
     assert d.tool.site == C.FINGERTIP_SITE and d.tool.pad_geom == PAD_GEOM
     assert d.tool.clearance_geoms == CLEARANCE_GEOMS
-    assert d.tool.min_clearance_m == CalibrationConfig().min_clearance_m
-    assert d.height_grid == CalibrationConfig().grid_shape
+    assert d.tool.min_clearance_m == MIN_CLEARANCE_M  # the procedure's, unless set in its config
+    assert CalibrationConfig().min_clearance_m is None
+    assert d.height_grid == (4, 9)  # the paper's; the procedure's unless set in its config
+    assert CalibrationConfig().grid_shape is None
+    assert d.search_block_m == 0.005 and CalibrationConfig().search_block_m is None
     assert (d.protocol, d.ticks_per_rev) == (1.0, C.TICKS_PER_REV)
     frame, ours = nominal_screen_frame(d), nominal_screen_frame()
     np.testing.assert_array_equal(frame.origin, ours.origin)
@@ -70,10 +76,40 @@ def test_nico_right_as_data_gives_todays_numbers():
 
 
 def test_the_shipped_robots_are_listed_by_name_and_on_the_command_line(capsys):
-    assert robot_names() == sorted(SHIPPED) and "nico-right" in robot_names()
-    assert cli(["robots"]) == 0
+    assert robot_names() == ["nico-left", "nico-right", "wx250s"] == sorted(SHIPPED)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MissingMeshWarning)  # the WidowX's, tested below
+        assert cli(["robots"]) == 0
     out = capsys.readouterr().out
     assert re.search(r"^nico-right +NICO humanoid's right arm", out, re.M), out
+    assert re.search(r"^wx250s +Trossen WidowX 250", out, re.M), out
+
+
+def test_a_model_without_its_meshes_loads_with_shapes_and_a_warning_naming_the_files(tmp_path):
+    require_shared(shared_path, "robots", "trossen_wx250s", "wx250s.xml")
+    copy = tmp_path / "wx250s.toml"  # a fresh path: loaded (and warned of) here, not cached
+    text = SHIPPED["wx250s"].read_text()
+    copy.write_text(
+        text.replace('"wx250s-twin.toml"', f'"{SHIPPED["wx250s"].parent}/wx250s-twin.toml"')
+    )
+    with pytest.warns(MissingMeshWarning, match=r"wx250s_1_base\.stl.*wx250s_7_gripper\.stl"):
+        d = load_robot(copy)
+    assert d.search_block_m == 0.012  # its servos' deadbands: a descent's lag wanders more
+    m = d.model(scene=True).mj_model
+    shapes = {
+        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g): int(m.geom_type[g])
+        for g in range(m.ngeom)
+    }
+    assert shapes["wx250s/upper_arm_link/wx250s_3_upper_arm"] == mujoco.mjtGeom.mjGEOM_CAPSULE
+    assert shapes["stylus_tip"] == mujoco.mjtGeom.mjGEOM_SPHERE  # the tool the description adds
+    assert mujoco.mjtGeom.mjGEOM_MESH not in shapes.values()
+    # the kinematics are the model's: the stylus's tip at home where the gripper frame puts it
+    dd = mujoco.MjData(m)
+    dd.qpos[:] = m.key_qpos[0]
+    mujoco.mj_kinematics(m, dd)
+    g = dd.body("wx250s/gripper_link")
+    tip = g.xpos + g.xmat.reshape(3, 3) @ np.array(d.tool.pos_m)
+    np.testing.assert_allclose(dd.site("fingertip").xpos, tip, atol=1e-12)
 
 
 def test_the_identity_follows_the_files(tmp_path):
@@ -83,6 +119,7 @@ def test_the_identity_follows_the_files(tmp_path):
     model.write_text(d.model_path.read_text().replace("<compiler", "<!-- copy -->\n<compiler", 1))
     text = NICO.read_text().replace('model = "nico_right_arm.xml"', f'model = "{model}"')
     text = text.replace('scene = "scene.xml"', f'scene = "{d.scene_path}"')
+    text = text.replace('"nico-right-twin.toml"', f'"{d.twin.default_profile}"')
     (tmp_path / "copy.toml").write_text(text)
     assert load_robot(tmp_path / "copy.toml").sha256 != d.sha256
 
@@ -93,6 +130,7 @@ def _with(tmp_path, old: str, new: str) -> Path:
     text = NICO.read_text()
     text = text.replace('model = "nico_right_arm.xml"', f'model = "{d.model_path}"')
     text = text.replace('scene = "scene.xml"', f'scene = "{d.scene_path}"')
+    text = text.replace('"nico-right-twin.toml"', f'"{d.twin.default_profile}"')
     assert old in text, old
     path = tmp_path / "robot.toml"
     path.write_text(text.replace(old, new, 1))
@@ -128,6 +166,13 @@ def _with(tmp_path, old: str, new: str) -> Path:
             r"servos.joints.r_arm_x: r_arm_x: angle_limit \(70.0, -5.0\) not \[lo<hi\]",
         ),
         ("schema = 1", "schema = 2", InvalidValueError, r"schema 2 is not supported"),
+        (
+            "min_clearance_m = 0.004",
+            "min_clearance_m = 0.004\npos_m = [0.0, 0.0, 0.0]",
+            InvalidValueError,
+            r"tool.pos_m places a tool the model lacks: it needs tool.body",
+        ),
+        ('finger_body = "right_index"', 'finger_body = "right_thumb"', NameNotFoundError, "thumb"),
         ("height_grid = [4, 9]", "height_grid = [4]", InvalidValueError, r"needs 2 values"),
         (
             "direction = -1",
@@ -145,7 +190,10 @@ def test_a_wrong_description_names_the_problem_and_the_choices(tmp_path, old, ne
 
 
 def test_a_missing_robot_or_model_is_a_clear_error(tmp_path):
-    with pytest.raises(InvalidValueError, match="no robot 'nico-middle': give one of nico-right"):
+    with pytest.raises(
+        InvalidValueError,
+        match="no robot 'nico-middle': give one of nico-left, nico-right, wx250s or",
+    ):
         load_robot("nico-middle")
     gone = tmp_path / "gone.toml"
     gone.write_text(NICO.read_text())  # its model, nico_right_arm.xml, is not beside it

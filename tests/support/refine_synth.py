@@ -48,7 +48,13 @@ def _ik(model: TouchModel) -> IKSolver:
 
 
 def synthetic_touches(
-    model: TouchModel, theta: dict, n: int, noise_px=0.0, seed: int = 1, height_sd_m=0.0
+    model: TouchModel,
+    theta: dict,
+    n: int,
+    noise_px=0.0,
+    seed: int = 1,
+    height_sd_m=0.0,
+    xy_box=((0.30, 0.46), (-0.20, 0.08)),
 ):
     """``n`` touches at well-spread points of the true glass: read-back joints that put the
     true pad on the glass (IK on the true kinematics) and the true screen's pixels there, with
@@ -56,10 +62,12 @@ def synthetic_touches(
     ``N(0, height_sd_m)`` off its resting height along the glass's normal (what the residuals'
     plane term takes as its noise). The goals the servos stopped near are 0.3 deg (sd) from
     the read-backs; the true joint angle sits ``theta['servo_blend']`` of the way from the
-    read-back to the goal."""
+    read-back to the goal. ``xy_box``: ((x lo, x hi), (y lo, y hi)) [m] where the points lie
+    (default: NICO's right arm's reach on its screen)."""
     rng = np.random.default_rng(seed)
     frame = model.screen_frame(theta)
-    xy = np.c_[rng.uniform(0.30, 0.46, 4 * n), rng.uniform(-0.20, 0.08, 4 * n)]
+    (x0, x1), (y0, y1) = xy_box
+    xy = np.c_[rng.uniform(x0, x1, 4 * n), rng.uniform(y0, y1, 4 * n)]
     # points of the true glass plane with these x, y, the pad's centre one radius above
     n_up = frame.normal
     z = frame.origin[2] - ((xy - frame.origin[:2]) @ n_up[:2]) / n_up[2]

@@ -7,7 +7,11 @@ return level and the return delay (2 us per unit); unknown ids stay silent, and 
 read an absent servo silences the ones after it (each waits for the previous reply); a corrupted
 instruction gets a checksum (P1.0) or CRC (P2.0) error status; goals outside the angle limits are
 clamped (P1.0: angle-limit error bit); overload / overheating cut the torque (alarm shutdown);
-on P2.0 the EEPROM (addresses < 64) refuses writes while torque is on.
+on P2.0 the EEPROM (addresses < 64) refuses writes while torque is on, a servo whose Drive_Mode
+bit 0 is set turns the other way (the model sees shaft ticks, turned about the centre), and a
+servo whose Secondary_ID is another's executes that one's writes without answering (a WidowX's
+shadow servos; see ``mounting``). A model's optional ``eeprom(id)`` gives the register values
+(by name) a servo powers on with.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ _P2_DEFAULTS = (
     (8, 1, 3),
     (9, 1, 250),
     (11, 1, 3),
+    (12, 1, 255),
     (31, 1, 80),
     (32, 2, 160),
     (34, 2, 95),
@@ -117,6 +122,7 @@ class BusServer:
         self.forced_bits: dict[int, int] = {}
         self.angle_error: set[int] = set()
         self.mem: dict[int, bytearray] = {}
+        eeprom = getattr(servos, "eeprom", None)
         for i in servos.ids():
             mem = bytearray(self.table.size)
             for addr, size, value in _P1_DEFAULTS if self.protocol == 1.0 else _P2_DEFAULTS:
@@ -124,10 +130,12 @@ class BusServer:
             self.mem[i] = mem
             self._set(i, self.table.model_number, servos.model_number(i))
             self._set(i, self.table.id, i)
+            for name, value in (eeprom(i) if eeprom else {}).items():  # as the arm is mounted
+                self._set(i, getattr(self.table, name), value)
             present = self._present(i)
             self._set(i, self.table.goal_position, present)
             servos.set_torque(i, False)
-            servos.set_goal(i, present, math.inf)
+            servos.set_goal(i, self._physical(i, present), math.inf)
         self._last = time.perf_counter()
 
     # -- registers ------------------------------------------------------------------------------
@@ -137,8 +145,23 @@ class BusServer:
     def get(self, i: int, reg: ct.Register, signed: bool = False) -> int:
         return ct.from_bytes(self.mem[i][reg.address : reg.end], signed)
 
+    def _physical(self, i: int, ticks: float) -> float:
+        """Servo ``i``'s register ticks -> its shaft's (or back): turned about the centre where
+        its Drive_Mode is reverse (P2.0)."""
+        reg = self.table.drive_mode
+        if reg is not None and self.get(i, reg) & 1:
+            return TICKS_PER_REV - ticks
+        return ticks
+
+    def followers(self, i: int) -> list[int]:
+        """The servos whose Secondary_ID is ``i`` (P2.0): they execute the writes to ``i``."""
+        reg = self.table.secondary_id
+        if reg is None:
+            return []
+        return [k for k in self.mem if k != i and self.get(k, reg) == i]
+
     def _present(self, i: int) -> int:
-        return int(min(max(round(self.servos.present(i)), 0), MAX_TICK))
+        return int(min(max(round(self._physical(i, self.servos.present(i))), 0), MAX_TICK))
 
     def faults(self, i: int) -> int:
         return int(self.servos.error_bits(i)) | self.forced_bits.get(i, 0)
@@ -195,7 +218,7 @@ class BusServer:
             units = self.get(i, t.goal_speed)
             rpm = units * t.speed_rpm_per_unit
             speed = rpm / 60.0 * TICKS_PER_REV if units else math.inf
-            self.servos.set_goal(i, clamped, speed)
+            self.servos.set_goal(i, self._physical(i, clamped), speed)
         return 0
 
     # -- packets --------------------------------------------------------------------------------
@@ -272,6 +295,8 @@ class BusServer:
         if f.instruction == pk.WRITE and len(p) > (1 if p1 else 2):
             addr, data = (p[0], p[1:]) if p1 else (p[0] | p[1] << 8, p[2:])
             number = self.write(i, addr, data)
+            for k in self.followers(i):  # they execute it and stay silent
+                self.write(k, addr, data)
             self.refresh(i)
             if p1:
                 return self._reply(i, error=ct.P1_ERR_RANGE if number else 0)
@@ -285,8 +310,9 @@ class BusServer:
             start, size = ct.from_bytes(p[:w]), ct.from_bytes(p[w : 2 * w])
             body = p[2 * w :]
             for k in range(0, len(body) - size, size + 1):
-                if body[k] in self.mem:
-                    self.write(body[k], start, body[k + 1 : k + 1 + size])
+                for i in [body[k], *self.followers(body[k])]:
+                    if i in self.mem:
+                        self.write(i, start, body[k + 1 : k + 1 + size])
             return b""
         if f.instruction == pk.WRITE and len(p) > w:
             for i in self.mem:

@@ -65,6 +65,8 @@ class ControlTable:
     shutdown: Register  # alarm shutdown (which hardware errors turn torque off)
     operating_mode: Register | None  # P2.0 only (3 = position control)
     hardware_error: Register | None  # P2.0 only
+    drive_mode: Register | None  # P2.0 only (bit 0: reverse)
+    secondary_id: Register | None  # P2.0 only (follow this id's writes; 255: none)
     speed_rpm_per_unit: float
     speed_max_units: int
 
@@ -129,6 +131,8 @@ P1_TABLE = ControlTable(
     moving=_r("moving", 46, 1),
     operating_mode=None,
     hardware_error=None,
+    drive_mode=None,
+    secondary_id=None,
     speed_rpm_per_unit=0.114,
     speed_max_units=1023,
 )
@@ -144,7 +148,9 @@ P2_TABLE = ControlTable(
     id=_r("id", 7, 1),
     baud_rate=_r("baud_rate", 8, 1),
     return_delay=_r("return_delay", 9, 1),  # 2 us per unit
+    drive_mode=_r("drive_mode", 10, 1),
     operating_mode=_r("operating_mode", 11, 1),
+    secondary_id=_r("secondary_id", 12, 1),
     max_position=_r("max_position_limit", 48, 4),
     min_position=_r("min_position_limit", 52, 4),
     shutdown=_r("shutdown", 63, 1),

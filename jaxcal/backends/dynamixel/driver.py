@@ -1,7 +1,7 @@
-"""``DynamixelArm``: NICO's arm on a Dynamixel bus, through the real ``dynamixel_sdk``.
+"""``DynamixelArm``: an arm on a Dynamixel bus, through the real ``dynamixel_sdk``.
 
-Frames and units: joint angles [rad] in the config's joint order (``JOINT_NAMES`` by default),
-raw goals/positions in ticks (see ``motor_config``), speeds in [rad/s] at the joint.
+Frames and units: joint angles [rad] in the servo table's joint order (the robot description's),
+raw goals/positions in ticks (see :mod:`jaxcal.robot.motor`), speeds in [rad/s] at the joint.
 
 Behaviour worth knowing:
 
@@ -38,13 +38,9 @@ import numpy as np
 from jaxcal.backends.base import Arm
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel.client import DxlClient, ServoError, log
+from jaxcal.backends.dynamixel.mounting import disagreements, mounting_errors
 from jaxcal.errors import HardwareError, InvalidValueError
-from jaxcal.robot.constants import (
-    JOINT_LOWER_RAD,
-    JOINT_NAMES,
-    JOINT_UPPER_RAD,
-    MAX_JOINT_SPEED_RAD_S,
-)
+from jaxcal.robot.description import RobotDescription, load_robot
 from jaxcal.robot.motor import MAX_TICK
 from jaxcal.robot.servo_models import expected_model_number
 from jaxcal.robot.servo_table import MotorConfig
@@ -65,46 +61,52 @@ class ServoState:
     temperature_c: np.ndarray
 
 
-def _as_config(config) -> MotorConfig:
+def _as_config(config, robot: RobotDescription) -> MotorConfig:
     if config is None:
-        return MotorConfig.default()
+        return MotorConfig.from_description(robot)
     if isinstance(config, MotorConfig):
         return config
     if isinstance(config, str | os.PathLike):
-        return MotorConfig.from_json(config)
+        return MotorConfig.from_json(config, robot.joint_names)
     raise InvalidValueError(f"config must be a MotorConfig, a path or None, got {type(config)}")
 
 
-def _default(values, joints, what: str) -> np.ndarray:
-    missing = [j for j in joints if j not in JOINT_NAMES]
+def _default(values, robot: RobotDescription, joints, what: str) -> np.ndarray:
+    missing = [j for j in joints if j not in robot.joint_names]
     if missing:
-        raise InvalidValueError(f"no default {what} for {missing}; pass {what} explicitly")
-    return np.array([values[JOINT_NAMES.index(j)] for j in joints], dtype=float)
+        raise InvalidValueError(
+            f"no default {what} for {missing}: robot {robot.name!r} has the joints "
+            f"{list(robot.joint_names)}; pass {what} explicitly"
+        )
+    return np.array([values[robot.joint_names.index(j)] for j in joints], dtype=float)
 
 
 class DynamixelArm(Arm):
-    """NICO's arm on a Dynamixel bus.
+    """An arm on a Dynamixel bus.
 
     Args:
         port: serial device of the bus (``/dev/ttyUSB0``, or a virtual bus's pty).
-        config: a MotorConfig, the path of a NICO JSON config, or None (NICO's right arm from
-            ``jaxcal.robot.constants``).
-        protocol: 1.0 (NICO's MX servos) or 2.0.
+        config: a MotorConfig, the path of a NICO JSON config, or None (the robot's servo
+            table).
+        protocol: 1.0 (NICO's MX servos) or 2.0 (X series); default: the robot's.
         baudrate: [bit/s].
-        lower, upper: joint limits [rad] (default: ``JOINT_LOWER_RAD/UPPER_RAD``); always
-            intersected with the config's angle limits converted to joint space.
-        max_speed: joint speed limits [rad/s] (default ``MAX_JOINT_SPEED_RAD_S``).
+        lower, upper: joint limits [rad] (default: the robot's model's); always intersected
+            with the config's angle limits converted to joint space.
+        max_speed: joint speed limits [rad/s] (default: the robot's ``max_speed_rad_s``).
         tolerance_ticks: a joint within this many ticks of its goal has arrived.
         poll_interval_s, settle_s, timeout_margin_s: see the module docstring [s].
         retries: extra attempts of failed idempotent calls.
         return_delay_us: servo return delay to set at open [us] (2 us steps), None = leave it.
+        robot: the arm's description (a shipped name or a path; default ``nico-right``).
+        shadow_tolerance_ticks: a shadow servo that reads more than this off its primary is a
+            fault (a slipped horn, a stripped gear, a shadow that stopped following).
     """
 
     def __init__(
         self,
         port: str,
         config: MotorConfig | str | os.PathLike | None = None,
-        protocol: float = 1.0,
+        protocol: float | None = None,
         baudrate: int = 1_000_000,
         *,
         lower=None,
@@ -116,17 +118,31 @@ class DynamixelArm(Arm):
         timeout_margin_s: float = 1.0,
         retries: int = 3,
         return_delay_us: int | None = 0,
+        robot: RobotDescription | str | None = None,
+        shadow_tolerance_ticks: int = 20,
     ):
-        self.config = _as_config(config)
+        robot = robot if isinstance(robot, RobotDescription) else load_robot(robot or "nico-right")
+        self.robot = robot
+        protocol = float(robot.protocol if protocol is None else protocol)
+        self.config = _as_config(config, robot)
+        todo = [
+            f"servos.joints.{m.joint}: {', '.join(m.todo)}" for m in self.config.motors if m.todo
+        ]
+        if todo:
+            raise InvalidValueError(
+                f"the servo table of robot {robot.name!r} ({self.config.source}) still has "
+                f"TODOs: {'; '.join(todo)}. Fill them in from the arm's servos and delete each "
+                "todo list (see docs/new_robot.md); the twin needs none of them"
+            )
         self.table = ct.table_for(protocol)
         joints = self.config.joints
         for m in self.config.motors:  # a type that cannot speak this protocol fails here
             expected_model_number(m.type, protocol)
-        lo = _default(JOINT_LOWER_RAD, joints, "lower") if lower is None else lower
-        hi = _default(JOINT_UPPER_RAD, joints, "upper") if upper is None else upper
-        speed = (
-            _default(MAX_JOINT_SPEED_RAD_S, joints, "max_speed") if max_speed is None else max_speed
-        )
+        model = robot.model()
+        lo = _default(model.lower, robot, joints, "lower") if lower is None else lower
+        hi = _default(model.upper, robot, joints, "upper") if upper is None else upper
+        speed = robot.max_speed_rad_s
+        speed = _default(speed, robot, joints, "max_speed") if max_speed is None else max_speed
         lo, hi = self.config.within_limits(lo, hi)
         if np.any(lo > hi):
             raise InvalidValueError(
@@ -139,9 +155,11 @@ class DynamixelArm(Arm):
         self.poll_interval_s = float(poll_interval_s)
         self.settle_s = float(settle_s)
         self.timeout_margin_s = float(timeout_margin_s)
-        self.bus = DxlClient(
-            port, protocol, baudrate, retries, {m.id: m.joint for m in self.config.motors}
-        )
+        self.shadow_tolerance_ticks = int(shadow_tolerance_ticks)
+        self._shadows = {sid: m for m in self.config.motors for sid, _ in m.shadows}
+        names = {m.id: m.joint for m in self.config.motors}
+        names.update({sid: f"{m.joint} shadow" for sid, m in self._shadows.items()})
+        self.bus = DxlClient(port, protocol, baudrate, retries, names)
         self._last_ticks = None  # the present positions last read [ticks]
         self.bus.open()
         try:
@@ -153,39 +171,49 @@ class DynamixelArm(Arm):
     # -- opening --------------------------------------------------------------------------------
     def _setup(self, return_delay_us: int | None) -> None:
         t, bus, torque = self.table, self.bus, []
-        for m in self.config.motors:
-            bus.ping(m.id)
-            self._ensure_status_return(m.id)
-            number = bus.read(m.id, t.model_number)
-            expected = expected_model_number(m.type, self.protocol)
+        servos = [(m.id, m.type) for m in self.config.motors]
+        servos += [(sid, m.type) for sid, m in self._shadows.items()]  # a shadow: its primary's
+        for dxl_id, kind in servos:
+            bus.ping(dxl_id)
+            self._ensure_status_return(dxl_id)
+            number = bus.read(dxl_id, t.model_number)
+            expected = expected_model_number(kind, self.protocol)
             if expected is None:
-                log.info("%s: %s answers model number %d (accepted)", bus.who(m.id), m.type, number)
+                log.info("%s: %s answers model number %d (accepted)", bus.who(dxl_id), kind, number)
             elif number != expected:
                 raise HardwareError(
-                    f"{bus.who(m.id)} answers model number {number} ({ct.model_name(number)}), "
-                    f"but the config ({self.config.source}) says {m.type}, model number "
+                    f"{bus.who(dxl_id)} answers model number {number} ({ct.model_name(number)}), "
+                    f"but the config ({self.config.source}) says {kind}, model number "
                     f"{expected} on Protocol {self.protocol}"
                 )
-            torque_on = bool(bus.read(m.id, t.torque_enable))
+            torque_on = bool(bus.read(dxl_id, t.torque_enable))
             torque.append(torque_on)
             if t.operating_mode is not None:
-                mode = bus.read(m.id, t.operating_mode)
+                mode = bus.read(dxl_id, t.operating_mode)
                 if mode != ct.P2_POSITION_MODE:
                     raise HardwareError(
-                        f"{bus.who(m.id)} is in operating mode {mode}; jaxcal needs position "
+                        f"{bus.who(dxl_id)} is in operating mode {mode}; jaxcal needs position "
                         f"control (mode {ct.P2_POSITION_MODE})"
                     )
             if return_delay_us is not None:
                 units = min(max(int(return_delay_us) // 2, 0), 254)
-                if bus.read(m.id, t.return_delay) != units:
+                if bus.read(dxl_id, t.return_delay) != units:
                     if self.protocol == 2.0 and torque_on:
                         log.warning(
-                            "%s: torque on, EEPROM locked: return delay left as is", bus.who(m.id)
+                            "%s: torque on, EEPROM locked: return delay left as is", bus.who(dxl_id)
                         )
                     else:
-                        bus.write(m.id, t.return_delay, units)
+                        bus.write(dxl_id, t.return_delay, units)
+        errors = mounting_errors(
+            lambda i, name: bus.read(i, getattr(t, name)), self.config, self.protocol
+        )
+        if errors:
+            raise HardwareError(
+                f"the servos on {bus.who(None)} are not mounted as the servo table "
+                f"({self.config.source}) says: " + "; ".join(errors)
+            )
         self._torque = all(torque)  # one limp servo: the first move_to enables them all
-        self._reader = bus.group_reader(self.config.ids, *t.state_block)
+        self._reader = bus.group_reader((*self.config.ids, *self._shadows), *t.state_block)
 
     def _ensure_status_return(self, dxl_id: int) -> None:
         reg = self.table.status_return_level
@@ -210,20 +238,34 @@ class DynamixelArm(Arm):
         t = self.table
         start, _ = t.state_block
         replies = self._reader.read()
-        rows = []
-        for m in self.config.motors:
-            data = replies[m.id]
+        rows = {}
+        for dxl_id in (*self.config.ids, *self._shadows):
+            data = replies[dxl_id]
             pos = ct.from_bytes(
                 data[t.present_position.address - start :][: t.present_position.size],
                 signed=self.protocol == 2.0,
             )
             if not 0 <= pos <= MAX_TICK:
-                raise HardwareError(f"{self.bus.who(m.id)}: present position {pos} not in 0..4095")
-            rows.append(
-                (pos, data[t.moving.address - start], data[t.present_temperature.address - start])
-            )
-        ticks, moving, temp = (np.array(c) for c in zip(*rows))
+                raise HardwareError(
+                    f"{self.bus.who(dxl_id)}: present position {pos} not in 0..4095"
+                )
+            moving, temp = (data[r.address - start] for r in (t.moving, t.present_temperature))
+            rows[dxl_id] = (pos, moving, temp)
+        ticks, moving, temp = (np.array(c) for c in zip(*(rows[i] for i in self.config.ids)))
         self._last_ticks = ticks.astype(np.int64)
+        if self._shadows:
+            off = disagreements(
+                {i: r[0] for i, r in rows.items()}, self.config, self.shadow_tolerance_ticks
+            )
+            if off:
+                raise ServoError(
+                    f"shadow servos disagree with their primaries: {'; '.join(off.values())} "
+                    f"(more than {self.shadow_tolerance_ticks} ticks): a slipped horn or a "
+                    "stripped gear? "
+                    "The arm holds where it is",
+                    next(iter(off)),
+                    ("shadow disagreement",),
+                )
         return ServoState(ticks.astype(np.int64), moving.astype(bool), temp.astype(float))
 
     def _guard(self, fn):

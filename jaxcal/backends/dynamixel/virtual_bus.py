@@ -32,6 +32,7 @@ from multiprocessing.connection import Connection
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel.bus_server import BusServer, Instruction
 from jaxcal.backends.dynamixel.child import start_child
+from jaxcal.backends.dynamixel.mounting import mounted
 from jaxcal.backends.dynamixel.servos import KinematicServos, ServoModel
 from jaxcal.errors import HardwareError
 from jaxcal.robot.servo_table import MotorConfig
@@ -204,7 +205,8 @@ class VirtualBus:
     ):
         ct.table_for(protocol)
         if servos is None:
-            servos = KinematicServos.from_config(config or MotorConfig.default(), protocol)
+            config = config or MotorConfig.default()
+            servos = mounted(KinematicServos.from_config(config, protocol), config)
         self._args = (servos, float(protocol), float(time_scale), dt_per_packet)
         self._proc = self._conn = None
         self._port: str | None = None
@@ -338,7 +340,8 @@ def serve(
     """Run a virtual bus in this process until Ctrl-C (or ``stop_event.is_set()``, e.g. a
     ``threading.Event``); ``announce`` gets the serial device path (printed by default)."""
     if servos is None:
-        servos = KinematicServos.from_config(config or MotorConfig.default(), protocol)
+        config = config or MotorConfig.default()
+        servos = mounted(KinematicServos.from_config(config, protocol), config)
     bus = PtyBus(BusServer(servos, protocol, time_scale, dt_per_packet))
     try:
         announce(bus.path)

@@ -1,8 +1,12 @@
-"""The twin's hidden truth: a profile of how this NICO deviates from our nominal MJCF.
+"""The twin's hidden truth: a profile of how one arm deviates from its robot description's
+nominal model (default: NICO's right arm).
 
 A profile is a TOML file (schema: ``docs/twin_profile.md``); every key is optional and defaults
 to the nominal robot (no deviation). Unknown keys and out-of-range values are errors that name the
-key and the valid range. Only the twin reads a profile: the calibration code gets an ``Arm`` and a
+key and the valid range. A profile belongs to one robot (:class:`TwinProfile`'s ``robot``): its
+per-joint lists follow the robot's joints, its bodies are the description's ``[twin] bodies``, and
+its nominal servo stiffness, screen place, pitch and resolution come from the robot's model and
+``[screen]``. Only the twin reads a profile: the calibration code gets an ``Arm`` and a
 ``Touchscreen`` and nothing else.
 
 Besides the tables of the schema, a profile may list ``[[screen_move]]`` entries: the screen moves
@@ -13,6 +17,7 @@ the key, so its ``id`` is the one it had before moves existed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import tomllib
@@ -21,42 +26,32 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from jaxcal.backends.twin.moves import ScreenMove, as_moves, draw_move, validate_moves
+from jaxcal.backends.twin.moves import ScreenMove, as_moves, validate_moves
 from jaxcal.errors import InvalidValueError
-from jaxcal.robot.constants import JOINT_NAMES, N_JOINTS
-
-#: Bodies whose origin may be offset (link lengths), in chain order.
-BODIES = (
-    "right_shoulder",
-    "right_collarbone",
-    "right_upper_arm",
-    "right_lower_arm",
-    "right_wrist",
-    "right_palm",
-    "right_index",
-)
+from jaxcal.robot.description import RobotDescription, load_robot
 
 # (section, key) -> (kind, shape, lo, hi, default, unit/help)
-#   kind: "vec" = per-joint list of N_JOINTS, "f" = float, "v3"/"v2" = list of 3/2, "bodies"
+#   kind: "vec" = per-joint list (the robot's joints), "f" = float, "v3"/"v2" = list of 3/2,
+#   "bodies" = a table body = [x, y, z] (the robot's [twin] bodies)
 _SCHEMA: dict[tuple[str, str], tuple] = {
     ("profile", "name"): ("str", None, None, None, "nominal", "free text"),
     ("profile", "description"): ("str", None, None, None, "", "free text"),
     ("profile", "seed"): ("int", None, 0, 2**31 - 1, 0, "seed of the twin's noise"),
-    ("joints", "offset_rad"): ("vec", N_JOINTS, -0.2, 0.2, 0.0, "joint zero offsets [rad]"),
-    ("joints", "gain"): ("vec", N_JOINTS, 0.8, 1.2, 1.0, "joint gains (gear-ratio factors)"),
+    ("joints", "offset_rad"): ("vec", None, -0.2, 0.2, 0.0, "joint zero offsets [rad]"),
+    ("joints", "gain"): ("vec", None, 0.8, 1.2, 1.0, "joint gains (gear-ratio factors)"),
     ("joints", "readback_noise_rad"): (
         "vec",
-        N_JOINTS,
+        None,
         0.0,
         0.02,
         0.0,
         "std of joint read-back noise [rad]",
     ),
-    ("servo", "kp"): ("vec", N_JOINTS, 1.0, 2000.0, None, "servo stiffness [N m/rad]"),
-    ("servo", "damping_ratio"): ("vec", N_JOINTS, 0.05, 5.0, 1.0, "servo damping ratio"),
+    ("servo", "kp"): ("vec", None, 1.0, 2000.0, None, "servo stiffness [N m/rad]"),
+    ("servo", "damping_ratio"): ("vec", None, 0.05, 5.0, 1.0, "servo damping ratio"),
     ("servo", "deadband_rad"): (
         "vec",
-        N_JOINTS,
+        None,
         0.0,
         0.05,
         0.0,
@@ -64,7 +59,7 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
     ),
     ("servo", "margin_rad"): (
         "vec",
-        N_JOINTS,
+        None,
         0.0,
         0.05,
         0.0,
@@ -72,7 +67,7 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
     ),
     ("servo", "overshoot_s"): (
         "vec",
-        N_JOINTS,
+        None,
         0.0,
         0.5,
         0.0,
@@ -115,46 +110,67 @@ _SCHEMA: dict[tuple[str, str], tuple] = {
 #: The profile's list of screen moves (``[[screen_move]]``, :mod:`jaxcal.backends.twin.moves`).
 MOVES = "screen_move"
 
-#: Nominal values that come from the MJCF and the scene (not zero / one).
-NOMINAL_KP = (100.0, 100.0, 100.0, 100.0, 30.0, 30.0)
-NOMINAL_SCREEN_CENTER = (0.40, -0.02, 0.065)
-NOMINAL_PIXEL_PITCH_MM = (0.248, 0.248)
-NOMINAL_RESOLUTION = (1920, 1080)
+
+@functools.lru_cache(maxsize=16)
+def nominal_kp(robot: RobotDescription) -> tuple[float, ...]:
+    """The stiffness [N m/rad] of the position actuator of each of the robot's joints, as its
+    model has it (NICO: 100 for the MX-64s, 30 for the wrists)."""
+    robot_model = robot.model()
+    m = robot_model.mj_model
+    kp = []
+    for name, j in zip(robot.joint_names, robot_model.joint_ids):
+        acts = [a for a in range(m.nu) if m.actuator_trnid[a, 0] == j]
+        if not acts:
+            raise InvalidValueError(f"robot {robot.name!r}: joint {name!r} has no actuator")
+        kp.append(float(m.actuator_gainprm[acts[0], 0]))
+    return tuple(kp)
 
 
-def _default(section: str, key: str):
+def _default(section: str, key: str, robot: RobotDescription):
     kind, n, _, _, default, _ = _SCHEMA[(section, key)]
+    if section == "screen" and key in ("center_m", "pixel_pitch_mm", "resolution_px"):
+        if robot.screen is None:
+            raise InvalidValueError(f"robot {robot.name!r} describes no screen: no twin")
+        values = {
+            "center_m": robot.screen.center_m,
+            "pixel_pitch_mm": robot.screen.pixel_pitch_mm,
+            "resolution_px": robot.screen.resolution_px,
+        }
+        return list(values[key])
     if (section, key) == ("servo", "kp"):
-        return list(NOMINAL_KP)
-    if (section, key) == ("screen", "center_m"):
-        return list(NOMINAL_SCREEN_CENTER)
-    if (section, key) == ("screen", "pixel_pitch_mm"):
-        return list(NOMINAL_PIXEL_PITCH_MM)
-    if (section, key) == ("screen", "resolution_px"):
-        return list(NOMINAL_RESOLUTION)
-    if kind in ("vec", "v3", "v2"):
+        return list(nominal_kp(robot))
+    if kind == "vec":
+        return [default] * robot.n_joints
+    if kind in ("v3", "v2"):
         return [default] * n
     if kind == "bodies":
-        return {b: [0.0, 0.0, 0.0] for b in BODIES}
+        return {b: [0.0, 0.0, 0.0] for b in robot.twin.bodies}
     return default
 
 
 @dataclasses.dataclass(frozen=True)
 class TwinProfile:
-    """A validated profile: ``values[section][key]`` holds plain Python values (lists, floats)."""
+    """A validated profile of the arm ``robot``: ``values[section][key]`` holds plain Python
+    values (lists, floats). Its ``id`` hashes the values only; run folders record the robot
+    beside it."""
 
     values: dict
+    robot: RobotDescription = dataclasses.field(default_factory=load_robot, compare=False)
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def nominal(cls) -> TwinProfile:
-        return cls.from_dict({})
+    def nominal(cls, robot: RobotDescription | str | None = None) -> TwinProfile:
+        """The robot's nominal model itself (no deviation)."""
+        return cls.from_dict({}, robot=robot)
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "profile") -> TwinProfile:
+    def from_dict(
+        cls, data: dict, source: str = "profile", robot: RobotDescription | str | None = None
+    ) -> TwinProfile:
+        robot = _robot(robot)
         values = {s: {} for s, _ in _SCHEMA}
         for section, key in _SCHEMA:
-            values[section][key] = _default(section, key)
+            values[section][key] = _default(section, key, robot)
         sections = {s for s, _ in _SCHEMA} | {MOVES}
         for section, table in data.items():
             if section == MOVES:
@@ -174,11 +190,16 @@ class TwinProfile:
                     raise InvalidValueError(
                         f"{source}: unknown key {section}.{key}; valid keys in [{section}]: {valid}"
                     )
-                values[section][key] = _validate(section, key, value, source)
-        return cls(values)
+                values[section][key] = _validate(section, key, value, source, robot)
+        if robot.twin.finger_body is None and values["geometry"]["finger_stiffness_n_per_m"]:
+            raise InvalidValueError(
+                f"{source}: geometry.finger_stiffness_n_per_m needs a finger that gives way; "
+                f"robot {robot.name!r} names no [twin] finger_body (its tool is rigid): use 0"
+            )
+        return cls(values, robot)
 
     @classmethod
-    def load(cls, path: str | Path) -> TwinProfile:
+    def load(cls, path: str | Path, robot: RobotDescription | str | None = None) -> TwinProfile:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
@@ -186,7 +207,7 @@ class TwinProfile:
             raise InvalidValueError(f"profile file not found: {path}") from exc
         except tomllib.TOMLDecodeError as exc:
             raise InvalidValueError(f"{path}: not valid TOML: {exc}") from exc
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(data, source=str(path), robot=robot)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -204,7 +225,7 @@ class TwinProfile:
                 data[MOVES] = list(table)
                 continue
             data.setdefault(section, {}).update(table)
-        return TwinProfile.from_dict(data)
+        return TwinProfile.from_dict(data, robot=self.robot)
 
     @property
     def id(self) -> str:
@@ -226,8 +247,16 @@ class TwinProfile:
         return value
 
 
-def _validate(section: str, key: str, value, source: str):
+def _robot(robot: RobotDescription | str | None) -> RobotDescription:
+    if isinstance(robot, RobotDescription):
+        return robot
+    return load_robot("nico-right" if robot is None else robot)
+
+
+def _validate(section: str, key: str, value, source: str, robot: RobotDescription):
     kind, n, lo, hi, _, help_ = _SCHEMA[(section, key)]
+    if kind == "vec":
+        n = robot.n_joints
     name = f"{source}: {section}.{key} ({help_})"
     if kind == "str":
         if not isinstance(value, str):
@@ -243,20 +272,22 @@ def _validate(section: str, key: str, value, source: str):
     if kind == "bodies":
         if not isinstance(value, dict):
             raise InvalidValueError(f"{name} must be a table of body = [x, y, z]")
-        out = {b: [0.0, 0.0, 0.0] for b in BODIES}
+        bodies = robot.twin.bodies
+        out = {b: [0.0, 0.0, 0.0] for b in bodies}
         for body, vec in value.items():
-            if body not in BODIES:
+            if body not in bodies:
                 raise InvalidValueError(
-                    f"{name}: unknown body {body!r}; valid bodies: {list(BODIES)}"
+                    f"{name}: unknown body {body!r}; valid bodies of robot {robot.name!r}: "
+                    f"{list(bodies)}"
                 )
             out[body] = _vector(f"{name}[{body}]", vec, 3, lo, hi)
         return out
-    return _vector(name, value, n, lo, hi)
+    hint = f" in the order {list(robot.joint_names)}" if kind == "vec" else ""
+    return _vector(name, value, n, lo, hi, hint)
 
 
-def _vector(name, value, n, lo, hi):
+def _vector(name, value, n, lo, hi, hint=""):
     if not isinstance(value, list | tuple) or len(value) != n:
-        hint = f" in the order {list(JOINT_NAMES)}" if n == N_JOINTS else ""
         raise InvalidValueError(f"{name} must be a list of {n} numbers{hint}, got {value!r}")
     if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
         raise InvalidValueError(f"{name} must hold numbers, got {value!r}")
@@ -270,96 +301,15 @@ def _check_range(name, values, lo, hi):
             raise InvalidValueError(f"{name} = {v} is outside the valid range [{lo}, {hi}]")
 
 
-def random_profile(
-    seed: int,
-    severity: float = 1.0,
-    base: TwinProfile | None = None,
-    move_session: int | None = None,
-) -> TwinProfile:
-    """A random plausible NICO: deviations drawn around ``base`` (default: the nominal robot)
-    with spreads scaled by ``severity`` (0 = base itself, 1 = typical, 2 = bad; at most 3).
-
-    Spreads at severity 1 (our estimates of a hand-assembled NICO): joint offsets 1.5 deg, gains
-    2 % (wrists 5 %), link origins 2 mm, fingertip 2 mm, servo stiffness and margin 20 %, gear
-    play up to 0.3 deg, overshoot 0-0.04 s, screen 1 cm / 3 deg / 1 deg tilt, pixel pitch 2 %.
-
-    ``move_session``: also draw a screen move that sessions from this one on see
-    (:func:`jaxcal.backends.twin.moves.draw_move`: at severity 1 a shift of 4 cm per axis, about
-    the real data's 200 px between sessions, and 2 deg of yaw), added to ``base``'s moves; the
-    other values are the same as without it. Default: no move."""
-    if not 0 <= severity <= 3:
-        raise InvalidValueError(f"severity must be in [0, 3], got {severity}")
-    base = base or TwinProfile.nominal()
-    rng = np.random.default_rng(seed)
-    s = float(severity)
-    g = base.get
-    gain_sd = np.array([0.02, 0.02, 0.02, 0.02, 0.05, 0.05]) * s
-    screen = {
-        "center_m": list(g("screen", "center_m") + rng.normal(0, [0.01, 0.01, 0.003]) * s),
-        "yaw_rad": float(np.clip(g("screen", "yaw_rad") + rng.normal(0, 0.05) * s, -0.5, 0.5)),
-        "roll_rad": float(np.clip(g("screen", "roll_rad") + rng.normal(0, 0.015) * s, -0.35, 0.35)),
-        "pitch_rad": float(
-            np.clip(g("screen", "pitch_rad") + rng.normal(0, 0.015) * s, -0.35, 0.35)
-        ),
-        "pixel_pitch_mm": list(g("screen", "pixel_pitch_mm") * (1 + rng.normal(0, 0.02, 2) * s)),
-        "touch_noise_px": float(min(20.0, g("screen", "touch_noise_px") + 1.0 * s)),
-    }
-    description = f"random_profile(seed={seed}, severity={severity})"
-    moves = {}
-    if move_session is not None:
-        description = description[:-1] + f", move_session={move_session})"
-        moves = {MOVES: base.values.get(MOVES, []) + [draw_move(seed, s, move_session)]}
-    return base.replace(
-        **moves,
-        profile={
-            "name": f"random-{seed}-s{severity:g}",
-            "seed": int(seed),
-            "description": description,
-        },
-        joints={
-            "offset_rad": _clip(g("joints", "offset_rad") + rng.normal(0, 0.026, 6) * s, 0.2),
-            "gain": list(np.clip(g("joints", "gain") + rng.normal(0, 1, 6) * gain_sd, 0.8, 1.2)),
-            "readback_noise_rad": list(
-                np.minimum(g("joints", "readback_noise_rad") + 0.0005 * s, 0.02)
-            ),
-        },
-        servo={
-            "kp": list(np.clip(g("servo", "kp") * np.exp(rng.normal(0, 0.2, 6) * s), 1, 2000)),
-            "deadband_rad": list(
-                np.clip(g("servo", "deadband_rad") + rng.uniform(0, 0.005, 6) * s, 0, 0.05)
-            ),
-            "overshoot_s": list(
-                np.clip(g("servo", "overshoot_s") + rng.uniform(0, 0.04, 6) * s, 0, 0.5)
-            ),
-            "margin_rad": list(
-                np.clip(g("servo", "margin_rad") * np.exp(rng.normal(0, 0.2, 6) * s), 0, 0.05)
-            ),
-        },
-        geometry={
-            "body_offset_m": {
-                b: _clip(v + rng.normal(0, 0.002, 3) * s, 0.02)
-                for b, v in g("geometry", "body_offset_m").items()
-            },
-            "fingertip_offset_m": _clip(
-                g("geometry", "fingertip_offset_m") + rng.normal(0, 0.002, 3) * s, 0.02
-            ),
-        },
-        screen=screen,
-    )
-
-
-def _clip(v, bound):
-    return [float(x) for x in np.clip(v, -bound, bound)]
-
-
 def schema_markdown() -> str:
-    """The profile schema as a Markdown table (``docs/twin_profile.md`` is generated from it)."""
+    """The profile schema as a Markdown table (``docs/twin_profile.md`` is generated from it;
+    the defaults shown are ``nico-right``'s)."""
     lines = [
         "| key | type | valid range | default | meaning |",
         "|---|---|---|---|---|",
     ]
     types = {
-        "vec": f"list of {N_JOINTS} (joint order)",
+        "vec": "list, one per joint (the robot's joint order)",
         "f": "number",
         "int": "integer",
         "str": "string",
@@ -367,8 +317,9 @@ def schema_markdown() -> str:
         "v2": "list of 2",
         "bodies": "table body = [x, y, z]",
     }
+    robot = load_robot("nico-right")
     for (section, key), (kind, _, lo, hi, _, help_) in _SCHEMA.items():
-        default = _default(section, key)
+        default = _default(section, key, robot)
         if kind == "bodies":
             default = "all zero"
         rng = "" if lo is None else f"[{lo}, {hi}]"
@@ -376,10 +327,10 @@ def schema_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-#: the profile fitted to the real NICO data, shipped with the package
-DEFAULT_PROFILE_PATH = Path(__file__).with_name("profiles") / "nico_default.toml"
-
-
-def default_profile() -> TwinProfile:
-    """The profile fitted to the real NICO data (``profiles/nico_default.toml``)."""
-    return TwinProfile.load(DEFAULT_PROFILE_PATH)
+def default_profile(robot: RobotDescription | str | None = None) -> TwinProfile:
+    """The robot's default profile: its description's ``[twin] default_profile`` (NICO's right
+    arm: fitted to the real NICO data), or its nominal model where it names none."""
+    robot = _robot(robot)
+    if robot.twin.default_profile is None:
+        return TwinProfile.nominal(robot)
+    return TwinProfile.load(robot.twin.default_profile, robot)

@@ -1,5 +1,5 @@
-"""The twin's physics: our NICO MJCF and the touchscreen, deformed by a hidden profile, simulated
-with MuJoCo (not MJX) in simulated time.
+"""The twin's physics: the profile's robot (default NICO's right arm) and the touchscreen,
+deformed by a hidden profile, simulated with MuJoCo (not MJX) in simulated time.
 
 A move: each servo's set-point runs from where it is to its goal at its commanded speed (as a
 Dynamixel servo does with its moving speed), overshooting by ``overshoot_s * speed`` and coming
@@ -7,11 +7,12 @@ back;
 each servo is a PD (``kp``, damping ratio) in the true joint space (``gain * q + offset``) with no
 torque within gear play plus margin (``deadband_rad + margin_rad``: the link rests anywhere in that
 band), driving the links under gravity; contacts with the table and the screen stop the arm.
-The screen reports a touch at the first contact of the finger with its surface, converted to
-pixels through the screen's true pose and pixel pitch (noise, rounding, clamped to the panel;
-contacts on the bezel report nothing). Encoders read ``(q_true - offset) / gain`` quantised to
-4096 ticks per motor turn, plus noise. The screen stands where the profile's moves for this
-session put it, and moves during the session where one says so (:mod:`.moves`).
+The screen reports a touch at the first contact of the tool (pad, side) with its surface,
+converted to pixels through the screen's true pose and pixel pitch (noise, rounding, clamped to
+the panel; contacts on the bezel report nothing). Encoders read ``(q_true - offset) / gain``
+quantised to the servo table's ticks per motor turn, plus noise. The screen stands where the
+profile's moves for this session put it, and moves during the session where one says so
+(:mod:`.moves`).
 """
 
 from __future__ import annotations
@@ -25,11 +26,9 @@ from scipy.spatial.transform import Rotation
 from jaxcal.backends.base import Touch
 from jaxcal.backends.twin.moves import ScreenMove, check_session, moved_pose, split_moves
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.backends.twin.scene import SURFACE_Z, build_model
-from jaxcal.robot.constants import JOINT_NAMES, TICK_RAD
+from jaxcal.backends.twin.scene import build_model
+from jaxcal.robot.servo_table import MotorConfig
 
-FINGER_GEOMS = ("right_index_pad", "right_index")  # the pad, and the finger's side
-FINGER_PAD_RADIUS_M = 0.004  # mjcf/nico/nico_right_arm.xml, geom right_index_pad
 DEBOUNCE_S = 0.05  # a new press needs the finger off the glass this long [s]
 
 
@@ -45,7 +44,7 @@ class MoveReport:
 
 
 class TwinReality:
-    """MuJoCo model + data of one NICO with its profile, in session ``session`` (which of the
+    """MuJoCo model + data of one arm with its profile, in session ``session`` (which of the
     profile's screen moves apply, :mod:`.moves`). Not part of any public interface: the twin's
     ``Arm`` and ``Touchscreen`` wrap it."""
 
@@ -74,21 +73,34 @@ class TwinReality:
         seed = np.random.SeedSequence(p("profile", "seed") if seed is None else seed).entropy
         self.rng = np.random.default_rng(seed)  # touch noise: one draw per touch, in order
         self._noise_seed = seed  # read-back noise: a function of the simulated instant
-        m = self.model
-        self.jnt = np.array(
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
-        )
+        m, robot = self.model, profile.robot
+        names = robot.joint_names
+        n = len(names)
+        self.jnt = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in names])
         self.qadr = m.jnt_qposadr[self.jnt]
-        # the six arm joints lie side by side in qpos (the MJCF's order): one slice reads them
-        self._qsl = slice(int(self.qadr[0]), int(self.qadr[0]) + 6)
+        # the arm joints lie side by side in qpos (the MJCF's order): one slice reads them
+        self._qsl = slice(int(self.qadr[0]), int(self.qadr[0]) + n)
         if not np.array_equal(self.qadr, np.arange(self._qsl.start, self._qsl.stop)):
-            raise ValueError(f"the arm joints {JOINT_NAMES} must be consecutive in the MJCF")
+            raise ValueError(f"the arm joints {names} must be consecutive in the MJCF")
         self.dadr = m.jnt_dofadr[self.jnt]
-        self.finger = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS}
+        # the twin's model drives the arm's joints only, actuator k joint k (build_model)
+        if m.nu != n or not np.array_equal(m.actuator_trnid[:, 0], self.jnt):
+            raise ValueError(f"the twin's actuators must drive {names}, in this order")
+        self.n = n
+        motors = MotorConfig.from_description(robot).motors
+        self.tick_rad = np.array([2 * np.pi / robot.ticks_per_rev / mt.deg_scale for mt in motors])
+        tool = robot.tool
+        self.finger = {
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+            for g in (tool.pad_geom, *tool.side_geoms)
+        }
         self.screen = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "screen")
         self._finger_pairs = {p for f in self.finger for p in ((f, self.screen), (self.screen, f))}
-        self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "screen_px_origin")
-        self.screen_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "touchscreen")
+        self.px_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.screen.origin_site)
+        self.screen_body = int(m.site_bodyid[self.px_site])
+        self.surface_z = float(m.site_pos[self.px_site][2])
+        pad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, tool.pad_geom)
+        self.pad_radius_m = float(m.geom_size[pad][0])
         self.n_touches = 0  # touches the panel reported in this session
         start_moves, self._pending_moves = split_moves(profile.screen_moves(), self.session)
         for move in start_moves:
@@ -97,7 +109,7 @@ class TwinReality:
         self.bias = m.actuator_biasprm[:, :3].copy()
         self.torque_on = True
         self.last_contact_t = -np.inf
-        self.last_target = np.zeros(6)
+        self.last_target = np.zeros(n)
         self.touches: list[Touch] = []
         # touches of the move in progress (None outside ``move``: nothing to report them to)
         self._move_log: list[tuple[Touch, np.ndarray]] | None = None
@@ -105,12 +117,12 @@ class TwinReality:
         # servo set-points in the commanded space: position, goal, speed [rad/s], overshoot
         self.setpoint = home.copy()
         self.sp_goal = home.copy()
-        self.sp_speed = np.zeros(6)
-        self.sp_over = np.zeros(6)
+        self.sp_speed = np.zeros(n)
+        self.sp_over = np.zeros(n)
         # each ramp is a function of where and at which time step it began (its anchor), so
         # that the set-points do not depend on how the simulated time is cut into calls
         self.sp_anchor = home.copy()
-        self.sp_k0 = np.zeros(6)
+        self.sp_k0 = np.zeros(n)
         self._k = 0  # time steps simulated
         self.data.qpos[self.qadr] = self.to_true(home)
         self.data.ctrl[:] = self.to_true(home)
@@ -127,7 +139,7 @@ class TwinReality:
         m, b = self.model, self.screen_body
         R_body = Rotation.from_quat(m.body_quat[b], scalar_first=True).as_matrix()
         R_site = Rotation.from_quat(m.site_quat[self.px_site], scalar_first=True).as_matrix()
-        R_new, p_new = moved_pose(R_body, m.body_pos[b], R_site, move, SURFACE_Z)
+        R_new, p_new = moved_pose(R_body, m.body_pos[b], R_site, move, self.surface_z)
         m.body_pos[b] = p_new
         m.body_quat[b] = Rotation.from_matrix(R_new).as_quat(scalar_first=True)
         mujoco.mj_kinematics(m, self.data)  # the pixel frame where the panel now is
@@ -152,9 +164,9 @@ class TwinReality:
         play = np.clip(self.last_target - q_true, -self.deadband, self.deadband)
         q_motor = (q_true + play - self.offset) / self.gain
         step = int(round(self.data.time / self.model.opt.timestep))
-        noise = np.random.default_rng([self._noise_seed, 1, step]).normal(0.0, 1.0, 6)
+        noise = np.random.default_rng([self._noise_seed, 1, step]).normal(0.0, 1.0, self.n)
         q = q_motor + noise * self.noise
-        tick = np.asarray(TICK_RAD)
+        tick = self.tick_rad
         return np.round(q / tick) * tick
 
     # -- simulation -----------------------------------------------------------------------------
@@ -204,7 +216,7 @@ class TwinReality:
         the servos' step-by-step rule gives them: from its anchor each moving set-point advances
         ``speed * dt`` per step toward ``goal + overshoot`` and snaps to it once within one
         step, then (after an overshoot) heads back to the goal the same way and stops (the step
-        of arrival is the rule's up to float rounding). Returns the (n, 6) set-points and, per
+        of arrival is the rule's up to float rounding). Returns the (n, joints) set-points and, per
         row, the speed (0 once stopped)."""
         h, moving, turn, gap1, gap2, k1, k2 = self._ramp_steps()
         k = k_abs - self.sp_k0
@@ -231,7 +243,7 @@ class TwinReality:
         and ``settle_s`` has passed. Returns the touches it produced (also queued in
         ``self.touches``)."""
         speeds = np.where(speeds > 0, speeds, np.abs(q_goal - self.setpoint) / max(duration, 1e-9))
-        for j in range(6):
+        for j in range(self.n):
             if q_goal[j] != self.setpoint[j]:
                 self.set_goal(j, float(q_goal[j]), float(speeds[j]) if speeds[j] > 0 else np.inf)
         self._move_log = []
@@ -279,8 +291,8 @@ class TwinReality:
         if on:  # the set-point path of every step ahead, at once (it ignores the physics)
             k = self._k + np.arange(1.0, n + 1)[:, None]
             targets = self.to_true(self._ramp(k)[0] if not self.ramps_done() else self.setpoint)
-            targets = np.broadcast_to(targets, (n, 6))
-        q, ctrl, err, lo, hi = d.qpos[self._qsl], d.ctrl, np.empty(6), -self.band, self.band
+            targets = np.broadcast_to(targets, (n, self.n))
+        q, ctrl, err, lo, hi = d.qpos[self._qsl], d.ctrl, np.empty(self.n), -self.band, self.band
         step, sub, up, down = mujoco.mj_step, np.subtract, np.maximum, np.minimum
         touched, pending = False, self._pending_moves
         after = pending[0].after_touches if pending else 0
@@ -344,4 +356,4 @@ class TwinReality:
 
     # -- truth, for tests and the fidelity benchmark only ---------------------------------------
     def fingertip(self) -> np.ndarray:
-        return self.data.site("fingertip").xpos.copy()
+        return self.data.site(self.profile.robot.tool.site).xpos.copy()

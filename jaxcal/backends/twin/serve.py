@@ -47,106 +47,42 @@ The twin powers on holding its start pose with torque on (registers say so too) 
 
 from __future__ import annotations
 
-import os
-import re
-import shutil
-import stat
 import sys
-import tempfile
 import threading
 from collections.abc import Callable
 from multiprocessing import Pipe
-from pathlib import Path
 
 from jaxcal.backends.dynamixel.background import BackgroundServos
 from jaxcal.backends.dynamixel.bus_server import BusServer
 from jaxcal.backends.dynamixel.control_table import to_bytes
+from jaxcal.backends.dynamixel.mounting import mounted
 from jaxcal.backends.dynamixel.virtual_bus import PtyBus, VirtualBus
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.servos import FifoTouchSink, TwinServos
+from jaxcal.backends.twin.touch_stream import TOUCH_AXES as TOUCH_AXES
+from jaxcal.backends.twin.touch_stream import TOUCH_EVENTS as TOUCH_EVENTS
+from jaxcal.backends.twin.touch_stream import (
+    TouchFiles,
+    open_touchscreen,
+)
+from jaxcal.backends.twin.touch_stream import touch_axes as touch_axes
 from jaxcal.errors import HardwareError, InvalidValueError, check_choice
 
 TIME_MODES = ("wall", "packet", "move")
-TOUCH_EVENTS = "touch.events"
-TOUCH_AXES = "touch.evemu"
-#: Axis units per pixel of the twin's touch stream.
-AXIS_UNITS_PER_PX = 16
 _TICK_S = 0.02  # the wall-mode ticker's period [s]
 
 
-def _evdev():
-    """``jaxcal.backends.evdev``'s events, evemu and touchscreen modules, imported on first use."""
-    # evdev: Linux only (python-evdev); importing this module does not need it
-    from jaxcal.backends.evdev import evemu, events, touchscreen
-
-    return events, evemu, touchscreen
-
-
-def touch_axes(resolution_px) -> dict:
-    """The absinfo (axis code -> AbsInfo) of the twin's touch stream for ``(width, height)``."""
-    ev, _, _ = _evdev()
-    w, h = (int(v) for v in resolution_px)
-    x, y = ev.axis(0, AXIS_UNITS_PER_PX * (w - 1)), ev.axis(0, AXIS_UNITS_PER_PX * (h - 1))
-    return ev.touch_absinfo(x, y)
-
-
-def _device_name(resolution_px) -> str:
-    return f"jaxcal twin touchscreen ({int(resolution_px[0])}x{int(resolution_px[1])} px)"
-
-
-def open_touchscreen(touch_path, absinfo_path, resolution_px=None, **kwargs):
-    """An :class:`~jaxcal.backends.evdev.touchscreen.EvdevTouchscreen` on the twin's touch FIFO,
-    with the axes of its evemu header (``resolution_px`` default: from the header's device name)."""
-    from evdev import ecodes as e
-
-    _, evemu, screen = _evdev()
-    rec = evemu.read_evemu(absinfo_path)
-    if resolution_px is None:
-        m = re.search(r"\((\d+)x(\d+) px\)", rec.name)
-        if m is None:
-            raise InvalidValueError(f"{absinfo_path}: no '(WxH px)' in the device name; give it")
-        resolution_px = (int(m[1]), int(m[2]))
-    ax, ay = rec.absinfo[e.ABS_MT_POSITION_X], rec.absinfo[e.ABS_MT_POSITION_Y]
-    return screen.EvdevTouchscreen.from_path(touch_path, ax, ay, resolution_px, **kwargs)
-
-
-def _load_profile(profile):
+def _load_profile(profile, robot=None):
     if profile is None:
-        return default_profile()
-    return profile if isinstance(profile, TwinProfile) else TwinProfile.load(profile)
+        return default_profile(robot)
+    return profile if isinstance(profile, TwinProfile) else TwinProfile.load(profile, robot)
 
 
-class _Files:
-    """The FIFO and the evemu header under a work folder (a temporary one by default)."""
-
-    def __init__(self, workdir, resolution_px):
-        _, evemu, _ = _evdev()
-        self.temporary = workdir is None
-        self.dir = Path(tempfile.mkdtemp(prefix="jaxcal-twin-") if workdir is None else workdir)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        self.touch_path = self.dir / TOUCH_EVENTS
-        self.absinfo_path = self.dir / TOUCH_AXES
-        if self.touch_path.exists() or self.touch_path.is_symlink():
-            if not stat.S_ISFIFO(self.touch_path.lstat().st_mode):
-                raise HardwareError(f"{self.touch_path} exists and is not a FIFO; remove it")
-            self.touch_path.unlink()  # left over from a server that was killed
-        os.mkfifo(self.touch_path)
-        self.absinfo = touch_axes(resolution_px)
-        header = evemu.EvemuRecording(self.absinfo, [], _device_name(resolution_px))
-        evemu.write_evemu(self.absinfo_path, header)
-
-    def remove(self) -> None:
-        if self.temporary:
-            shutil.rmtree(self.dir, ignore_errors=True)
-            return
-        for p in (self.touch_path, self.absinfo_path):
-            p.unlink(missing_ok=True)
-
-
-def _make_servos(profile, seed, protocol, q_start, files, time_mode, sink) -> BackgroundServos:
+def _make_servos(profile, seed, protocol, q_start, files, time_mode, sink):
     """The twin's servos, their physics in a worker thread of the bus process (the bus answers
-    every packet at once, however long the physics of a move takes)."""
+    every packet at once, however long the physics of a move takes), mounted as the robot's
+    servo table says (its shadows, its drive modes)."""
     resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
     sink = sink(files.touch_path, files.absinfo, resolution)
     servos = TwinServos(
@@ -157,7 +93,7 @@ def _make_servos(profile, seed, protocol, q_start, files, time_mode, sink) -> Ba
         touch_sink=sink,
         run_moves=time_mode == "move",
     )
-    return BackgroundServos(servos)
+    return mounted(BackgroundServos(servos), servos.config)
 
 
 def _power_on_registers(protocol: float):
@@ -194,7 +130,7 @@ class TwinServer:
     Args:
         profile: TwinProfile, a TOML path, or None (default profile).
         seed: the twin's noise seed (default: the profile's).
-        protocol: 1.0 or 2.0.
+        protocol: 1.0 or 2.0 (default: the profile's robot's).
         workdir: folder for the FIFO and the evemu header (default: a temporary one, removed
             by :meth:`stop`).
         time_mode, time_scale, dt_per_packet: see the module docstring.
@@ -202,6 +138,8 @@ class TwinServer:
         touch_sink: what writes the touches into the FIFO, called as ``touch_sink(path,
             absinfo, resolution_px)`` in the bus process (picklable; default FifoTouchSink;
             :class:`~jaxcal.backends.twin.touch_faults.FaultyTouchSink` injects touchscreen faults).
+        robot: the arm of a profile given by its path or of the default profile (a
+            description, a name or a path; default ``nico-right``).
 
     Attributes (after :meth:`start`): serial_port, touch_path, absinfo_path, resolution_px, bus
     (the :class:`~jaxcal.backends.dynamixel.VirtualBus`; prefer the methods here while a wall-mode
@@ -212,7 +150,7 @@ class TwinServer:
         self,
         profile=None,
         seed: int | None = None,
-        protocol: float = 1.0,
+        protocol: float | None = None,
         workdir=None,
         *,
         time_mode: str = "move",
@@ -220,9 +158,11 @@ class TwinServer:
         dt_per_packet: float | None = 0.005,
         q_start=None,
         touch_sink=FifoTouchSink,
+        robot=None,
     ):
-        self.profile = _load_profile(profile)
+        self.profile = _load_profile(profile, robot)
         self._sink = touch_sink
+        protocol = self.profile.robot.protocol if protocol is None else protocol
         self.seed, self.protocol, self.workdir = seed, float(protocol), workdir
         self.q_start = q_start
         self.time_mode = time_mode
@@ -235,7 +175,7 @@ class TwinServer:
     def start(self) -> TwinServer:
         if self.bus is not None:
             return self
-        self._files = _Files(self.workdir, self.resolution_px)
+        self._files = TouchFiles(self.workdir, self.resolution_px)
         try:
             twin = (self.profile, self.seed, self.protocol, self.q_start)
             servos = _make_servos(*twin, self._files, self.time_mode, self._sink)
@@ -330,7 +270,7 @@ class TwinServer:
 def serve_twin(
     profile=None,
     seed: int | None = None,
-    protocol: float = 1.0,
+    protocol: float | None = None,
     workdir=None,
     announce: Callable[[str], None] = print,
     stop_event=None,
@@ -339,15 +279,18 @@ def serve_twin(
     time_scale: float = 1.0,
     dt_per_packet: float | None = 0.005,
     q_start=None,
+    robot=None,
 ) -> None:
     """Serve the twin in this process until Ctrl-C (or ``stop_event.is_set()``). ``announce``
     gets one line each: ``serial port: PATH``, ``touch events: PATH``, ``touch axes: PATH``,
     ``resolution: WxH px``, ``protocol: P``, ``time: MODE`` (arguments as :class:`TwinServer`;
-    the command's default clock is the wall clock)."""
-    profile = _load_profile(profile)
+    the command's default clock is the wall clock; ``robot``: the arm of a profile given by its
+    path or of the default one, whose protocol is the default)."""
+    profile = _load_profile(profile, robot)
+    protocol = float(profile.robot.protocol if protocol is None else protocol)
     scale, dt = _clock(time_mode, time_scale, dt_per_packet)
     resolution = tuple(int(v) for v in profile.get("screen", "resolution_px"))
-    files = _Files(workdir, resolution)
+    files = TouchFiles(workdir, resolution)
     bus = servos = ticker = None
     done = threading.Event()
     try:

@@ -3,11 +3,12 @@
 (:class:`~jaxcal.backends.twin.reality.TwinReality`), and whose touches go out as evdev events.
 
 Units on the bus side are raw servo units (ticks, ticks/s; see ``dynamixel/servos.py``); the twin
-works in the commanded joint space [rad]. Conversions use a :class:`MotorConfig` (default: NICO's
-right arm), exactly as :class:`~jaxcal.backends.dynamixel.DynamixelArm` does on the other side of
-the wire. :func:`bus_command` applies the same quantisation (integer goal ticks, integer speed
-units) to a move of the in-process twin, so that ``make_twin``'s arm and a ``DynamixelArm`` over
-``jaxcal twin serve`` command the physics with bit-identical set-point ramps.
+works in the commanded joint space [rad]. Conversions use a :class:`MotorConfig` (default: the
+servo table of the profile's robot), exactly as :class:`~jaxcal.backends.dynamixel.DynamixelArm`
+does on the other side of the wire. :func:`bus_command` applies the same quantisation (integer
+goal ticks, integer speed units) to a move of the in-process twin, so that ``make_twin``'s arm
+and a ``DynamixelArm`` over ``jaxcal twin serve`` command the physics with bit-identical
+set-point ramps.
 
 Behaviour worth knowing:
 
@@ -44,6 +45,7 @@ import math
 import os
 import tomllib
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -55,7 +57,8 @@ from jaxcal.backends.twin.reality import DEBOUNCE_S, TwinReality
 from jaxcal.errors import HardwareError
 from jaxcal.robot import motor as mk
 from jaxcal.robot import servo_table as mc
-from jaxcal.robot.constants import JOINT_NAMES, TICKS_PER_REV
+from jaxcal.robot.description import load_robot
+from jaxcal.robot.motor import TICKS_PER_REV
 from jaxcal.robot.servo_models import expected_model_number
 
 #: A joint turning faster than this is "moving" even when its set-point ramp has ended [rad/s].
@@ -92,12 +95,12 @@ def bus_command(
     joint space as :class:`TwinServos` receives them.
 
     Args:
-        q_goal: goal [rad], shape (6,), JOINT_NAMES order.
-        speeds: joint speeds [rad/s], shape (6,).
+        q_goal: goal [rad], shape (n,), in the servo table's joint order.
+        speeds: joint speeds [rad/s], shape (n,).
         config: MotorConfig (default NICO's right arm).
         protocol: 1.0 or 2.0 (the speed unit differs).
     Returns:
-        (goal [rad], speeds [rad/s]), shape (6,) each."""
+        (goal [rad], speeds [rad/s]), shape (n,) each."""
     config = config or mc.MotorConfig.default()
     table = ct.table_for(protocol)
     ticks = config.joints_to_ticks(np.asarray(q_goal, dtype=float))
@@ -178,7 +181,8 @@ class TwinServos:
         seed: the twin's noise seed (default: the profile's).
         protocol: 1.0 or 2.0 (model numbers).
         q_start: initial joints [rad] (default: the ``home`` keyframe).
-        config: MotorConfig (default NICO's right arm); its joints must be JOINT_NAMES.
+        config: MotorConfig (default: the servo table of the profile's robot); its joints must
+            be the robot's.
         touch_sink: where touches go: an object with ``press(px, py, t)`` and ``release(t)``
             (e.g. :class:`FifoTouchSink`), or None (kept in :meth:`touch_log` only).
         session: the twin's session (from 1): where the profile's screen moves put the screen.
@@ -198,15 +202,20 @@ class TwinServos:
     ):
         if profile is None:
             profile = default_profile()
-        self.profile_toml = profile.to_toml() if isinstance(profile, TwinProfile) else str(profile)
-        TwinProfile.from_dict(_loads(self.profile_toml))  # fail here, not in the bus process
+        if not isinstance(profile, TwinProfile):  # its TOML text: of NICO's right arm
+            profile = TwinProfile.from_dict(_loads(str(profile)))  # fail here, not in the bus
+        self.profile_toml = profile.to_toml()
+        self.robot_path = str(profile.robot.path)  # the bus process loads the robot from it
+        robot = profile.robot
         self.seed = seed
         self.session = check_session(session)
         self.protocol = float(protocol)
         self.q_start = None if q_start is None else np.asarray(q_start, dtype=float)
-        self.config = config or mc.MotorConfig.default()
-        if self.config.joints != tuple(JOINT_NAMES):
-            raise ValueError(f"TwinServos needs the joints {JOINT_NAMES}, got {self.config.joints}")
+        self.config = config or mc.MotorConfig.from_description(robot)
+        if self.config.joints != robot.joint_names:
+            raise ValueError(
+                f"TwinServos needs the joints {robot.joint_names}, got {self.config.joints}"
+            )
         self._index = {m.id: j for j, m in enumerate(self.config.motors)}
         self._models = {
             m.id: expected_model_number(m.type, protocol)
@@ -236,7 +245,8 @@ class TwinServos:
     def reality(self):
         """The TwinReality (built on first use)."""
         if self._reality is None:
-            profile = TwinProfile.from_dict(_loads(self.profile_toml))
+            robot = load_robot(Path(self.robot_path))
+            profile = TwinProfile.from_dict(_loads(self.profile_toml), robot=robot)
             self._reality = TwinReality(
                 profile, q_start=self.q_start, seed=self.seed, session=self.session
             )

@@ -29,8 +29,8 @@ from evdev import ecodes as e
 from jaxcal.backends.base import Touch, Touchscreen
 from jaxcal.backends.evdev.events import down_events, event, px_to_axis
 from jaxcal.backends.evdev.touchscreen import EvdevTouchscreen
-from jaxcal.backends.twin.serve import touch_axes
 from jaxcal.backends.twin.servos import FifoTouchSink
+from jaxcal.backends.twin.touch_stream import touch_axes
 from jaxcal.errors import InvalidValueError
 
 TOUCH_FAULTS = ("ghost", "double", "lost_up", "syn_dropped", "miss", "unplug")
