@@ -138,7 +138,7 @@ def check_spec(spec: BackendSpec) -> None:
     session, every option it needs (all the missing ones at once), the files it names."""
     check_choice("backend", spec.backend, BACKENDS)
     check_backend_session(spec.backend, spec.session)
-    robot = load_robot(spec.robot or "nico-right")
+    robot = load_robot(spec.robot)
     if spec.backend == "twin":
         if spec.profile:
             TwinProfile.load(spec.profile, robot)
@@ -157,7 +157,7 @@ def open_backend(spec: BackendSpec) -> OpenBackend:
     """Open the backend ``spec`` names (see the module docstring)."""
     check_spec(spec)
     session = check_backend_session(spec.backend, spec.session)
-    robot = load_robot(spec.robot or "nico-right")
+    robot = load_robot(spec.robot)
     if spec.backend == "twin":
         profile = TwinProfile.load(spec.profile, robot) if spec.profile else default_profile(robot)
         arm, screen = make_twin(profile, seed=spec.seed, session=session)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -10,6 +11,11 @@ import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from importlib import metadata
+
+from jaxcal.cli.options import add_robot
+from jaxcal.data.nico2d import ROBOT
+from jaxcal.errors import InvalidValueError
+from jaxcal.robot.description import load_robot
 
 
 def _cpu_model() -> str:
@@ -75,3 +81,36 @@ def emit(name: str, figures: dict, extra_versions: tuple[str, ...] = ()) -> None
         **figures,
     }
     print(json.dumps(record, default=float))
+
+
+#: ``--robot``'s help on the benchmarks that measure the real NICO recordings
+REAL_DATA_ROBOT = (
+    "the arm (default nico-right): this benchmark measures the real NICO right-arm recordings "
+    "of ../shared, so only nico-right is accepted"
+)
+
+
+def add_real_data_robot(ap: argparse.ArgumentParser) -> None:
+    """``--robot`` on a benchmark of the real NICO recordings (every command takes it)."""
+    add_robot(ap, REAL_DATA_ROBOT)
+
+
+def check_real_data_robot(ap: argparse.ArgumentParser, requested: str | None) -> None:
+    """Refuse (``ap.error``: a message and exit status 2) a ``--robot`` other than the arm the
+    real recordings are of, naming both."""
+    if requested is None:
+        return
+    try:
+        want = load_robot(requested)
+    except InvalidValueError as exc:
+        ap.error(str(exc))
+    if want.name != ROBOT or want.path != load_robot(ROBOT).path:
+        ap.error(
+            f"{ap.prog} measures the real recordings of NICO's right arm (nico-right), not "
+            f"{want.name!r}: leave --robot out, or measure {want.name} on its twin with the "
+            f"benchmarks that take another arm ({', '.join(TWIN_BENCHMARKS)})"
+        )
+
+
+#: the benchmarks that run any arm's twin (``--robot``)
+TWIN_BENCHMARKS = ("calibration", "kinematics", "fleet", "load", "paper")

@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
-    robot = load_robot(args.robot or "nico-right")
+    robot = load_robot(args.robot)
     profile = TwinProfile.load(args.profile, robot) if args.profile else default_profile(robot)
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,5 +1,6 @@
-"""``python -m jaxcal.bench fleet [--robots N] [--touches K]``: a fleet refined in one sharded
-solve (:func:`jaxcal.fleet.fit.fit_fleet`).
+"""``python -m jaxcal.bench fleet [--robots N] [--touches K] [--robot NAME|PATH]``: a fleet of
+one arm's robots (default ``nico-right``) refined in one sharded solve
+(:func:`jaxcal.fleet.fit.fit_fleet`).
 
 1. A *physics* fleet (``--physics M`` robots, default 32; 0 skips it): random twin profiles
    (severity uniform in 0 .. ``--severity``) through the MuJoCo twin, spread over worker
@@ -28,9 +29,11 @@ import numpy as np
 from scipy import stats
 
 from jaxcal.backends.open import BackendSpec
+from jaxcal.backends.twin.profile import default_profile
 from jaxcal.backends.twin.random_profile import random_profile
 from jaxcal.bench._common import emit
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.cli.options import add_robot
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.experiments.workers import worker_pool
 from jaxcal.fleet.fit import FLEET_GROUPS, fit_fleet, robot_mesh, stack_touches
@@ -39,15 +42,16 @@ from jaxcal.refine import Refinement, SolverSettings, TouchModel
 from jaxcal.refine.data import touches_of, usable_rows
 from jaxcal.refine.groups import parse_groups
 from jaxcal.refine.solve import LINEAR_SOLVERS
-from jaxcal.robot import load_nico
+from jaxcal.robot import load_robot
+from jaxcal.robot.description import robot_ref
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 
 #: the kinematic fleet's touch noise without a physics fleet [mm per axis on the glass]: the
 #: median fitted noise of the default run's 32-robot physics fleet, 1.49 mm (seed 0, severities
-#: 0 .. 2, 40 touches; BENCHMARKS.md, "Fleet", 2026-12-17)
-PHYSICS_NOISE_MM = 1.49
+#: 0 .. 2, 40 touches; BENCHMARKS.md, "Fleet", 2026-12-17), per robot it was measured for
+PHYSICS_NOISE_MM = {"nico-right": 1.49}
 
 
 def _refinement(robot, guess, groups, linear_solver: str) -> Refinement:
@@ -59,15 +63,17 @@ def _severities(n: int, top: float, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(0.0, top, n)
 
 
-def _twin_robot(i: int, seed: int, severity: float, n: int, out: str) -> str:
-    """One physics robot (worker process): its profile, ``n`` spread touches on its twin."""
+def _twin_robot(i: int, seed: int, severity: float, n: int, out: str, robot: str) -> str:
+    """One physics robot (worker process): its profile around ``robot``'s default (a
+    description's name or path), ``n`` spread touches on its twin."""
     folder = Path(out) / f"robot-{i:03d}"
     folder.mkdir(parents=True, exist_ok=True)
-    path = random_profile(seed, severity=severity).save(folder / "profile.toml")
+    base = default_profile(robot)
+    path = random_profile(seed, severity=severity, base=base).save(folder / "profile.toml")
     cfg = CalibrationConfig(seed=seed)
     collect_spread(
         folder / "run",
-        BackendSpec("twin", profile=str(path), seed=seed),
+        BackendSpec("twin", profile=str(path), seed=seed, robot=robot),
         cfg,
         n_touches=n,
         record=False,
@@ -109,7 +115,7 @@ def physics_fleet(args, robot, guess, groups) -> dict:
         t0 = time.perf_counter()
         with worker_pool(args.workers, str(Path(tmp) / "xla")) as pool:
             futures = [
-                pool.submit(_twin_robot, i, s, float(v), n, tmp)
+                pool.submit(_twin_robot, i, s, float(v), n, tmp, robot_ref(args.desc))
                 for i, (s, v) in enumerate(zip(seeds, sev, strict=True))
             ]
             paths = [f.result() for f in futures]
@@ -172,8 +178,10 @@ def kinematic_fleet(args, robot, guess, groups, noise_mm: float) -> dict:
     gen = truth_model(robot, guess)
     sev = _severities(args.robots, args.severity, args.seed + 7)
     t0 = time.perf_counter()
+    base = default_profile(args.desc)
     profiles = [
-        random_profile(100_000 + args.seed + i, severity=float(v)) for i, v in enumerate(sev)
+        random_profile(100_000 + args.seed + i, severity=float(v), base=base)
+        for i, v in enumerate(sev)
     ]
     truths = [profile_theta(gen, p) for p in profiles]
     thetas = jax.tree.map(lambda *a: np.stack(a), *truths)
@@ -250,11 +258,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes for the physics fleet")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    add_robot(ap)
     args = ap.parse_args(argv)
     if min(args.robots, args.touches, args.repeats, args.workers) < 1 or args.physics < 0:
         ap.error("--robots, --touches, --repeats and --workers must be >= 1, --physics >= 0")
     jax.config.update("jax_enable_x64", True)
-    robot, guess = load_nico(), nominal_screen_frame()
+    args.desc = load_robot(args.robot)
+    if args.physics == 0 and args.noise_mm is None and args.desc.name not in PHYSICS_NOISE_MM:
+        ap.error(
+            f"--physics 0 takes the touch noise measured for {', '.join(PHYSICS_NOISE_MM)}: "
+            f"give {args.desc.name}'s with --noise-mm, or measure it with --physics N"
+        )
+    robot, guess = args.desc.model(), nominal_screen_frame(args.desc)
     groups = parse_groups(args.params) or FLEET_GROUPS
     figures: dict = {
         "devices": jax.device_count(),
@@ -275,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     noise = args.noise_mm
     source = "--noise-mm"
     if noise is None:
-        noise = phys["noise_mm_median"] if phys else PHYSICS_NOISE_MM
+        noise = phys["noise_mm_median"] if phys else PHYSICS_NOISE_MM[args.desc.name]
         source = "this run's physics fleet" if phys else "PHYSICS_NOISE_MM (BENCHMARKS.md)"
     kin = kinematic_fleet(args, robot, guess, groups, noise)
     kin["noise_source"] = (
@@ -308,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         figures["physics"] = phys
     kin.pop("_err")
     figures["kinematic"] = kin
+    if args.robot is not None:  # NICO's records keep the keys they had
+        figures["robot"] = args.desc.name
     emit("fleet", figures, extra_versions=("optimistix", "lineax"))
     return 0
 

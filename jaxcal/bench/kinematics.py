@@ -27,7 +27,7 @@ import numpy as np
 import jaxcal
 from jaxcal.bench._common import emit, timeit
 from jaxcal.cli.options import add_robot
-from jaxcal.paths import SharedDataMissing, nico_urdf
+from jaxcal.paths import SharedDataMissing
 from jaxcal.robot.description import load_robot
 
 SUCCESS_M = 1e-4
@@ -38,7 +38,7 @@ def screen_box(z_margin: float = 0.02, robot=None) -> tuple[np.ndarray, np.ndarr
     """Axis-aligned box over the touchscreen's active area in ``robot``'s nominal scene (a
     description; default ``nico-right``) [m]: its footprint, and z within ``z_margin`` of the
     touch surface."""
-    robot = robot or load_robot("nico-right")
+    robot = robot or load_robot()
     m = robot.model(scene=True).mj_model
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -147,7 +147,7 @@ def bench_ik(fk, targets: np.ndarray, batches=(1000,), n_single: int = 200) -> d
     return out
 
 
-def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
+def bench_pybullet(fk, targets: np.ndarray, urdf_path, tip_link: str) -> dict:
     try:
         import pybullet as pb
     except ImportError as exc:
@@ -165,7 +165,7 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
         links = [
             pb.getJointInfo(body, j, physicsClientId=cid)[12].decode() for j in range(len(names))
         ]
-        ee = links.index("endeffector")
+        ee = links.index(tip_link)
         movable = [
             j
             for j in range(len(names))
@@ -197,7 +197,7 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path) -> dict:
     return {
         "available": True,
         "n_targets": len(targets),
-        "settings": "maxNumIterations=300, residualThreshold=1e-4, link endeffector, no limits",
+        "settings": f"maxNumIterations=300, residualThreshold=1e-4, link {tip_link}, no limits",
         **residual_stats(res),
         "limit_violations": float(np.mean(np.any((q < lower) | (q > upper), axis=1))),
         "solves_per_s": len(targets) / elapsed,
@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     add_robot(ap)
     args = ap.parse_args(argv)
     n = QUICK_TARGETS if args.quick else args.targets
-    desc = load_robot(args.robot or "nico-right")
+    desc = load_robot(args.robot)
     robot = desc.model()
     fk = jaxcal.ForwardKinematics(robot)
     figures: dict = {"fk": bench_fk(robot, (1,) if args.quick else (1, 100, 10_000))}
@@ -235,10 +235,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.skip_pybullet:
             figures["pybullet"] = {"available": False, "reason": "--skip-pybullet"}
-        elif desc.name != "nico-right":
+        elif desc.urdf is None:
             figures["pybullet"] = {"available": False, "reason": f"no URDF of {desc.name}"}
         else:
-            figures["pybullet"] = bench_pybullet(fk, targets[:n_pb], nico_urdf())
+            figures["pybullet"] = bench_pybullet(
+                fk, targets[:n_pb], desc.urdf_path(), desc.urdf_tip_link
+            )
     except SharedDataMissing as exc:
         figures["pybullet"] = {"available": False, "reason": str(exc)}
     pb = figures["pybullet"]

@@ -31,9 +31,11 @@ from pathlib import Path
 
 import jax
 
+from jaxcal.backends.open import BackendSpec
 from jaxcal.bench._common import emit
 from jaxcal.calib.journal import read_journal
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.cli.options import add_robot
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.models.m1 import M1
 from jaxcal.recording.run_recording import read_recording
@@ -53,7 +55,7 @@ def _status() -> dict:
     return out
 
 
-def _child(phase: str, out: Path, touches: int, first: int) -> None:
+def _child(phase: str, out: Path, touches: int, first: int, robot: str | None) -> None:
     jax.config.update("jax_enable_x64", True)
     cfg = CalibrationConfig(
         duration_s=1.0, approach="direct", random_per_quadrant=touches // 4, **SIZES
@@ -76,7 +78,7 @@ def _child(phase: str, out: Path, touches: int, first: int) -> None:
 
     kw = {"target_map": M1.from_calibration, "record": True, "progress": progress}
     if phase == "fresh":
-        calibrate(out, "twin", cfg, **kw)
+        calibrate(out, BackendSpec("twin", robot=robot), cfg, **kw)
     else:
         calibrate(out, resume=True, **kw)
     marks["total_s"] = time.perf_counter() - t0
@@ -86,6 +88,7 @@ def _child(phase: str, out: Path, touches: int, first: int) -> None:
 def _run_child(phase: str, out: Path, args) -> dict:
     cmd = [sys.executable, "-m", "jaxcal.bench", "load", "--child", phase, "--out", str(out)]
     cmd += ["--touches", str(args.touches), "--first", str(args.first)]
+    cmd += ["--robot", args.robot] if args.robot else []
     print(f"{phase} ...", file=sys.stderr, flush=True)
     proc = subprocess.run(cmd, capture_output=True, text=True)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
@@ -123,11 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first", type=int, default=1_000, help="touch the first run dies after")
     ap.add_argument("--out", help="run folder (default: a temporary one)")
     ap.add_argument("--child", choices=("fresh", "resume", "again"), help=argparse.SUPPRESS)
+    add_robot(ap, "the arm on the twin (default nico-right)")
     args = ap.parse_args(argv)
     if args.touches % 4 or not 0 < args.first < args.touches:
         ap.error("--touches must be a multiple of 4 and more than --first (> 0)")
     if args.child:
-        _child(args.child, Path(args.out), args.touches, args.first)
+        _child(args.child, Path(args.out), args.touches, args.first, args.robot)
         return 0
     jax.config.update("jax_enable_x64", True)  # as the children run (the record says so)
     with tempfile.TemporaryDirectory(prefix="jaxcal-load-") as tmp:
@@ -173,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
             "replay": replay,
             "files": files,
             "wall_s": time.perf_counter() - t0,
+            **({} if args.robot is None else {"robot": args.robot}),  # NICO's keys as they were
         },
     )
     return 0

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 from jaxcal.bench._common import emit
+from jaxcal.cli.options import add_robot
 from jaxcal.experiments.paper import default_workers
 
 #: --quick: the experiment's sizes and models (the tests' small paper run)
@@ -51,19 +52,25 @@ COLD_START = (
 )
 
 # the child: jaxcal.experiments.paper.run as its command line calls it, quiet; argv: the run
-# folder, the workers, the sizes and models as JSON (null: the paper's)
+# folder, the workers, the sizes, models and robot as JSON (null: the paper's; the robot is passed
+# only where one was asked for, so that a baseline checkout of before --robot runs as well)
 _CHILD = """
 import json, sys
 from jaxcal.experiments.paper import run
-out, workers, sizes, models = sys.argv[1], int(sys.argv[2]), *map(json.loads, sys.argv[3:])
+out, workers, sizes, models, robot = sys.argv[1], int(sys.argv[2]), *map(json.loads, sys.argv[3:])
 kw = {"sizes": sizes} if sizes else {}
 kw.update({"models": tuple(models)} if models else {})
+kw.update({"robot": robot} if robot else {})
 run(out, log=lambda *a: None, workers=workers, progress=False, **kw)
 """
 
 
 def _timed(
-    workers: int, sizes: dict | None = None, models: list | None = None, tree: Path | None = None
+    workers: int,
+    sizes: dict | None = None,
+    models: list | None = None,
+    tree: Path | None = None,
+    robot: str | None = None,
 ):
     """(the experiment's wall time in its process, the process's, its results): one cold run,
     of the checkout in ``tree`` (default: the one this process imports)."""
@@ -72,7 +79,7 @@ def _timed(
         env["PYTHONPATH"] = str(tree)
     with tempfile.TemporaryDirectory(prefix="jaxcal-bench-paper-") as tmp:
         out = Path(tmp) / "paper"
-        argv = [str(out), str(workers), json.dumps(sizes), json.dumps(models)]
+        argv = [str(out), str(workers), json.dumps(sizes), json.dumps(models), json.dumps(robot)]
         t = time.perf_counter()
         proc = subprocess.run(
             [sys.executable, "-c", _CHILD, *argv],
@@ -123,13 +130,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--baseline", type=Path, metavar="DIR", help="another checkout to run the same way, after"
     )
+    add_robot(ap, "the arm on the twin (default nico-right; the real-data replay is NICO's)")
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error(f"--workers must be at least 1, not {args.workers}")
     if args.baseline is not None and not (args.baseline / "jaxcal" / "__init__.py").exists():
         ap.error(f"--baseline {args.baseline}: no jaxcal package there")
     sizes, models = (QUICK_SIZES, QUICK_MODELS) if args.quick else (None, None)
-    wall, process, r = _timed(args.workers, sizes, models)
+    wall, process, r = _timed(args.workers, sizes, models, robot=args.robot)
     figures = {
         "wall_s": wall,
         "process_wall_s": process,
@@ -146,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.baseline is not None:
         tree = args.baseline.resolve()
-        wall_b, process_b, r_b = _timed(args.workers, sizes, models, tree)
+        wall_b, process_b, r_b = _timed(args.workers, sizes, models, tree, args.robot)
         figures["baseline_tree"] = str(tree)
         figures["baseline_tree_wall_s"] = wall_b
         figures["baseline_tree_process_wall_s"] = process_b
@@ -159,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
     if not args.no_one_process:
-        wall1, process1, r1 = _timed(1, sizes, models)
+        wall1, process1, r1 = _timed(1, sizes, models, robot=args.robot)
         figures["baseline_one_process_wall_s"] = wall1
         figures["baseline_one_process_process_wall_s"] = process1
         figures["same_figures_as_baseline"] = _headline(r1) == _headline(r)
@@ -167,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             f"# baseline, one process: {wall1:.0f} s ({process1:.0f} s with the process's start)",
             flush=True,
         )
+    if args.robot is not None:  # NICO's records keep the keys they had
+        figures["robot"] = r.get("robot", args.robot)
     emit("paper", figures)
     return 0
 

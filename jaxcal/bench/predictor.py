@@ -14,7 +14,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcal.bench._common import emit, timeit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit, timeit
 from jaxcal.models.io import load_predictor, save_model
 from jaxcal.models.train import TrainConfig
 from jaxcal.paths import nico_dataset
@@ -26,7 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--quick", action="store_true", help="M2/M3 trained 2 epochs (a smoke run: same shapes)"
     )
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     cfg = TrainConfig(epochs=2) if args.quick else None
     data = training_data(nico_dataset() / "model1" / "2seconds")
     one = np.array([960.0, 540.0], np.float32)

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcal.bench._common import emit, timeit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit, timeit
 from jaxcal.data.dataset import from_nico
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.experiments.twin_fit import fit_geometry
@@ -168,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", default=REAL_GROUPS, help="groups of the real-data fits")
     ap.add_argument("--touches", type=int, default=40, help="rows of the timed fit")
     ap.add_argument("--speed-params", default="default", help="groups of the timed fits")
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     jax.config.update("jax_enable_x64", True)
     groups = parse_groups(args.params)
     robot = load_nico()

@@ -39,7 +39,7 @@ import jax
 import numpy as np
 
 from jaxcal.backends.twin import default_profile
-from jaxcal.bench._common import emit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.data.nico2d import load_xy_runs
 from jaxcal.errors import check_choice
 from jaxcal.models.io import KINDS, load_predictor, save_model
@@ -197,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="m3", help=f"headline model kind {KINDS} (default m3)")
     ap.add_argument("--compare", default="m1", help="further kinds, comma-separated ('' none)")
     ap.add_argument("--seed", type=int, default=0, help="training seed")
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     kinds = [args.model, *(k for k in args.compare.split(",") if k and k != args.model)]
     for k in kinds:
         check_choice("model kind", k, KINDS)

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxcal.bench._common import emit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.data.dataset import from_nico
 from jaxcal.models.m2_m3 import network
 from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
@@ -79,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench training")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="2 epochs, 1 repeat (a smoke run)")
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     jax.config.update("jax_enable_x64", False)  # float32, as a controller would run it
     ds = from_nico()
     grid = nico_grid(ds)

@@ -40,7 +40,7 @@ from scipy.stats import ks_2samp
 
 from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
-from jaxcal.bench._common import emit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.cli.options import add_profile
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
@@ -173,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--seeds", type=int, default=6, help="read-back noise seeds for noise_seeds (default 6)"
     )
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     if args.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {args.seeds}")
     profile = TwinProfile.load(args.profile) if args.profile else default_profile()

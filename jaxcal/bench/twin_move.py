@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.bench._common import emit
+from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.experiments.twin_replay import approach_poses
 
@@ -152,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="timed passes per run (default: 3)")
     ap.add_argument("--rounds", type=int, default=3, help="runs of each version (default: 3)")
     ap.add_argument("--baseline", type=Path, help="a checkout to time the same way, beside")
+    add_real_data_robot(ap)
     args = ap.parse_args(argv)
+    check_real_data_robot(ap, args.robot)
     if min(args.goals, args.repeats, args.rounds) < 1:
         ap.error("--goals, --repeats and --rounds must be at least 1")
     if args.baseline is not None and not (args.baseline / "jaxcal").is_dir():

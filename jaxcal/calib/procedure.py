@@ -99,7 +99,7 @@ class Calibration(Motion):
         self.arm: Arm = io.arm
         self.screen_dev: Touchscreen = io.screen
         self.home = robot.keyframe("home")
-        desc = robot.description or load_robot("nico-right")
+        desc = robot.description or load_robot()
         tool = desc.tool
         clearance = config.min_clearance_m
         clearance = tool.min_clearance_m if clearance is None else clearance
@@ -108,14 +108,15 @@ class Calibration(Motion):
         self.grid_shape = config.grid_shape or desc.height_grid
         block = config.search_block_m
         self.search_block_m = desc.search_block_m if block is None else block
-        self.reach = FingerReach(robot, self.arm.lower, self.arm.upper, *hand)
+        lower, upper = desc.reach_range(self.arm.lower, self.arm.upper)
+        self.reach = FingerReach(robot, lower, upper, *hand)
         self.solver = self.reach.solver
         self.fk = self.reach.fk
         self.frame: ScreenFrame | None = None  # the located screen, once step 2 has run
         self._mj_data = mujoco.MjData(robot.mj_model)  # for check_depth's fingertip
         self.aim = self.reach
         if aim_robot is not None:
-            self.aim = FingerReach(aim_robot, self.arm.lower, self.arm.upper, *hand)
+            self.aim = FingerReach(aim_robot, lower, upper, *hand)
         self.guess, self.confirm = screen_guess, confirm
         self.rec = recorder
         self.progress = progress or (lambda step, done, total: None)
@@ -185,6 +186,15 @@ class Calibration(Motion):
                 )
             self.progress("heights", i + 1, len(nodes))
         misses = int((np.isnan(z) & inside).sum())
+        if not np.any(np.isfinite(z)):
+            raise InvalidValueError(
+                f"none of the {int(inside.sum())} height-grid nodes was touched: descending from "
+                f"{c.start_above_m * 1e3:.0f} mm above the screen plane the reference touches "
+                f"located to {c.max_press_m * 1e3:.0f} mm below it met no glass, so that plane "
+                "is not where the glass is (the arm's errors, or a screen that moved during step "
+                "1). Check the screen's placement and the reference touches in the journal, "
+                "then run again"
+            )
         grid = HeightGrid.filled(xs, ys, z.reshape(len(xs), len(ys)))
         if self.rec:
             self.rec.heights(grid, np.isnan(z).reshape(grid.shape))

@@ -18,6 +18,9 @@ from jaxcal.errors import InvalidValueError
 from jaxcal.paths import nico_dataset
 from jaxcal.robot.constants import nico_deg_to_rad
 
+#: the robot description of the arm the recordings are of
+ROBOT = "nico-right"
+
 
 @dataclasses.dataclass(frozen=True)
 class Nico2sRuns:

@@ -124,7 +124,7 @@ def run(
     ``out/results.json``)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
-    load_robot(robot or "nico-right")  # a wrong robot: refused before any folder
+    load_robot(robot)  # a wrong robot: refused before any folder
     counts = sorted({int(n) for n in counts})
     if not counts or counts[0] < 1:
         raise InvalidValueError(f"touch counts must be >= 1, got {counts}")

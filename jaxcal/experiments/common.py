@@ -52,7 +52,7 @@ from jaxcal.models.io import load_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
 from jaxcal.recording.run_recording import Recording, recording_id
-from jaxcal.robot.description import load_robot
+from jaxcal.robot.description import load_recorded, load_robot
 from jaxcal.runs.collect import calibrate, evaluate
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.training import TrainingData, nico_grid, save_trained, train_model
@@ -164,7 +164,7 @@ def run_twin(
     jax.config.update("jax_enable_x64", True)
 
     t0 = time.perf_counter()
-    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    desc = load_robot(robot)  # before any folder: a wrong robot or profile
     prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -292,6 +292,7 @@ def run_replay(kind: str, path: Path, out: Path, seed: int, log=print) -> dict:
     fig_joints(
         out / "fig6_joints.png",
         {"2 s (real)": joint_diffs_deg(ds)},
+        joints=load_recorded(ds.meta).joint_names,
         title="real NICO joint deviation",
         subtitle=f"{len(ds)} touches",
     )

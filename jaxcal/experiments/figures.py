@@ -9,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.robot.constants import JOINT_NAMES
-
 #: the error colour scale of Fig. 8 ends at this percentile of the errors (one outlier does not
 #: wash out the rest; the worst error is printed beside the scale)
 CLIP_PERCENTILE = 95.0
@@ -142,11 +140,9 @@ def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title=""
     _save(fig, path)
 
 
-def fig_joints(
-    path: Path, diffs_deg: dict[str, np.ndarray], title="", subtitle="", joints=JOINT_NAMES
-):
+def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], *, joints, title="", subtitle=""):
     """Fig. 6: joint deviation (goal - read-back) per joint [deg of the joint], one box per
-    duration; ``joints``: the arm's joint names (default NICO's right arm's)."""
+    duration; ``joints``: the arm's joint names."""
     plt = pyplot()
     nj = len(joints)
     fig, ax = plt.subplots(figsize=(9, 4))

@@ -79,7 +79,7 @@ def run_twin(
     simulator targets (``results['repeatability']``, :func:`_repeatability`)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
-    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    desc = load_robot(robot)  # before any folder: a wrong robot or profile
     prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,7 @@ from jaxcal.experiments.metrics import (
 )
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
+from jaxcal.robot.description import load_recorded
 
 
 @eqx.filter_jit
@@ -88,6 +89,7 @@ def run_replay(path: Path, out: Path, seed: int = 0, log=print) -> dict:
     fig_joints(
         out / "fig6_joints.png",
         {"2 s (real)": joint_diffs_deg(ds)},
+        joints=load_recorded(ds.meta).joint_names,
         title="real NICO",
         subtitle=f"{len(ds)} touches",
     )

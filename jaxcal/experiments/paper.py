@@ -35,6 +35,7 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
+from jaxcal.data.nico2d import ROBOT as REAL_DATA_ROBOT
 from jaxcal.errors import InvalidValueError, run_command
 from jaxcal.experiments import common, figures, metrics
 from jaxcal.experiments.m4_replay import run_replay as m4_replay
@@ -154,7 +155,7 @@ def run(
     jax.config.update("jax_enable_x64", True)
 
     t0 = time.perf_counter()
-    desc = load_robot(robot or "nico-right")  # before any folder: a wrong robot or profile
+    desc = load_robot(robot)  # before any folder: a wrong robot or profile
     prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -179,7 +180,7 @@ def run(
         "models": list(models),
     }
     durations = (2.0, 3.0, 1.0)  # the 2-s collection first: the evaluations need it
-    replaying = desc.name == "nico-right"  # the real data: NICO's right arm's
+    replaying = desc.name == REAL_DATA_ROBOT  # the real data are of this arm
     runs = len(durations) + (1 + replaying) * len(models)  # collections, evaluations, replays
     done = []
     rec, parts = None, []
@@ -228,7 +229,7 @@ def run(
         replays = {}  # independent of the twin: they fill the workers' idle time
 
         def submit_replays(kinds) -> None:
-            for kind in kinds if desc.name == "nico-right" else ():  # the data are its
+            for kind in kinds if desc.name == REAL_DATA_ROBOT else ():  # the data are its
                 replays[kind] = pool.submit(_replay, kind, real, out, seed)
                 replays[kind].add_done_callback(finished)
 

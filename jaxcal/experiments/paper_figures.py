@@ -9,10 +9,9 @@ import numpy as np
 
 from jaxcal.calib.targets import QUADRANTS
 from jaxcal.experiments import figures, metrics
-from jaxcal.robot.constants import JOINT_NAMES
 
 
-def collection_results(out: Path, collections: dict, joints=JOINT_NAMES) -> dict:
+def collection_results(out: Path, collections: dict, joints) -> dict:
     """M1 by duration (the results' ``m1_by_duration``) and Figs. 4-6 of the three
     collections (``joints``: the arm's joint names)."""
     by_duration = {}

@@ -56,13 +56,13 @@ from jaxcal.refine import (
     TouchModel,
     priors_of,
 )
-from jaxcal.refine.groups import NICO_BODIES
 from jaxcal.robot import load_robot
 
 #: The nominal pixel frame in the robot frame: x along -y, y along -x, z down (scene.xml).
 R_PX_NOMINAL = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-#: the links whose origins the fit moves (the profile's ``geometry.body_offset_m`` keys)
-FIT_BODIES = NICO_BODIES
+#: the links whose origins the fit moves (the profile's ``geometry.body_offset_m`` keys): the
+#: prior bodies of the arm the real recordings are of (``nico-right``'s ``[priors] bodies``)
+FIT_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
 #: the refinement's parameter groups the profile can hold
 FIT_GROUPS = GROUPS[: GROUPS.index("pixel_pitch") + 1]
 #: weight of the pad's distance from resting on the glass against the touch error: the final
@@ -89,7 +89,7 @@ def twin_priors(n_joints: int = 6, n_bodies: int = len(FIT_BODIES)) -> dict[str,
     """:data:`PRIOR_SD` on the fitted groups, zero mean; the groups the profile cannot hold keep
     ``nico-right``'s (:func:`jaxcal.refine.priors_of`; they are not fitted and stay at their
     zero mean)."""
-    priors = priors_of(load_robot("nico-right"), n_joints, n_bodies)
+    priors = priors_of(load_robot(), n_joints, n_bodies)
     for group, sd in PRIOR_SD.items():
         priors[group] = Prior.normal(priors[group].mean.shape, sd, 5 * sd)
     return priors

@@ -83,7 +83,7 @@ TRUTH_GROUPS = tuple(g for g in GROUPS if g not in ("servo_blend", "gravity_comp
 def truth_model(robot, screen_guess: ScreenFrame) -> TouchModel:
     """The model that generates touches: every body a profile moves (the robot description's
     ``[twin] bodies``; a model without a description: ``nico-right``'s)."""
-    bodies = (robot.description or load_robot("nico-right")).twin.bodies
+    bodies = (robot.description or load_robot()).twin.bodies
     return TouchModel(robot, screen_guess, groups=TRUTH_GROUPS, bodies=bodies)
 
 

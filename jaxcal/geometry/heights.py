@@ -10,6 +10,7 @@ the grid the query is clamped to its edge (as the paper's code does).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import jax.numpy as jnp
 import numpy as np
@@ -64,7 +65,8 @@ class HeightGrid:
         while np.any(np.isnan(z)):
             pad = np.pad(z, 1, constant_values=np.nan)
             neigh = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
-            with np.errstate(invalid="ignore"):
+            with warnings.catch_warnings():  # a node without measured neighbours yet: NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
                 fill = np.nanmean(np.where(np.isfinite(neigh), neigh, np.nan), axis=0)
             z = np.where(np.isnan(z), fill, z)
         return HeightGrid(xs, ys, z)

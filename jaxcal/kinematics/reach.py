@@ -210,8 +210,9 @@ def reach_for(robot, description: RobotDescription | None = None) -> FingerReach
     (default: ``nico-right``), as a calibration run aims with it: the model's limits within
     the servos' whole-tick range and the description's tool (the pad, the hand's parts that
     stay above it, by how much)."""
-    desc = description or robot.description or load_robot("nico-right")
+    desc = description or robot.description or load_robot()
     lower, upper = MotorConfig.from_description(desc).within_limits(robot.lower, robot.upper)
+    lower, upper = desc.reach_range(lower, upper)
     t = desc.tool
     pointing = None if t.axis is None else (t.site, t.axis, t.max_tilt_deg)
     return FingerReach(

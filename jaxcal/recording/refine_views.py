@@ -27,7 +27,6 @@ from jaxcal.recording.run_recording import Recording, arm_capsules, log_screen, 
 from jaxcal.recording.run_recording import error_colors as touch_error_colors
 from jaxcal.refine.groups import UNITS, parameter_names
 from jaxcal.refine.iterations import IterationLog
-from jaxcal.robot.constants import FINGERTIP_SITE, JOINT_NAMES
 
 TIMELINE = "iteration"
 TOUCH_TIMELINE = "touch"
@@ -229,16 +228,16 @@ class RefineRecorder:
             columns=rr.Scalars.columns(scalars=err[ok]),
         )
 
-    def arms(self, nominal_mj_model, refined_mj_model, q) -> None:
-        """The arm posed at the commanded joints ``q`` (n,) [rad] (order of
-        :data:`~jaxcal.robot.constants.JOINT_NAMES`) by both models: capsules and fingertip."""
+    def arms(self, nominal_mj_model, refined_mj_model, q, joint_names, site: str) -> None:
+        """The arm posed at the commanded joints ``q`` (n,) [rad] (of ``joint_names``, in their
+        order) by both models: capsules and the tool's ``site``."""
         rr, rec = self.rr, self.rec
         q = np.asarray(q, float)
         for kind, model, color in (
             ("nominal", nominal_mj_model, [160, 160, 160, 110]),
             ("refined", refined_mj_model, [255, 140, 0, 220]),
         ):
-            start, quat, length, radius, tip = _posed_capsules(model, q)
+            start, quat, length, radius, tip = _posed_capsules(model, q, joint_names, site)
             rec.log(
                 self._e(f"world/arm/{kind}"),
                 rr.Capsules3D(
@@ -350,14 +349,14 @@ def record_fit(log: IterationLog, path, recording: Recording | None, sd=None) ->
     return rec
 
 
-def _posed_capsules(model, q):
-    """The capsules of ``model`` posed at ``q`` (calib's posing, see
-    :func:`jaxcal.recording.run_recording.arm_capsules`) and the fingertip site [m]."""
-    adr = np.array([int(model.joint(n).qposadr[0]) for n in JOINT_NAMES])
+def _posed_capsules(model, q, joint_names, site: str):
+    """The capsules of ``model`` posed at ``q`` (of ``joint_names``; calib's posing, see
+    :func:`jaxcal.recording.run_recording.arm_capsules`) and the tool's ``site`` [m]."""
+    adr = np.array([int(model.joint(n).qposadr[0]) for n in joint_names])
     data = mujoco.MjData(model)
     start, quat, length, radius = arm_capsules(model, data, adr, q)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, FINGERTIP_SITE)
-    tip = data.site_xpos[[site]].copy() if site >= 0 else np.empty((0, 3))
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    tip = data.site_xpos[[i]].copy() if i >= 0 else np.empty((0, 3))
     return start, quat, length, radius, tip
 
 

@@ -60,8 +60,6 @@ DEFAULT_GROUPS = (
     "pixel_pitch",
     "servo_blend",
 )
-#: bodies whose origin offsets ``body_offset`` fits on NICO (the links of the right arm)
-NICO_BODIES = ("right_upper_arm", "right_lower_arm", "right_wrist", "right_palm")
 UNITS = {
     "joint_offset": "rad",
     "joint_gain_error": "-",
@@ -172,7 +170,7 @@ def check_groups(groups) -> tuple[str, ...]:
     return tuple(g for g in GROUPS if g in groups)
 
 
-def parameter_names(groups, joint_names, body_names=NICO_BODIES) -> list[str]:
+def parameter_names(groups, joint_names, body_names=()) -> list[str]:
     """One readable name per scalar parameter of ``groups``, in the parameter vector's order,
     e.g. ``joint_offset[r_shoulder_y]``, ``body_offset[right_wrist].x``, ``pixel_pitch.y``."""
     xyz = ("x", "y", "z")

@@ -113,7 +113,7 @@ class Refinement:
         require_float64("the refinement")
         self.model = model
         if priors is None:  # the robot description's (a bare model: nico-right's)
-            desc = model.robot.description or load_robot("nico-right")
+            desc = model.robot.description or load_robot()
             priors = priors_of(desc, model.robot.n_joints, len(model.bodies))
         self.priors = priors
         model.check_priors(self.priors)

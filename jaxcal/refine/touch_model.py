@@ -33,7 +33,7 @@ from jaxcal.errors import InvalidValueError, ShapeError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import ForwardKinematics
 from jaxcal.kinematics.params import KinematicParams
-from jaxcal.refine.groups import DEFAULT_GROUPS, GROUPS, NICO_BODIES, Prior, check_groups
+from jaxcal.refine.groups import DEFAULT_GROUPS, GROUPS, Prior, check_groups
 from jaxcal.robot.model import tool_pad, tool_site
 
 
@@ -162,7 +162,7 @@ class TouchModel:
         groups: the parameter groups to fit (see :mod:`jaxcal.refine.groups`); others stay at
             their prior mean.
         bodies: the bodies whose origins ``body_offset`` moves (default: the robot
-            description's prior bodies; a model without a description: NICO's).
+            description's prior bodies; a model without a description: none).
         method: the FK path, ``'chain'`` (default) or ``'mjx'``.
         frame: the touching site (default: the description's tool site, else ``fingertip``).
         pad_radius_m: the pad's radius; default: the size of the description's pad geom (a
@@ -182,8 +182,8 @@ class TouchModel:
         settings: ResidualSettings | None = None,
     ):
         desc = robot.description
-        if bodies is None:  # the description's prior bodies (a bare model: NICO's)
-            bodies = NICO_BODIES if desc is None else desc.prior_bodies
+        if bodies is None:  # the description's prior bodies (a bare model: none)
+            bodies = () if desc is None else desc.prior_bodies
         frame = tool_site(robot) if frame is None else frame
         self.robot = robot
         self.groups = check_groups(DEFAULT_GROUPS if groups is None else groups)

@@ -25,6 +25,7 @@ import tomllib
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.robot.assembly import (
@@ -40,7 +41,9 @@ from jaxcal.robot.description_parts import (
     Screen,
     Tool,
     Twin,
+    read_reach_limits,
     read_screen,
+    read_servo,
     read_tool,
     read_twin,
     resolve_file,
@@ -56,6 +59,9 @@ SHIPPED = {
     "nico-left": MJCF_DIR / "nico" / "nico-left.toml",
     "wx250s": MJCF_DIR / "wx250s" / "wx250s.toml",
 }
+#: the arm of every command, experiment and benchmark run without ``--robot``, and of the
+#: records and model files from before robots were data
+DEFAULT_ROBOT = "nico-right"
 #: the refinement's prior groups a description gives, with their keys
 PRIOR_KEYS = {
     "joint_offset_deg": ("sd", "bound"),
@@ -97,6 +103,28 @@ class RobotDescription:
     home_rad: tuple[float, ...] | None = None
     servo_kp: tuple[float, ...] | None = None
     search_block_m: float = 0.005
+    #: the URDF the model was made from (``urdf``: ``shared:REL`` or beside the description),
+    #: for tools that read URDF (the PyBullet baseline of ``bench kinematics``), and its link at
+    #: the tool's site (``urdf_tip_link``); None: none
+    urdf: str | None = None
+    urdf_tip_link: str | None = None
+    #: ``[procedure.reach_limits_rad]``: per joint, the range (lo, hi) [rad] the procedure's IK
+    #: keeps to within the arm's limits (-inf, inf where a joint has none): where a wide joint
+    #: (a waist that turns all the way round) would let it reach the screen over the arm's back
+    reach_limits_rad: tuple[tuple[float, float], ...] | None = None
+
+    def reach_range(self, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+        """The arm's limits ``lower``, ``upper`` (n,) [rad] narrowed to the procedure's reach
+        limits (the limits themselves where the description gives none)."""
+        lo, hi = np.array(lower, float), np.array(upper, float)
+        if self.reach_limits_rad is not None:
+            r = np.asarray(self.reach_limits_rad, float)
+            lo, hi = np.maximum(lo, r[:, 0]), np.minimum(hi, r[:, 1])
+        return lo, hi
+
+    def urdf_path(self) -> Path | None:
+        """The URDF's path (``SharedDataMissing`` where it lies in a missing ``../shared``)."""
+        return None if self.urdf is None else resolve_file(self.path, self.urdf)
 
     def spec(self, scene: bool = False, warn: bool = False) -> mujoco.MjSpec:
         """The arm's model as a MuJoCo spec (``scene``: with the touchscreen), assembled as
@@ -140,8 +168,10 @@ def robot_names() -> list[str]:
     return sorted(SHIPPED)
 
 
-def load_robot(robot: str | Path = "nico-right") -> RobotDescription:
-    """The description of a shipped robot (its name, :func:`robot_names`) or in a TOML file."""
+def load_robot(robot: str | Path | None = None) -> RobotDescription:
+    """The description of a shipped robot (its name, :func:`robot_names`) or in a TOML file;
+    None: :data:`DEFAULT_ROBOT`, the arm every command and experiment uses without ``--robot``."""
+    robot = DEFAULT_ROBOT if robot is None else robot
     path = SHIPPED.get(str(robot)) if isinstance(robot, str) else None
     if path is None:
         path = Path(robot)
@@ -165,7 +195,7 @@ def load_recorded(record: dict) -> RobotDescription:
     """The robot a run's metadata or a model file's header records (``robot_ref``, else a
     shipped ``robot_name``); a record from before robots were data (the real NICO dataset,
     older files): ``nico-right``."""
-    ref = record.get("robot_ref") or record.get("robot_name") or "nico-right"
+    ref = record.get("robot_ref") or record.get("robot_name") or DEFAULT_ROBOT
     return load_robot(ref)
 
 
@@ -207,6 +237,10 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     summary = top.get("summary", str, "")
     model_path = resolve_file(path, top.get("model", str))
     scene = top.get("scene", str, None)
+    urdf = top.get("urdf", str, None)
+    urdf_tip = top.get("urdf_tip_link", str, None)
+    if (urdf is None) != (urdf_tip is None):
+        raise InvalidValueError(f"{path}: urdf and urdf_tip_link come together (one is missing)")
     scene_path = None if scene is None else resolve_file(path, scene)
     for p in (model_path, scene_path):
         if p is not None and not p.is_file():
@@ -238,7 +272,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     if unit not in ("motor_deg",):
         raise InvalidValueError(f"{path}: servos.unit {unit!r}: valid choices: motor_deg")
     table = s.table("joints")
-    servos = tuple(_servo(table, j) for j in names)
+    servos = tuple(read_servo(table, j) for j in names)
     extra = sorted(set(table.doc) - set(names))
     if extra:
         raise InvalidValueError(
@@ -256,6 +290,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     block = float(proc.get("search_block_m", (int, float), 0.005))
     if not block > 0:
         raise InvalidValueError(f"{path}: procedure.search_block_m must be > 0, got {block}")
+    reach = read_reach_limits(proc.table("reach_limits_rad", required=False), names)
     proc.done()
     pr = top.table("priors")
     bodies = tuple(pr.get("bodies", list, []))
@@ -290,54 +325,12 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         home,
         kp,
         block,
+        urdf,
+        urdf_tip,
+        reach,
     )
     _check_names(desc)
     return desc
-
-
-def _servo(table: Table, joint: str) -> Motor:
-    t = table.table(joint)
-    direction = t.get("direction", int)
-    if direction not in (1, -1):
-        raise InvalidValueError(f"{t.path}: {t.where}.direction must be 1 or -1, got {direction}")
-    shadows = []
-    for k, sh in enumerate(t.get("shadows", list, [])):
-        st = Table(sh, f"{t.where}.shadows[{k}]", t.path)
-        shadows.append((st.get("id", int), st.get("direction", int)))
-        st.done()
-    try:
-        servo = Motor(
-            joint,
-            t.get("id", int),
-            t.get("model", str),
-            float(t.get("offset_deg", (int, float))),
-            "direct" if direction == 1 else "indirect",
-            numbers(t, "limit_deg", 2),
-            float(t.get("deg_scale", (int, float), 1.0)),
-            tuple(shadows),
-            t.get("drive_mode", str, "normal"),
-            _todo(t),
-        )
-    except InvalidValueError as exc:
-        if str(exc).startswith(str(t.path)):
-            raise
-        raise InvalidValueError(f"{t.path}: {t.where}: {exc}") from exc
-    t.done()
-    return servo
-
-
-#: the servo fields a description may mark as still to fill in (``todo = [...]``)
-TODO_FIELDS = ("id", "model", "direction", "offset_deg", "limit_deg", "drive_mode", "shadows")
-
-
-def _todo(t: Table) -> tuple[str, ...]:
-    todo = tuple(t.get("todo", list, []))
-    bad = [f for f in todo if f not in TODO_FIELDS]
-    if bad:
-        raise InvalidValueError(
-            f"{t.path}: {t.where}.todo names {bad}; valid fields: {', '.join(TODO_FIELDS)}"
-        )
-    return todo
 
 
 def _check_names(desc: RobotDescription) -> None:

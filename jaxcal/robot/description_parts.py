@@ -1,15 +1,19 @@
-"""A robot description's parts besides its joints and servos: the tool that touches
-(:class:`Tool`), where the screen is expected (:class:`Screen`), what the twin needs
-(:class:`Twin`), each read from its table of the description file; and how the file names the
-files it refers to (:func:`resolve_file`)."""
+"""A robot description's parts, each read from its table of the description file: the tool
+that touches (:class:`Tool`), where the screen is expected (:class:`Screen`), what the twin
+needs (:class:`Twin`), one servo of the servo table (:func:`read_servo`), the procedure's reach
+limits (:func:`read_reach_limits`); and how the file names the files it refers to
+(:func:`resolve_file`)."""
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
 
+import numpy as np
+
 from jaxcal.errors import InvalidValueError
 from jaxcal.paths import shared_path
+from jaxcal.robot.motor import Motor
 from jaxcal.robot.toml_table import Table, numbers, per_joint
 
 
@@ -155,3 +159,68 @@ def read_twin(tw: Table | None, names: tuple[str, ...], prior_bodies: tuple[str,
     if twin.default_profile is not None and not twin.default_profile.is_file():
         raise InvalidValueError(f"{tw.path}: twin.default_profile {profile!r} does not exist")
     return twin
+
+
+def read_reach_limits(t: Table | None, names: tuple[str, ...]):
+    """``[procedure.reach_limits_rad]``: joint name -> [lo, hi] for some of ``names``."""
+    if t is None:
+        return None
+    extra = sorted(set(t.doc) - set(names))
+    if extra:
+        raise InvalidValueError(
+            f"{t.path}: {t.where} has {', '.join(extra)}, which joints.names does not list "
+            f"({', '.join(names)})"
+        )
+    out = []
+    for n in names:
+        lo, hi = numbers(t, n, 2, (-np.inf, np.inf))
+        if not lo < hi:
+            raise InvalidValueError(f"{t.path}: {t.key_path(n)} must be [lo, hi] with lo < hi")
+        out.append((lo, hi))
+    return tuple(out)
+
+
+def read_servo(table: Table, joint: str) -> Motor:
+    """The servo of ``joint`` in ``[servos.joints]`` (``table``)."""
+    t = table.table(joint)
+    direction = t.get("direction", int)
+    if direction not in (1, -1):
+        raise InvalidValueError(f"{t.path}: {t.where}.direction must be 1 or -1, got {direction}")
+    shadows = []
+    for k, sh in enumerate(t.get("shadows", list, [])):
+        st = Table(sh, f"{t.where}.shadows[{k}]", t.path)
+        shadows.append((st.get("id", int), st.get("direction", int)))
+        st.done()
+    try:
+        servo = Motor(
+            joint,
+            t.get("id", int),
+            t.get("model", str),
+            float(t.get("offset_deg", (int, float))),
+            "direct" if direction == 1 else "indirect",
+            numbers(t, "limit_deg", 2),
+            float(t.get("deg_scale", (int, float), 1.0)),
+            tuple(shadows),
+            t.get("drive_mode", str, "normal"),
+            _todo(t),
+        )
+    except InvalidValueError as exc:
+        if str(exc).startswith(str(t.path)):
+            raise
+        raise InvalidValueError(f"{t.path}: {t.where}: {exc}") from exc
+    t.done()
+    return servo
+
+
+#: the servo fields a description may mark as still to fill in (``todo = [...]``)
+TODO_FIELDS = ("id", "model", "direction", "offset_deg", "limit_deg", "drive_mode", "shadows")
+
+
+def _todo(t: Table) -> tuple[str, ...]:
+    todo = tuple(t.get("todo", list, []))
+    bad = [f for f in todo if f not in TODO_FIELDS]
+    if bad:
+        raise InvalidValueError(
+            f"{t.path}: {t.where}.todo names {bad}; valid fields: {', '.join(TODO_FIELDS)}"
+        )
+    return todo

@@ -25,7 +25,8 @@ from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.kinematics.reach import reach_for
 from jaxcal.modelio import convert_urdf
 from jaxcal.robot.assembly import compile_spec, load_spec
-from jaxcal.robot.description import TODO_FIELDS, load_robot
+from jaxcal.robot.description import load_robot
+from jaxcal.robot.description_parts import TODO_FIELDS
 from jaxcal.robot.new_robot_text import description_text
 from jaxcal.robot.placement import place_screen
 
@@ -183,11 +184,14 @@ def init_robot(
     joints, bodies = chain_joints(m, body)
     driven = {int(m.actuator_trnid[a, 0]) for a in range(m.nu) if m.actuator_trntype[a] == 0}
     kp = {j: k for j, k in servo_stiffness(m, joints).items() if m.joint(j).id not in driven}
-    parent = m.body_parentid[m.body(body).id]
+    # the parts that must stay above the tip: the tip body's parent and every moving link
+    # before it but the first (it turns about the base, beside it), not the tip's own body
+    tip = m.body(body).id
+    above = {m.body(b).id for b in bodies[1:]} | {int(m.body_parentid[tip])}
     clearance = [
         m.geom(g).name
         for g in range(m.ngeom)
-        if m.geom_bodyid[g] == parent
+        if m.geom_bodyid[g] in above - {tip}
         and m.geom(g).name
         and (m.geom_contype[g] or m.geom_conaffinity[g])
     ]
@@ -204,7 +208,7 @@ def init_robot(
         tip=(body, tip_pos, axis),
         kp=kp,
         links=link_lengths(m, joints),
-        parent=m.body(parent).name,
+        parent=m.body(int(m.body_parentid[tip])).name,
         clearance=clearance,
     )
     path.write_text(description_text(**parts, home=home, placement=None))

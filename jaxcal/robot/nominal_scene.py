@@ -13,7 +13,7 @@ def nominal_screen_frame(robot: RobotDescription | None = None) -> ScreenFrame:
     """Where a robot description's scene puts the screen (its ``[screen]``: the pixel frame's
     site, the active area's geom, the resolution; default: ``nico-right``'s). A lab's rough
     knowledge of where it placed the screen: the auto reference mode aims there."""
-    robot = robot or load_robot("nico-right")
+    robot = robot or load_robot()
     if robot.screen is None:
         raise InvalidValueError(f"robot {robot.name!r} ({robot.path}) describes no screen")
     s = robot.screen

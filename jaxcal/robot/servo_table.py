@@ -65,7 +65,7 @@ class MotorConfig:
     @classmethod
     def default(cls) -> MotorConfig:
         """NICO's right arm: the servo table of the ``nico-right`` description."""
-        return cls.from_description(load_robot("nico-right"))
+        return cls.from_description(load_robot())
 
     @classmethod
     def from_description(cls, robot: RobotDescription) -> MotorConfig:

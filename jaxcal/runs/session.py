@@ -25,7 +25,7 @@ from jaxcal.runs.folder import RunFolder
 
 def spec_robot(spec: BackendSpec) -> RobotDescription:
     """The robot a run's backend spec names (none: ``nico-right``)."""
-    return load_robot(spec.robot or "nico-right")
+    return load_robot(spec.robot)
 
 
 def _meta(spec: BackendSpec, screen, extra: dict) -> dict:

@@ -50,7 +50,7 @@ def goals(robot):
 
 def test_the_widowx_over_the_bus_touches_as_the_twin_and_its_shadows_follow(robot, goals):
     arm, screen = make_twin(seed=SEED, robot=robot)
-    ref_touches, ref_joints = touch_step(arm, screen, goals)
+    ref_touches, ref_joints = touch_step(arm, screen, goals, lift=True)
     ref_time = arm.sim_time
     assert all(t is not None for t in ref_touches), ref_touches  # each target presses the glass
     with TwinServer(seed=SEED, robot=robot, time_mode="move") as server:
@@ -58,7 +58,7 @@ def test_the_widowx_over_the_bus_touches_as_the_twin_and_its_shadows_follow(robo
         with DynamixelArm(server.serial_port, robot=robot, **DRIVER) as hw:
             hw_screen = server.touchscreen()
             try:
-                touches, joints = touch_step(hw, hw_screen, goals)
+                touches, joints = touch_step(hw, hw_screen, goals, lift=True)
             finally:
                 hw_screen.close()
             bus = server.bus

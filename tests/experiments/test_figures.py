@@ -31,7 +31,9 @@ def test_figures_label_their_axes_with_units(tmp_path, saved):
     F.fig_deviations(tmp_path / "a.png", target, touch, title="t", subtitle="60 targets")
     F.fig_contour(tmp_path / "b.png", target, err, title="t", subtitle="60 targets")
     F.fig_boxplot(tmp_path / "c.png", {"M3": err}, title="t", subtitle="60 targets")
-    F.fig_joints(tmp_path / "d.png", {"2 s": rng.normal(0, 1, (60, 6))}, title="t")
+    F.fig_joints(
+        tmp_path / "d.png", {"2 s": rng.normal(0, 1, (60, 6))}, joints=tuple("abcdef"), title="t"
+    )
     for fig in saved:
         for ax in fig.axes:
             label = ax.get_ylabel()

@@ -62,20 +62,16 @@ def test_chain_equals_mujoco_with_deviations(case):
         np.testing.assert_allclose(np.asarray(fk.position(q, params)), ref, atol=1e-12)
 
 
-# NICO through MJX is left out: its derivatives equal the chain's (tests/refine/test_refine.py
-# compares the whole identification Jacobian of both paths), and the chain's are checked here
-@pytest.mark.parametrize(
-    "case, method",
-    [("nico", "chain"), ("generic", "chain"), ("generic", "mjx")],
-    indirect=["case"],
-)
-def test_jacobians_match_finite_differences(case, method):
+# The MJX path is left out: its derivatives equal the chain's (tests/refine/test_refine.py
+# compares the whole identification Jacobian of both paths, joint offsets included, to 1e-9), and
+# the chain's are checked here; an MJX compilation costs 10-15 s of the suite
+def test_jacobians_match_finite_differences(case):
     robot, frame = case
-    fk = jaxcal.ForwardKinematics(robot, frame, method=method)
+    fk = jaxcal.ForwardKinematics(robot, frame, method="chain")
     params = random_params(fk, 2)
     q = jnp.asarray(robot.sample_configurations(1, seed=5)[0])
     eps = 1e-6
-    pos = jax.jit(fk.position)  # one compilation; eager MJX calls cost seconds each
+    pos = jax.jit(fk.position)
 
     def fd(f, x):
         x = np.asarray(x, dtype=float)
@@ -95,10 +91,6 @@ def test_jacobians_match_finite_differences(case, method):
     J_fd = fd(lambda x: pos(x, params), q)
     _, J = jax.jit(fk.position_and_jacobian)(q, params)
     np.testing.assert_allclose(np.asarray(J), J_fd, atol=1e-8)
-    if method == "mjx":  # reverse mode: the chain's below (an MJX compilation costs 10-15 s)
-        # the geometric parameters through MJX: tests/refine/test_refine.py compares the whole
-        # identification Jacobian of the MJX path with the chain's, whose is checked below
-        return
     np.testing.assert_allclose(np.asarray(jax.jit(jax.jacrev(pos))(q, params)), J_fd, atol=1e-8)
     # with respect to every geometric parameter calibration fits
     grads = jax.jit(jax.jacfwd(pos, argnums=1))(q, params)

@@ -195,7 +195,7 @@ def test_wrong_inputs_get_clear_errors(nico_model):
     del priors["skew"]
     with pytest.raises(InvalidValueError, match="no prior for group 'skew'"):
         Refinement(nico_model, priors)
-    names = parameter_names(GROUPS, nico_model.joint_names)
+    names = parameter_names(GROUPS, nico_model.joint_names, nico_model.bodies)
     assert len(names) == 6 + 6 + 12 + 3 + 3 + 3 + 2 + 1 + 6 + 6
     assert "joint_offset[r_elbow_y]" in names and "servo_blend[r_wrist_x]" in names
     model = TouchModel(nico_model.robot, nominal_screen_frame(), groups=("gravity_compliance",))

@@ -105,7 +105,10 @@ def test_jaxcal_refine_writes_a_model_that_recovers_the_truth(truth, tmp_path, c
     ci95 = np.array([p["ci95"] for p in params])
     np.testing.assert_allclose(ci95, np.c_[value - 1.96 * sd, value + 1.96 * sd], rtol=1e-12)
     true = np.concatenate([np.ravel(theta[g]) for g in report["groups"]])
-    assert names == parameter_names(report["groups"], model.joint_names) and len(true) == 23
+    assert (
+        names == parameter_names(report["groups"], model.joint_names, model.bodies)
+        and len(true) == 23
+    )
     z = (value - true) / sd
     assert np.all(np.abs(z) < 4), dict(zip(names, z.round(1), strict=True))
     # shoulder_z against the screen's yaw: named, as one plane of touches cannot separate them

@@ -4,9 +4,11 @@
 import numpy as np
 
 
-def touch_step(arm, screen, goals):
+def touch_step(arm, screen, goals, lift: bool = False):
     """For each target of ``goals`` (targets, above: joint goals (n, n_joints) each): above it,
-    then down onto it (2-s moves), then the touch and the joints. Returns (touches, joints)."""
+    then down onto it (2-s moves), the touch and the joints; with ``lift``, up above it again
+    (where a move from one pressed target straight to the next would drag the tip over the
+    glass). Returns (touches, joints)."""
     targets, above = goals
     screen.flush()
     touches, joints = [], []
@@ -15,4 +17,6 @@ def touch_step(arm, screen, goals):
         arm.move_to(q_target, 2.0)
         touches.append(screen.wait_touch(2.0))
         joints.append(arm.read_joints())
+        if lift:
+            arm.move_to(q_above, 2.0)
     return touches, np.array(joints)

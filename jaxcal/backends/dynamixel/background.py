@@ -80,6 +80,8 @@ class BackgroundServos:
         self._wait_for = 0  # reads wait until this many calls are applied ...
         self._deadline = 0.0  # ... until this perf_counter() at the most
         self._view: View | None = None
+        self._packet_view: View | None = None  # the snapshot this packet's reads answer from
+        self._packet_t = 0.0  # ... taken at this perf_counter()
         self._results: dict[int, object] = {}
         self._error: str | None = None
         self._closed = False
@@ -108,6 +110,7 @@ class BackgroundServos:
     def advance(self, dt_s: float) -> None:
         self._wait_for = self._sent  # a new packet: its reads wait for the earlier calls
         self._deadline = time.perf_counter() + self.reply_wait_s
+        self._packet_view = None
         self._send("apply", "advance", (dt_s,))
 
     def present(self, dxl_id: int) -> float:
@@ -232,14 +235,20 @@ class BackgroundServos:
 
     def _servo(self, dxl_id: int) -> tuple[float, bool, int]:
         """(present, moving, error bits) of one servo from the latest snapshot, once the calls
-        sent before the packet's clock step have been applied or ``reply_wait_s`` has passed."""
+        sent before the packet's clock step have been applied or ``reply_wait_s`` has passed.
+        Every read of one packet answers from one snapshot, as servos sampled at one instant do
+        (a sync read of a primary and its shadow sees one shaft); a read outside a packet, or
+        ``reply_wait_s`` after the packet's first, takes the latest."""
         self._start()
-        self._receive(0.0)
-        while self._applied < self._wait_for:
-            left = self._deadline - time.perf_counter()
-            if left <= 0 or not self._receive(left):
-                break
-        present, moving, bits = self._view[dxl_id]
+        now = time.perf_counter()
+        if self._packet_view is None or now - self._packet_t > self.reply_wait_s:
+            self._receive(0.0)
+            while self._applied < self._wait_for:
+                left = self._deadline - time.perf_counter()
+                if left <= 0 or not self._receive(left):
+                    break
+            self._packet_view, self._packet_t = self._view, time.perf_counter()
+        present, moving, bits = self._packet_view[dxl_id]
         return present, moving or self._goal_sent.get(dxl_id, 0) > self._applied, bits
 
 

@@ -121,7 +121,7 @@ class DynamixelArm(Arm):
         robot: RobotDescription | str | None = None,
         shadow_tolerance_ticks: int = 20,
     ):
-        robot = robot if isinstance(robot, RobotDescription) else load_robot(robot or "nico-right")
+        robot = robot if isinstance(robot, RobotDescription) else load_robot(robot)
         self.robot = robot
         protocol = float(robot.protocol if protocol is None else protocol)
         self.config = _as_config(config, robot)

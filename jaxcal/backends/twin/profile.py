@@ -250,7 +250,7 @@ class TwinProfile:
 def _robot(robot: RobotDescription | str | None) -> RobotDescription:
     if isinstance(robot, RobotDescription):
         return robot
-    return load_robot("nico-right" if robot is None else robot)
+    return load_robot(robot)
 
 
 def _validate(section: str, key: str, value, source: str, robot: RobotDescription):
@@ -317,7 +317,7 @@ def schema_markdown() -> str:
         "v2": "list of 2",
         "bodies": "table body = [x, y, z]",
     }
-    robot = load_robot("nico-right")
+    robot = load_robot()
     for (section, key), (kind, _, lo, hi, _, help_) in _SCHEMA.items():
         default = _default(section, key, robot)
         if kind == "bodies":
