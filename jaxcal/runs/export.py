@@ -19,6 +19,7 @@ intervals as JSON, and the joint offsets as motor-config offsets and ticks.
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 from xml.etree import ElementTree
 
@@ -150,6 +151,15 @@ def _write_assembled(root, desc, m: mujoco.MjModel, element) -> None:
         if m.nu:
             attrs["ctrl"] = _text(k.ctrl)
         ElementTree.SubElement(keys, "key", attrs)
+
+
+def calibrated_model(model: TouchModel, theta: dict, xml_path) -> mujoco.MjModel:
+    """The calibrated MJCF (see :func:`calibrated_xml`) compiled as jaxcal loads a model: its
+    missing meshes stood in for (its asset folders are absolute, so any folder holds it)."""
+    with tempfile.TemporaryDirectory(prefix="jaxcal-calibrated-") as tmp:
+        path = Path(tmp) / "calibrated.xml"
+        path.write_text(calibrated_xml(model, theta, xml_path))
+        return compile_spec(load_spec(path, warn=False), path)
 
 
 def write_mjcf(model: TouchModel, theta: dict, xml_path, out_path) -> Path:

@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, require_float64
@@ -223,10 +222,8 @@ def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> N
             err = np.linalg.norm(np.asarray(glass), axis=1)[hit]
             tips = np.asarray(m.fingertip(th, jnp.asarray(q)))[hit]
             rec.touches(stage, measured, px, err, predicted_world=tips)
-        refined = mujoco.MjModel.from_xml_string(
-            export.calibrated_xml(
-                m, {**theta, "joint_gain_error": 0 * theta["joint_gain_error"]}, m.robot.source
-            )
+        refined = export.calibrated_model(
+            m, {**theta, "joint_gain_error": 0 * theta["joint_gain_error"]}, m.robot.source
         )
         rec.arms(m.robot.mj_model, refined, np.asarray(data.q)[0], m.joint_names, m.frame)
         pts = np.stack(np.meshgrid(emap.grid_x, emap.grid_y), axis=-1).reshape(-1, 2)

@@ -58,10 +58,12 @@ def recording(tmp_path_factory):
             rec.touches(stage, meas, pred, err, meas_w, pred_w)
         else:  # the predicted fingertips alone
             rec.touches(stage, meas, pred, err, predicted_world=pred_w)
-    nominal = jaxcal.load_nico().mj_model
+    nico = jaxcal.load_nico()
+    nominal = nico.mj_model
     refined = copy.deepcopy(nominal)
     refined.body_pos[refined.body("right_lower_arm").id] += [0.005, 0.0, 0.0]
-    rec.arms(nominal, refined, np.array([0.2, 0.3, 0.0, 1.0, 0.0, 0.1]))
+    q = np.array([0.2, 0.3, 0.0, 1.0, 0.0, 0.1])
+    rec.arms(nominal, refined, q, nico.joint_names, nico.description.tool.site)
     gx, gy = np.meshgrid(np.arange(60.0, 1920, 120), np.arange(60.0, 1080, 120))
     p95 = rng.uniform(0.5, 8, gx.size)
     p95[3] = np.nan

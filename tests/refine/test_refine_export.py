@@ -5,6 +5,7 @@ NICO 2-s data fitted and checked on their held-out rows."""
 import json
 
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from conftest import require_shared
@@ -27,6 +28,7 @@ from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
 from jaxcal.runs.export import (
     ExportRefused,
+    calibrated_model,
     check_exportable,
     motor_offsets,
     write_mjcf,
@@ -67,6 +69,25 @@ def test_the_calibrated_mjcf_has_the_fitted_kinematics_and_lints_clean(tmp_path)
             NICO_ARM_XML,
             tmp_path / "g.xml",
         )
+
+
+@pytest.mark.filterwarnings("ignore::jaxcal.robot.assembly.MissingMeshWarning")
+def test_a_model_without_its_meshes_exports_and_compiles_with_the_fitted_kinematics():
+    """The WidowX's MJCF comes without its meshes: the calibrated model (what a refinement's
+    recording poses) compiles with stand-ins for them, and its tip is the fitted model's."""
+    desc = jaxcal.load_robot("wx250s")
+    robot = desc.model()
+    model = TouchModel(robot, nominal_screen_frame(desc), groups=GROUPS)
+    theta = fitted_theta(model, seed=1)
+    refined = calibrated_model(model, theta, robot.source)
+    site = refined.site(desc.tool.site).id
+    data = mujoco.MjData(refined)
+    adr = [refined.joint(n).qposadr[0] for n in robot.joint_names]
+    for q in robot.sample_configurations(5, seed=2):
+        data.qpos[adr] = q
+        mujoco.mj_kinematics(refined, data)
+        want = np.asarray(model.fingertip(theta, q[None]))[0]
+        np.testing.assert_allclose(data.site_xpos[site], want, rtol=0, atol=1e-9)
 
 
 def test_corrected_motor_offsets_make_the_driver_read_the_real_angle(tmp_path):
