@@ -113,4 +113,4 @@ def check_real_data_robot(ap: argparse.ArgumentParser, requested: str | None) ->
 
 
 #: the benchmarks that run any arm's twin (``--robot``)
-TWIN_BENCHMARKS = ("calibration", "kinematics", "fleet", "load", "paper")
+TWIN_BENCHMARKS = ("calibration", "kinematics", "fleet", "load", "paper", "faults", "startup")

@@ -52,19 +52,20 @@ CLI = [
 _twin: dict = {}
 
 
-def reference(rig: str):
-    """The fault-free run's dataset on ``rig`` (``twin``, ``evdev`` or ``bus``)."""
+def reference(rig: str, arm: R.FaultArm):
+    """The fault-free run's dataset of ``arm`` on ``rig`` (``twin``, ``evdev`` or ``bus``)."""
     with R.scratch(f"ref-{rig}") as tmp:
         out = Path(tmp) / "run"
         kw = {"target_map": M1.from_calibration, "record": False}
+        spec = arm.spec()
         if rig == "twin":
-            res = calibrate(out, "twin", R.SMALL, **kw)
+            res = calibrate(out, spec, R.SMALL, **kw)
             _twin["records"] = len(J.read_journal(RunFolder(out).journal)[0])
             return res.dataset
         if rig == "evdev":
-            return calibrate(out, "twin", R.SMALL, open_with=R.evdev_rig(tmp), **kw).dataset
-        with R.BusRig() as bus:
-            return calibrate(out, "twin", R.SMALL, open_with=bus.open_with, **kw).dataset
+            return calibrate(out, spec, R.SMALL, open_with=R.evdev_rig(tmp, arm), **kw).dataset
+        with R.BusRig(arm) as bus:
+            return calibrate(out, spec, R.SMALL, open_with=bus.open_with, **kw).dataset
 
 
 def _touch_records(out: Path) -> int:
@@ -78,11 +79,11 @@ def _lines(path: Path) -> int:
         return 0
 
 
-def kill_trial(ref, rng) -> dict:
+def kill_trial(ref, rng, arm: R.FaultArm) -> dict:
     """SIGKILL after a random number of journal records (0: a random moment of the start)."""
     with R.scratch("kill") as tmp:
         out = Path(tmp) / "run"
-        args = CLI + ["--out", str(out)]
+        args = CLI + arm.cli() + ["--out", str(out)]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         at = int(rng.integers(0, _twin["records"]))
         log = open(Path(tmp) / "stderr.txt", "wb")
@@ -144,13 +145,13 @@ def _journal_fault(after_touches: int, fault: str):
         J.Journal.append = real
 
 
-def journal_trial(fault: str, k: int, ref) -> dict:
+def journal_trial(fault: str, k: int, ref, arm: R.FaultArm) -> dict:
     with R.scratch(f"journal-{fault}") as tmp:
         out = Path(tmp) / "run"
         note = ""
         try:
             with _journal_fault(k, fault):
-                calibrate(out, "twin", R.SMALL, target_map=M1.from_calibration, record=False)
+                calibrate(out, arm.spec(), R.SMALL, target_map=M1.from_calibration, record=False)
             return {"survived": False, "lost": 0, "note": "the fault did not fire"}
         except _Killed:
             note = "killed mid-line"
@@ -191,11 +192,12 @@ def model_trial(k: int) -> dict:
         return {"survived": kept and alone, "lost": int(not kept), "note": note}
 
 
-def rows(ref, rng) -> list:
-    """(name, rig, trial(k)) of the process and disk rows; ``ref()`` gives the twin's."""
+def rows(ref, rng, arm: R.FaultArm) -> list:
+    """(name, rig, trial(k)) of the process and disk rows of ``arm``; ``ref()`` gives the
+    twin's reference."""
     return [
-        ("process/kill-9", "twin", lambda k: kill_trial(ref(), rng)),
-        ("process/torn-line", "twin", lambda k: journal_trial("torn", k, ref())),
-        ("disk/journal-full", "twin", lambda k: journal_trial("full", k, ref())),
+        ("process/kill-9", "twin", lambda k: kill_trial(ref(), rng, arm)),
+        ("process/torn-line", "twin", lambda k: journal_trial("torn", k, ref(), arm)),
+        ("disk/journal-full", "twin", lambda k: journal_trial("full", k, ref(), arm)),
         ("disk/model-full", "twin", model_trial),
     ]

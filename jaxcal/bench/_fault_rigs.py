@@ -7,12 +7,14 @@
   into the virtual bus;
 - ``twin``: the plain in-process twin (process and disk faults).
 
-Every rig runs the same small collection (:data:`SMALL`: 6 height nodes, 13 touches).
+Every rig runs the same small collection (:data:`SMALL`: 6 height nodes, 13 touches) of one
+arm (:class:`FaultArm`: ``nico-right`` unless ``--robot`` names another).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import signal
 import tempfile
 from pathlib import Path
@@ -25,7 +27,9 @@ from jaxcal.backends.twin import default_profile, make_twin
 from jaxcal.backends.twin.serve import TwinServer
 from jaxcal.backends.twin.touch_faults import TwinEventScreen
 from jaxcal.calib.procedure import CalibrationConfig
+from jaxcal.robot.description import RobotDescription, load_robot, robot_ref
 from jaxcal.robot.nominal_scene import nominal_screen_frame
+from jaxcal.robot.servo_table import MotorConfig
 
 SMALL = CalibrationConfig(
     grid_shape=(2, 3), line_counts=(3, 0, 0, 0, 0, 0, 0), random_per_quadrant=1
@@ -34,7 +38,7 @@ SEED = 0  # the twin's noise seed
 #: the driver over the "move" clock (see tests/backends/test_twin_hil.py): a wide arrival
 #: tolerance, fast polls; nothing in the physics changes
 DRIVER = {"tolerance_ticks": 32, "poll_interval_s": 0.001}
-#: the rigs' twin's touch noise [px, std per axis] (the default profile's ``touch_noise_px``)
+#: NICO's twin's touch noise [px, std per axis] (its default profile's ``touch_noise_px``)
 TOUCH_NOISE_PX = float(default_profile().get("screen", "touch_noise_px"))
 #: a touch of the faulted run has *changed* when it lands farther than this from the reference's
 #: record of the same target [px]: two presses of one target that differ only in their noise
@@ -46,6 +50,56 @@ TOUCH_NOISE_PX = float(default_profile().get("screen", "touch_noise_px"))
 #: press made again or a resumed move, the twin's gear play and servo band put a link at
 #: another rest angle: the first contact then lands up to 10 mm away)
 SAME_TOUCH_PX = (5.0 * TOUCH_NOISE_PX + 1.0) * float(np.sqrt(2.0))
+
+
+def same_touch_px(noise_px: float) -> float:
+    """:data:`SAME_TOUCH_PX` for a twin whose touch noise is ``noise_px``."""
+    return (5.0 * noise_px + 1.0) * float(np.sqrt(2.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultArm:
+    """The arm the matrix runs on: its description, default twin profile and servo table, the
+    servos the bus faults hit (``silent_id``: the third joint's, which stops answering or
+    raises an error bit; ``limit_id``: the first joint's, whose own limits shut), and the first
+    shadow servo (``shadow_id``, None without shadows), which the shadow row makes slip."""
+
+    desc: RobotDescription
+
+    @classmethod
+    def of(cls, robot: str | None = None) -> FaultArm:
+        return cls(load_robot(robot))
+
+    @property
+    def profile(self):
+        return default_profile(self.desc)
+
+    @property
+    def config(self) -> MotorConfig:
+        return MotorConfig.from_description(self.desc)
+
+    @property
+    def same_touch_px(self) -> float:
+        return same_touch_px(float(self.profile.get("screen", "touch_noise_px")))
+
+    @property
+    def silent_id(self) -> int:
+        return self.config.motors[2].id
+
+    @property
+    def limit_id(self) -> int:
+        return self.config.motors[0].id
+
+    @property
+    def shadow_id(self) -> int | None:
+        return next((sid for m in self.config.motors for sid, _ in m.shadows), None)
+
+    def spec(self) -> BackendSpec:
+        """The twin of this arm, as ``jaxcal calibrate --backend twin --robot R`` opens it."""
+        return BackendSpec("twin", robot=robot_ref(self.desc))
+
+    def cli(self) -> list[str]:
+        return ["--robot", robot_ref(self.desc)]
 
 
 class Hang(BaseException):
@@ -68,22 +122,23 @@ def bounded(seconds: float):
         signal.signal(signal.SIGALRM, old)
 
 
-def evdev_rig(workdir: Path, faults: dict | None = None, profile=None):
-    """``open_with`` for :func:`jaxcal.runs.collect.calibrate`: the in-process twin (``profile``,
-    default: the default profile), its touches through evdev (``faults``: press index -> kind,
-    shared and editable while it runs)."""
+def evdev_rig(workdir: Path, arm: FaultArm | None = None, faults: dict | None = None, profile=None):
+    """``open_with`` for :func:`jaxcal.runs.collect.calibrate`: the in-process twin of ``arm``
+    (default ``nico-right``) with ``profile`` (default: its default profile), its touches
+    through evdev (``faults``: press index -> kind, shared and editable while it runs)."""
     count = {"n": 0}
     faults = {} if faults is None else faults
-    profile = default_profile() if profile is None else profile
+    profile = (arm or FaultArm.of()).profile if profile is None else profile
 
     def open_with(spec: BackendSpec) -> OpenBackend:
-        arm, screen = make_twin(profile, seed=spec.seed)
+        twin_arm, screen = make_twin(profile, seed=spec.seed)
         count["n"] += 1
         path = Path(workdir) / f"touch-{count['n']}.events"
         ev = TwinEventScreen(screen, path, faults, seed=SEED)
         open_with.screen = ev
         meta = {"twin_profile_id": profile.id, "twin_seed": spec.seed}
-        return OpenBackend(arm, ev, {**meta, "touch": "evdev FIFO"}, nominal_screen_frame(), True)
+        guess = nominal_screen_frame(profile.robot)
+        return OpenBackend(twin_arm, ev, {**meta, "touch": "evdev FIFO"}, guess, True)
 
     return open_with
 
@@ -92,8 +147,9 @@ class BusRig:
     """The served twin; ``open_with`` opens a DynamixelArm on its port and its touch FIFO (a
     resume opens them again: the bus and the twin behind it live on, as hardware does)."""
 
-    def __init__(self):
-        self.server = TwinServer(default_profile(), seed=SEED, protocol=1.0, time_mode="move")
+    def __init__(self, arm: FaultArm):
+        self.arm = arm
+        self.server = TwinServer(arm.profile, seed=SEED, robot=arm.desc, time_mode="move")
 
     def __enter__(self):
         self.server.start()
@@ -104,10 +160,11 @@ class BusRig:
         return False
 
     def open_with(self, spec: BackendSpec) -> OpenBackend:
-        arm = DynamixelArm(self.server.serial_port, protocol=1.0, **DRIVER)
+        desc = self.arm.desc
+        arm = DynamixelArm(self.server.serial_port, robot=desc, **DRIVER)
         screen = self.server.touchscreen()
-        meta = {"twin_profile_id": default_profile().id, "served": "virtual bus + FIFO"}
-        return OpenBackend(arm, screen, meta, nominal_screen_frame(), False)
+        meta = {"twin_profile_id": self.arm.profile.id, "served": "virtual bus + FIFO"}
+        return OpenBackend(arm, screen, meta, nominal_screen_frame(desc), False)
 
     @property
     def bus(self):
@@ -123,13 +180,13 @@ def _key(ds, i: int) -> tuple:
     return int(ds.index[i]), str(ds.set[i]), tuple(float(v) for v in ds.target_px[i])
 
 
-def score(ds, ref, expect_miss: int | None = None) -> dict:
+def score(ds, ref, expect_miss: int | None = None, same_px: float = SAME_TOUCH_PX) -> dict:
     """How the faulted run's dataset compares with the fault-free reference, record by record
     (matched by :func:`_key`: index, target set and target pixel, not by where they landed).
     ``lost``: the reference's records that are missing or repeated, its touches that are no
     longer touches, and records the reference does not have (the record ``expect_miss``, if
     given, must be a miss: what the panel reported); ``changed``: touches that are there but
-    landed farther than :data:`SAME_TOUCH_PX` (the twin's noise) from the reference's
+    landed farther than ``same_px`` (:data:`SAME_TOUCH_PX`: the twin's noise) from the reference's
     (``changed_at``: their indices); ``max_shift_px``: the farthest a matched touch moved;
     ``identical``: the very same records and metadata."""
     rows: dict[tuple, list[int]] = {}
@@ -151,7 +208,7 @@ def score(ds, ref, expect_miss: int | None = None) -> dict:
             lost += 1
         elif ref.status[j] == "touch":
             d = float(np.hypot(*(ds.c_r[i] - ref.c_r[j])))
-            if d > SAME_TOUCH_PX:
+            if d > same_px:
                 changed.append(int(ref.index[j]))
             shift = max(shift, d)
     same = len(ds) == len(ref) and ds.equals(ref)

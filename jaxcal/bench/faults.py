@@ -1,5 +1,6 @@
-"""``python -m jaxcal.bench faults``: the fault matrix. Each row injects one fault into a small
-calibration (:data:`jaxcal.bench._fault_rigs.SMALL`, 13 touches) at a random touch, and counts
+"""``python -m jaxcal.bench faults [--robot NAME|PATH]``: the fault matrix of an arm (default
+``nico-right``: its twin, served on its servo table's bus). Each row injects one fault into a
+small calibration (:data:`jaxcal.bench._fault_rigs.SMALL`, 13 touches) at a random touch, and counts
 per row: ``trials``; ``survived`` (the run finished, at once or after one ``--resume`` where
 the fault ended it, with the policy's torque and a closed port after a hardware error, nothing
 lost, and no touch changed unless the fault changed the arm's timeline); ``lost`` (records of
@@ -15,8 +16,9 @@ Rows:
 
 - ``bus/*`` on the twin served as hardware (real ``dynamixel_sdk``, virtual bus): replies lost
   (timeouts) or corrupted and instructions corrupted (two packets each: retried); a servo that
-  stops answering; overload, overheating, input-voltage and angle-limit error bits. The last
-  five end the run; the fault is cleared and the run resumed.
+  stops answering; overload, overheating, input-voltage and angle-limit error bits; on an arm
+  with shadow servos (``--robot wx250s``), a shadow that slips 60 ticks off its primary. The
+  last five or six end the run; the fault is cleared and the run resumed.
 - ``touch/*`` on the in-process twin read through evdev: ghost, double touch, lost touch-up,
   ``SYN_DROPPED``, a miss (the panel reports nothing: recorded as a miss, as the paper does;
   ``lost`` counts every other touch), unplugged and plugged in again.
@@ -41,34 +43,39 @@ import numpy as np
 from jaxcal.bench import _fault_process as P
 from jaxcal.bench import _fault_rigs as R
 from jaxcal.bench._common import emit
+from jaxcal.cli.options import add_robot
 from jaxcal.errors import HardwareError
 from jaxcal.models.m1 import M1
-from jaxcal.robot.servo_table import MotorConfig
 from jaxcal.runs.collect import calibrate
 
+#: the bus faults; ``silent`` and ``limit`` stand for the arm's servos that take them
+#: (:class:`~jaxcal.bench._fault_rigs.FaultArm`: NICO's ids 3 and 21)
 BUS_FAULTS = {
     "reply-lost": {"drop": 2},
     "reply-corrupt": {"corrupt": 2},
     "instruction-corrupt": {"reject": 2},
-    "servo-silent": {"drop": 10**9, "ids": [3]},
+    "servo-silent": {"drop": 10**9, "ids": "silent"},
     "overload": {"bits": 32},
     "overheating": {"bits": 4},
     "input-voltage": {"bits": 1},
-    "angle-limit": {"limit": 21},
+    "angle-limit": {"limit": "limit"},
 }
+#: an arm with shadow servos: its first shadow slips 60 ticks off its primary (a loose horn)
+SHADOW_FAULT = "shadow-slip"
+SHADOW_SLIP_TICKS = 60.0
 #: the bus faults that end the run (the rest are retried)
-ENDING = ("servo-silent", "overload", "overheating", "input-voltage", "angle-limit")
+ENDING = ("servo-silent", "overload", "overheating", "input-voltage", "angle-limit", SHADOW_FAULT)
 TOUCH_FAULTS = ("ghost", "double", "lost_up", "syn_dropped", "miss", "unplug")
 
 
-def _collect(out, open_with, progress=None, resume=False):
+def _collect(out, open_with, arm: R.FaultArm, progress=None, resume=False):
     if resume:
         return calibrate(
             out, resume=True, target_map=M1.from_calibration, record=False, open_with=open_with
         )
     return calibrate(
         out,
-        "twin",
+        arm.spec(),
         R.SMALL,
         target_map=M1.from_calibration,
         record=False,
@@ -89,16 +96,17 @@ def _at_touch(k: int, action):
     return progress
 
 
-def touch_trial(kind: str, k: int, ref) -> dict:
+def touch_trial(kind: str, k: int, ref, arm: R.FaultArm) -> dict:
     with R.scratch("touch") as tmp:
-        rig = R.evdev_rig(tmp)
+        rig = R.evdev_rig(tmp, arm)
 
         def arm_fault():
             sink = rig.screen.sink
             sink.faults[sink.presses] = kind  # the next press: touch k's
 
-        res = _collect(f"{tmp}/run", rig, _at_touch(k, arm_fault))
-        s = R.score(res.dataset, ref, expect_miss=k if kind == "miss" else None)
+        res = _collect(f"{tmp}/run", rig, arm, _at_touch(k, arm_fault))
+        miss = k if kind == "miss" else None
+        s = R.score(res.dataset, ref, expect_miss=miss, same_px=arm.same_touch_px)
         meta = res.dataset.meta
         note = f"ghosts {len(meta.get('ghosts', []))}, pressed again {meta.get('repressed', [])}"
         note += f", changed {s['changed_at']}" if s["changed"] else ""
@@ -106,12 +114,15 @@ def touch_trial(kind: str, k: int, ref) -> dict:
         return {"survived": not s["changed"] or bool(meta.get("repressed")), **s, "note": note}
 
 
-def _inject(bus, kind: str, undo: bool = False) -> None:
+def _inject(bus, kind: str, arm: R.FaultArm, undo: bool = False) -> None:
+    if kind == SHADOW_FAULT:
+        bus.call_model("set_slip", arm.shadow_id, 0.0 if undo else SHADOW_SLIP_TICKS)
+        return
     f = BUS_FAULTS[kind]
     if "bits" in f:
-        bus.set_error_bits(3, 0 if undo else f["bits"])
+        bus.set_error_bits(arm.silent_id, 0 if undo else f["bits"])
     elif "limit" in f:
-        dxl = f["limit"]
+        dxl = arm.limit_id
         if undo:
             bus.write_register(dxl, "min_position", 0)
             bus.write_register(dxl, "max_position", 4095)
@@ -120,14 +131,15 @@ def _inject(bus, kind: str, undo: bool = False) -> None:
             bus.write_register(dxl, "min_position", at - 1)
             bus.write_register(dxl, "max_position", at + 1)
     else:
-        bus.inject(**({} if undo else f))
+        bus.inject(**({} if undo else {**f, **({"ids": [arm.silent_id]} if "ids" in f else {})}))
 
 
-def _policy_holds(bus, kind: str) -> bool:
+def _policy_holds(bus, kind: str, arm: R.FaultArm) -> bool:
     """Torque right after the run ended: every servo on, but an overheating one (off) and an
-    overloaded one (its alarm holds it off while the overload stands)."""
-    torque = {i: bus.read_register(i, "torque_enable") for i in MotorConfig.default().ids}
-    limp = {3} if kind in ("overheating", "overload") else set()
+    overloaded one (its alarm holds it off while the overload stands); a slipped shadow stops
+    the arm holding where it is (torque on)."""
+    torque = {i: bus.read_register(i, "torque_enable") for i in arm.config.ids}
+    limp = {arm.silent_id} if kind in ("overheating", "overload") else set()
     return all(v == int(i not in limp) for i, v in torque.items())
 
 
@@ -142,25 +154,27 @@ def _released(bus, within_s: float = 5.0) -> bool:
     return True
 
 
-def bus_trial(kind: str, k: int, ref) -> dict:
-    with R.scratch("bus") as tmp, R.BusRig() as rig:
+def bus_trial(kind: str, k: int, ref, arm: R.FaultArm) -> dict:
+    with R.scratch("bus") as tmp, R.BusRig(arm) as rig:
         out = f"{tmp}/run"
         try:
-            res = _collect(out, rig.open_with, _at_touch(k, lambda: _inject(rig.bus, kind)))
+            fault = _at_touch(k, lambda: _inject(rig.bus, kind, arm))
+            res = _collect(out, rig.open_with, arm, fault)
             ended = None
         except HardwareError as exc:
             ended = exc
         ok = (ended is not None) == (kind in ENDING)
         note = "retried" if ended is None else f"ended: {str(ended)[:90]}"
         if ended is not None:
-            named = ("id 3" in str(ended)) or ("id 21" in str(ended))
+            ids = (arm.silent_id, arm.limit_id, arm.shadow_id)
+            named = any(f"id {i}" in str(ended) for i in ids if i is not None)
             closed = _released(rig.bus)
-            policy = _policy_holds(rig.bus, kind)
+            policy = _policy_holds(rig.bus, kind, arm)
             ok = ok and named and closed and policy
             note += f" | servo named {named}, port closed {closed}, torque policy {policy}"
-            _inject(rig.bus, kind, undo=True)
-            res = _collect(out, rig.open_with, resume=True)
-        s = R.score(res.dataset, ref)
+            _inject(rig.bus, kind, arm, undo=True)
+            res = _collect(out, rig.open_with, arm, resume=True)
+        s = R.score(res.dataset, ref, same_px=arm.same_touch_px)
         note += f" | changed {s['changed_at']}" if s["changed"] else ""
         # a resumed run changes the arm's timeline: later touches may land elsewhere
         ok = ok and (not s["changed"] or ended is not None)
@@ -205,7 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kill-trials", type=int, default=20, help="kill -9 trials (default 20)")
     ap.add_argument("--only", nargs="*", default=None, help="rows to run (prefixes: bus, touch)")
     ap.add_argument("--seed", type=int, default=0, help="where the faults fall")
+    add_robot(ap, "the arm (default nico-right): its twin, servo table and bus protocol")
     args = ap.parse_args(argv)
+    arm = R.FaultArm.of(args.robot)
     jax.config.update("jax_enable_x64", True)  # as jaxcal calibrate runs
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
@@ -214,16 +230,18 @@ def main(argv: list[str] | None = None) -> int:
     def ref(rig: str):
         if rig not in refs:
             print(f"reference run on the {rig} rig ...", file=sys.stderr, flush=True)
-            refs[rig] = P.reference(rig)
+            refs[rig] = P.reference(rig, arm)
         return refs[rig]
 
     plan = []
-    for kind in BUS_FAULTS:
-        plan.append((f"bus/{kind}", "bus", lambda k, kind=kind: bus_trial(kind, k, ref("bus"))))
+    bus = [*BUS_FAULTS, *([SHADOW_FAULT] if arm.shadow_id is not None else [])]
+    for kind in bus:
+        fn = lambda k, kind=kind: bus_trial(kind, k, ref("bus"), arm)  # noqa: E731
+        plan.append((f"bus/{kind}", "bus", fn))
     for kind in TOUCH_FAULTS:
-        fn = lambda k, kind=kind: touch_trial(kind, k, ref("evdev"))  # noqa: E731
+        fn = lambda k, kind=kind: touch_trial(kind, k, ref("evdev"), arm)  # noqa: E731
         plan.append((f"touch/{kind}", "evdev", fn))
-    plan += P.rows(lambda: ref("twin"), rng)
+    plan += P.rows(lambda: ref("twin"), rng, arm)
     rows = []
     for name, _, fn in plan:
         if args.only is not None and not any(name.startswith(o) for o in args.only):
@@ -240,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
             "all_survived": ok,
             "wall_s": time.perf_counter() - t0,
             "reference_touches": {k: int(len(v)) for k, v in refs.items()},
+            **({} if args.robot is None else {"robot": arm.desc.name}),  # NICO's keys as they were
         },
     )
     return 0 if ok else 1

@@ -33,6 +33,7 @@ from pathlib import Path
 import jaxcal
 from jaxcal._cache import ENV as CACHE_ENV
 from jaxcal.bench._common import emit
+from jaxcal.cli.options import add_robot
 
 CHILD = Path(__file__).with_name("_startup_child.py")
 COMMANDS = {
@@ -72,10 +73,12 @@ def startup_times(trees: dict[str, Path], repeats: int) -> dict:
     }
 
 
-def main_job(tree: Path, out: Path, cache: Path, smoke: bool) -> dict:
-    """One main-job run of ``tree`` in a fresh process: the child's record and Table 1."""
+def main_job(tree: Path, out: Path, cache: Path, smoke: bool, robot: str | None = None) -> dict:
+    """One main-job run of ``tree`` in a fresh process (``robot``: its ``--robot``, none for
+    the default arm): the child's record and Table 1."""
     result = out.with_suffix(".probe.json")
     args = ["--out", str(out), "--seed", "0", *(SMOKE if smoke else [])]
+    args += ["--robot", robot] if robot else []
     proc = subprocess.run(
         [sys.executable, str(CHILD), str(result), "--", *args],
         env=_env(tree, **{CACHE_ENV: str(cache)}),
@@ -115,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="runs of each startup command")
     ap.add_argument("--smoke", action="store_true", help="the main job at smoke size")
     ap.add_argument("--no-main-job", action="store_true", help="startup commands only")
+    add_robot(ap, "the arm of the main job's runs (default nico-right)")
     args = ap.parse_args(argv)
     here = Path(jaxcal.__file__).resolve().parents[1]
     trees = {"this": here}
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--baseline {baseline}: no jaxcal package there")
         trees["baseline"] = baseline
     figures: dict = {"trees": {k: str(v) for k, v in trees.items()}, "smoke": args.smoke}
+    if args.robot is not None:  # NICO's records keep the keys they had
+        figures["robot"] = args.robot
     figures["startup"] = startup_times(trees, args.repeats)
     if not args.no_main_job:
         runs: dict = {name: {} for name in trees}
@@ -132,8 +138,9 @@ def main(argv: list[str] | None = None) -> int:
                 (Path(tmp) / name / "cache").mkdir(parents=True)
             for run in ("first", "second"):
                 for name, tree in trees.items():
+                    folder = Path(tmp) / name
                     runs[name][run] = main_job(
-                        tree, Path(tmp) / name / run, Path(tmp) / name / "cache", args.smoke
+                        tree, folder / run, folder / "cache", args.smoke, args.robot
                     )
         figures["main_job"] = runs
         if "baseline" in runs:
