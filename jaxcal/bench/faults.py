@@ -16,9 +16,9 @@ Rows:
 
 - ``bus/*`` on the twin served as hardware (real ``dynamixel_sdk``, virtual bus): replies lost
   (timeouts) or corrupted and instructions corrupted (two packets each: retried); a servo that
-  stops answering; overload, overheating, input-voltage and angle-limit error bits; on an arm
-  with shadow servos (``--robot wx250s``), a shadow that slips 60 ticks off its primary. The
-  last five or six end the run; the fault is cleared and the run resumed.
+  stops answering; overload, overheating, input-voltage and (Protocol 1.0) angle-limit error
+  bits; on an arm with shadow servos (``--robot wx250s``), a shadow that slips 60 ticks off its
+  primary. The last five end the run; the fault is cleared and the run resumed.
 - ``touch/*`` on the in-process twin read through evdev: ghost, double touch, lost touch-up,
   ``SYN_DROPPED``, a miss (the panel reports nothing: recorded as a miss, as the paper does;
   ``lost`` counts every other touch), unplugged and plugged in again.
@@ -60,6 +60,10 @@ BUS_FAULTS = {
     "input-voltage": {"bits": 1},
     "angle-limit": {"limit": "limit"},
 }
+#: Protocol 1.0's rows: the angle-limit fault shuts a servo's own position limits around it,
+#: which P2.0 keeps in EEPROM that a servo refuses to write while its torque is on (its bus
+#: model then just clamps a goal, with no error bit to test)
+P1_ONLY = ("angle-limit",)
 #: an arm with shadow servos: its first shadow slips 60 ticks off its primary (a loose horn)
 SHADOW_FAULT = "shadow-slip"
 SHADOW_SLIP_TICKS = 60.0
@@ -110,8 +114,10 @@ def touch_trial(kind: str, k: int, ref, arm: R.FaultArm) -> dict:
         meta = res.dataset.meta
         note = f"ghosts {len(meta.get('ghosts', []))}, pressed again {meta.get('repressed', [])}"
         note += f", changed {s['changed_at']}" if s["changed"] else ""
-        # a press made again changes the arm's timeline: later touches may land elsewhere
-        return {"survived": not s["changed"] or bool(meta.get("repressed")), **s, "note": note}
+        # a press made again, and a missed touch (the arm holds on the glass until the touch's
+        # timeout), change the arm's timeline: later touches may land elsewhere
+        timeline = bool(meta.get("repressed")) or kind == "miss"
+        return {"survived": not s["changed"] or timeline, **s, "note": note}
 
 
 def _inject(bus, kind: str, arm: R.FaultArm, undo: bool = False) -> None:
@@ -234,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
         return refs[rig]
 
     plan = []
-    bus = [*BUS_FAULTS, *([SHADOW_FAULT] if arm.shadow_id is not None else [])]
+    bus = [k for k in BUS_FAULTS if k not in P1_ONLY or arm.desc.protocol == 1.0]
+    bus += [SHADOW_FAULT] if arm.shadow_id is not None else []
     for kind in bus:
         fn = lambda k, kind=kind: bus_trial(kind, k, ref("bus"), arm)  # noqa: E731
         plan.append((f"bus/{kind}", "bus", fn))

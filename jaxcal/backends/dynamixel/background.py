@@ -17,7 +17,9 @@ would share the interpreter lock with the bus), and:
   the physics has applied every call sent before that step, then they are answered from the
   latest snapshot. On a machine that keeps up, a reply thus shows the state after every earlier
   packet (without the wrapper: after this packet's step too), and a packet never waits for its
-  own step's physics.
+  own step's physics. Every read of one packet answers from the same snapshot (the bus calls
+  ``end_packet`` when the packet's replies are made), as servos that sample their encoders at
+  one instant do: a shadow servo read with its primary in one sync read agrees with it.
 - A servo whose goal write has not been applied yet answers ``moving`` (as a real servo does once
   it got a new goal): a driver that polls until the servos stop never mistakes the state before a
   move for its end.
@@ -81,7 +83,6 @@ class BackgroundServos:
         self._deadline = 0.0  # ... until this perf_counter() at the most
         self._view: View | None = None
         self._packet_view: View | None = None  # the snapshot this packet's reads answer from
-        self._packet_t = 0.0  # ... taken at this perf_counter()
         self._results: dict[int, object] = {}
         self._error: str | None = None
         self._closed = False
@@ -112,6 +113,10 @@ class BackgroundServos:
         self._deadline = time.perf_counter() + self.reply_wait_s
         self._packet_view = None
         self._send("apply", "advance", (dt_s,))
+
+    def end_packet(self) -> None:
+        """The bus has made the packet's replies: the next read takes a new snapshot."""
+        self._packet_view = None
 
     def present(self, dxl_id: int) -> float:
         return self._servo(dxl_id)[0]
@@ -236,18 +241,18 @@ class BackgroundServos:
     def _servo(self, dxl_id: int) -> tuple[float, bool, int]:
         """(present, moving, error bits) of one servo from the latest snapshot, once the calls
         sent before the packet's clock step have been applied or ``reply_wait_s`` has passed.
-        Every read of one packet answers from one snapshot, as servos sampled at one instant do
-        (a sync read of a primary and its shadow sees one shaft); a read outside a packet, or
-        ``reply_wait_s`` after the packet's first, takes the latest."""
+        Every read of one packet (from its clock step to :meth:`end_packet`) answers from one
+        snapshot, as servos sampled at one instant do (a sync read of a primary and its shadow
+        sees one shaft, however long the replies take on a busy machine); a read outside a
+        packet takes the latest."""
         self._start()
-        now = time.perf_counter()
-        if self._packet_view is None or now - self._packet_t > self.reply_wait_s:
+        if self._packet_view is None:
             self._receive(0.0)
             while self._applied < self._wait_for:
                 left = self._deadline - time.perf_counter()
                 if left <= 0 or not self._receive(left):
                     break
-            self._packet_view, self._packet_t = self._view, time.perf_counter()
+            self._packet_view = self._view
         present, moving, bits = self._packet_view[dxl_id]
         return present, moving or self._goal_sent.get(dxl_id, 0) > self._applied, bits
 

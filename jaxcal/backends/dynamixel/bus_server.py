@@ -261,7 +261,17 @@ class BusServer:
         return bytes(self.mem[i][addr : addr + size]).ljust(size, b"\0")
 
     def handle(self, f: pk.Frame) -> bytes:
-        """Answer one instruction packet: the bytes to send back (maybe none)."""
+        """Answer one instruction packet: the bytes to send back (maybe none). The model's
+        ``end_packet``, where it has one, hears when the packet's replies are made (a
+        ``BackgroundServos`` answers a packet's reads from one instant)."""
+        try:
+            return self._handle(f)
+        finally:
+            end = getattr(self.servos, "end_packet", None)
+            if end is not None:
+                end()
+
+    def _handle(self, f: pk.Frame) -> bytes:
         self.tick(packet=True)
         self.log.append(
             Instruction(self.protocol, f.id, f.instruction, f.params, f.ok, time.perf_counter())
