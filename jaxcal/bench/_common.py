@@ -106,7 +106,7 @@ def check_real_data_robot(ap: argparse.ArgumentParser, requested: str | None) ->
         ap.error(str(exc))
     if want.name != ROBOT or want.path != load_robot(ROBOT).path:
         ap.error(
-            f"{ap.prog} measures the real recordings of NICO's right arm (nico-right), not "
+            f"{ap.prog} measures the real recordings of NICO's right arm ({ROBOT}), not "
             f"{want.name!r}: leave --robot out, or measure {want.name} on its twin with the "
             f"benchmarks that take another arm ({', '.join(TWIN_BENCHMARKS)})"
         )

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import signal
 import tempfile
 from pathlib import Path
@@ -70,11 +71,11 @@ class FaultArm:
     def of(cls, robot: str | None = None) -> FaultArm:
         return cls(load_robot(robot))
 
-    @property
+    @functools.cached_property
     def profile(self):
         return default_profile(self.desc)
 
-    @property
+    @functools.cached_property
     def config(self) -> MotorConfig:
         return MotorConfig.from_description(self.desc)
 

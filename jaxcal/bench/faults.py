@@ -136,8 +136,10 @@ def _inject(bus, kind: str, arm: R.FaultArm, undo: bool = False) -> None:
             at = bus.read_register(dxl, "present_position")
             bus.write_register(dxl, "min_position", at - 1)
             bus.write_register(dxl, "max_position", at + 1)
-    else:
-        bus.inject(**({} if undo else {**f, **({"ids": [arm.silent_id]} if "ids" in f else {})}))
+    elif undo:
+        bus.inject()
+    else:  # a silent servo: the arm's (BUS_FAULTS names its role)
+        bus.inject(**({**f, "ids": [arm.silent_id]} if "ids" in f else f))
 
 
 def _policy_holds(bus, kind: str, arm: R.FaultArm) -> bool:

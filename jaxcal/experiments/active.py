@@ -42,7 +42,7 @@ from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
 from jaxcal.errors import InvalidValueError, JaxcalError, check_choice, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out
-from jaxcal.experiments.figures import pyplot
+from jaxcal.experiments.figures import pyplot, save_figure
 from jaxcal.experiments.metrics import screen_error_mm
 from jaxcal.experiments.refine import evaluate_refined
 from jaxcal.geometry.screen import ScreenFrame
@@ -247,9 +247,7 @@ def figure(path: Path, results: dict, targets: dict, resolution) -> Path:
     scr.set_xlabel("px_x")
     scr.set_ylabel("px_y")
     scr.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

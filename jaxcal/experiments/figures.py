@@ -37,7 +37,8 @@ def _screen_axes(ax, resolution):
     ax.set_ylabel("screen y [px]")
 
 
-def _save(fig, path):
+def save_figure(fig, path) -> None:
+    """Lay ``fig`` out, write it to ``path`` (110 dpi) and close it."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     pyplot().close(fig)
@@ -58,7 +59,7 @@ def fig_deviations(path: Path, target_px, touch_px, resolution=(1920, 1080), tit
     _screen_axes(ax, resolution)
     _titles(ax, title, subtitle)
     ax.legend(loc="upper right", fontsize=8)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def fig_boxplot(path: Path, errors_mm: dict[str, np.ndarray], title="", subtitle=""):
@@ -70,7 +71,7 @@ def fig_boxplot(path: Path, errors_mm: dict[str, np.ndarray], title="", subtitle
     ax.boxplot([np.asarray(v)[np.isfinite(v)] for v in errors_mm.values()], tick_labels=labels)
     ax.set_ylabel("2-D error [mm]")
     _titles(ax, title, subtitle)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def smooth_error_field(points, err, gx, gy, bandwidth_px=None):
@@ -137,7 +138,7 @@ def fig_contour(path: Path, target_px, err_mm, resolution=(1920, 1080), title=""
         ax.legend(loc="upper right", fontsize=8)
     _screen_axes(ax, resolution)
     _titles(ax, title, subtitle)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], *, joints, title="", subtitle=""):
@@ -167,7 +168,7 @@ def fig_joints(path: Path, diffs_deg: dict[str, np.ndarray], *, joints, title=""
     ax.axhline(0, color="0.5", lw=0.5)
     ax.legend(fontsize=8)
     _titles(ax, title, subtitle)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def fig_sim_deviations(path: Path, target_xy, pred_xy, title, subtitle=""):
@@ -186,7 +187,7 @@ def fig_sim_deviations(path: Path, target_xy, pred_xy, title, subtitle=""):
     ax.set_aspect("equal")
     _titles(ax, title, subtitle)
     ax.legend(fontsize=8)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def evaluation_figures(out: Path, ev, err, name: str, which: str, label: str | None = None):

@@ -70,6 +70,4 @@ def fig_quadrants(path: Path, collections: dict) -> None:
     ax.set_ylabel("2-D error [mm]")
     ax.set_title("M1, random targets per quadrant (twin)\neach duration's own random targets")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save_figure(fig, path)
