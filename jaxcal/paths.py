@@ -8,6 +8,8 @@ from pathlib import Path
 from jaxcal.errors import JaxcalError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+#: The MJCF models and robot descriptions that come with jaxcal.
+MJCF_DIR = REPO_ROOT / "mjcf"
 
 
 class SharedDataMissing(JaxcalError, FileNotFoundError):

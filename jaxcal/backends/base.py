@@ -1,8 +1,8 @@
 """The two interfaces every backend implements: :class:`Arm` and :class:`Touchscreen`.
 
-Backends speak numpy on the host (joint angles in radians, JOINT_NAMES order; touches in screen
-pixels, origin top-left). The calibration code only ever receives these objects: whatever truth a
-backend holds (the twin's hidden profile) stays behind them.
+Backends speak numpy on the host (joint angles in radians, in the arm's joint order; touches in
+screen pixels, origin top-left). The calibration code only ever receives these objects: whatever
+truth a backend holds (the twin's hidden profile) stays behind them.
 """
 
 from __future__ import annotations

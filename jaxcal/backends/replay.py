@@ -12,21 +12,37 @@ from __future__ import annotations
 import numpy as np
 
 from jaxcal.backends.base import Arm, Touch, Touchscreen
+from jaxcal.data.nico2d import ROBOT
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.robot import constants as C
+from jaxcal.robot.description import load_robot
+from jaxcal.robot.servo_table import MotorConfig
 
 
 class ReplaySession:
     """Recorded rows: goals and read-backs [rad] (n, 6), touches [px] (n, 2) with NaN = miss,
-    touch times [s] (n,), and the joints before the first move (6,)."""
+    touch times [s] (n,), the joints before the first move (6,), and the robot description of
+    the recorded arm (its joints, limits and speeds hold on replay as on the arm)."""
 
-    def __init__(self, q_goal, q_read, touch_px, t=None, q_start=None, resolution_px=(1920, 1080)):
+    def __init__(
+        self,
+        q_goal,
+        q_read,
+        touch_px,
+        t=None,
+        q_start=None,
+        resolution_px=(1920, 1080),
+        robot="nico-right",
+    ):
+        self.robot = load_robot(robot)
         self.q_goal = np.asarray(q_goal, dtype=float)
         self.q_read = np.asarray(q_read, dtype=float)
         self.touch_px = np.asarray(touch_px, dtype=float)
-        n = len(self.q_goal)
-        if self.q_goal.shape != (n, 6) or self.q_read.shape != (n, 6):
-            raise ShapeError("q_goal and q_read must both have shape (n, 6) [rad]")
+        n, k = len(self.q_goal), len(self.robot.joint_names)
+        if self.q_goal.shape != (n, k) or self.q_read.shape != (n, k):
+            raise ShapeError(
+                f"q_goal and q_read must both have shape (n, {k}) [rad]: {self.robot.name} "
+                f"has {k} joints"
+            )
         if self.touch_px.shape != (n, 2):
             raise ShapeError(f"touch_px must have shape ({n}, 2) [px]")
         self.t = np.arange(n, dtype=float) if t is None else np.asarray(t, dtype=float)
@@ -38,15 +54,16 @@ class ReplaySession:
     @classmethod
     def from_nico_2s(cls, runs) -> ReplaySession:
         """The real NICO 2-s runs (:func:`jaxcal.data.nico2d.load_2s_runs`)."""
-        return cls(runs.q_goal, runs.q_read, runs.touch_px)
+        return cls(runs.q_goal, runs.q_read, runs.touch_px, robot=ROBOT)
 
 
 class ReplayArm(Arm):
     def __init__(self, session: ReplaySession, goal_tol_rad: float = 1e-3):
         # the same limits as the real arm: code under test must respect them here too
-        super().__init__(
-            C.JOINT_NAMES, C.JOINT_LOWER_RAD, C.JOINT_UPPER_RAD, C.MAX_JOINT_SPEED_RAD_S
-        )
+        robot = session.robot
+        model = robot.model()
+        lower, upper = MotorConfig.from_description(robot).within_limits(model.lower, model.upper)
+        super().__init__(robot.joint_names, lower, upper, robot.max_speed_rad_s)
         self._s = session
         self._q = session.q_start.copy()
         self._tol = goal_tol_rad

@@ -42,7 +42,7 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.cli.options import add_profile
-from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
+from jaxcal.data.nico2d import ROBOT, load_2s_runs, load_xy_runs, rad_to_nico_deg
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
 from jaxcal.experiments.twin_replay import replay, replay_goals, train_mask
 from jaxcal.geometry.heights import HeightGrid
@@ -50,8 +50,7 @@ from jaxcal.geometry.screen import locate_screen
 from jaxcal.geometry.workspace import largest_triangle_of
 from jaxcal.kinematics import ForwardKinematics, IKOptions, IKSolver
 from jaxcal.paths import nico_dataset, shared_path
-from jaxcal.robot import load_nico
-from jaxcal.robot.constants import JOINT_NAMES, rad_to_nico_deg
+from jaxcal.robot import load_nico, load_robot
 
 
 def _diffs(duration: str) -> np.ndarray:
@@ -91,7 +90,7 @@ def _repeatability(runs, pitch) -> dict:
 
 
 def _per_joint(values) -> dict:
-    return dict(zip(JOINT_NAMES, [round(float(v), 3) for v in values]))
+    return dict(zip(load_robot(ROBOT).joint_names, [round(float(v), 3) for v in values]))
 
 
 def _rigid_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -239,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{r['heldout_mean_mm']:.2f} mm held out (band <= 4), misses "
         f"{r['misses_fitted']}+{r['misses_heldout']}"
     )
-    for j, n in enumerate(JOINT_NAMES):
+    for j, n in enumerate(load_robot(ROBOT).joint_names):
         print(f"  {n:13s} median |goal-read| 2 s: twin {twin_med[j]:.2f}  real {real_med[j]:.2f}")
     emit("twin_fidelity", figures)
     return 0

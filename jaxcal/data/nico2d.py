@@ -3,8 +3,8 @@
 Format (dataset README): plain text, one row per touch, rows aligned across the files of one
 experiment; ``*_cartesian_targets.txt`` x y z [m], ``*_joint_targets.txt`` / ``*_joint_results.txt``
 six NICO degrees, ``*_cartesian_results.txt`` px_x px_y. This module returns arrays in jaxcal's
-units (joint angles in radians, JOINT_NAMES order). The calibration dataset type (a later layer)
-wraps it.
+units (joint angles in radians, in the ``nico-right`` description's joint order). The
+calibration dataset type (a later layer) wraps it.
 """
 
 from __future__ import annotations
@@ -14,12 +14,37 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, ShapeError
 from jaxcal.paths import nico_dataset
-from jaxcal.robot.constants import nico_deg_to_rad
+from jaxcal.robot.description import load_robot
 
 #: the robot description of the arm the recordings are of
 ROBOT = "nico-right"
+
+
+def deg_scales() -> np.ndarray:
+    """NICO degrees per joint degree, per joint of the recorded arm (its description's servo
+    table: the wrists' gears make wrist_z motor degrees / 2, wrist_x / 4; the dataset README)."""
+    return np.array([s.deg_scale for s in load_robot(ROBOT).servos])
+
+
+def nico_deg_to_rad(deg) -> np.ndarray:
+    """NICO (motor) degrees, shape (..., 6), in the recordings' joint order -> joint angles
+    [rad]."""
+    deg = np.asarray(deg, dtype=float)
+    scale = deg_scales()
+    if deg.shape[-1:] != scale.shape:
+        raise ShapeError(f"expected NICO degrees of shape (..., {len(scale)}), got {deg.shape}")
+    return np.deg2rad(deg / scale)
+
+
+def rad_to_nico_deg(q) -> np.ndarray:
+    """Joint angles [rad], shape (..., 6) -> NICO (motor) degrees."""
+    q = np.asarray(q, dtype=float)
+    scale = deg_scales()
+    if q.shape[-1:] != scale.shape:
+        raise ShapeError(f"expected joint angles of shape (..., {len(scale)}), got {q.shape}")
+    return np.rad2deg(q) * scale
 
 
 @dataclasses.dataclass(frozen=True)

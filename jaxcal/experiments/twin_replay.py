@@ -21,10 +21,9 @@ import numpy as np
 
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import TwinReality
-from jaxcal.data.nico2d import Nico2sRuns
+from jaxcal.data.nico2d import Nico2sRuns, rad_to_nico_deg
 from jaxcal.kinematics import ForwardKinematics, IKSolver
 from jaxcal.robot import load_nico
-from jaxcal.robot.constants import rad_to_nico_deg
 
 #: What the fit does not estimate (our estimates, see docs/twin_profile.md): read-back noise
 #: 0.03 deg (below one encoder tick; shoulder_z: see below), touch noise 1 px, gear play 0.17 deg on

@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, ModelError
+from jaxcal.paths import MJCF_DIR
 from jaxcal.robot.assembly import (
     add_home,
     add_screen,
@@ -36,7 +37,6 @@ from jaxcal.robot.assembly import (
     compile_spec,
     load_spec,
 )
-from jaxcal.robot.constants import MJCF_DIR
 from jaxcal.robot.description_parts import (
     Screen,
     Tool,
@@ -49,7 +49,7 @@ from jaxcal.robot.description_parts import (
     resolve_file,
 )
 from jaxcal.robot.model import RobotModel, name_to_id
-from jaxcal.robot.motor import Motor
+from jaxcal.robot.motor import TICKS_PER_REV, Motor
 from jaxcal.robot.toml_table import Table, numbers, per_joint
 
 SCHEMA = 1
@@ -268,6 +268,11 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
     if protocol not in (1.0, 2.0):
         raise InvalidValueError(f"{path}: servos.protocol must be 1.0 or 2.0, got {protocol}")
     ticks = s.get("ticks_per_rev", int)
+    if ticks != TICKS_PER_REV:
+        raise InvalidValueError(
+            f"{path}: servos.ticks_per_rev {ticks}: jaxcal drives Dynamixel MX and X series "
+            f"servos, which have {TICKS_PER_REV}"
+        )
     unit = s.get("unit", str)
     if unit not in ("motor_deg",):
         raise InvalidValueError(f"{path}: servos.unit {unit!r}: valid choices: motor_deg")

@@ -19,9 +19,11 @@ import math
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, check_choice
-from jaxcal.robot.constants import TICKS_PER_REV
 from jaxcal.robot.servo_models import check_motor_type
 
+#: Encoder resolution of the Dynamixel MX and X series [ticks per revolution] (ROBOTIS e-manual);
+#: a robot description's ``servos.ticks_per_rev`` must equal it.
+TICKS_PER_REV = 4096
 #: Raw tick of motor angle 0 deg, and the valid tick range.
 CENTER_TICK = TICKS_PER_REV // 2
 MAX_TICK = TICKS_PER_REV - 1

@@ -19,7 +19,6 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from jaxcal.errors import InvalidValueError, LimitError, ShapeError, check_choice
-from jaxcal.robot.constants import JOINT_NAMES, NICO_DEG_SCALE
 from jaxcal.robot.description import RobotDescription, load_robot
 from jaxcal.robot.motor import (
     MAX_TICK,
@@ -30,10 +29,8 @@ from jaxcal.robot.motor import (
 
 
 def default_deg_scale(joint: str) -> float:
-    """NICO degrees per joint degree: from ``NICO_DEG_SCALE`` for the right arm's joints, else by
-    role (``*wrist_z`` 2, ``*wrist_x`` 4, anything else 1)."""
-    if joint in JOINT_NAMES:
-        return float(NICO_DEG_SCALE[JOINT_NAMES.index(joint)])
+    """NICO degrees per joint degree, by the joint's role in NICO's arms: ``*wrist_z`` 2,
+    ``*wrist_x`` 4 (the wrists' gears), anything else 1."""
     if joint.endswith("wrist_z"):
         return 2.0
     if joint.endswith("wrist_x"):
@@ -77,7 +74,7 @@ class MotorConfig:
     def from_json(
         cls,
         path: str | os.PathLike,
-        joints: Sequence[str] = JOINT_NAMES,
+        joints: Sequence[str],
         deg_scale: Mapping[str, float] | None = None,
     ) -> MotorConfig:
         """Read NICO's JSON config (``{"motors": {name: {id, type, offset, orientation,

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from conftest import require_shared
+from support.nico_right import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, TICK_RAD
 
 from jaxcal.backends.dynamixel import (
     CommError,
@@ -23,7 +24,6 @@ from jaxcal.backends.dynamixel import (
 from jaxcal.errors import HardwareError, InvalidValueError, LimitError
 from jaxcal.paths import shared_path
 from jaxcal.robot import load_robot
-from jaxcal.robot.constants import JOINT_LOWER_RAD, JOINT_NAMES, JOINT_UPPER_RAD, TICK_RAD
 from jaxcal.robot.motor import Motor
 from jaxcal.robot.servo_table import MotorConfig
 
@@ -88,7 +88,7 @@ def test_tick_range_and_limits():
 
 def test_default_config_matches_the_nico_json():
     path = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
-    from_file = MotorConfig.from_json(path)
+    from_file = MotorConfig.from_json(path, JOINT_NAMES)
     assert from_file.motors == CFG.motors
     assert [s.id for s in load_robot("nico-right").servos] == list(from_file.ids)
     left = MotorConfig.from_json(path, joints=["l_elbow_y", "l_wrist_x"])
@@ -269,12 +269,12 @@ def test_limits_refuse_before_anything_is_sent(bench):
         assert bench.writes() == []  # the current position was read, nothing written
 
 
-def test_arm_limits_are_constants_within_the_motor_limits(p1):
+def test_arm_limits_are_the_known_limits_within_the_motor_limits(p1):
     with p1.arm() as arm:
         cfg_lo, cfg_hi = CFG.joint_limits_rad()
         assert np.all(arm.lower >= cfg_lo) and np.all(arm.upper <= cfg_hi)
         assert np.all(arm.lower >= JOINT_LOWER_RAD) and np.all(arm.upper <= JOINT_UPPER_RAD)
-        # every limit in the constants is a commandable tick (0..4095; +180 motor deg is not)
+        # every known limit is a commandable tick (0..4095; +180 motor deg is not)
         for limits in (JOINT_LOWER_RAD, JOINT_UPPER_RAD):
             ticks = CFG.joints_to_ticks(np.asarray(limits))
             assert np.all((ticks >= 0) & (ticks <= 4095))

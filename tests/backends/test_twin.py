@@ -3,13 +3,13 @@ encoders), the Arm/Touchscreen interface, and that the calibration side cannot s
 
 import numpy as np
 import pytest
+from support.nico_right import TICK_RAD
 
 import jaxcal
 from jaxcal.backends import Arm, Touchscreen
 from jaxcal.backends.twin import TwinProfile, make_twin, random_profile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.errors import InvalidValueError
-from jaxcal.robot.constants import TICK_RAD
 
 
 def test_profile_round_trip_and_id(tmp_path):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.nico_right import TICK_RAD
 from support.touch_step import touch_step
 
 import jaxcal
@@ -22,7 +23,6 @@ from jaxcal.backends.twin import default_profile, make_twin
 from jaxcal.backends.twin import serve as twin_serve
 from jaxcal.backends.twin.serve import TwinServer, open_touchscreen
 from jaxcal.backends.twin.servos import TwinServos, bus_command
-from jaxcal.robot.constants import TICK_RAD
 from jaxcal.robot.servo_table import MotorConfig
 
 SEED = 3

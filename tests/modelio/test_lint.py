@@ -6,8 +6,10 @@ from support import urdf_fixtures as fx
 
 from jaxcal.errors import InvalidValueError, ModelError
 from jaxcal.modelio import Finding, convert_urdf, lint_model
-from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot import load_robot
 from jaxcal.robot.model import names_of
+
+NICO_ARM_XML = load_robot("nico-right").model_path
 
 #: A two-hinge MJCF arm; {tip} goes into the last body.
 ARM = """<body name="upper"><joint name="shoulder" range="{lo} 1.2"/><geom size="0.02"/>

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import require_shared
+from support import nico_right as C
 
 import jaxcal
 from jaxcal.bench.refine import REAL_GROUPS
@@ -21,8 +22,7 @@ from jaxcal.refine.groups import GROUPS, parse_groups
 from jaxcal.refine.iterations import forward_errors_mm
 from jaxcal.refine.noise import fit_with_noise
 from jaxcal.refine.observe import observe, plausibility
-from jaxcal.robot import RobotModel
-from jaxcal.robot.constants import NICO_ARM_XML
+from jaxcal.robot import RobotModel, load_robot
 from jaxcal.robot.motor import joint_to_ticks, ticks_to_joint
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
@@ -36,6 +36,8 @@ from jaxcal.runs.export import (
     write_params_json,
 )
 from jaxcal.runs.folder import load_dataset
+
+NICO_ARM_XML = load_robot("nico-right").model_path
 
 DEG = np.pi / 180
 
@@ -95,9 +97,11 @@ def test_corrected_motor_offsets_make_the_driver_read_the_real_angle(tmp_path):
     model = TouchModel(robot, nominal_screen_frame())
     theta = fitted_theta(model, seed=1)
     path = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
-    old = MotorConfig.from_json(path)
+    old = MotorConfig.from_json(path, C.JOINT_NAMES)
     rows = motor_offsets(model, theta, old)
-    new = MotorConfig.from_json(write_motor_config(rows, path, tmp_path / "motors.json"))
+    new = MotorConfig.from_json(
+        write_motor_config(rows, path, tmp_path / "motors.json"), C.JOINT_NAMES
+    )
     ticks = np.array([[1800.0, 2100.0, 2000.0, 2300.0, 2048.0, 1900.0]])
     for k, name in enumerate(model.joint_names):
         m_old, m_new = old.motor(name), new.motor(name)

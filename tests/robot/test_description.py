@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import require_shared
+from support import nico_right as C
 
 from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
@@ -16,7 +17,6 @@ from jaxcal.errors import InvalidValueError, ModelError, NameNotFoundError
 from jaxcal.kinematics.reach import CLEARANCE_GEOMS, MIN_CLEARANCE_M, PAD_GEOM
 from jaxcal.paths import shared_path
 from jaxcal.refine.groups import priors_of
-from jaxcal.robot import constants as C
 from jaxcal.robot.assembly import MissingMeshWarning
 from jaxcal.robot.description import SHIPPED, load_robot, robot_names
 from jaxcal.robot.nominal_scene import nominal_screen_frame
@@ -30,18 +30,21 @@ def test_nico_right_as_data_gives_todays_numbers():
     assert d.name == "nico-right" and d.joint_names == C.JOINT_NAMES
     assert d.max_speed_rad_s == C.MAX_JOINT_SPEED_RAD_S
     motor_json = require_shared(shared_path, "nico", "nico_humanoid_upper_rh7d_ukba.json")
-    assert MotorConfig.from_description(d).motors == MotorConfig.from_json(motor_json).motors
+    assert (
+        MotorConfig.from_description(d).motors
+        == MotorConfig.from_json(motor_json, C.JOINT_NAMES).motors
+    )
     robot = d.model()
     np.testing.assert_array_equal(robot.lower, C.JOINT_LOWER_RAD)
     np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
-    assert d.tool.site == C.FINGERTIP_SITE and d.tool.pad_geom == PAD_GEOM
+    assert d.tool.site == "fingertip" and d.tool.pad_geom == PAD_GEOM
     assert d.tool.clearance_geoms == CLEARANCE_GEOMS
     assert d.tool.min_clearance_m == MIN_CLEARANCE_M  # the procedure's, unless set in its config
     assert CalibrationConfig().min_clearance_m is None
     assert d.height_grid == (4, 9)  # the paper's; the procedure's unless set in its config
     assert CalibrationConfig().grid_shape is None
     assert d.search_block_m == 0.005 and CalibrationConfig().search_block_m is None
-    assert (d.protocol, d.ticks_per_rev) == (1.0, C.TICKS_PER_REV)
+    assert (d.protocol, d.ticks_per_rev) == (1.0, 4096)
     frame, ours = nominal_screen_frame(d), nominal_screen_frame()
     np.testing.assert_array_equal(frame.origin, ours.origin)
     np.testing.assert_array_equal(frame.u, ours.u)
@@ -182,6 +185,7 @@ def _with(tmp_path, old: str, new: str) -> Path:
         ),
         ('active_geom = "screen_active"', 'active_geom = "glass"', NameNotFoundError, "glass"),
         ("skew_deg = { sd = 0.2,", "skew_deg = { sd = '0.2',", InvalidValueError, "a number"),
+        ("ticks_per_rev = 4096", "ticks_per_rev = 1024", InvalidValueError, r"1024.*have 4096"),
     ],
 )
 def test_a_wrong_description_names_the_problem_and_the_choices(tmp_path, old, new, error, message):

@@ -11,8 +11,7 @@ import yourdfpy
 from conftest import require_shared
 from scipy.spatial.transform import Rotation
 
-from jaxcal.paths import nico_urdf, shared_path
-from jaxcal.robot.constants import MJCF_DIR
+from jaxcal.paths import MJCF_DIR, nico_urdf, shared_path
 from jaxcal.robot.description import load_robot
 from jaxcal.robot.motor import Motor, joint_to_ticks, ticks_to_joint
 

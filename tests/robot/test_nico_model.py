@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import yourdfpy
 from conftest import FK_PARITY_M
+from support import nico_right as C
 
 import jaxcal
-from jaxcal.robot import constants as C
+from jaxcal.data.nico2d import nico_deg_to_rad, rad_to_nico_deg
 from jaxcal.robot import load_robot
 
 
@@ -19,7 +20,7 @@ def load_urdf(path):
     )
 
 
-def test_joint_order_and_limits_match_constants(nico):
+def test_joint_order_and_limits_match_the_urdf_and_motor_config(nico):
     assert nico.joint_names == C.JOINT_NAMES
     np.testing.assert_allclose(nico.lower, C.JOINT_LOWER_RAD)
     np.testing.assert_allclose(nico.upper, C.JOINT_UPPER_RAD)
@@ -35,7 +36,7 @@ def test_joint_order_and_limits_match_constants(nico):
 
 
 def test_compiler_uses_radians():
-    text = C.NICO_ARM_XML.read_text()
+    text = load_robot("nico-right").model_path.read_text()
     assert '<compiler angle="radian"' in text
 
 
@@ -97,17 +98,17 @@ def test_urdf_limits_contain_ours(nico, nico_urdf_path):
 
 def test_nico_degrees_round_trip_and_conventions():
     deg = np.array([10.0, 20.0, 30.0, 180.0, 90.0, 180.0])
-    q = C.nico_deg_to_rad(deg)
+    q = nico_deg_to_rad(deg)
     np.testing.assert_allclose(q[3], np.pi)  # elbow 180 = straight = pi in the URDF convention
     np.testing.assert_allclose(q[4], np.deg2rad(45.0))  # wrist_z: motor degrees / 2
     np.testing.assert_allclose(q[5], np.deg2rad(45.0))  # wrist_x: motor degrees / 4
-    np.testing.assert_allclose(C.rad_to_nico_deg(q), deg)
+    np.testing.assert_allclose(rad_to_nico_deg(q), deg)
     with pytest.raises(jaxcal.ShapeError, match=r"\(\.\.\., 6\)"):
-        C.nico_deg_to_rad(np.zeros(5))
+        nico_deg_to_rad(np.zeros(5))
 
 
 def test_scene_contains_arm_and_screen():
-    m = mujoco.MjModel.from_xml_path(str(C.NICO_SCENE_XML))
+    m = mujoco.MjModel.from_xml_path(str(load_robot("nico-right").scene_path))
     for site in ("fingertip", "screen_center", "screen_px_origin"):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
     d = mujoco.MjData(m)

@@ -23,8 +23,7 @@ from typing import NamedTuple
 from jaxcal.backends.dynamixel import control_table as ct
 from jaxcal.backends.dynamixel import packets as pk
 from jaxcal.backends.dynamixel.servos import ServoModel
-from jaxcal.robot.constants import TICKS_PER_REV
-from jaxcal.robot.motor import MAX_TICK
+from jaxcal.robot.motor import MAX_TICK, TICKS_PER_REV
 
 #: Power-on values that are not zero, per protocol: (register or (address, size), value).
 _P1_DEFAULTS = (

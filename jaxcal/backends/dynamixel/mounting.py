@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from jaxcal.robot.constants import TICKS_PER_REV
+from jaxcal.robot.motor import TICKS_PER_REV
 from jaxcal.robot.servo_table import MotorConfig
 
 #: Drive_Mode bit 0: the servo turns the other way
