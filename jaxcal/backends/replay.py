@@ -14,7 +14,7 @@ import numpy as np
 from jaxcal.backends.base import Arm, Touch, Touchscreen
 from jaxcal.data.nico2d import ROBOT
 from jaxcal.errors import InvalidValueError, ShapeError
-from jaxcal.robot.description import load_robot
+from jaxcal.robot.description import DEFAULT_ROBOT, load_robot
 from jaxcal.robot.servo_table import MotorConfig
 
 
@@ -31,7 +31,7 @@ class ReplaySession:
         t=None,
         q_start=None,
         resolution_px=(1920, 1080),
-        robot="nico-right",
+        robot=DEFAULT_ROBOT,
     ):
         self.robot = load_robot(robot)
         self.q_goal = np.asarray(q_goal, dtype=float)

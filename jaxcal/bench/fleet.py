@@ -48,11 +48,6 @@ from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 
-#: the kinematic fleet's touch noise without a physics fleet [mm per axis on the glass]: the
-#: median fitted noise of the default run's 32-robot physics fleet, 1.49 mm (seed 0, severities
-#: 0 .. 2, 40 touches; BENCHMARKS.md, "Fleet", 2026-12-17), per robot it was measured for
-PHYSICS_NOISE_MM = {"nico-right": 1.49}
-
 
 def _refinement(robot, guess, groups, linear_solver: str) -> Refinement:
     settings = SolverSettings(linear_solver=linear_solver)
@@ -264,10 +259,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--robots, --touches, --repeats and --workers must be >= 1, --physics >= 0")
     jax.config.update("jax_enable_x64", True)
     args.desc = load_robot(args.robot)
-    if args.physics == 0 and args.noise_mm is None and args.desc.name not in PHYSICS_NOISE_MM:
+    if args.physics == 0 and args.noise_mm is None and args.desc.twin.touch_noise_mm is None:
         ap.error(
-            f"--physics 0 takes the touch noise measured for {', '.join(PHYSICS_NOISE_MM)}: "
-            f"give {args.desc.name}'s with --noise-mm, or measure it with --physics N"
+            f"--physics 0 takes the touch noise measured on the twin ([twin] touch_noise_mm of "
+            f"the description), which {args.desc.name}'s lacks: give it with --noise-mm, or "
+            "measure it with --physics N"
         )
     robot, guess = args.desc.model(), nominal_screen_frame(args.desc)
     groups = parse_groups(args.params) or FLEET_GROUPS
@@ -290,8 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     noise = args.noise_mm
     source = "--noise-mm"
     if noise is None:
-        noise = phys["noise_mm_median"] if phys else PHYSICS_NOISE_MM[args.desc.name]
-        source = "this run's physics fleet" if phys else "PHYSICS_NOISE_MM (BENCHMARKS.md)"
+        noise = phys["noise_mm_median"] if phys else args.desc.twin.touch_noise_mm
+        source = "this run's physics fleet" if phys else "the description's twin.touch_noise_mm"
     kin = kinematic_fleet(args, robot, guess, groups, noise)
     kin["noise_source"] = (
         f"touches from the profiles' kinematics plus Gaussian noise of {noise:.3f} mm per axis "

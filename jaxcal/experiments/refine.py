@@ -48,9 +48,6 @@ from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 from jaxcal.runs.refine_job import run_refinement
 
-#: M3's row of the twin table (2-s moves, default twin; BENCHMARKS.md), for the side-by-side
-M3_TWIN_MEAN_MM = 3.2
-
 
 def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) -> dict:
     """Recovered against true (the twin's profile), for reporting only: joint offsets [deg],
@@ -177,7 +174,6 @@ def run(
         **error_stats(err[ok], quad[ok]),
         "misses": int((ev.status == "miss").sum()),
         "timeouts": int((ev.status == "timeout").sum()),
-        "m3_twin_mean_mm": M3_TWIN_MEAN_MM,
         "refinement": {
             k: report[k]
             for k in (
@@ -245,10 +241,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)
         return 2
     print(table1({"refined": r}))
-    m3 = f"; NICO's M3 on its twin: {M3_TWIN_MEAN_MM} mm" if "robot" not in r else ""
     print(
         f"{r['n_train']} touches (+{r['reference_points']} reference points); misses "
-        f"{r['misses']}{m3}; results in {out / 'results.json'}"
+        f"{r['misses']}; results in {out / 'results.json'}"
     )
     return 0
 

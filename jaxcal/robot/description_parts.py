@@ -72,14 +72,16 @@ class Twin:
     """What the twin needs besides the scene: its ``default_profile`` (a profile file; None: the
     nominal arm), the ``bodies`` whose origins a profile may offset (chain order), the
     ``finger_body`` that may give way when it presses (None: a rigid tool), the spread of the
-    joints' gains in a random profile at severity 1, and the bodies that can never reach the
-    table (their contacts are not computed)."""
+    joints' gains in a random profile at severity 1, the bodies that can never reach the
+    table (their contacts are not computed), and the touch noise its physics has shown
+    (``touch_noise_mm``: per axis on the glass, measured by ``bench fleet``; None: not measured)."""
 
     default_profile: Path | None
     bodies: tuple[str, ...]
     finger_body: str | None
     gain_sd: tuple[float, ...]
     unreachable_from_table: tuple[str, ...] = ()
+    touch_noise_mm: float | None = None
 
 
 def read_tool(t: Table) -> Tool:
@@ -154,7 +156,10 @@ def read_twin(tw: Table | None, names: tuple[str, ...], prior_bodies: tuple[str,
         tw.get("finger_body", str, None),
         (0.02,) * len(names) if gains is None else per_joint(gains, names),
         tuple(tw.get("unreachable_from_table", list, [])),
+        tw.get("touch_noise_mm", (int, float), None),
     )
+    if twin.touch_noise_mm is not None and not twin.touch_noise_mm > 0:
+        raise InvalidValueError(f"{tw.path}: twin.touch_noise_mm must be > 0 [mm]")
     tw.done()
     if twin.default_profile is not None and not twin.default_profile.is_file():
         raise InvalidValueError(f"{tw.path}: twin.default_profile {profile!r} does not exist")
