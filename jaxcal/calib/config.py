@@ -33,7 +33,7 @@ class CalibrationConfig:
     #: a node's height is the contact z minus this (:data:`PRESS_M`)
     press_m: float = PRESS_M
     #: the hand's other parts (NICO: palm, wrist) this far above the tool's pad [m]; None: the
-    #: robot description's ``tool.min_clearance_m`` (NICO: :data:`MIN_CLEARANCE_M`)
+    #: robot description's ``tool.min_clearance_m`` (NICO's: 4 mm)
     min_clearance_m: float | None = None
     step_duration_s: float = 0.2  # one descent step
     step_wait_s: float = 0.1  # wait for a touch after each descent step

@@ -26,9 +26,6 @@ from jaxcal.robot.servo_table import MotorConfig
 #: descent reproducible only to about +-2 mm (twin), so a target exactly on the glass can miss.
 #: The height grid's nodes, M4's physics and the refined targets all press this deep.
 PRESS_M = 0.006
-#: a posture counts as finger-lowest when palm, wrist and lower arm stay this far above the
-#: finger pad [m] (the procedure's default, ``CalibrationConfig.min_clearance_m``)
-MIN_CLEARANCE_M = 0.004
 #: a descent (reference points, height grid) starts from this far above its first step [m]
 DESCENT_CLEARANCE_M = 0.01
 #: IK residual [m] below which a point counts as reached (workspace, retries)
@@ -38,16 +35,10 @@ WORKSPACE_TOL_M = 5e-4
 RETRY_STARTS = 8
 
 
-#: NICO's finger pad, and the parts of its hand that must stay above the pad (the description's
-#: ``[tool]``: ``pad_geom``, ``clearance_geoms``)
-PAD_GEOM = "right_index_pad"
-CLEARANCE_GEOMS = ("right_palm", "right_wrist", "right_lower_arm")
-
-
-def hand_clearance(robot, q, pad_geom=PAD_GEOM, clearance_geoms=CLEARANCE_GEOMS) -> np.ndarray:
-    """How far [m] the lowest point of the hand's other parts (``clearance_geoms``: palm, wrist,
-    lower arm) lies above the lowest point of the finger pad, nominal geometry, per
-    configuration (n, n_joints)."""
+def hand_clearance(robot, q, pad_geom: str, clearance_geoms: tuple[str, ...]) -> np.ndarray:
+    """How far [m] the lowest point of the hand's other parts (``clearance_geoms``; NICO's: palm,
+    wrist, lower arm) lies above the lowest point of the tool's ``pad_geom``, nominal geometry,
+    per configuration (n, n_joints); both are the robot description's ``[tool]`` keys."""
     m = robot.mj_model
     d = mujoco.MjData(m)
     ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in clearance_geoms]
@@ -140,8 +131,8 @@ class FingerReach:
         lower,
         upper,
         min_clearance_m: float,
-        pad_geom: str = PAD_GEOM,
-        clearance_geoms: tuple[str, ...] = CLEARANCE_GEOMS,
+        pad_geom: str,
+        clearance_geoms: tuple[str, ...],
         pointing: tuple[str, tuple[float, float, float], float] | None = None,
     ):
         self.robot, self.min_clearance_m = robot, float(min_clearance_m)

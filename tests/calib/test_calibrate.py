@@ -424,9 +424,9 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     q_plain, _ = cal.reach.solve(points)
     q, res = cal.reach.solve_glass(points)
     low = cal.reach.min_clearance_m  # the robot's, as the config leaves it None
-    plain_ok = hand_clearance(robot, q_plain) >= low
+    plain_ok = hand_clearance(robot, q_plain, *cal.reach.hand) >= low
     assert not plain_ok.all()  # the case exists here (else this test shows nothing)
-    assert np.all(hand_clearance(robot, q) >= low)
+    assert np.all(hand_clearance(robot, q, *cal.reach.hand) >= low)
     assert np.all(res < WORKSPACE_TOL_M)
     tips = np.asarray(jaxcal.ForwardKinematics(robot).position(q))
     np.testing.assert_allclose(tips, points, atol=WORKSPACE_TOL_M)

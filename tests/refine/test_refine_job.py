@@ -21,6 +21,7 @@ from jaxcal.refine import Refinement, TouchModel
 from jaxcal.refine.aim import RefinedTargets, load_refined
 from jaxcal.refine.errormap import _DRAWS, error_map
 from jaxcal.refine.groups import parameter_names, parse_groups
+from jaxcal.robot import load_robot
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.robot.servo_table import MotorConfig
 
@@ -200,9 +201,9 @@ def test_spread_targets_cover_the_reachable_screen(robot):
     # within the servos' whole-tick range, as the arm and the refined targets reach (the IK
     # built for those limits is the one the other tests here use: built and compiled once)
     tick_lo, tick_hi = MotorConfig.default().joint_limits_rad()
-    reach = FingerReach(
-        robot, np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi), 0.004
-    )
+    tool = load_robot().tool
+    lower, upper = np.maximum(robot.lower, tick_lo), np.minimum(robot.upper, tick_hi)
+    reach = FingerReach(robot, lower, upper, 0.004, tool.pad_geom, tool.clearance_geoms)
     ws = compute_workspace(
         reach.solver,
         frame,

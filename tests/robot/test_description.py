@@ -14,7 +14,6 @@ from support import nico_right as C
 from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
 from jaxcal.errors import InvalidValueError, ModelError, NameNotFoundError
-from jaxcal.kinematics.reach import CLEARANCE_GEOMS, MIN_CLEARANCE_M, PAD_GEOM
 from jaxcal.paths import shared_path
 from jaxcal.refine.groups import priors_of
 from jaxcal.robot.assembly import MissingMeshWarning
@@ -37,9 +36,9 @@ def test_nico_right_as_data_gives_todays_numbers():
     robot = d.model()
     np.testing.assert_array_equal(robot.lower, C.JOINT_LOWER_RAD)
     np.testing.assert_array_equal(robot.upper, C.JOINT_UPPER_RAD)
-    assert d.tool.site == "fingertip" and d.tool.pad_geom == PAD_GEOM
-    assert d.tool.clearance_geoms == CLEARANCE_GEOMS
-    assert d.tool.min_clearance_m == MIN_CLEARANCE_M  # the procedure's, unless set in its config
+    assert d.tool.site == "fingertip" and d.tool.pad_geom == "right_index_pad"
+    assert d.tool.clearance_geoms == ("right_palm", "right_wrist", "right_lower_arm")
+    assert d.tool.min_clearance_m == 0.004  # the procedure's, unless set in its config
     assert CalibrationConfig().min_clearance_m is None
     assert d.height_grid == (4, 9)  # the paper's; the procedure's unless set in its config
     assert CalibrationConfig().grid_shape is None
