@@ -41,6 +41,8 @@ _EXPORTS = {
     "robot_names": "jaxcal.robot",
     # a jitted touch px (..., 2) -> simulator target (..., 3) [m] function from a model file
     "load_predictor": "jaxcal.models.io",
+    # the path of a predictor that comes with jaxcal, by name ("nico_twin_m3")
+    "shipped_model": "jaxcal.paths",
 }
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
@@ -62,6 +64,9 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
     )
     from jaxcal.models.io import (
         load_predictor as load_predictor,
+    )
+    from jaxcal.paths import (
+        shipped_model as shipped_model,
     )
     from jaxcal.robot import (
         RobotModel as RobotModel,

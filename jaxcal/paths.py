@@ -1,15 +1,44 @@
-"""Where jaxcal finds things outside the package: the repository folders and ../shared."""
+"""Where jaxcal finds what it reads at run time: the files it ships (robot models and
+descriptions, twin profiles, predictors) and the public reference data (../shared)."""
 
 from __future__ import annotations
 
 import os
+from importlib import resources
 from pathlib import Path
 
-from jaxcal.errors import JaxcalError
+from jaxcal.errors import InvalidValueError, JaxcalError
 
+#: the folder that holds the ``jaxcal`` package: a checkout's root, or site-packages
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def shipped_dir(name: str) -> Path:
+    """A folder that comes with jaxcal: ``mjcf`` (the robots' models and descriptions and the
+    twins' profiles) or ``models`` (the shipped predictors). In an installed wheel it is package
+    data (``jaxcal/_shipped/NAME``, found with ``importlib.resources``); in a checkout, and an
+    editable install of one, the repository's top-level folder of that name."""
+    packaged = resources.files("jaxcal").joinpath("_shipped", name)
+    if packaged.is_dir():
+        return Path(str(packaged))
+    return REPO_ROOT / name
+
+
 #: The MJCF models and robot descriptions that come with jaxcal.
-MJCF_DIR = REPO_ROOT / "mjcf"
+MJCF_DIR = shipped_dir("mjcf")
+#: The predictors that come with jaxcal (``NAME.eqx``).
+MODELS_DIR = shipped_dir("models")
+
+
+def shipped_model(name: str) -> Path:
+    """The path of a predictor that comes with jaxcal, by name (``"nico_twin_m3"``, with or
+    without ``.eqx``), for :func:`jaxcal.load_predictor`; an unknown name lists the choices."""
+    stem = name.removesuffix(".eqx")
+    path = MODELS_DIR / f"{stem}.eqx"
+    if not path.is_file():
+        names = sorted(p.stem for p in MODELS_DIR.glob("*.eqx"))
+        raise InvalidValueError(f"no shipped model {name!r}; valid choices: {', '.join(names)}")
+    return path
 
 
 class SharedDataMissing(JaxcalError, FileNotFoundError):

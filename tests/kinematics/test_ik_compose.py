@@ -2,8 +2,6 @@
 ``jacfwd`` / ``jacrev`` by implicit differentiation (against finite differences), a predictor and
 the IK in one jitted controller, and eager use afterwards."""
 
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -16,7 +14,7 @@ import jaxcal
 from jaxcal.bench.kinematics import screen_targets
 from jaxcal.kinematics.ik import IKOptions, IKSolver
 
-SHIPPED_M3 = Path(__file__).resolve().parents[2] / "models" / "nico_twin_m3.eqx"
+SHIPPED_M3 = jaxcal.shipped_model("nico_twin_m3")
 
 
 def _central_fd(f, x, h):

@@ -175,12 +175,9 @@ def test_shipped_predictors_load_and_agree_with_their_header():
     headers name (models/README.md): the same data hash, rows and area; M2's height grid is
     M1's; M1's training error bounds how far its map of the mean touch lies from the mean
     target that M2's and M3's normalisation records."""
-    from pathlib import Path
-
-    folder = Path(__file__).resolve().parents[2] / "models"
     loaded = {}
     for kind in ("m1", "m2", "m3"):
-        path = folder / f"nico_twin_{kind}.eqx"
+        path = jaxcal.shipped_model(f"nico_twin_{kind}")
         header = read_header(path)
         assert header["kind"] == kind
         predict = jaxcal.load_predictor(path, kind)
@@ -209,7 +206,11 @@ def test_shipped_predictors_load_and_agree_with_their_header():
         for vertex in centre + 1.05 * (area - centre):
             with pytest.raises(jaxcal.InvalidValueError, match="outside the calibrated area"):
                 checked(vertex)
-    headers = [read_header(folder / f"nico_twin_{k}.eqx") for k in ("m1", "m2", "m3")]
+    headers = [read_header(jaxcal.shipped_model(f"nico_twin_{k}")) for k in ("m1", "m2", "m3")]
+    with pytest.raises(
+        jaxcal.InvalidValueError, match="no shipped model 'm9'; valid choices: nico_twin_m1"
+    ):
+        jaxcal.shipped_model("m9")
     for key in ("data_sha256", "input_domain"):
         assert headers[0][key] == headers[1][key] == headers[2][key], key
     assert len({h["training"]["n_train"] for h in headers}) == 1
