@@ -18,27 +18,42 @@ import argparse
 import importlib
 import shlex
 import sys
+import textwrap
 
 from jaxcal._cache import ENV as CACHE_ENV
 from jaxcal._cache import use_compilation_cache
 from jaxcal._version import __version__
+from jaxcal.cli.help_text import COMMANDS, OVERVIEW, epilog
 from jaxcal.cli.options import PROFILE_HELP, ROBOT_OF_DATA, add_profile, add_robot, add_seed
 from jaxcal.errors import HardwareError, run_command
 from jaxcal.refine.groups import ALIASES, GROUPS
 
 
+def _command(sub, name: str, help: str, key: str | None = None) -> argparse.ArgumentParser:
+    """A subcommand whose --help says what it does and shows examples (``help_text``)."""
+    text, _ = COMMANDS[key or name]
+    return sub.add_parser(
+        name,
+        help=help,
+        description=textwrap.fill(text, 88),
+        epilog=epilog(key or name),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxcal",
-        description=__doc__.split("\n")[0],
-        epilog="Compiled XLA programs are kept in $XDG_CACHE_HOME/jaxcal/xla "
-        f"(~/.cache/jaxcal/xla) for the next run; {CACHE_ENV}=off turns that off, "
-        f"{CACHE_ENV}=DIR moves it.",
+        description=OVERVIEW,
+        epilog="Each command's --help shows examples. Compiled XLA programs are kept in "
+        f"$XDG_CACHE_HOME/jaxcal/xla (~/.cache/jaxcal/xla) for the next run; {CACHE_ENV}=off "
+        f"turns that off, {CACHE_ENV}=DIR moves it.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"jaxcal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    conv = sub.add_parser("convert", help="convert a URDF to MJCF (fixed frames kept as sites)")
+    conv = _command(sub, "convert", "convert a URDF to MJCF (fixed frames kept as sites)")
     conv.add_argument("model", help="input .urdf")
     conv.add_argument("-o", "--output", help="output .xml (default: beside the input)")
     conv.add_argument("--mesh-dir", help="extra folder to resolve mesh files in")
@@ -47,23 +62,21 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--no-sites", action="store_true", help="keep frame links as bodies only")
     conv.set_defaults(func="model_commands:cmd_convert")
 
-    lint = sub.add_parser("lint", help="check a URDF or MJCF model")
+    lint = _command(sub, "lint", "check a URDF or MJCF model")
     lint.add_argument("model", help=".urdf or .xml file")
     lint.add_argument("--strict", action="store_true", help="exit 1 on warnings too")
     lint.set_defaults(func="model_commands:cmd_lint")
 
-    robots = sub.add_parser("robots", help="list the robot descriptions that come with jaxcal")
+    robots = _command(sub, "robots", "list the robot descriptions that come with jaxcal")
     robots.set_defaults(func="model_commands:cmd_robots")
 
     robot = sub.add_parser("robot", help="robot descriptions: write one for your own arm")
     robot_sub = robot.add_subparsers(dest="robot_command", metavar="ROBOT_COMMAND", required=True)
-    init = robot_sub.add_parser(
+    init = _command(
+        robot_sub,
         "init",
-        help="write a robot description for an arm from its MJCF or URDF",
-        description="Writes DIR/NAME.toml: the joints along the chain to the tip's body, their "
-        "limits, the tip, servos for the twin where the model has none, a screen placed where "
-        "the arm reaches it, priors from the link lengths and a servo table to fill in. It runs "
-        "on the twin as written (see docs/new_robot.md).",
+        "write a robot description for an arm from its MJCF or URDF",
+        key="robot init",
     )
     init.add_argument("model", help="the arm's .xml (MJCF) or .urdf")
     init.add_argument(
@@ -85,7 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     twin = sub.add_parser("twin", help="an arm's digital twin (default: NICO's right arm)")
     twin_sub = twin.add_subparsers(dest="twin_command", metavar="TWIN_COMMAND", required=True)
-    prof = twin_sub.add_parser("profile", help="write a random plausible twin profile (TOML)")
+    prof = _command(
+        twin_sub, "profile", key="twin profile", help="write a random plausible twin profile (TOML)"
+    )
     prof.add_argument("--seed", type=int, default=0)
     add_robot(prof)
     prof.add_argument("--severity", type=float, default=1.0, help="0 = base, 1 = typical, <= 3")
@@ -98,9 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     prof.add_argument("--move-session", type=int, help="draw a screen move from this session on")
     prof.add_argument("-o", "--output", required=True, help="profile TOML to write")
     prof.set_defaults(func="commands:cmd_twin_profile")
-    serve = twin_sub.add_parser(
+    serve = _command(
+        twin_sub,
         "serve",
-        help="serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
+        "serve the twin as hardware: a virtual Dynamixel bus (pty) and a touch event FIFO",
+        key="twin serve",
     )
     add_profile(serve)
     add_robot(serve)
@@ -131,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     serve.set_defaults(func="commands:cmd_twin_serve")
 
-    cal = sub.add_parser("calibrate", help="run the calibration procedure (steps 1-5)")
+    cal = _command(sub, "calibrate", "run the calibration procedure (steps 1-5)")
     cal.add_argument("--backend", choices=("twin", "dynamixel"), default="twin")
     cal.add_argument("--out", required=True, help="run folder")
     add_robot(cal)
@@ -179,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.set_defaults(func="commands:cmd_calibrate")
 
-    tr = sub.add_parser("train", help="train M1, M2, M3 or M4 on recorded touches")
+    tr = _command(sub, "train", "train M1, M2, M3 or M4 on recorded touches")
     tr.add_argument(
         "--model",
         required=True,
@@ -189,14 +206,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--data",
         required=True,
-        help="a jaxcal dataset (.parquet) or a NICO-format folder (.../2seconds)",
+        help="a run folder of jaxcal calibrate, a jaxcal dataset (.parquet) or a NICO-format "
+        "folder (.../2seconds)",
     )
     tr.add_argument("--out", required=True, help="model file to write (NAME.eqx)")
     tr.add_argument("--seed", type=int, default=0)
     add_robot(tr, ROBOT_OF_DATA)
     tr.set_defaults(func="commands:cmd_train")
 
-    rel = sub.add_parser("relocate", help="a model for a moved screen, from three touches")
+    rel = _command(sub, "relocate", "a model for a moved screen, from three touches")
     rel.add_argument("--model", required=True, help="model file (NAME.eqx) to re-locate")
     rel.add_argument("--data", required=True, help="one session: .parquet or a NICO folder")
     rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
@@ -205,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_robot(rel, ROBOT_OF_DATA)
     rel.set_defaults(func="commands:cmd_relocate")
 
-    ref = sub.add_parser("refine", help="identify joint offsets, links, fingertip and screen")
+    ref = _command(sub, "refine", "identify joint offsets, links, fingertip and screen")
     ref.add_argument(
         "--data",
         required=True,

@@ -26,6 +26,7 @@ from jaxcal.models.m1 import M1
 from jaxcal.models.m2_m3 import HIDDEN
 from jaxcal.models.m4_fit import fit_m4
 from jaxcal.models.train import TrainConfig, cross_validate_and_fit, fit_final
+from jaxcal.runs.folder import RunFolder
 
 log = logging.getLogger(__name__)
 
@@ -78,13 +79,17 @@ def nico_grid(ds: CalibrationDataset) -> HeightGrid | None:
 
 
 def training_data(path) -> TrainingData:
-    """Read a jaxcal dataset file or a NICO-format folder (2-s runs; 1-s / 3-s folders have no
-    z, so only M1 and M2 with an external grid could use them: refused here)."""
+    """Read a calibration run folder (its dataset), a jaxcal dataset file or a NICO-format
+    folder (2-s runs; 1-s / 3-s folders have no z, so only M1 and M2 with an external grid could
+    use them: refused here)."""
     path = Path(path)
+    if path.is_dir() and RunFolder(path).dataset.is_file():
+        path = RunFolder(path).dataset
     if path.is_dir():
         if not any(path.rglob("*_cartesian_targets.txt")):
             raise InvalidValueError(
-                f"{path}: not a NICO 2-s folder (no *_cartesian_targets.txt); give a jaxcal "
+                f"{path}: neither a run folder (no dataset.parquet) nor a NICO 2-s folder (no "
+                "*_cartesian_targets.txt); give a run folder of jaxcal calibrate, a jaxcal "
                 "dataset (.parquet) or e.g. nico-2d-calibration/model1/2seconds"
             )
         ds = from_nico(path)
@@ -95,7 +100,9 @@ def training_data(path) -> TrainingData:
         grid = HeightGrid.from_dict(m["heights"]) if m.get("heights") else None
         screen = ScreenFrame.from_dict(m["screen"]) if m.get("screen") else None
     else:
-        raise InvalidValueError(f"{path}: training data is a .parquet dataset or a NICO folder")
+        raise InvalidValueError(
+            f"{path}: training data is a run folder, a .parquet dataset or a NICO folder"
+        )
     hit = ds.touched & np.all(np.isfinite(ds.c_r), axis=1) & np.all(np.isfinite(ds.c_s[:, :2]), 1)
     untargeted = int((ds.touched & ~hit).sum())
     why = f" ({untargeted} touches have no simulator target: c_s x, y NaN)" if untargeted else ""
