@@ -35,8 +35,9 @@ def recording_id(name: str, when: datetime | None = None) -> str:
 
 def run_blueprint(phases=("collection",), extra_series=()):
     """The viewer layout: the simulator frame (left); the screen in pixels, the error per touch,
-    the joints' goal minus read-back and (with a ``training`` phase) the training curves
-    (right); ``extra_series``: more views (e.g. a refinement's) in a tab beside the training."""
+    the joints' goal minus read-back and (with a ``training`` phase) the final fit's training
+    loss (right); ``extra_series``: more views (e.g. a refinement's) in a tab beside the
+    training. Every view shows data on the timeline the viewer opens with (``touch``)."""
     import rerun.blueprint as rrb
 
     scale = f"colour: error 0 (blue) .. {ERROR_SCALE_MM:g} mm (red)"
@@ -46,7 +47,14 @@ def run_blueprint(phases=("collection",), extra_series=()):
     ]
     more = list(extra_series)
     if "training" in phases:
-        more.insert(0, rrb.TimeSeriesView(origin="/training", name="training loss per epoch"))
+        # a bar chart, not the epoch series: a view shows data on the viewer's timeline only
+        # (it opens on ``touch``), and a static chart is there on every timeline
+        more.insert(
+            0,
+            rrb.BarChartView(
+                origin="/training_chart", name="training loss per epoch of the final fit"
+            ),
+        )
     if more:
         series.append(rrb.Tabs(*more) if len(more) > 1 else more[0])
     return rrb.Blueprint(
@@ -55,12 +63,13 @@ def run_blueprint(phases=("collection",), extra_series=()):
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/px", name=f"screen [px]: every touch; {scale}"),
                 *series,
+                row_shares=[3] + [2] * len(series),
             ),
             column_shares=[3, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TIMELINE, state="expanded"),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
     )
 
 

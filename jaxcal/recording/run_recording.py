@@ -18,7 +18,9 @@ recording id is the run's name and start time (``m3-20261217-103000``), never a 
   ``joints/PHASE/JOINT`` (goal minus read-back [deg of the joint]);
 - static summaries, written when the phase ends: ``{world,px}/PHASE/all/touches``,
   ``.../all/errors`` and ``.../all/misses``: every touch at once, whatever the time cursor;
-- ``training/MODEL/FOLD``: the training loss per epoch (the ``epoch`` timeline).
+- ``training/MODEL/FOLD``: the training loss per epoch (the ``epoch`` timeline), and
+  ``training_chart/MODEL``: the final fit's loss per epoch as a static bar chart (the viewer
+  opens on ``touch``, and a time series shows only the data of the timeline it is on).
 
 Per-touch data are buffered and sent with ``send_columns`` every ``batch`` touches and at the end.
 """
@@ -98,9 +100,18 @@ class Recording:
     def training(self, model: str, curves: dict) -> None:
         """Training curves of ``model``: ``{name: loss per epoch}`` (e.g. ``"fold 1"`` ..
         ``"all rows"``), on the ``epoch`` timeline, under ``training/MODEL/NAME`` (spaces as
-        ``_``)."""
+        ``_``); and the last curve (the final fit) as a static bar chart per epoch under
+        ``training_chart/MODEL``, which the viewer shows on any timeline (it opens on
+        ``touch``, where the epoch series are not)."""
         rr, rec = self.rr, self.rec
         esc = rr.escape_entity_path_part
+        name, loss = list(curves.items())[-1]
+        loss = np.asarray(loss, float).reshape(-1)
+        rec.log(
+            f"training_chart/{esc(model.replace(' ', '_'))}",
+            rr.BarChart(loss, abscissa=np.arange(1, len(loss) + 1), color=[31, 119, 180]),
+            static=True,
+        )
         colors = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189]]
         for k, (name, loss) in enumerate(curves.items()):
             loss = np.asarray(loss, float).reshape(-1)

@@ -2,6 +2,8 @@
 data), and the results schema."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +30,7 @@ SCHEMA = {
     "wall_s",
 }
 SMOKE = Path(__file__).resolve().parents[2] / "experiments" / "smoke.toml"
+CHROMIUM = "/usr/bin/chromium"
 FIGURES = ("fig4_deviations.png", "fig6_joints.png", "fig7_errors.png", "fig8_contour.png")
 
 
@@ -98,7 +101,7 @@ def test_m3_experiment_recording_shows_every_view(m3_run):
     for entity, columns in found.items():
         assert any(v for k, v in columns.items() if ":" in k), f"{entity} is empty"
     views = dict((origin, kind) for kind, origin in got["views"])
-    for origin in ("/world", "/px", "/errors", "/joints", "/training"):
+    for origin in ("/world", "/px", "/errors", "/joints", "/training_chart"):
         assert origin in views, (origin, views)
         assert any(e.startswith(origin + "/") for e in found), f"no data under {origin}"
     col = CalibrationDataset.load(out / "collection" / "dataset.parquet")
@@ -121,6 +124,32 @@ def test_m3_experiment_recording_shows_every_view(m3_run):
     )
     loss = [v[0] for v in found[curves[0]]["Scalars:scalars"]]
     assert "epoch" in found[curves[0]]["timelines"] and len(loss) > 1 and loss[-1] < loss[0]
+    # the final fit's curve again, static, for the view the viewer opens with
+    chart = found["/training_chart/M3"]
+    assert chart["timelines"] == [] and any(k.endswith(":values") for k in chart)
+
+
+def test_m3_recording_in_the_real_viewer_shows_every_view(m3_run, tmp_path):
+    """The recording opened as a user opens it: Rerun's web viewer in a headless Chromium,
+    every view of the blueprint shot on its own; none is empty on the timeline the viewer opens
+    with, and the viewer logs no error (scripts/screenshot_recording.py)."""
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no Chromium at {CHROMIUM} (CI installs it: apt-get install chromium)")
+    pytest.importorskip("playwright", reason="playwright is not installed (the dev extra has it)")
+    out = tmp_path / "shots"
+    script = Path(__file__).resolve().parents[2] / "scripts" / "screenshot_recording.py"
+    run = subprocess.run(
+        [sys.executable, str(script), str(m3_run[0] / "recording.rrd"), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    report = json.loads((out / "views.json").read_text())
+    origins = {v["origin"] for v in report["views"]}
+    assert {"/world", "/px", "/errors", "/joints", "/training_chart"} <= origins
+    assert all(v["shows_data"] for v in report["views"] if v["timeline"] == "touch")
+    assert (out / "overview.png").stat().st_size > 50_000
 
 
 @pytest.mark.parametrize(
