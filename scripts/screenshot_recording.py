@@ -32,7 +32,6 @@ import numpy as np
 CHROMIUM = "/usr/bin/chromium"
 #: WebGL through SwiftShader: the headless machine has no GPU (../shared/hw_notes.md)
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
-VIEWPORT = {"width": 1600, "height": 1000}
 #: a view shows data when more than this share of its pixels differ from its background
 MIN_INK = 0.004
 #: the viewer's top bar and a view's title bar [px of the viewport], left out of the ink count
@@ -143,7 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for the screenshots")
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds for the first load")
     ap.add_argument("--chromium", default=CHROMIUM, help="the Chromium executable")
+    ap.add_argument(
+        "--size", default="1600x1000", help="the browser window, WIDTHxHEIGHT [px] (1600x1000)"
+    )
     args = ap.parse_args(argv)
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        ap.error(f"--size takes WIDTHxHEIGHT, e.g. 1600x1000: {args.size!r}")
     if not args.recording.is_file():
         ap.error(f"{args.recording} is not a file")
     if not Path(args.chromium).exists():
@@ -172,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             browser = p.chromium.launch(
                 executable_path=args.chromium, headless=True, args=CHROMIUM_ARGS
             )
-            page = browser.new_page(viewport=VIEWPORT)
+            page = browser.new_page(viewport={"width": width, "height": height})
             page.on(
                 "console",
                 lambda m: (

@@ -139,7 +139,8 @@ def test_m3_recording_in_the_real_viewer_shows_every_view(m3_run, tmp_path):
     out = tmp_path / "shots"
     script = Path(__file__).resolve().parents[2] / "scripts" / "screenshot_recording.py"
     run = subprocess.run(
-        [sys.executable, str(script), str(m3_run[0] / "recording.rrd"), "--out", str(out)],
+        [sys.executable, str(script), str(m3_run[0] / "recording.rrd"), "--out", str(out)]
+        + ["--size", "1000x640"],  # fewer pixels for the software rasterizer
         capture_output=True,
         text=True,
         timeout=400,
@@ -149,7 +150,7 @@ def test_m3_recording_in_the_real_viewer_shows_every_view(m3_run, tmp_path):
     origins = {v["origin"] for v in report["views"]}
     assert {"/world", "/px", "/errors", "/joints", "/training_chart"} <= origins
     assert all(v["shows_data"] for v in report["views"] if v["timeline"] == "touch")
-    assert (out / "overview.png").stat().st_size > 50_000
+    assert (out / "overview.png").stat().st_size > 20_000
 
 
 @pytest.mark.parametrize(
