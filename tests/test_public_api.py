@@ -1,5 +1,6 @@
-"""The public surface imports and is what the README shows: every ``jaxcal`` name the README's
-Python blocks and inline code use exists, and its first block runs as written."""
+"""The public surface imports and is what the user documentation shows: every ``jaxcal`` name
+that the README's and docs/'s Python blocks and inline code use exists, and the tour's first
+block runs as written."""
 
 import ast
 import importlib
@@ -11,11 +12,22 @@ import pytest
 
 import jaxcal
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+#: the user documentation: the README, then docs/ (the tour first: its first block is run)
+DOCS = [
+    README,
+    ROOT / "docs" / "tour.md",
+    *sorted(set((ROOT / "docs").glob("*.md")) - {ROOT / "docs" / "tour.md"}),
+]
+
+
+def _text() -> str:
+    return "\n".join(p.read_text() for p in DOCS)
 
 
 def _python_blocks() -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```", README.read_text(), flags=re.S | re.M)
+    return re.findall(r"^```python\n(.*?)^```", _text(), flags=re.S | re.M)
 
 
 def _dotted(node) -> str | None:
@@ -39,7 +51,7 @@ def _readme_names() -> set[str]:
                 names |= {a.name for a in node.names if a.name.split(".")[0] == "jaxcal"}
             elif isinstance(node, ast.Attribute) and (_dotted(node) or "").startswith("jaxcal."):
                 names.add(_dotted(node))
-    return names | set(re.findall(r"`(jaxcal(?:\.\w+)+)", README.read_text()))
+    return names | set(re.findall(r"`(jaxcal(?:\.\w+)+)", _text()))
 
 
 def _resolve(name: str):
@@ -135,9 +147,9 @@ def test_every_jaxcal_name_in_the_readme_exists():
 
 
 def test_the_readmes_first_python_block_runs_as_written():
-    """The "What works today" block, run as a user would paste it; what its comments promise."""
+    """The tour's first block, run as a user would paste it; what its comments promise."""
     ns: dict = {}
-    exec(compile(_python_blocks()[0], f"{README}: the first python block", "exec"), ns)
+    exec(compile(_python_blocks()[0], f"{DOCS[1]}: the first python block", "exec"), ns)
     fk, res = ns["fk"], ns["res"]
     assert isinstance(fk, jaxcal.ForwardKinematics) and fk.method == "chain"
     assert np.shape(ns["p"]) == (3,) and np.shape(ns["J"]) == (100, 3, 6)
