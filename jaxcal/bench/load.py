@@ -38,7 +38,7 @@ from jaxcal.calib.procedure import CalibrationConfig
 from jaxcal.cli.options import add_robot
 from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.models.m1 import M1
-from jaxcal.recording.run_recording import read_recording
+from jaxcal.recording.read import read_recording
 from jaxcal.runs.collect import calibrate
 from jaxcal.runs.folder import RunFolder
 

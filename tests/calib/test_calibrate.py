@@ -239,7 +239,7 @@ def test_journal_drops_a_torn_tail_and_refuses_corruption_before_it(tmp_path):
 
 
 def test_recording_holds_the_steps_and_values(reference):
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     out, result = reference
     got = read_recording(out / "recording.rrd")

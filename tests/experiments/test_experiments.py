@@ -92,7 +92,7 @@ def test_m3_experiment_recording_shows_every_view(m3_run):
     """One recording: collection, training and evaluation, each view of its blueprint with
     data, its id the experiment's name and time, no empty entity."""
     from jaxcal.data.dataset import CalibrationDataset
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     out = m3_run[0]
     got = read_recording(out / "recording.rrd")
@@ -214,7 +214,7 @@ def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path, nico_
         assert (tmp_path / "paper" / name).stat().st_size > 0, name
     assert not (tmp_path / "paper" / "fig8_m3_contour.png").exists()  # M3 was not asked for
     # one recording: the workers' parts merged, each run a phase, one touch timeline
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     assert not list((tmp_path / "paper").rglob("*.rrd"))[1:]  # only recording.rrd
     got = read_recording(tmp_path / "paper" / "recording.rrd")

@@ -34,7 +34,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     assert r["training"]["refinement"]["steps"] >= 1
     # one recording: collection, the refinement's iterations, the residual network's training
     # curves (the chosen decay's folds and the deployed network), the evaluation
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     got = read_recording(out / "recording.rrd")
     assert got["id"].startswith("m4-")

@@ -43,7 +43,7 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
         assert (out / "refinement" / name).is_file(), name
     # one recording: the collection, the refinement (cost, parameters, residuals before and
     # after) and the evaluation, the refinement's series in the blueprint
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     got = read_recording(out / "recording.rrd")
     assert got["id"].startswith("refine-")

@@ -8,9 +8,9 @@ import pytest
 
 import jaxcal
 from jaxcal.errors import InvalidValueError, ShapeError
+from jaxcal.recording.read import read_recording
 from jaxcal.recording.refine_figures import error_map_figure, residual_figure, spectrum_figure
 from jaxcal.recording.refine_views import TIMELINE, RefineRecorder, error_colors
-from jaxcal.recording.run_recording import read_recording
 
 NAMES = [
     "joint_offset[r_shoulder_z]",

@@ -314,7 +314,7 @@ def test_the_active_experiment_writes_one_recording_of_every_strategy_phase(tmp_
     """``python -m jaxcal.experiments.active --record`` in small: one strategy, one touch
     count. One recording holds its collection and its evaluation under the strategy's names,
     the evaluation's touches after the collection's, nothing empty."""
-    from jaxcal.recording.run_recording import read_recording
+    from jaxcal.recording.read import read_recording
 
     out = tmp_path / "active"
     r = run_experiment(

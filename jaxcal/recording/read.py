@@ -1,0 +1,37 @@
+"""Reading a ``.rrd`` recording back, for checks and tests: its entities, their components and
+timelines, and the views of its blueprint."""
+
+from __future__ import annotations
+
+
+def read_recording(path) -> dict:
+    """What a ``.rrd`` file holds, for checks and tests: ``{"id": recording id, "entities":
+    {entity path: {"timelines": [...], "COMPONENT": [non-null values, one per row],
+    "@TIMELINE": [its steps]}},
+    "views": [(view class, origin), ...]}`` (the views of its blueprint)."""
+    import pyarrow as pa
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    entities: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream().to_chunks():
+        batch = chunk.to_record_batch()
+        found = entities.setdefault(chunk.entity_path, {"timelines": []})
+        found["timelines"].extend(t for t in chunk.timeline_names if t not in found["timelines"])
+        for name in batch.schema.names:
+            if ":" in name or name in chunk.timeline_names:  # a component, or "@TIMELINE"
+                column = batch.column(name)
+                if pa.types.is_temporal(column.type):  # log_time: nanoseconds as integers
+                    column = column.cast(pa.int64())
+                values = [v for v in column.to_pylist() if v is not None]
+                found.setdefault(name if ":" in name else f"@{name}", []).extend(values)
+    views = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:class_identifier" in batch.schema.names:
+                kind = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
+                origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
+                views.append((kind, origin))
+    ids = [getattr(s, "recording_id", None) for s in reader.recordings()]
+    return {"id": ids[0] if ids else None, "entities": entities, "views": views}
