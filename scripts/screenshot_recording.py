@@ -20,7 +20,9 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -169,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         + ["--web-viewer-port", str(web), str(args.recording)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # `python -m rerun` runs the viewer's binary as its child
     )
     proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
     errors: list[str] = []
@@ -228,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             sender.disconnect()
             browser.close()
     finally:
-        server.terminate()
+        # the whole process group: terminating only `python -m rerun` left its binary serving
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
     (args.out / "views.json").write_text(json.dumps({"views": report, "errors": errors}, indent=1))
     empty = [r["file"] for r in report if r["timeline"] == opening and not r["shows_data"]]
