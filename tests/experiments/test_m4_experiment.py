@@ -50,7 +50,7 @@ def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     loss = found["/training/M4_residual/all_rows"]["Scalars:scalars"]
     assert len(loss) == 1000 and loss[-1] < loss[0]  # full-batch steps, loss down
     views = got["views"]
-    assert ("TimeSeries", "/refinement/cost") in views and ("TimeSeries", "/training") in views
+    assert ("TimeSeries", "/refinement/cost") in views and ("BarChart", "/training_chart") in views
 
 
 def _check_repeatability(out, rp: dict):
