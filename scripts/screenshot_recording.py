@@ -48,46 +48,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def blueprint_views(path: Path) -> tuple[list[dict], str, str, str]:
-    """The views of the recording's blueprint (kind, origin, name), in the order stored, the
-    timeline its time panel opens on, and the recording's application and recording ids."""
-    import rerun as rr
-
-    reader = rr.chunk.RrdReader(str(path))
-    info = reader.recordings()[0]
-    views, timeline = [], None
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store).to_chunks():
-            batch = chunk.to_record_batch()
-            cols = batch.schema.names
-
-            def first(name, cols=cols, batch=batch):
-                return batch.column(name).to_pylist()[0][0] if name in cols else None
-
-            if "ViewBlueprint:class_identifier" in cols:
-                views.append(
-                    {
-                        "kind": first("ViewBlueprint:class_identifier"),
-                        "origin": first("ViewBlueprint:space_origin"),
-                        "name": first("ViewBlueprint:display_name") or "",
-                    }
-                )
-            timeline = first("TimePanelBlueprint:timeline") or timeline
-    if not views:
-        raise SystemExit(f"{path}: the recording has no blueprint views")
-    return views, timeline or "log_time", info.application_id, info.recording_id
-
-
-def data_timelines(path: Path) -> dict[str, set[str]]:
-    """Per entity path, the timelines its data are on (empty: static only)."""
-    import rerun as rr
-
-    found: dict[str, set[str]] = {}
-    for chunk in rr.chunk.RrdReader(str(path)).stream().to_chunks():
-        found.setdefault(chunk.entity_path, set()).update(chunk.timeline_names)
-    return found
-
-
 def one_view_blueprint(view: dict, timeline: str):
     import rerun.blueprint as rrb
 
@@ -162,8 +122,18 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("playwright's Python package is missing: pip install playwright")
     import rerun as rr
 
-    views, opening, app_id, rec_id = blueprint_views(args.recording)
-    timelines = data_timelines(args.recording)
+    from jaxcal.recording.read import read_recording
+
+    got = read_recording(args.recording)
+    if not got["views"]:
+        ap.error(f"{args.recording}: the recording has no blueprint views")
+    views = [
+        {"kind": kind, "origin": origin, "name": name}
+        for (kind, origin), name in zip(got["views"], got["view_names"])
+    ]
+    opening = got["timeline"] or "log_time"
+    app_id, rec_id = got["application_id"], got["id"]
+    timelines = {e: set(found["timelines"]) for e, found in got["entities"].items()}
     args.out.mkdir(parents=True, exist_ok=True)
     grpc, web = free_port(), free_port()
     server = subprocess.Popen(

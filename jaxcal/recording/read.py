@@ -8,7 +8,9 @@ def read_recording(path) -> dict:
     """What a ``.rrd`` file holds, for checks and tests: ``{"id": recording id, "entities":
     {entity path: {"timelines": [...], "COMPONENT": [non-null values, one per row],
     "@TIMELINE": [its steps]}},
-    "views": [(view class, origin), ...]}`` (the views of its blueprint)."""
+    "views": [(view class, origin), ...], "view_names": [name, ...], "timeline": the one its
+    time panel opens on, "application_id": ...}`` (the views of its blueprint, in the order
+    stored)."""
     import pyarrow as pa
     import rerun as rr
 
@@ -25,7 +27,7 @@ def read_recording(path) -> dict:
                     column = column.cast(pa.int64())
                 values = [v for v in column.to_pylist() if v is not None]
                 found.setdefault(name if ":" in name else f"@{name}", []).extend(values)
-    views = []
+    views, names, timeline = [], [], None
     for store in reader.blueprints():
         for chunk in reader.stream(store=store).to_chunks():
             batch = chunk.to_record_batch()
@@ -33,5 +35,17 @@ def read_recording(path) -> dict:
                 kind = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
                 origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
                 views.append((kind, origin))
-    ids = [getattr(s, "recording_id", None) for s in reader.recordings()]
-    return {"id": ids[0] if ids else None, "entities": entities, "views": views}
+                name = "ViewBlueprint:display_name"
+                has = name in batch.schema.names
+                names.append(batch.column(name).to_pylist()[0][0] if has else "")
+            if "TimePanelBlueprint:timeline" in batch.schema.names:
+                timeline = batch.column("TimePanelBlueprint:timeline").to_pylist()[0][0]
+    info = reader.recordings()
+    return {
+        "id": info[0].recording_id if info else None,
+        "application_id": info[0].application_id if info else None,
+        "entities": entities,
+        "views": views,
+        "view_names": names,
+        "timeline": timeline,
+    }
