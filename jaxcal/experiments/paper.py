@@ -188,6 +188,7 @@ def run(
         trained = ("training",) if {"m2", "m3"} & set(models) else ()  # M1 has no curves
         phases = ("collection", *trained, "evaluation")
         rec = Recording(RunFolder(out).recording, recording_id("paper"), phases)
+        rec.arm(desc.model())  # the parts the workers write pose it
     grid = int(np.prod(sizes["grid_shape"]))  # a collection's rows: grid, lines, random
     per_collection = grid + sum(sizes["line_counts"]) + 4 * sizes["random_per_quadrant"]
     stretch = max(per_collection, sizes["eval_random"] + sizes["eval_edge"])  # steps per run

@@ -1,12 +1,11 @@
 """What the run recordings share: the timelines, the error colour scale, the recording id, the
-blueprint (the viewer's layout), the screen and the posed arm. See
+blueprint (the viewer's layout) and the screen. See
 :mod:`jaxcal.recording.run_recording`."""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
 
-import mujoco
 import numpy as np
 
 TIMELINE = "touch"
@@ -99,20 +98,3 @@ def log_screen(rr, rec, origin, u, v, resolution_px) -> None:
         ),
         static=True,
     )
-
-
-def arm_capsules(model, data, qpos_adr, q, caps=None):
-    """The capsule geoms of ``model`` posed at joints ``q`` (the others at ``qpos0``; ``data``
-    is overwritten): (start points (k, 3), quaternions xyzw (k, 4), lengths (k,), radii (k,))."""
-    if caps is None:
-        caps = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)
-    data.qpos[:] = model.qpos0
-    data.qpos[qpos_adr] = q
-    mujoco.mj_kinematics(model, data)
-    R = data.geom_xmat[caps].reshape(-1, 3, 3)
-    half = model.geom_size[caps, 1]
-    start = data.geom_xpos[caps] - R[:, :, 2] * half[:, None]
-    quat = np.empty((len(caps), 4))
-    for k, Rk in enumerate(R):
-        mujoco.mju_mat2Quat(quat[k], Rk.ravel())
-    return start, quat[:, [1, 2, 3, 0]], 2 * half, model.geom_size[caps, 0]

@@ -9,15 +9,22 @@ def read_recording(path) -> dict:
     {entity path: {"timelines": [...], "COMPONENT": [non-null values, one per row],
     "@TIMELINE": [its steps]}},
     "views": [(view class, origin), ...], "view_names": [name, ...], "timeline": the one its
-    time panel opens on, "application_id": ...}`` (the views of its blueprint, in the order
-    stored)."""
+    time panel opens on, "application_id": ..., "properties": {name: {field: value}}}`` (the
+    views of its blueprint, in the order stored; the recording's properties, as
+    ``RecordingStream.send_property`` wrote them)."""
     import pyarrow as pa
     import rerun as rr
 
     reader = rr.chunk.RrdReader(str(path))
     entities: dict[str, dict[str, list]] = {}
+    properties: dict[str, dict] = {}
     for chunk in reader.stream().to_chunks():
         batch = chunk.to_record_batch()
+        prop = chunk.entity_path.removeprefix("/__properties/")
+        if prop != chunk.entity_path:  # a property: its fields are plain columns
+            fields = [n for n in batch.schema.names if not n.startswith("rerun.")]
+            properties[prop] = {n: batch.column(n).to_pylist()[-1] for n in fields}
+            continue
         found = entities.setdefault(chunk.entity_path, {"timelines": []})
         found["timelines"].extend(t for t in chunk.timeline_names if t not in found["timelines"])
         for name in batch.schema.names:
@@ -48,4 +55,5 @@ def read_recording(path) -> dict:
         "views": views,
         "view_names": names,
         "timeline": timeline,
+        "properties": properties,
     }

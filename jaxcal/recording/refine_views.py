@@ -10,8 +10,9 @@ connection. Entities (simulator frame under ``world/``, screen pixels under ``px
   scale 0 .. :data:`ERROR_SCALE_MM`, the misses (``misses``: predicted where nothing was
   measured; ``world/<stage>/predicted`` instead when only predicted points are given);
   ``errors/<stage>_mm`` one scalar per touch on the ``touch`` timeline;
-- ``world/arm/nominal`` (grey) and ``world/arm/refined`` (coloured): the MJCF's capsules posed by
-  both models at the same joints, with their fingertips;
+- ``world/arm/nominal`` (a grey ghost) and ``world/arm/refined`` (its own colours): the arm's
+  meshes (:mod:`jaxcal.recording.arm_visual`) posed by both models at the same joints, with
+  their fingertips;
 - ``px/error_map``: the predicted error over the screen, coloured by its 95 % point.
 """
 
@@ -23,7 +24,8 @@ import mujoco
 import numpy as np
 
 from jaxcal.errors import ShapeError, check_choice
-from jaxcal.recording.run_recording import Recording, arm_capsules, log_screen, recording_id
+from jaxcal.recording.arm_visual import arm_visual, body_poses, log_arm, log_arm_pose
+from jaxcal.recording.run_recording import Recording, log_screen, recording_id
 from jaxcal.recording.run_recording import error_colors as touch_error_colors
 from jaxcal.refine.groups import UNITS, parameter_names
 from jaxcal.refine.iterations import IterationLog
@@ -228,31 +230,24 @@ class RefineRecorder:
             columns=rr.Scalars.columns(scalars=err[ok]),
         )
 
-    def arms(self, nominal_mj_model, refined_mj_model, q, joint_names, site: str) -> None:
-        """The arm posed at the commanded joints ``q`` (n,) [rad] (of ``joint_names``, in their
-        order) by both models: capsules and the tool's ``site``."""
+    def arms(self, robot, refined_mj_model, q, site: str) -> None:
+        """The arm posed at the commanded joints ``q`` (n,) [rad] by the nominal model of
+        ``robot`` (a :class:`jaxcal.robot.model.RobotModel`; a grey ghost) and by the refined
+        ``refined_mj_model`` (in the arm's colours): its meshes and the tool's ``site``."""
         rr, rec = self.rr, self.rec
-        q = np.asarray(q, float)
+        visual = arm_visual(robot)
         for kind, model, color in (
-            ("nominal", nominal_mj_model, [160, 160, 160, 110]),
-            ("refined", refined_mj_model, [255, 140, 0, 220]),
+            ("nominal", robot.mj_model, [160, 160, 160, 90]),
+            ("refined", refined_mj_model, None),
         ):
-            start, quat, length, radius, tip = _posed_capsules(model, q, joint_names, site)
-            rec.log(
-                self._e(f"world/arm/{kind}"),
-                rr.Capsules3D(
-                    translations=start,
-                    quaternions=quat,
-                    lengths=length,
-                    radii=radius,
-                    colors=color,
-                ),
-                static=True,
-            )
+            root = self._e(f"world/arm/{kind}")
+            log_arm(rr, rec, visual, root, color)
+            pos, quat, tip = _posed(model, q, robot.joint_names, site)
+            log_arm_pose(rr, rec, model, pos[0], quat[0], root)
             if len(tip):
                 rec.log(
-                    self._e(f"world/arm/{kind}/fingertip"),
-                    rr.Points3D(tip, radii=3e-3, colors=color[:3]),
+                    f"{root}/fingertip",
+                    rr.Points3D(tip, radii=3e-3, colors=[255, 140, 0] if color is None else color),
                     static=True,
                 )
 
@@ -349,15 +344,15 @@ def record_fit(log: IterationLog, path, recording: Recording | None, sd=None) ->
     return rec
 
 
-def _posed_capsules(model, q, joint_names, site: str):
-    """The capsules of ``model`` posed at ``q`` (of ``joint_names``; calib's posing, see
-    :func:`jaxcal.recording.run_recording.arm_capsules`) and the tool's ``site`` [m]."""
+def _posed(model, q, joint_names, site: str):
+    """The bodies of ``model`` posed at ``q`` (of ``joint_names``; see
+    :func:`jaxcal.recording.arm_visual.body_poses`) and the tool's ``site`` [m]."""
     adr = np.array([int(model.joint(n).qposadr[0]) for n in joint_names])
     data = mujoco.MjData(model)
-    start, quat, length, radius = arm_capsules(model, data, adr, q)
+    pos, quat = body_poses(model, data, adr, np.asarray(q, float))
     i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
     tip = data.site_xpos[[i]].copy() if i >= 0 else np.empty((0, 3))
-    return start, quat, length, radius, tip
+    return pos, quat, tip
 
 
 def _spacing(grid) -> float:

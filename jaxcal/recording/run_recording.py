@@ -11,7 +11,9 @@ recording id is the run's name and start time (``m3-20261217-103000``), never a 
   ``px/workspace`` (the reachable polygon), ``world/heights`` (the height grid as a surface;
   unmeasured nodes in ``world/heights/missed``), ``{world,px}/PHASE/targets``;
 - per touch, on the ``touch`` timeline (counted over the whole run, so that one phase's touches
-  follow the other's): ``world/arm`` (the MJCF's capsules posed by the read-back joints),
+  follow the other's): ``world/arm/BODY`` (each body of the arm's model posed by the read-back
+  joints; static, the meshes they carry and a label saying what they are drawn from: see
+  :mod:`jaxcal.recording.arm_visual`),
   ``{world,px}/PHASE/touch`` and ``.../error`` (the arrow target -> touch, coloured by the error
   on the fixed scale 0 .. :data:`ERROR_SCALE_MM`), ``{world,px}/PHASE/miss`` (the target of a
   touch that never came), ``errors/PHASE`` (the 2-D error [mm] in the located screen's metric),
@@ -32,12 +34,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from jaxcal.recording.arm_visual import arm_visual, body_poses, log_arm, send_arm_poses
 from jaxcal.recording.parts import (  # noqa: F401  (the recording's API, in one place)
     EPOCH,
     ERROR_SCALE_MM,
     PHASES,
     TIMELINE,
-    arm_capsules,
     error_colors,
     log_screen,
     recording_id,
@@ -49,7 +51,9 @@ class Recording:
     """One run's recording, written to ``path`` (``run_id``: see :func:`recording_id`).
     ``phases``: those the run will log (they shape the blueprint); ``extra_series``: more
     time-series views for the blueprint (see :func:`run_blueprint`). Phases log through
-    :meth:`phase`; the touch timeline runs on from one phase to the next."""
+    :meth:`phase`; the touch timeline runs on from one phase to the next. A :meth:`part`
+    (another process's phase) poses the arm but leaves its meshes to the recording it is merged
+    into (:meth:`arm`)."""
 
     def __init__(
         self,
@@ -59,6 +63,7 @@ class Recording:
         extra_series=(),
         first_touch: int = 0,
         rename: dict | None = None,
+        draw_arm: bool = True,
     ):
         import rerun as rr
 
@@ -71,6 +76,8 @@ class Recording:
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.next_touch = int(first_touch)  # the first touch step of the next phase
         self.rename = dict(rename or {})  # phase name -> the name it is logged under
+        self.draw_arm = draw_arm
+        self._arm_drawn = False
         self._closed = False
 
     @classmethod
@@ -80,7 +87,9 @@ class Recording:
         :meth:`merge`: its phase logged under ``spec["phase"]``, its touches from
         ``first_touch`` on."""
         names = {p: spec["phase"] for p in PHASES}
-        return cls(spec["path"], spec["id"], (spec["phase"],), (), spec["first_touch"], names)
+        return cls(
+            spec["path"], spec["id"], (spec["phase"],), (), spec["first_touch"], names, False
+        )
 
     def part_spec(self, path, phase: str, first_touch: int) -> dict:
         """What a worker process needs to write phase ``phase`` of this recording to ``path``
@@ -95,7 +104,20 @@ class Recording:
 
     def phase(self, name: str, robot, batch: int = 25) -> Recorder:
         """A :class:`Recorder` of phase ``name`` whose touches follow the ones logged so far."""
+        if self.draw_arm:
+            self.arm(robot)
         return Recorder(self, self.rename.get(name, name), robot, self.next_touch, batch)
+
+    def arm(self, robot) -> None:
+        """Log the meshes of ``robot``'s arm (a :class:`jaxcal.robot.model.RobotModel`) under
+        ``world/arm``, once per recording (the phases pose them)."""
+        if not self._arm_drawn:
+            self._arm_drawn = True
+            visual = arm_visual(robot)
+            log_arm(self.rr, self.rec, visual)
+            self.rec.send_property(
+                "arm", self.rr.AnyValues(source=visual.source, missing=list(visual.missing) or None)
+            )
 
     def training(self, model: str, curves: dict) -> None:
         """Training curves of ``model``: ``{name: loss per epoch}`` (e.g. ``"fold 1"`` ..
@@ -153,7 +175,6 @@ class Recorder:
         self.robot = robot
         self.model = robot.mj_model
         self.data = mujoco.MjData(self.model)
-        self.caps = np.flatnonzero(self.model.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE)
         self.batch = batch
         self._buf: list[dict] = []
         self._seen: dict[int, tuple] = {}  # touch index -> (target px, touch px or NaN)
@@ -252,9 +273,6 @@ class Recorder:
         if len(self._buf) >= self.batch:
             self.flush()
 
-    def _arm_capsules(self, q):
-        return arm_capsules(self.model, self.data, self.robot.qpos_adr, q, self.caps)
-
     def flush(self) -> None:
         if not self._buf:
             return
@@ -322,16 +340,8 @@ class Recorder:
         diff = np.degrees(np.array([r["j_s"] for r in rows], float) - q)
         for j, e in enumerate(self._joints):
             rec.send_columns(e, indexes=time, columns=rr.Scalars.columns(scalars=diff[:, j]))
-        posed = [self._arm_capsules(qk) for qk in q]
-        n = len(self.caps)
-        cols = [np.concatenate([p[k] for p in posed]) for k in range(4)]
-        rec.send_columns(
-            "world/arm",
-            indexes=time,
-            columns=rr.Capsules3D.columns(
-                translations=cols[0], quaternions=cols[1], lengths=cols[2], radii=cols[3]
-            ).partition([n] * len(posed)),
-        )
+        pos, quat = body_poses(self.model, self.data, self.robot.qpos_adr, q)
+        send_arm_poses(rr, rec, self.model, time, pos, quat)
 
     def _summary(self) -> None:
         """Every touch of the phase at once (static), whatever the time cursor."""

@@ -68,11 +68,23 @@ def _asset_path(path: Path, folder: str, file: str) -> Path:
     return p if p.is_absolute() else path.parent / folder / p
 
 
+def missing_meshes(path: Path) -> list[str]:
+    """The mesh files that the model file ``path`` names and that are missing."""
+    spec = mujoco.MjSpec.from_file(str(path))
+    return [m.file for m in _missing_meshes(spec, path).values()]
+
+
+def _missing_meshes(spec: mujoco.MjSpec, path: Path) -> dict:
+    """The meshes of ``spec`` (read from ``path``) whose files are missing, by name."""
+    return {
+        mesh.name or Path(mesh.file).stem: mesh
+        for mesh in spec.meshes
+        if mesh.file and not _asset_path(path, spec.meshdir, mesh.file).is_file()
+    }
+
+
 def _replace_missing_meshes(spec: mujoco.MjSpec, path: Path) -> list[str]:
-    gone = {}
-    for mesh in list(spec.meshes):
-        if mesh.file and not _asset_path(path, spec.meshdir, mesh.file).is_file():
-            gone[mesh.name or Path(mesh.file).stem] = mesh
+    gone = _missing_meshes(spec, path)
     for geom in list(spec.geoms):
         if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.meshname not in gone:
             continue

@@ -4,7 +4,8 @@ A description is a TOML file beside the arm's model (MJCF or URDF) that says wha
 not: which joints jaxcal commands and how fast, the tool that touches (a site, the pad that meets
 the glass, the parts of the hand that must stay above it), the servo table (ids, models, drive
 directions, zero offsets and limits in the servos' own units, shadow servos), where the scene
-puts the touchscreen, the height grid's shape and the refinement's priors in physical units.
+puts the touchscreen, the height grid's shape, the refinement's priors in physical units and the
+meshes recordings draw the arm with (``[visual]``).
 Every per-joint table is keyed by the model's joint name; every unit is in its key's name.
 
 A model of the arm's geometry alone gets what the twin needs from the description: position
@@ -41,11 +42,13 @@ from jaxcal.robot.description_parts import (
     Screen,
     Tool,
     Twin,
+    Visual,
     read_reach_limits,
     read_screen,
     read_servo,
     read_tool,
     read_twin,
+    read_visual,
     resolve_file,
 )
 from jaxcal.robot.model import RobotModel, name_to_id
@@ -112,6 +115,8 @@ class RobotDescription:
     #: keeps to within the arm's limits (-inf, inf where a joint has none): where a wide joint
     #: (a waist that turns all the way round) would let it reach the screen over the arm's back
     reach_limits_rad: tuple[tuple[float, float], ...] | None = None
+    #: ``[visual]``: the meshes recordings draw the arm with
+    visual: Visual = Visual()
 
     def reach_range(self, lower, upper) -> tuple[np.ndarray, np.ndarray]:
         """The arm's limits ``lower``, ``upper`` (n,) [rad] narrowed to the procedure's reach
@@ -306,6 +311,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         g.done()
     pr.done()
     twin = read_twin(top.table("twin", required=False), names, bodies)
+    visual = read_visual(top.table("visual", required=False), urdf)
     top.done()
 
     desc = RobotDescription(
@@ -333,6 +339,7 @@ def _parse(doc: dict, path: Path) -> RobotDescription:
         urdf,
         urdf_tip,
         reach,
+        visual,
     )
     _check_names(desc)
     return desc
@@ -350,6 +357,8 @@ def _check_names(desc: RobotDescription) -> None:
         name_to_id(m, "body", b)
     if desc.twin.finger_body is not None:
         name_to_id(m, "body", desc.twin.finger_body)
+    for _, body in desc.visual.links:
+        name_to_id(m, "body", body)
     if desc.screen is not None:
         s = desc.model(scene=True).mj_model
         name_to_id(s, "site", desc.screen.origin_site)

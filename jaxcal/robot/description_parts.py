@@ -1,8 +1,8 @@
 """A robot description's parts, each read from its table of the description file: the tool
 that touches (:class:`Tool`), where the screen is expected (:class:`Screen`), what the twin
 needs (:class:`Twin`), one servo of the servo table (:func:`read_servo`), the procedure's reach
-limits (:func:`read_reach_limits`); and how the file names the files it refers to
-(:func:`resolve_file`)."""
+limits (:func:`read_reach_limits`), how recordings draw the arm (:class:`Visual`); and how the
+file names the files it refers to (:func:`resolve_file`)."""
 
 from __future__ import annotations
 
@@ -82,6 +82,34 @@ class Twin:
     gain_sd: tuple[float, ...]
     unreachable_from_table: tuple[str, ...] = ()
     touch_noise_mm: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Visual:
+    """How recordings draw the arm (``[visual]``): the visual meshes of the URDF ``urdf``
+    (``shared:REL`` or beside the description; by default the description's ``urdf``), each of
+    its links on the model's body of the same name, or of the name ``links`` gives it (URDF link
+    -> MJCF body, where the names differ). Without a URDF, or where its meshes are missing, the
+    model's own geoms are drawn (see :mod:`jaxcal.recording.arm_visual`)."""
+
+    urdf: str | None = None
+    links: tuple[tuple[str, str], ...] = ()
+
+
+def read_visual(t: Table | None, urdf: str | None) -> Visual:
+    """``[visual]`` (optional; ``urdf``: the description's own, the default)."""
+    if t is None:
+        return Visual(urdf)
+    source = t.get("urdf", str, urdf)
+    links = t.table("links", required=False)
+    pairs = ()
+    if links is not None:
+        pairs = tuple((k, links.get(k, str)) for k in list(links.doc))
+        links.done()
+    t.done()
+    if pairs and source is None:
+        raise InvalidValueError(f"{t.path}: visual.links needs a URDF (visual.urdf or urdf)")
+    return Visual(source, pairs)
 
 
 def read_tool(t: Table) -> Tool:

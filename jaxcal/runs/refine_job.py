@@ -225,7 +225,7 @@ def _record(out: Path, ref, start, theta, data, history, obs, emap, record) -> N
         refined = export.calibrated_model(
             m, {**theta, "joint_gain_error": 0 * theta["joint_gain_error"]}, m.robot.source
         )
-        rec.arms(m.robot.mj_model, refined, np.asarray(data.q)[0], m.joint_names, m.frame)
+        rec.arms(m.robot, refined, np.asarray(data.q)[0], m.frame)
         pts = np.stack(np.meshgrid(emap.grid_x, emap.grid_y), axis=-1).reshape(-1, 2)
         rec.error_map(pts, emap.mean_mm.ravel(), emap.p95_mm.ravel())
     finally:

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -252,7 +253,8 @@ def test_recording_holds_the_steps_and_values(reference):
         "/world/heights",
         "/px/workspace",
         "/px/collection/targets",
-        "/world/arm",
+        "/world/arm/right_palm",
+        "/world/arm/right_palm/mesh",
         "/px/collection/touch",
         "/world/collection/error",
         "/errors/collection",
@@ -276,7 +278,15 @@ def test_recording_holds_the_steps_and_values(reference):
     assert len(misses) == (~hit).sum()
     heights = np.array(found["/world/heights"]["Mesh3D:vertex_positions"][0])
     np.testing.assert_allclose(heights[:, 2], result.heights.z.ravel(), rtol=1e-6)
-    assert len(found["/world/arm"]["Capsules3D:lengths"]) == N_SMALL  # one posed arm per touch
+    # one posed arm per touch: the palm where the model's kinematics put it at the read-back
+    palm = found["/world/arm/right_palm"]
+    assert len(palm["Transform3D:translation"]) == len(palm["@touch"]) == N_SMALL
+    robot = jaxcal.load_nico()
+    data = mujoco.MjData(robot.mj_model)
+    for step, xyz in zip(palm["@touch"], palm["Transform3D:translation"]):
+        data.qpos[robot.qpos_adr] = ds.j_r[step]
+        mujoco.mj_kinematics(robot.mj_model, data)
+        np.testing.assert_allclose(xyz[0], data.body("right_palm").xpos, atol=1e-6)
     goal_minus_read = np.degrees(ds.j_s - ds.j_r)
     elbow = np.array([v[0] for v in found["/joints/collection/r_elbow_y"]["Scalars:scalars"]])
     col = list(jaxcal.load_nico().joint_names).index("r_elbow_y")

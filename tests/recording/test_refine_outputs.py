@@ -59,11 +59,10 @@ def recording(tmp_path_factory):
         else:  # the predicted fingertips alone
             rec.touches(stage, meas, pred, err, predicted_world=pred_w)
     nico = jaxcal.load_nico()
-    nominal = nico.mj_model
-    refined = copy.deepcopy(nominal)
+    refined = copy.deepcopy(nico.mj_model)
     refined.body_pos[refined.body("right_lower_arm").id] += [0.005, 0.0, 0.0]
     q = np.array([0.2, 0.3, 0.0, 1.0, 0.0, 0.1])
-    rec.arms(nominal, refined, q, nico.joint_names, nico.description.tool.site)
+    rec.arms(nico, refined, q, nico.description.tool.site)
     gx, gy = np.meshgrid(np.arange(60.0, 1920, 120), np.arange(60.0, 1080, 120))
     p95 = rng.uniform(0.5, 8, gx.size)
     p95[3] = np.nan
@@ -127,13 +126,14 @@ def test_screen_arms_and_error_map_are_there(recording):
     _, _, _, found, _ = recording
     for entity in ("/world/screen/plane", "/world/screen/axes", "/px/screen"):
         assert entity in found, entity
-    tips = {}
+    tips, hands = {}, {}
     for kind in ("nominal", "refined"):
-        caps = found[f"/world/arm/{kind}"]["Capsules3D:translations"][0]
-        assert len(caps) > 0
+        assert len(found[f"/world/arm/{kind}/right_palm/mesh"]["Mesh3D:vertex_positions"][0])
+        hands[kind] = np.array(found[f"/world/arm/{kind}/right_palm"]["Transform3D:translation"])
         tips[kind] = np.array(found[f"/world/arm/{kind}/fingertip"]["Points3D:positions"][0][0])
-    # the refined lower arm is 5 mm longer: its fingertip moves by 5 mm (a rigid shift)
+    # the refined lower arm is 5 mm longer: its hand and fingertip move by 5 mm (a rigid shift)
     assert np.linalg.norm(tips["refined"] - tips["nominal"]) == pytest.approx(0.005, rel=1e-5)
+    assert np.linalg.norm(hands["refined"] - hands["nominal"]) == pytest.approx(0.005, rel=1e-5)
     grid = found["/px/error_map"]["Points2D:positions"][0]
     assert len(grid) == 16 * 9 - 1  # the NaN cell is left out
     assert found["/px/error_map"]["Points2D:radii"][0][0] == pytest.approx(60.0)

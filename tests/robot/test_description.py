@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import require_shared
 from support import nico_right as C
+from support.nico_right import nico_right_with
 
 from jaxcal.calib.config import CalibrationConfig
 from jaxcal.cli import main as cli
@@ -127,16 +128,7 @@ def test_the_identity_follows_the_files(tmp_path):
 
 
 def _with(tmp_path, old: str, new: str) -> Path:
-    """nico-right's description with ``old`` replaced by ``new`` (models found where they are)."""
-    d = load_robot("nico-right")
-    text = NICO.read_text()
-    text = text.replace('model = "nico_right_arm.xml"', f'model = "{d.model_path}"')
-    text = text.replace('scene = "scene.xml"', f'scene = "{d.scene_path}"')
-    text = text.replace('"nico-right-twin.toml"', f'"{d.twin.default_profile}"')
-    assert old in text, old
-    path = tmp_path / "robot.toml"
-    path.write_text(text.replace(old, new, 1))
-    return path
+    return nico_right_with(tmp_path / "robot.toml", old, new)
 
 
 @pytest.mark.parametrize(
@@ -185,6 +177,14 @@ def _with(tmp_path, old: str, new: str) -> Path:
         ('active_geom = "screen_active"', 'active_geom = "glass"', NameNotFoundError, "glass"),
         ("skew_deg = { sd = 0.2,", "skew_deg = { sd = '0.2',", InvalidValueError, "a number"),
         ("ticks_per_rev = 4096", "ticks_per_rev = 1024", InvalidValueError, r"1024.*have 4096"),
+        ('gripper = "right_index"', 'gripper = "right_thumb"', NameNotFoundError, "right_index"),
+        ("links = {", "colour = 1\nlinks = {", InvalidValueError, r"unknown key visual.colour"),
+        (
+            'urdf_tip_link = "endeffector"  # its link at the fingertip site',
+            "",
+            InvalidValueError,
+            "urdf and urdf_tip_link come together",
+        ),
     ],
 )
 def test_a_wrong_description_names_the_problem_and_the_choices(tmp_path, old, new, error, message):
