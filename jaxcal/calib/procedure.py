@@ -33,7 +33,7 @@ from jaxcal.calib.journal import JournaledIO
 from jaxcal.calib.motion import Motion
 from jaxcal.calib.search import ReferenceSearch, taught_points
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, LimitError
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import ScreenFrame, locate_screen
 from jaxcal.geometry.workspace import Workspace, compute_workspace, largest_triangle
@@ -260,9 +260,18 @@ class Calibration(Motion):
         joints, lift. A touch farther than ``ghost_mm`` from where the read-back joints put
         the fingertip is a ghost (noted in the metadata; the wait goes on); a press whose
         events the screen lost (SYN_DROPPED, the device replugged) is pressed once more. A
-        hardware error ends the run (the journal keeps every earlier touch; resume)."""
+        goal that :meth:`check_depth` refuses (a model aiming far under the glass) is not sent:
+        the target is a miss, noted in the metadata (``refused``) and warned of. A hardware
+        error ends the run (the journal keeps every earlier touch; resume)."""
         c = self.cfg
         wall_start = time.time()
+        try:
+            self.check_depth(j_s)
+        except LimitError as exc:
+            self.meta.setdefault("refused", []).append({"touch": int(index), "why": str(exc)})
+            log.warning("target %d is not touched: %s", index, exc)
+            j_r = np.full(len(j_s), np.nan)
+            return self._record(index, name, target_px, c_s, j_s, j_r, None, ik_res, wall_start)
         if c.approach == "vertical":
             self.move(q_above, c.duration_s)
         touch, j_r = self._press(index, j_s)
@@ -271,17 +280,20 @@ class Calibration(Motion):
             self.move(q_above, c.step_duration_s * 3)
             touch, j_r = self._press(index, j_s)
         self.move(q_above, c.step_duration_s * 3)  # lift off
-        status = "miss" if touch is None else "touch"
+        return self._record(index, name, target_px, c_s, j_s, j_r, touch, ik_res, wall_start)
+
+    def _record(self, index, name, target_px, c_s, j_s, j_r, touch, ik_res, wall_start) -> dict:
+        """A touch's record (``touch`` None: a miss), journaled and recorded."""
         record = {
             "index": int(index),
             "set": str(name),
-            "status": status,
+            "status": "miss" if touch is None else "touch",
             "target_px": np.asarray(target_px).tolist(),
             "c_s": np.asarray(c_s).tolist(),
             "j_s": np.asarray(j_s).tolist(),
             "j_r": [None if not np.isfinite(x) else float(x) for x in j_r],
             "c_r": None if touch is None else [touch.px, touch.py],
-            "duration_s": c.duration_s,
+            "duration_s": self.cfg.duration_s,
             "ik_residual_m": float(ik_res),
             "t_touch_s": None if touch is None else touch.t,
             "wall_start": wall_start,

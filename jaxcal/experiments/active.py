@@ -219,7 +219,8 @@ def _strategies(
             results[s][str(n)] = row
             log(
                 f"{s:>6} {n:3d} touches: mean {row['mean_mm'] or float('nan'):.2f} mm, "
-                f"p95 {row['p95_mm'] or float('nan'):.2f} mm"
+                f"p95 {row['p95_mm'] or float('nan'):.2f} mm, {row.get('misses', '-')} of "
+                f"{row.get('n_eval', '-')} missed"
             )
     return results, targets, frame
 

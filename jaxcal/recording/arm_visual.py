@@ -139,7 +139,7 @@ def arm_visual(robot) -> ArmVisual:
         tuple(from_urdf),
         tuple(missing),
         _source(urdf_name, from_urdf, shapes, missing, visual),
-        _label_at(model, meshes),
+        _label_at(model, meshes, robot.description),
     )
 
 
@@ -159,21 +159,25 @@ def _source(urdf_name, from_urdf, shapes, missing, visual) -> str:
     return f"arm: the model's own geoms ({urdf_name} has no meshes of its bodies)"
 
 
-def _label_at(model, meshes) -> np.ndarray:
-    """A point 3 cm above the arm at its ``qpos0`` pose (the label's place) [m]."""
+def _label_at(model, meshes, description) -> np.ndarray:
+    """Where the label goes: 3 cm above the arm at its ``qpos0`` pose, over the middle between
+    its base and the screen its description expects (over its middle without one) [m]."""
     if not meshes:
         return np.zeros(3)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    top = []
+    pts = []
     for m in meshes:
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, m.body)
         b = b if b >= 0 else int(m.body.removeprefix("body"))
-        R = data.xmat[b].reshape(3, 3)
-        top.append(m.vertices @ R.T + data.xpos[b])
-    pts = np.concatenate(top)
-    base = pts[np.argmax(pts[:, 2])]
-    return np.array([base[0], base[1], pts[:, 2].max() + 0.03])
+        pts.append(m.vertices @ data.xmat[b].reshape(3, 3).T + data.xpos[b])
+    pts = np.concatenate(pts)
+    screen = None if description is None else description.screen
+    if screen is None:
+        middle = pts[:, :2].mean(0)
+    else:
+        middle = (data.xpos[1, :2] + np.asarray(screen.center_m[:2])) / 2
+    return np.r_[middle, pts[:, 2].max() + 0.03]
 
 
 # -- the URDF's visuals ----------------------------------------------------------------------------

@@ -141,7 +141,7 @@ def link_lengths(m: mujoco.MjModel, joints: list[str]) -> np.ndarray:
 
 
 def _name(model: Path, name: str | None) -> str:
-    name = name or re.sub(r"[^a-z0-9-]+", "-", model.stem.lower()).strip("-") or "arm"
+    name = name or re.sub(r"[^a-z0-9_.-]+", "-", model.stem.lower()).strip("-._") or "arm"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
         raise InvalidValueError(f"--name {name!r}: letters, digits, '-', '_' and '.' only")
     return name

@@ -72,6 +72,8 @@ def run_refinement(
     t0 = time.perf_counter()
     ds = load_dataset(data_path)
     robot = expect_robot(robot, ds.meta, f"the data {data_path}").model()
+    if motor_config is not None:  # a wrong file is refused before the fit, not after it
+        MotorConfig.from_json(motor_config, robot.joint_names)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     guess = screen_guess_of(ds)

@@ -16,6 +16,7 @@ from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.errors import InvalidValueError, JaxcalError, ShapeError
 from jaxcal.models.io import load_predictor
 from jaxcal.models.relocate import MIN_TOUCHES, WHY_THREE, fit_relocation, spanning_touches
+from jaxcal.runs.folder import RunFolder
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +49,8 @@ def read_session(path) -> Session:
 
 
 def _read_session(path: Path) -> Session:
+    if path.is_dir() and RunFolder(path).dataset.is_file():  # a run folder: its dataset
+        path = RunFolder(path).dataset
     if path.is_file():
         if path.suffix not in (".parquet", ".json"):
             raise InvalidValueError(f"{path}: a session is a jaxcal dataset (.parquet) or a folder")
@@ -63,7 +66,7 @@ def _read_session(path: Path) -> Session:
     else:
         raise InvalidValueError(
             f"{path}: no NICO session files (*_cartesian_targets.txt or *_position_target.txt); "
-            "give a session folder or a jaxcal dataset (.parquet)"
+            "give a session folder, a run folder of jaxcal calibrate or a jaxcal dataset (.parquet)"
         )
     sessions = list(dict.fromkeys(names.tolist()))
     if len(sessions) != 1:

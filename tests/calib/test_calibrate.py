@@ -448,7 +448,8 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
 def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(tmp_path):
     """Once the screen is located, a goal whose fingertip would go more than ``max_depth_m``
     under its plane (say a model's target far below the glass) is refused with LimitError, and
-    neither the arm nor the journal sees it; goals as deep as the descents go are allowed."""
+    neither the arm nor the journal sees it; a touch aimed there is a miss, and the run goes on;
+    goals as deep as the descents go are allowed."""
     import jaxcal
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import Journal, JournaledIO
@@ -483,6 +484,13 @@ def test_a_goal_too_deep_under_the_located_screen_is_refused_before_it_is_sent(t
     tip = np.asarray(cal.fk.position(q[2]))
     np.testing.assert_allclose(-(tip - frame.origin) @ frame.normal, depths[2], atol=1e-4)
     assert sent == [] and len(J.read_journal(journal.path)[0]) == n_records
+    # a touch aimed there is a miss: nothing sent, the run goes on, the journal keeps it
+    c_s = on_glass - depths[3] * frame.normal
+    record = cal.touch_one(7, "random", [960.0, 540.0], c_s, q[3], q[0], 0.0)
+    assert record["status"] == "miss" and record["c_r"] is None and record["j_r"] == [None] * 6
+    assert sent == [] and [r["touch"] for r in cal.meta["refused"]] == [7]
+    assert "under the located screen plane" in cal.meta["refused"][0]["why"]
+    assert len(J.read_journal(journal.path)[0]) == n_records + 1
     cal.move(q[1], 2.0)  # as deep as a descent goes: sent
     assert len(sent) == 1
     with pytest.raises(InvalidValueError, match="max_depth_m must be more than max_press_m"):

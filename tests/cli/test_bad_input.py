@@ -216,3 +216,25 @@ print("written:", out.exists(), "x64:", jax.config.jax_enable_x64)
     for line, what in zip(lines, ("a calibration run", "the refinement", "fitting m4")):
         assert line.startswith(what) and 'jax.config.update("jax_enable_x64", True)' in line
     assert lines[3] == "written: False x64: False"
+
+
+def test_a_missing_motor_config_is_refused_before_the_refinement_runs(tmp_path, capsys):
+    from conftest import require_shared
+
+    from jaxcal.paths import nico_dataset
+
+    data = require_shared(nico_dataset)
+    gone = tmp_path / "nico_motors.json"
+    argv = [
+        "refine",
+        "--data",
+        str(data),
+        "--out",
+        str(tmp_path / "r"),
+        "--motor-config",
+        str(gone),
+    ]
+    assert cli(argv) == 2
+    out, err = capsys.readouterr()
+    assert f"cannot read NICO motor config {gone}" in err and "Traceback" not in err
+    assert "refining from" not in out + err  # refused before the fit

@@ -299,3 +299,33 @@ def test_benchmark_core_on_the_real_sessions(nico_dataset_path, tmp_path):
     assert all(s["relocated_mm"] < 0.8 * s["no_relocation_mm"] for s in per)
     assert abs(r["relocated_mean_mm"] - r["rigid3_mean_mm"]) < 1.0
     assert r["session_affine_mean_mm"] < r["relocated_mean_mm"] < r["no_relocation_mean_mm"] / 2
+
+
+def test_a_run_folder_is_read_as_its_dataset(tmp_path):
+    from jaxcal.data.dataset import CalibrationDataset
+    from jaxcal.runs.folder import RunFolder
+
+    rows = [
+        {
+            "index": i,
+            "set": "random",
+            "status": "touch",
+            "target_px": [100.0 * i, 50.0],
+            "c_s": [0.3, 0.01 * i, 0.06],
+            "j_s": [0.0] * 6,
+            "j_r": [0.0] * 6,
+            "c_r": [100.0 * i + 3, 52.0],
+            "duration_s": 2.0,
+            "ik_residual_m": 0.0,
+            "t_touch_s": float(i),
+            "wall_start": 0.0,
+            "wall_end": 1.0,
+        }
+        for i in range(4)
+    ]
+    folder = RunFolder(tmp_path / "run")
+    folder.path.mkdir()
+    CalibrationDataset.from_records({"robot": "test"}, rows).save(folder.dataset)
+    by_folder, by_file = read_session(folder.path), read_session(folder.dataset)
+    np.testing.assert_array_equal(by_folder.px, by_file.px)
+    np.testing.assert_array_equal(by_folder.target_m, [r["c_s"] for r in rows])
