@@ -129,6 +129,7 @@ def test_m3_experiment_recording_shows_every_view(m3_run):
     assert chart["timelines"] == [] and any(k.endswith(":values") for k in chart)
 
 
+@pytest.mark.viewer  # apart from the suite (pytest -m viewer; CI runs it): 1.5 min of Chromium
 def test_m3_recording_in_the_real_viewer_shows_every_view(m3_run, tmp_path):
     """The recording opened as a user opens it: Rerun's web viewer in a headless Chromium,
     every view of the blueprint shot on its own; none is empty on the timeline the viewer opens

@@ -50,7 +50,11 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
     found = got["entities"]
     assert not list(out.rglob("*/*.rrd"))
     for e in ("/errors/collection", "/errors/evaluation", "/refinement/cost",
-              "/px/refinement/after/residual", "/world/refinement/arm/refined"):  # fmt: skip
+              "/px/refinement/after/residual"):  # fmt: skip
         assert e in found, (e, sorted(found))
+    for kind in ("nominal", "refined"):  # the arm's meshes (its shapes) posed by both models
+        root = f"/world/refinement/arm/{kind}/"
+        assert any(e.startswith(root) and e.endswith("/mesh") for e in found), kind
+        assert any(e.startswith(root) and "Transform3D:translation" in c for e, c in found.items())
     assert len(found["/refinement/cost"]["Scalars:scalars"]) > 1
     assert ("TimeSeries", "/refinement/cost") in got["views"], got["views"]
