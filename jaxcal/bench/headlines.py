@@ -55,6 +55,9 @@ TWIN_FIDELITY: Specs = [
     ("replay misses", "<replay_2s/misses_fitted> fitted + <replay_2s/misses_heldout> held out"),
     ("real NICO vs itself", "<real_repeatability_2s/mean_mm> mm mean | median"
         " <real_repeatability_2s/median_mm> mm | <real_repeatability_2s/pairs> pairs"),
+    ("twin vs itself, driver's path", "<driver_repeat/as_fitted/mean_mm> mm mean | median"
+        " <driver_repeat/as_fitted/median_mm> mm | read-back noise off"
+        " <driver_repeat/readback_noise_off/mean_mm> mm | <driver_repeat/goals> goals"),
     ("2-s joint medians",
         "within +-0.3 NICO deg: <joint_median_abs_diff_2s_nico_deg/within_0.3:met>"),
     ("KS mean, 1 s / 3 s", "<joint_diffs_1second/ks_mean> / <joint_diffs_3seconds/ks_mean>"),

@@ -12,8 +12,11 @@ Figures, each next to the real data's (nico-2d-calibration):
   through the 2-s sessions' commanded targets (the baseline's height compensation of that time,
   1.9 mm from every 2-s target), and, for comparison, from the shared 4x9 height table (a later
   table, about 1 cm higher there, interpolated bilinearly).
-- the real NICO's own repeatability: pairs of 2-s rows with the same joint goals and the distance
-  between their real touches;
+- the real NICO's own repeatability: pairs of 2-s rows with the same joint goals, the distance
+  between their real touches and how far their read-backs lie apart per joint;
+- the twin's on the path a calibration takes (``driver_repeat``): ``--driver-goals`` 2-s goals
+  driven through ``make_twin``'s arm (speeds from its read-back, as a driver computes them) with
+  noise seeds 1 and 2, as fitted and with the read-back noise off;
 - the paper's M1 rebuilt from the 2-s rows (screen located from three edge rows by FK of their
   read-backs) and its mean distance from the commanded targets, on the real rows and on the
   twin's replay of them, beside the paper's M1 (11.5 mm at 2 s);
@@ -44,7 +47,7 @@ from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emi
 from jaxcal.cli.options import add_profile
 from jaxcal.data.nico2d import ROBOT, load_2s_runs, load_xy_runs, rad_to_nico_deg
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
-from jaxcal.experiments.twin_replay import replay, replay_goals, train_mask
+from jaxcal.experiments.twin_replay import driver_replay, replay, replay_goals, train_mask
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import locate_screen
 from jaxcal.geometry.workspace import largest_triangle_of
@@ -86,7 +89,45 @@ def _repeatability(runs, pitch) -> dict:
         "median_mm": float(np.median(d)) if len(d) else None,
         "max_mm": float(d.max()) if len(d) else None,
         "pairs_within_one_session": int(sum(runs.session[i] == runs.session[j] for i, j in pairs)),
+        # how differently the encoders read at (nearly) the same goals, their goals' difference
+        # taken out: what the servo loop really sees of read-back noise and play
+        "readback_spread_median_deg": _per_joint(
+            np.median(
+                [
+                    np.abs(
+                        np.degrees(
+                            (runs.q_read[i] - runs.q_read[j]) - (runs.q_goal[i] - runs.q_goal[j])
+                        )
+                    )
+                    for i, j in pairs
+                ],
+                0,
+            )
+        )
+        if pairs
+        else None,
     }
+
+
+def _driver_repeat(profile, runs, pitch, n: int) -> dict:
+    """The twin against itself on the path a calibration takes (:func:`driver_replay`): ``n``
+    of the 2-s goals, noise seeds 1 and 2, how far the same goal's touches land apart [mm]; as
+    fitted, and with the read-back noise off (the touch noise alone then parts them)."""
+    rows = np.linspace(0, len(runs.q_goal) - 1, n).astype(int)
+    quiet = profile.replace(joints={"readback_noise_rad": [0.0] * len(runs.q_goal[0])})
+    out = {"goals": n, "seeds": [1, 2]}
+    for key, p in (("as_fitted", profile), ("readback_noise_off", quiet)):
+        a, b = (driver_replay(p, runs.q_goal[rows], seed) for seed in (1, 2))
+        d = np.linalg.norm((a - b) * pitch, axis=1)
+        d = d[np.isfinite(d)]
+        out[key] = {
+            "mean_mm": float(d.mean()),
+            "median_mm": float(np.median(d)),
+            "max_mm": float(d.max()),
+            "share_over_1mm": float(np.mean(d > 1.0)),
+            "pairs": len(d),
+        }
+    return out
 
 
 def _per_joint(values) -> dict:
@@ -172,6 +213,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--seeds", type=int, default=6, help="read-back noise seeds for noise_seeds (default 6)"
     )
+    ap.add_argument(
+        "--driver-goals",
+        type=int,
+        default=60,
+        help="2-s goals for driver_repeat, the twin against itself (default 60)",
+    )
     add_real_data_robot(ap)
     args = ap.parse_args(argv)
     check_real_data_robot(ap, args.robot)
@@ -207,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
             "paper_m1_mm": 11.5,
         },
         "noise_seeds": _over_seeds(profile, runs, train, args.seeds, (touches, q_read)),
+        "driver_repeat": _driver_repeat(profile, runs, pitch, args.driver_goals),
         "per_row_diff_correlation_2s": _per_joint(
             [np.corrcoef(real_d[:, j], twin_d[:, j])[0, 1] for j in range(6)]
         ),

@@ -4,6 +4,7 @@ servos until the twin's read-backs err like the real ones (stage 2 of the defaul
 
 - :func:`replay_goals` / :func:`replay`: drive the twin to joint goals, each from ``home`` via a
   pose 3 cm above, and record its first touch, read-back and touch-down joints;
+  :func:`driver_replay`: the same moves through ``make_twin``'s arm, as a calibration drives it;
 - :func:`tune_servos`: each servo's margin (error band beyond the gear play, seen by the
   encoder) set until the twin's per-joint median |goal - read-back| over the 245 two-second
   goals matches the real one; a joint that errs more than the real one even without margin gets
@@ -19,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jaxcal.backends.twin import make_twin
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.data.nico2d import Nico2sRuns, rad_to_nico_deg
@@ -87,6 +89,31 @@ def replay_goals(
             touches[i] = (report.touches[0].px, report.touches[0].py)
             q_contact[i] = report.touch_q[0]
     return Replay(touches, q_read, q_contact)
+
+
+def driver_replay(
+    profile: TwinProfile, q_goal: np.ndarray, seed: int, duration: float = 2.0
+) -> np.ndarray:
+    """The touches [px] (n, 2; NaN: none) of the joint goals [rad] (n, 6) driven as a calibration
+    drives the twin: through ``make_twin``'s arm, whose speeds come from its read-back as a
+    Dynamixel driver computes them (:func:`replay_goals` gives the speeds from the set-points),
+    each goal from ``home`` via a pose 3 cm above; ``seed``: the twin's noise seed."""
+    arm, screen = make_twin(profile, seed=seed)
+    try:
+        home = arm.read_joints()
+        above = approach_poses(q_goal)
+        touches = np.full((len(q_goal), 2), np.nan)
+        for i, q in enumerate(q_goal):
+            arm.move_to(home, duration)
+            arm.move_to(above[i], duration)
+            screen.flush()
+            arm.move_to(q, duration)
+            touch = screen.wait_touch(0.5)
+            if touch is not None:
+                touches[i] = (touch.px, touch.py)
+        return touches
+    finally:
+        arm.close()
 
 
 def replay(profile: TwinProfile, runs: Nico2sRuns, duration: float = 2.0, seed: int = 0) -> Replay:

@@ -136,3 +136,26 @@ def test_geometry_fit_recovers_the_touches_of_a_known_twin(geometry, nico_datase
     assert in_plane.errors_mm(zero, q[~train], px[~train]).mean() > 10.0
     assert in_plane.errors_mm(th, q[train], px[train]).mean() < 0.2
     assert in_plane.errors_mm(th, q[~train], px[~train]).mean() < 0.2
+
+
+def test_the_driver_path_parts_the_same_goals_by_the_read_back_noise_alone(nico_dataset_path):
+    """Twelve real 2-s goals through make_twin's arm (speeds from its read-back): without noise
+    two seeds land on the same pixels; with the touch noise alone they part by about its spread;
+    with the fitted read-back noise too, the moves themselves differ (bench twin_fidelity's
+    driver_repeat)."""
+    from jaxcal.experiments.twin_replay import driver_replay
+
+    goals = load_2s_runs().q_goal[::20][:12]
+    fitted = default_profile()
+    touch_only = fitted.replace(joints={"readback_noise_rad": [0.0] * 6})
+    silent = touch_only.replace(screen={"touch_noise_px": 0.0})
+    a, b = (driver_replay(silent, goals, seed) for seed in (1, 2))
+    assert np.all(np.isfinite(a)) and np.array_equal(a, b)  # deterministic without noise
+    d_touch = np.linalg.norm(
+        driver_replay(touch_only, goals, 1) - driver_replay(touch_only, goals, 2), axis=1
+    )
+    assert 0.2 < d_touch.mean() < 3.0  # two 1-px draws per axis: 1.8 px apart on average
+    d_fitted = np.linalg.norm(
+        driver_replay(fitted, goals, 1) - driver_replay(fitted, goals, 2), axis=1
+    )
+    assert d_fitted.mean() > d_touch.mean()
