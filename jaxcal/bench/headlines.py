@@ -45,6 +45,9 @@ IK: Specs = [
         "<ik/limit_violations:pct> | PyBullet <pybullet/limit_violations:pct>"),
     ("IK batch 1", "<ik/solves_per_s_batch1:rate> solves/s | PyBullet"
         " <pybullet/solves_per_s:rate>/s | <ratio_jaxcal_over_pybullet_batch1>x"),
+    ("posture, the procedure's IK", "largest jump <posture_max_jump_deg_per_mm> deg/mm"
+        " | <posture_jump_share:pct> of neighbours over 2 deg | grid <posture/spacing_mm> mm,"
+        " <posture/reached_share:pct> reached"),
 ]
 IK_BATCH: Specs = [("IK batch {b:,}", "<ik/solves_per_s_batch{b}:rate> solves/s"
     " | <ratio_jaxcal_over_pybullet_batch{b}>x PyBullet")]

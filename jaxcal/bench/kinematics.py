@@ -12,6 +12,10 @@ Measured in one run, on whatever JAX backend is default (CPU here, GPU on a lent
 jaxcal's batch-1 rate is timed on the same targets PyBullet solves, one at a time (the first
 ``--pybullet-targets``, default all N; ``ik/batch1_n_targets`` = ``pybullet/n_targets``), so the
 batch-1 ratio compares the two solvers on one set of targets.
+
+The procedure's IK's posture continuity (``posture``; ``posture_max_jump_deg_per_mm`` and
+``posture_jump_share`` at the top): its solutions on a ``--posture-spacing-mm`` grid over the
+screen at 0, 10 and 30 mm above the glass, neighbours compared (:mod:`jaxcal.kinematics.posture`).
 """
 
 from __future__ import annotations
@@ -204,6 +208,37 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path, tip_link: str) -> dict:
     }
 
 
+def bench_posture(robot, desc, spacing_mm: float, heights_mm) -> dict:
+    """The procedure's IK (``FingerReach.solve_glass``) on a ``spacing_mm`` grid over the
+    screen its description expects, at each of ``heights_mm`` above the glass: how far its
+    posture jumps between neighbours (:mod:`jaxcal.kinematics.posture`), over the targets it
+    reaches finger-down (the reachable screen area), their share and residual."""
+    from jaxcal.kinematics.posture import JUMP_DEG, posture_jumps, screen_grid
+    from jaxcal.kinematics.reach import WORKSPACE_TOL_M, reach_for
+    from jaxcal.robot.nominal_scene import nominal_screen_frame
+
+    pts = screen_grid(nominal_screen_frame(desc), spacing_mm, np.asarray(heights_mm) * 1e-3)
+    reach = reach_for(robot, desc)
+    flat = pts.reshape(-1, 3)
+    reach.solve_glass(flat[:8])  # compiled before the clock starts
+    t = time.perf_counter()
+    q, res = reach.solve_glass(flat)
+    elapsed = time.perf_counter() - t
+    ok = (res < WORKSPACE_TOL_M) & reach.finger_lowest(q)
+    jumps = posture_jumps(q.reshape(*pts.shape[:-1], -1), ok.reshape(pts.shape[:-1]), spacing_mm)
+    return {
+        "solver": "FingerReach.solve_glass (the procedure's)",
+        "spacing_mm": spacing_mm,
+        "heights_mm": list(heights_mm),
+        "grid": list(pts.shape[:-1]),
+        "reached_share": float(ok.mean()),
+        "residual_mean_mm": float(res[ok].mean() * 1e3) if ok.any() else None,
+        "jump_threshold_deg": JUMP_DEG,
+        **jumps,
+        "solve_s": elapsed,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench kinematics")
     ap.add_argument("--targets", type=int, default=10_000, help="IK targets (default 10,000)")
@@ -219,6 +254,12 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated IK batch sizes to time besides 1 (default 1000)",
     )
     ap.add_argument("--skip-pybullet", action="store_true", help="leave the baseline out")
+    ap.add_argument(
+        "--posture-spacing-mm",
+        type=float,
+        default=1.0,
+        help="grid spacing of the posture-continuity check over the screen (default 1 mm)",
+    )
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     add_robot(ap)
     args = ap.parse_args(argv)
@@ -255,6 +296,11 @@ def main(argv: list[str] | None = None) -> int:
         figures["ratio_jaxcal_over_pybullet_batch1"] = (
             figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"]
         )
+    spacing, heights = (20.0, (0.0,)) if args.quick else (args.posture_spacing_mm, (0, 10, 30))
+    posture = bench_posture(robot, desc, spacing, heights)
+    figures["posture"] = posture
+    figures["posture_max_jump_deg_per_mm"] = posture["max_jump_deg_per_mm"]
+    figures["posture_jump_share"] = posture["jump_share"]
     if args.robot is not None:  # NICO's figures keep their keys
         figures["robot"] = desc.name
     emit("kinematics", figures, extra_versions=("pybullet",))

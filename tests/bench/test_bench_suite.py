@@ -26,6 +26,8 @@ def test_the_suite_runs_benchmarks_into_one_json_file_each_and_a_summary(tmp_pat
     assert record["benchmark"] == "kinematics" and record["ik"]["n_targets"] == 200
     assert record["ik"]["limit_violations"] == 0.0  # a correctness figure, not a timing
     assert record["ik"]["reported_vs_recomputed_max_mm"] < 1e-3
+    assert record["posture"]["spacing_mm"] == 20.0 and record["posture"]["pairs"] > 100
+    assert record["posture_jump_share"] == record["posture"]["jump_share"]
     for method in ("chain", "mjx"):
         assert record["fk"][method]["fk_batch1_us_per_config"] > 0
     summary = json.loads((tmp_path / "summary.json").read_text())
