@@ -31,8 +31,11 @@ import numpy as np
 import jaxcal
 from jaxcal.bench._common import emit, timeit
 from jaxcal.cli.options import add_robot
+from jaxcal.kinematics.posture import JUMP_DEG, posture_jumps, screen_grid
+from jaxcal.kinematics.reach import WORKSPACE_TOL_M, reach_for
 from jaxcal.paths import SharedDataMissing
 from jaxcal.robot.description import load_robot
+from jaxcal.robot.nominal_scene import nominal_screen_frame
 
 SUCCESS_M = 1e-4
 QUICK_TARGETS = 200  # --quick: a smoke test of every figure, at small sizes
@@ -213,10 +216,6 @@ def bench_posture(robot, desc, spacing_mm: float, heights_mm) -> dict:
     screen its description expects, at each of ``heights_mm`` above the glass: how far its
     posture jumps between neighbours (:mod:`jaxcal.kinematics.posture`), over the targets it
     reaches finger-down (the reachable screen area), their share and residual."""
-    from jaxcal.kinematics.posture import JUMP_DEG, posture_jumps, screen_grid
-    from jaxcal.kinematics.reach import WORKSPACE_TOL_M, reach_for
-    from jaxcal.robot.nominal_scene import nominal_screen_frame
-
     pts = screen_grid(nominal_screen_frame(desc), spacing_mm, np.asarray(heights_mm) * 1e-3)
     reach = reach_for(robot, desc)
     flat = pts.reshape(-1, 3)
