@@ -219,7 +219,7 @@ def bench_posture(robot, desc, spacing_mm: float, heights_mm) -> dict:
     pts = screen_grid(nominal_screen_frame(desc), spacing_mm, np.asarray(heights_mm) * 1e-3)
     reach = reach_for(robot, desc)
     flat = pts.reshape(-1, 3)
-    reach.solve_glass(flat[:8])  # compiled before the clock starts
+    reach.solve_glass(flat)  # the grid's batch sizes compiled before the clock starts
     t = time.perf_counter()
     q, res = reach.solve_glass(flat)
     elapsed = time.perf_counter() - t

@@ -91,22 +91,16 @@ def _repeatability(runs, pitch) -> dict:
         "pairs_within_one_session": int(sum(runs.session[i] == runs.session[j] for i, j in pairs)),
         # how differently the encoders read at (nearly) the same goals, their goals' difference
         # taken out: what the servo loop really sees of read-back noise and play
-        "readback_spread_median_deg": _per_joint(
-            np.median(
-                [
-                    np.abs(
-                        np.degrees(
-                            (runs.q_read[i] - runs.q_read[j]) - (runs.q_goal[i] - runs.q_goal[j])
-                        )
-                    )
-                    for i, j in pairs
-                ],
-                0,
-            )
-        )
+        "readback_spread_median_deg": _per_joint(np.median(_readback_spread_deg(runs, pairs), 0))
         if pairs
         else None,
     }
+
+
+def _readback_spread_deg(runs, pairs) -> np.ndarray:
+    """|read-back difference - goal difference| per pair and joint [deg]."""
+    i, j = np.array(pairs).T
+    return np.degrees(np.abs((runs.q_read[i] - runs.q_read[j]) - (runs.q_goal[i] - runs.q_goal[j])))
 
 
 def _driver_repeat(profile, runs, pitch, n: int) -> dict:

@@ -54,10 +54,12 @@ _PRIMITIVES = {
 
 @dataclasses.dataclass(frozen=True)
 class BodyMesh:
-    """What one body carries, as one mesh in the body's frame: ``vertices`` (n, 3) [m] and
+    """What one body (``body``, index ``body_id`` of the model) carries, as one mesh in the
+    body's frame: ``vertices`` (n, 3) [m] and
     ``normals`` (n, 3) float32, ``triangles`` (m, 3) uint32, ``colors`` (n, 4) RGBA uint8."""
 
     body: str
+    body_id: int
     vertices: np.ndarray
     triangles: np.ndarray
     normals: np.ndarray
@@ -133,7 +135,7 @@ def arm_visual(robot) -> ArmVisual:
             parts = _geom_parts(model, b)
             shapes += [name] * bool(parts)
         if parts:
-            meshes.append(_merge(name, parts))
+            meshes.append(_merge(name, b, parts))
     return ArmVisual(
         tuple(meshes),
         tuple(from_urdf),
@@ -166,12 +168,9 @@ def _label_at(model, meshes, description) -> np.ndarray:
         return np.zeros(3)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    pts = []
-    for m in meshes:
-        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, m.body)
-        b = b if b >= 0 else int(m.body.removeprefix("body"))
-        pts.append(m.vertices @ data.xmat[b].reshape(3, 3).T + data.xpos[b])
-    pts = np.concatenate(pts)
+    pts = np.concatenate(
+        [m.vertices @ data.xmat[m.body_id].reshape(3, 3).T + data.xpos[m.body_id] for m in meshes]
+    )
     screen = None if description is None else description.screen
     if screen is None:
         middle = pts[:, :2].mean(0)
@@ -311,7 +310,7 @@ def _quat_matrix(wxyz) -> np.ndarray:
     return R.reshape(3, 3)
 
 
-def _merge(body: str, parts) -> BodyMesh:
+def _merge(body: str, body_id: int, parts) -> BodyMesh:
     """Parts ``[(mesh, rgba)]`` as one mesh with per-vertex colours."""
     verts, tris, normals, colors, n = [], [], [], [], 0
     for mesh, rgba in parts:
@@ -322,6 +321,7 @@ def _merge(body: str, parts) -> BodyMesh:
         n += len(mesh.vertices)
     return BodyMesh(
         body,
+        int(body_id),
         np.concatenate(verts).astype(np.float32),
         np.concatenate(tris).astype(np.uint32),
         np.concatenate(normals).astype(np.float32),
