@@ -48,6 +48,9 @@ IK: Specs = [
     ("posture, the procedure's IK", "largest jump <posture_max_jump_deg_per_mm> deg/mm"
         " | <posture_jump_share:pct> of neighbours over 2 deg | grid <posture/spacing_mm> mm,"
         " <posture/reached_share:pct> reached"),
+    ("posture, the earlier solver", "largest jump <posture_starts/max_jump_deg_per_mm> deg/mm"
+        " | <posture_starts/jump_share:pct> of neighbours over 2 deg"
+        " | <posture_starts/reached_share:pct> reached"),
 ]
 IK_BATCH: Specs = [("IK batch {b:,}", "<ik/solves_per_s_batch{b}:rate> solves/s"
     " | <ratio_jaxcal_over_pybullet_batch{b}>x PyBullet")]
@@ -80,7 +83,8 @@ CALIBRATION: Specs = [("M1 at {d}", "<m1_on_twin/{k}/located_metric/all/mean_mm>
     " <m1_on_twin/{k}/misses>/<m1_on_twin/{k}/touches> | paper <_paper/{k}> mm"
     " | paper grid <_grid/{k}> mm")]
 CALIBRATION_ALL: Specs = [("M1, true pixel pitch", "<_mm>"), ("wall", "<_s>")]
-TRAINING: Specs = [("schedule", "<config/epochs> epochs | batch <config/batch>"
+TRAINING: Specs = [("held out one run at a time", "M1 <cross_session_m1_mm> mm | M2"
+    " <cross_session_m2_mm> mm | M3 <cross_session_m3_mm> mm"), ("schedule", "<config/epochs> epochs | batch <config/batch>"
     " | <config/folds> folds | <rows> rows | <_quick>")]
 TRAINING_MODEL: Specs = [
     ("{K} CV, scan + vmap",
@@ -107,6 +111,7 @@ REFINE: Specs = [
         " | <fit_steps> steps"),
     ("100 fits, one vmap", "<vmap100_steady_s> s | first call <vmap100_first_call_s> s"
         " | <vmap100_converged>/100 converged"),
+    ("real, each run held out", "<real_cross_session_forward_mm> mm"),
     ("real, held out",
         "<real_heldout_forward_mm> mm | median <real_heldout_forward_median_mm> mm"),
     ("real, 5-fold", "<real_cv5_forward_mm> mm"),

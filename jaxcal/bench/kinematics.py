@@ -13,9 +13,11 @@ jaxcal's batch-1 rate is timed on the same targets PyBullet solves, one at a tim
 ``--pybullet-targets``, default all N; ``ik/batch1_n_targets`` = ``pybullet/n_targets``), so the
 batch-1 ratio compares the two solvers on one set of targets.
 
-The procedure's IK's posture continuity (``posture``; ``posture_max_jump_deg_per_mm`` and
-``posture_jump_share`` at the top): its solutions on a ``--posture-spacing-mm`` grid over the
-screen at 0, 10 and 30 mm above the glass, neighbours compared (:mod:`jaxcal.kinematics.posture`).
+The procedure's IK's posture continuity (``posture``, its default solver ``"posture"``;
+``posture_max_jump_deg_per_mm`` and ``posture_jump_share`` at the top; ``posture_starts``, the
+earlier ``"starts"`` solver, beside it): the solutions on a ``--posture-spacing-mm`` grid over the
+screen at 0, 10 and 30 mm above the glass, neighbours compared (:mod:`jaxcal.kinematics.posture`),
+in float64 as a calibration run computes.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import jaxcal
 from jaxcal.bench._common import emit, timeit
 from jaxcal.cli.options import add_robot
 from jaxcal.kinematics.posture import JUMP_DEG, posture_jumps, screen_grid
-from jaxcal.kinematics.reach import WORKSPACE_TOL_M, reach_for
+from jaxcal.kinematics.reach import IK_METHODS, WORKSPACE_TOL_M, reach_for
 from jaxcal.paths import SharedDataMissing
 from jaxcal.robot.description import load_robot
 from jaxcal.robot.nominal_scene import nominal_screen_frame
@@ -211,13 +213,14 @@ def bench_pybullet(fk, targets: np.ndarray, urdf_path, tip_link: str) -> dict:
     }
 
 
-def bench_posture(robot, desc, spacing_mm: float, heights_mm) -> dict:
-    """The procedure's IK (``FingerReach.solve_glass``) on a ``spacing_mm`` grid over the
-    screen its description expects, at each of ``heights_mm`` above the glass: how far its
-    posture jumps between neighbours (:mod:`jaxcal.kinematics.posture`), over the targets it
-    reaches finger-down (the reachable screen area), their share and residual."""
+def bench_posture(robot, desc, spacing_mm: float, heights_mm, ik: str = IK_METHODS[0]) -> dict:
+    """The procedure's IK (``FingerReach.solve_glass`` with the solver ``ik``) on a
+    ``spacing_mm`` grid over the screen its description expects, at each of ``heights_mm`` above
+    the glass: how far its posture jumps between neighbours (:mod:`jaxcal.kinematics.posture`),
+    over the targets it reaches finger-down (the reachable screen area), their share and
+    residual."""
     pts = screen_grid(nominal_screen_frame(desc), spacing_mm, np.asarray(heights_mm) * 1e-3)
-    reach = reach_for(robot, desc)
+    reach = reach_for(robot, desc, ik=ik)
     flat = pts.reshape(-1, 3)
     reach.solve_glass(flat)  # the grid's batch sizes compiled before the clock starts
     t = time.perf_counter()
@@ -226,7 +229,7 @@ def bench_posture(robot, desc, spacing_mm: float, heights_mm) -> dict:
     ok = (res < WORKSPACE_TOL_M) & reach.finger_lowest(q)
     jumps = posture_jumps(q.reshape(*pts.shape[:-1], -1), ok.reshape(pts.shape[:-1]), spacing_mm)
     return {
-        "solver": "FingerReach.solve_glass (the procedure's)",
+        "solver": f"FingerReach.solve_glass, ik={ik!r}",
         "spacing_mm": spacing_mm,
         "heights_mm": list(heights_mm),
         "grid": list(pts.shape[:-1]),
@@ -296,8 +299,12 @@ def main(argv: list[str] | None = None) -> int:
             figures["ik"]["solves_per_s_batch1"] / pb["solves_per_s"]
         )
     spacing, heights = (20.0, (0.0,)) if args.quick else (args.posture_spacing_mm, (0, 10, 30))
-    posture = bench_posture(robot, desc, spacing, heights)
-    figures["posture"] = posture
+    # the procedure's default solver (the keys at the top) and the earlier one beside it, in
+    # float64 as a calibration run computes
+    with jax.enable_x64(True):
+        posture = bench_posture(robot, desc, spacing, heights, IK_METHODS[0])
+        figures["posture"] = posture
+        figures["posture_starts"] = bench_posture(robot, desc, spacing, heights, "starts")
     figures["posture_max_jump_deg_per_mm"] = posture["max_jump_deg_per_mm"]
     figures["posture_jump_share"] = posture["jump_share"]
     if args.robot is not None:  # NICO's figures keep their keys

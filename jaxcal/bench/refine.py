@@ -7,6 +7,9 @@ its steady time; one vmapped call fitting 100 bootstrap resamples of them (row w
 Real NICO (../shared, 245 two-second rows): fit on the 125 grid and line rows, check on the
 120 random-quadrant rows (the twin bench's split), and 5-fold over all rows:
 
+- ``real_cross_session_forward_mm`` (the headline): recorded joints -> touch with each of the 12
+  runs held out in turn, fitted on the other 11, the mean of the runs' means [mm] (per run in
+  ``real_cross_session_forward_per_run_mm``);
 - ``real_heldout_forward_mm``: recorded joints -> touch, mean distance on the glass [mm];
 - ``real_cv5_forward_mm``: the same, each row predicted by the fold that left it out;
 - ``real_params_plausible``: every parameter of the held-out split's fit inside its range and
@@ -40,6 +43,7 @@ import numpy as np
 from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit, timeit
 from jaxcal.data.dataset import from_nico
 from jaxcal.data.nico2d import load_2s_runs
+from jaxcal.experiments.sessions import leave_one_run_out
 from jaxcal.experiments.twin_fit import fit_geometry
 from jaxcal.experiments.twin_replay import NOISE_BASE
 from jaxcal.models.m1 import M1
@@ -204,9 +208,12 @@ def main(argv: list[str] | None = None) -> int:
         cv_err[folds == f] = forward_errors_mm(r.model, th, touches_of(ds, folds == f, robot=robot))
         o = observe(r, th, touches_of(ds, folds != f, robot=robot))
         cv_plaus.append(plausibility(r, th, o))
+    loso = leave_one_run_out(ds, ("refine",), log=lambda *_: None, refine_groups=args.params)
     figures.update(
         {
             "groups": list(groups),
+            "real_cross_session_forward_mm": loso["refine"]["mean_mm"],
+            "real_cross_session_forward_per_run_mm": loso["refine"]["per_session_mm"],
             "real_heldout_converged": conv,
             "real_noise_mm": ref.model.settings.noise_mm,
             "real_heldout_forward_mm": float(held.mean()),
@@ -223,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
         }
     )
     print(
-        f"real NICO: held out {figures['real_heldout_forward_mm']:.2f} mm, 5-fold "
+        f"real NICO: each run held out in turn {figures['real_cross_session_forward_mm']:.2f} mm, "
+        f"held out {figures['real_heldout_forward_mm']:.2f} mm, 5-fold "
         f"{figures['real_cv5_forward_mm']:.2f} mm, plausible {plaus['plausible']}; inverse "
         f"{figures['real_inverse_mm']:.2f} mm (M1 same split "
         f"{figures['m1_same_split_inverse_mm']:.2f} mm); the twin's geometry fit held out "

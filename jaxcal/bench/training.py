@@ -1,4 +1,7 @@
-"""``python -m jaxcal.bench training``: a 5-fold cross-validation of M2 and M3 (the paper's
+"""``python -m jaxcal.bench training``: the held-out error of M1, M2 and M3 on the real NICO 2-s
+runs with each of the 12 runs held out in turn (``cross_session_m1_mm`` .. ``_m3_mm``: the mean
+of the runs' means; :mod:`jaxcal.experiments.sessions` adds M4 and the refinement), and a
+5-fold cross-validation of M2 and M3 (the paper's
 schedule: 200 epochs, batch 16, Adam) on the real NICO 2-s rows, as jaxcal runs it (a jitted
 ``lax.scan`` over epochs and steps, ``vmap`` over folds, called once per tenth of the epochs),
 beside a plain per-step Python loop of the same
@@ -23,6 +26,7 @@ import optax
 
 from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.data.dataset import from_nico
+from jaxcal.experiments.sessions import leave_one_run_out
 from jaxcal.models.m2_m3 import network
 from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
 from jaxcal.runs.training import nico_grid
@@ -106,7 +110,14 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(cfg.folds):
             python_loop_train(kind, ds.c_r, Y, cfg, mask=folds != k, grid=grid)
         loop_cv = time.perf_counter() - t
+        # each of the 12 runs held out in turn (the headline: sessions the model never saw)
+        by_run = cross_validate(kind, ds.c_r, Y, cfg, grid=grid, groups=ds.set)
+        runs_err = by_run.heldout_err_m[0] * 1e3
+        per_run = {s: float(runs_err[ds.set == s].mean()) for s in dict.fromkeys(ds.set)}
+        figures[f"cross_session_{kind}_mm"] = float(np.mean(list(per_run.values())))
         figures[kind] = {
+            "cross_session_mm": figures[f"cross_session_{kind}_mm"],
+            "cross_session_per_run_mm": per_run,
             "cv_heldout_err_mm": res.mean_err_m * 1e3,
             "scan_vmap_first_call_s": compile_s,
             "scan_vmap_cv_s": float(np.median(runs)),
@@ -119,6 +130,19 @@ def main(argv: list[str] | None = None) -> int:
             f"first call) vs {loop_cv:.1f} s (per-step Python loop)",
             flush=True,
         )
+    m1 = leave_one_run_out(ds, kinds=("m1",), log=lambda *_: None)["m1"]
+    figures["cross_session_m1_mm"] = m1["mean_mm"]
+    figures["m1"] = {
+        "cross_session_mm": m1["mean_mm"],
+        "cross_session_per_run_mm": m1["per_session_mm"],
+    }
+    print(
+        "# held out one run at a time (mean of the 12 runs' means): "
+        + ", ".join(
+            f"{k.upper()} {figures[f'cross_session_{k}_mm']:.2f} mm" for k in ("m1", "m2", "m3")
+        ),
+        flush=True,
+    )
     emit("training", figures)
     return 0
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from jaxcal.calib.checks import CHECK_MM
 from jaxcal.errors import InvalidValueError, check_choice
-from jaxcal.kinematics.reach import PRESS_M
+from jaxcal.kinematics.reach import IK_METHODS, PRESS_M
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +65,10 @@ class CalibrationConfig:
     #: goal in one move (the finger meets the glass while it still travels: on the twin M1's
     #: error grows to about 5 cm)
     approach: str = "vertical"
+    #: the IK the touches are aimed with (jaxcal.kinematics.reach.IK_METHODS): "posture", whose
+    #: posture follows the target continuously; "starts", the earlier one, from the nearest of
+    #: many finger-down postures; "posture+starts", the first where it reaches, else the second
+    ik: str = "posture"
     workspace_step_px: float = 40.0
     margin_px: float = 60.0  # targets keep this far inside the workspace and the panel
     #: the screen-moved check (jaxcal.calib.checks): after every check_every target touches a
@@ -111,6 +115,7 @@ class CalibrationConfig:
         if self.n_reference < 3:
             raise InvalidValueError(f"n_reference must be >= 3, got {self.n_reference}")
         check_choice("approach", self.approach, ("direct", "vertical"))
+        check_choice("IK solver (ik)", self.ik, IK_METHODS)
         if not isinstance(self.check_every, int) or isinstance(self.check_every, bool):
             raise InvalidValueError(f"check_every must be an integer, got {self.check_every!r}")
         if self.check_every < 0:

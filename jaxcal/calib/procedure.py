@@ -104,7 +104,8 @@ class Calibration(Motion):
         clearance = config.min_clearance_m
         clearance = tool.min_clearance_m if clearance is None else clearance
         pointing = None if tool.axis is None else (tool.site, tool.axis, tool.max_tilt_deg)
-        hand = (clearance, tool.pad_geom, tool.clearance_geoms, pointing)
+        rest = None if desc.screen is None else desc.screen.center_m  # as reach_for's
+        hand = (clearance, tool.pad_geom, tool.clearance_geoms, pointing, config.ik, rest)
         self.grid_shape = config.grid_shape or desc.height_grid
         block = config.search_block_m
         self.search_block_m = desc.search_block_m if block is None else block

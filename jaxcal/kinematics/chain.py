@@ -145,9 +145,10 @@ class Chain:
             robot.n_joints,
         )
 
-    def _forward(self, q, params: KinematicParams | None):
+    def _forward(self, q, params: KinematicParams | None, bodies: dict | None = None):
         """Run the chain: returns (p_world_frame, columns of R_world_frame, joint columns), where
-        joint columns are (index, type, axis_world, anchor_world) of every commanded joint."""
+        joint columns are (index, type, axis_world, anchor_world) of every commanded joint;
+        ``bodies`` (a dict) gets each body's world pose on the way, (p, R) by body id."""
         dtype = q.dtype
         qj = q if params is None else params.joint_angles(q)
         p = jnp.zeros(3, dtype)
@@ -177,6 +178,8 @@ class Chain:
                 else:
                     p = p + axis_w * angle
                     joints.append((jnt.index, _SLIDE, axis_w, None))
+            if bodies is not None:
+                bodies[step.body_id] = (p, jnp.stack(cols, axis=-1))
         p = p + _cvec(cols, self.site_pos)
         if params is not None and self.site_id >= 0:
             p = p + _tvec(cols, params.site_pos_delta[self.site_id])
@@ -197,6 +200,14 @@ class Chain:
         """
         p, cols, _ = self._forward(q, params)
         return p, jnp.stack(cols, axis=-1)
+
+    def body_poses(self, q: Float[Array, " n"], params: KinematicParams | None = None) -> dict:
+        """The world pose ``(p, R)`` of every body on the path, by body id, and the frame's
+        under the key ``"frame"``, from one pass."""
+        bodies: dict = {}
+        p, cols, _ = self._forward(q, params, bodies)
+        bodies["frame"] = (p, jnp.stack(cols, axis=-1))
+        return bodies
 
     def position(self, q: Float[Array, " n"], params: KinematicParams | None = None):
         """World position of the frame [m], shape (3,)."""

@@ -3,10 +3,20 @@ solutions keep the finger, not the palm or wrist, lowest (:class:`FingerReach`),
 clearance above the finger pad that decides it (:func:`hand_clearance`).
 
 Position-only IK leaves the hand's orientation free, so a solution may put the palm on the glass
-before the finger. The reach starts from finger-down postures (random configurations whose palm
-and wrist stay 2 cm above the finger pad), is pulled lightly toward ``home``, and a solution on
-the glass that still leaves the palm too low is solved again from the ``RETRY_STARTS`` nearest
-finger-down postures.
+before the finger. Two solvers are there (``ik``):
+
+- ``"posture"`` (the default): :class:`~jaxcal.kinematics.ik_posture.PostureIK` from one rest
+  posture (the finger-down solution at the middle of the screen the description expects), with
+  the hand's clearance and the tool's orientation in its secondary task: the posture follows the
+  target continuously over the area it reaches finger-down, and a target outside it is refused.
+- ``"starts"``: the earlier default: from the nearest of many finger-down postures (random
+  configurations whose palm and wrist stay 2 cm above the finger pad), pulled lightly toward
+  ``home``; a solution on the glass that still leaves the palm too low is solved again from the
+  ``RETRY_STARTS`` nearest finger-down postures. Which start is nearest changes from one target
+  to the next, and so does the posture (``bench kinematics`` measures both).
+- ``"posture+starts"``: ``"posture"`` where it reaches finger-down; elsewhere ``"posture"``
+  again from the ``"starts"`` solution, or that solution: it reaches every target either one
+  does, and its posture jumps where one family of postures gives way to another.
 """
 
 from __future__ import annotations
@@ -17,8 +27,10 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from jaxcal.errors import check_choice
 from jaxcal.kinematics.fk import ForwardKinematics
 from jaxcal.kinematics.ik import IKOptions, IKSolver
+from jaxcal.kinematics.ik_posture import PostureIK
 from jaxcal.robot.description import RobotDescription, load_robot
 from jaxcal.robot.servo_table import MotorConfig
 
@@ -33,6 +45,8 @@ WORKSPACE_TOL_M = 5e-4
 #: a solution on the glass that leaves the palm too low is solved again from this many
 #: finger-down postures nearest to the target (the nearest acceptable one is kept)
 RETRY_STARTS = 8
+#: the procedure's IK solvers (see the module's text); the first is the default
+IK_METHODS = ("posture", "starts", "posture+starts")
 
 
 def hand_clearance(robot, q, pad_geom: str, clearance_geoms: tuple[str, ...]) -> np.ndarray:
@@ -90,6 +104,8 @@ class _Compiled:
 
 #: the compiled IK per robot model and limits in this process (building one takes seconds)
 _COMPILED: dict = {}
+#: the posture solvers per compiled IK, rest posture and clearance in this process
+_POSTURE: dict = {}
 
 
 def _compiled(robot, lower, upper, hand: tuple[str, tuple[str, ...]], pointing) -> _Compiled:
@@ -122,8 +138,10 @@ def _compiled(robot, lower, upper, hand: tuple[str, tuple[str, ...]], pointing) 
 class FingerReach:
     """The procedure's IK for ``robot`` within the arm's limits ``lower``, ``upper`` (n,) [rad];
     a solution counts as finger-lowest when the hand's ``clearance_geoms`` (NICO's: palm, wrist,
-    lower arm) stay ``min_clearance_m`` above the ``pad_geom``. Built and compiled once per
-    robot model, limits and hand in a process."""
+    lower arm) stay ``min_clearance_m`` above the ``pad_geom``. ``ik``: one of
+    :data:`IK_METHODS` (see the module); ``rest_point`` (3,) [m]: where the ``"posture"``
+    solver's rest posture puts the tool (default: ``home``'s posture). Built and compiled once
+    per robot model, limits and hand in a process."""
 
     def __init__(
         self,
@@ -134,8 +152,11 @@ class FingerReach:
         pad_geom: str,
         clearance_geoms: tuple[str, ...],
         pointing: tuple[str, tuple[float, float, float], float] | None = None,
+        ik: str = IK_METHODS[0],
+        rest_point=None,
     ):
         self.robot, self.min_clearance_m = robot, float(min_clearance_m)
+        self.ik = check_choice("IK solver", ik, IK_METHODS)
         self.hand = (str(pad_geom), tuple(clearance_geoms))
         self.pointing = (
             None if pointing is None else (str(pointing[0]), tuple(pointing[1]), float(pointing[2]))
@@ -143,6 +164,27 @@ class FingerReach:
         self._c = _compiled(robot, lower, upper, self.hand, self.pointing)
         self.solver: IKSolver = self._c.solver
         self.fk: ForwardKinematics = self.solver.fk
+        self._rest_point = None if rest_point is None else np.asarray(rest_point, float)
+        self._posture_ik: PostureIK | None = None
+
+    @property
+    def posture_ik(self) -> PostureIK:
+        """The ``"posture"`` solver, built on first use (its rest posture: the ``"starts"``
+        solution at ``rest_point`` where that is finger-down, else ``home``)."""
+        if self._posture_ik is None:
+            s = self.solver
+            rest = np.clip(self.robot.keyframe("home"), s.lower, s.upper)
+            if self._rest_point is not None:
+                q, res = self._solve_starts(self._rest_point[None])
+                if res[0] < WORKSPACE_TOL_M and self.finger_lowest(q)[0]:
+                    rest = q[0]
+            key = (id(self._c), rest.tobytes(), self.min_clearance_m)
+            if key not in _POSTURE:
+                hand = (*self.hand, self.min_clearance_m)
+                pointing = None if self.pointing is None else self.pointing[1:]
+                _POSTURE[key] = PostureIK(self.fk, rest, s.lower, s.upper, hand, pointing)
+            self._posture_ik = _POSTURE[key]
+        return self._posture_ik
 
     @property
     def start_table(self) -> np.ndarray:
@@ -165,10 +207,34 @@ class FingerReach:
 
     def solve_glass(self, points) -> tuple[np.ndarray, np.ndarray]:
         """IK for points on (or just above or below) the glass whose solution keeps the finger
-        lowest: where the first solution leaves the palm or wrist too low, the point is solved
-        again from the ``RETRY_STARTS`` finger-down postures whose fingertip lies nearest, and
-        the nearest start that converges with the finger lowest wins (else the first solution
-        stays, and the workspace refuses the point)."""
+        lowest, by the solver ``ik`` (see the module). Where no solution is finger-lowest, the
+        one of least residual stays, and the workspace refuses the point."""
+        points = np.asarray(points, float).reshape(-1, 3)
+        if self.ik == "starts":
+            return self._solve_starts(points)
+        q, res = self.posture_ik.solve(points)
+        bad = np.flatnonzero(~self._reached(q, res))
+        if (
+            len(bad) and self.ik == "posture+starts"
+        ):  # again from the other solver's solution, which may lie in another basin
+            q_s, r_s = self._solve_starts(points[bad])
+            q2, r2 = self.posture_ik.solve(points[bad], q_start=q_s)
+            ok2, ok_s = self._reached(q2, r2), self._reached(q_s, r_s)
+            for j, i in enumerate(bad):
+                if ok2[j]:
+                    q[i], res[i] = q2[j], r2[j]
+                elif ok_s[j] or r_s[j] < res[i]:
+                    q[i], res[i] = q_s[j], r_s[j]
+        return q, res
+
+    def _reached(self, q, res) -> np.ndarray:
+        return (res < WORKSPACE_TOL_M) & self.finger_lowest(q)
+
+    def _solve_starts(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """The ``"starts"`` solver: where the first solution leaves the palm or wrist too low,
+        the point is solved again from the ``RETRY_STARTS`` finger-down postures whose fingertip
+        lies nearest, and the nearest start that converges with the finger lowest wins (else the
+        first solution stays)."""
         points = np.asarray(points, float).reshape(-1, 3)
         q, res = map(np.array, self.solve(points))  # writable copies
         bad = np.flatnonzero(~self.finger_lowest(q))
@@ -196,16 +262,20 @@ class FingerReach:
         return q, res
 
 
-def reach_for(robot, description: RobotDescription | None = None) -> FingerReach:
+def reach_for(
+    robot, description: RobotDescription | None = None, ik: str = IK_METHODS[0]
+) -> FingerReach:
     """The procedure's finger-down IK on the model ``robot`` of the arm ``description``
     (default: ``nico-right``), as a calibration run aims with it: the model's limits within
-    the servos' whole-tick range and the description's tool (the pad, the hand's parts that
-    stay above it, by how much)."""
+    the servos' whole-tick range, the description's tool (the pad, the hand's parts that
+    stay above it, by how much) and, for the ``"posture"`` solver (``ik``, one of
+    :data:`IK_METHODS`), a rest posture at the middle of the description's screen."""
     desc = description or robot.description or load_robot()
     lower, upper = MotorConfig.from_description(desc).within_limits(robot.lower, robot.upper)
     lower, upper = desc.reach_range(lower, upper)
     t = desc.tool
     pointing = None if t.axis is None else (t.site, t.axis, t.max_tilt_deg)
+    rest = None if desc.screen is None else desc.screen.center_m
     return FingerReach(
-        robot, lower, upper, t.min_clearance_m, t.pad_geom, t.clearance_geoms, pointing
+        robot, lower, upper, t.min_clearance_m, t.pad_geom, t.clearance_geoms, pointing, ik, rest
     )

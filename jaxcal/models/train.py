@@ -254,12 +254,25 @@ def cross_validate(
     seeds=(0,),
     grid: HeightGrid | None = None,
     fold_seed: int = 0,
+    groups=None,
 ) -> CVResult:
     """``cfg.folds``-fold cross-validation of ``kind`` on touch pixels X -> targets Y, for each
-    seed, every fold of every seed in one vmapped training."""
+    seed, every fold of every seed in one vmapped training. ``groups`` (n,): a label per row
+    (e.g. its session) instead of random folds: each label's rows are one fold (in the order
+    the labels first appear), held out together."""
     X, Y = _check(kind, X, Y, grid)
     n = X.shape[0]
-    folds = fold_of(n, cfg.folds, fold_seed)
+    if groups is None:
+        folds = fold_of(n, cfg.folds, fold_seed)
+    else:
+        groups = np.asarray(groups)
+        if groups.shape != (n,):
+            raise ShapeError(f"groups must have one label per row ({n},), got {groups.shape}")
+        labels = list(dict.fromkeys(groups.tolist()))
+        if len(labels) < 2:
+            raise InvalidValueError("groups must hold at least 2 labels (one is held out)")
+        folds = np.array([labels.index(g) for g in groups.tolist()])
+        cfg = dataclasses.replace(cfg, folds=len(labels))
     seeds = tuple(int(s) for s in seeds)
     masks = np.array([[folds != f for f in range(cfg.folds)] for _ in seeds]).reshape(-1, n)
     tasks = [(s, f) for s in seeds for f in range(cfg.folds)]

@@ -413,9 +413,9 @@ def test_teach_mode_locates_the_screen_from_points_the_user_touches(tmp_path):
 
 def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     """Where position-only IK puts the palm on the glass before the finger (targets in front of
-    the robot, near it), the procedure's IK solves again from finger-down postures: every
-    solution reaches its target with the palm and wrist above the finger pad, and a solution
-    that was already finger-down is kept as it was."""
+    the robot, near it), the earlier IK (``ik="starts"``) solves again from finger-down
+    postures: every solution reaches its target with the palm and wrist above the finger pad,
+    and a solution that was already finger-down is kept as it was."""
     import jaxcal
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import Journal, JournaledIO
@@ -428,7 +428,7 @@ def test_ik_on_the_glass_keeps_the_finger_lowest(tmp_path):
     guess = nominal_screen_frame()
     journal = Journal(tmp_path / "j.jsonl")
     io = JournaledIO(arm, screen, journal, reenact=True)
-    cal = Calibration(io, robot, CalibrationConfig(), {}, guess)
+    cal = Calibration(io, robot, CalibrationConfig(ik="starts"), {}, guess)
     z = guess.to_sim(np.array([[960.0, 540.0]]))[0, 2]
     points = np.array([[x, y, z] for x in np.arange(0.26, 0.40, 0.02) for y in (-0.05, 0.0)])
     q_plain, _ = cal.reach.solve(points)

@@ -209,9 +209,10 @@ def test_a_screen_moved_mid_run_stops_the_collection_and_resume_keeps_every_touc
     still_out, still_ds = still
     recs = J.read_journal(RunFolder(still_out).journal)[0]
     first = next(i for i, r in enumerate(recs) if r.get("kind") == "touch")
-    # panel touches before the first target (reference search, reference descent)
-    before = sum(1 for r in recs[:first] if r.get("op") == "wait" and r["result"] is not None)
-    bump = {"session": 1, "after_touches": before + 1, "shift_m": [0.01, 0.0]}  # after target 1
+    # the panel's touches up to the first target's (reference search, reference descent, and the
+    # first target's own, whose wait comes before its touch record)
+    upto = sum(1 for r in recs[:first] if r.get("op") == "wait" and r["result"] is not None)
+    bump = {"session": 1, "after_touches": upto, "shift_m": [0.01, 0.0]}  # after target 1
     moved = STEADY.replace(screen_move=[bump]).save(tmp_path / "bumped.toml")
     out = tmp_path / "run"
     kw = dict(n_touches=N_TOUCHES, record=False)

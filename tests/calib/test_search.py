@@ -21,16 +21,19 @@ from jaxcal.models.m1 import M1
 from jaxcal.robot.nominal_scene import nominal_screen_frame
 from jaxcal.runs.collect import calibrate
 
-#: profiles (seed, severity, drawn around the default), the search stage each one needs and the
-#: most the located plane may tilt [deg]; the first two stopped with "no touch at reference
-#: point 1" before the search (as did seed 3 at severity 1.5, which the resume and
-#: whole-procedure tests below run). The plane is located in the nominal kinematics, which the
-#: profiles' joint offsets deform: it tilts by 6.0, 14.6 and 9.8 deg (measured; the twins'
-#: panels by 1.3, 0.6 and 4.5 deg), so each bound is its figure +30 %, rounded up to a degree
+#: profiles (seed, severity, drawn around the default), the search stage each one needs, the
+#: most the located plane may tilt [deg] and the procedure's IK; the first two stopped with "no
+#: touch at reference point 1" before the search (as did seed 3 at severity 1.5, which the resume
+#: and whole-procedure tests below run). The plane is located in the nominal kinematics, which
+#: the profiles' joint offsets deform: it tilts by 2.1, 12.2 and 8.1 deg (measured; the twins'
+#: panels by 1.3, 0.6 and 4.5 deg), so each bound is its figure +30 %, rounded up to a degree.
+#: Seeds 25 and 8 need the "deep" stage only in the earlier solver's postures, which their
+#: reference points are reached in here ("posture+starts": where the continuous posture's family
+#: does not reach, at seed 25's corner 6 cm under the guessed plane, its search fails)
 HARD = [
-    (1, 2.0, "inward", 8.0),  # point 1 on the bezel: the arm is blocked without a touch
-    (25, 2.0, "deep", 19.0),  # point 1 off the glass, which lies 6 cm below the guessed plane
-    (8, 2.0, "deep", 13.0),  # point 2 4 cm above the plane point 1 gives: the approach meets it
+    (1, 2.0, "inward", 3.0, "posture"),  # point 1 on the bezel: blocked without a touch
+    (25, 2.0, "deep", 16.0, "posture+starts"),  # point 1 off the glass, 6 cm below the guess
+    (8, 2.0, "deep", 11.0, "posture+starts"),  # point 2 4 cm above point 1's plane
 ]
 
 
@@ -104,12 +107,12 @@ def _check_located(cal, frame, journal_path, stage, profile, tilt_max_deg):
     assert _commanded_heights(journal_path, cal.fk).min() > -cal.cfg.search_max_m - 1e-3
 
 
-@pytest.mark.parametrize(("seed", "severity", "stage", "tilt_max_deg"), HARD)
+@pytest.mark.parametrize(("seed", "severity", "stage", "tilt_max_deg", "ik"), HARD)
 def test_search_finds_the_reference_points_where_the_plain_descent_did_not(
-    tmp_path, seed, severity, stage, tilt_max_deg
+    tmp_path, seed, severity, stage, tilt_max_deg, ik
 ):
     profile = _profile(seed, severity)
-    cal, journal = _calibration(tmp_path, profile)
+    cal, journal = _calibration(tmp_path, profile, CalibrationConfig(ik=ik))
     frame = cal.locate()
     journal.close()
     _check_located(cal, frame, journal.path, stage, profile, tilt_max_deg)
@@ -142,12 +145,14 @@ def test_a_search_killed_midway_resumes_exactly(tmp_path, monkeypatch):
     ref_cal, ref_journal = _calibration(tmp_path, profile, name="ref.jsonl")
     ref_frame = ref_cal.locate()
     ref_journal.close()
-    # point 1 is off the glass; the plane tilts by 8.6 deg (the twin's panel: 1.6): +30 %
-    _check_located(ref_cal, ref_frame, ref_journal.path, "inward", profile, 12.0)
+    # a point is off the glass; the plane tilts by 3.6 deg (the twin's panel: 1.6): +30 %
+    _check_located(ref_cal, ref_frame, ref_journal.path, "inward", profile, 5.0)
     records = J.read_journal(ref_journal.path)[0]
-    second = [k for k, r in enumerate(records) if r.get("kind") == "reference_attempt"][1]
-    kill_at = second - 20  # inside the second descent (the first inward pixel)
-    assert records[second]["stage"] == "inward" and records[kill_at]["kind"] == "io"
+    attempts = [k for k, r in enumerate(records) if r.get("kind") == "reference_attempt"]
+    inward = next(k for k in attempts if records[k]["stage"] == "inward")
+    before = attempts[attempts.index(inward) - 1]  # the attempt the inward descent follows
+    kill_at = (before + inward) // 2  # inside the first inward descent
+    assert records[kill_at]["kind"] == "io"
     real = J.Journal.append
     count = {"n": 0}
 
@@ -181,7 +186,8 @@ def test_no_glass_answering_gives_up_with_what_was_tried_in_plain_numbers(tmp_pa
     attempts = _attempts(journal.path)
     assert attempts and all(a["point"] == 0 for a in attempts)
     assert "np." not in msg and "float64" not in msg
-    assert msg.startswith("no touch at reference point 1 (pixel (180, 900)) after ")
+    x, y = (round(v) for v in cal.reference_pixels()[0])
+    assert msg.startswith(f"no touch at reference point 1 (pixel ({x}, {y})) after ")
     assert f"after {len(attempts)} descents" in msg
     # every attempt is listed: its pixel, heights [mm above the guessed plane] and outcome
     listed = re.findall(r"pixel \((\d+), (\d+)\) ([+-]\d+) to ([+-]\d+): blocked at ([+-]\d+)", msg)
