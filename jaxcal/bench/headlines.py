@@ -83,9 +83,12 @@ CALIBRATION: Specs = [("M1 at {d}", "<m1_on_twin/{k}/located_metric/all/mean_mm>
     " <m1_on_twin/{k}/misses>/<m1_on_twin/{k}/touches> | paper <_paper/{k}> mm"
     " | paper grid <_grid/{k}> mm")]
 CALIBRATION_ALL: Specs = [("M1, true pixel pitch", "<_mm>"), ("wall", "<_s>")]
-TRAINING: Specs = [("held out one run at a time", "M1 <cross_session_m1_mm> mm | M2"
-    " <cross_session_m2_mm> mm | M3 <cross_session_m3_mm> mm"), ("schedule", "<config/epochs> epochs | batch <config/batch>"
-    " | <config/folds> folds | <rows> rows | <_quick>")]
+TRAINING: Specs = [
+    ("held out one run at a time", "M1 <cross_session_m1_mm> mm | M2 <cross_session_m2_mm> mm"
+        " | M3 <cross_session_m3_mm> mm"),
+    ("schedule", "<config/epochs> epochs | batch <config/batch>"
+        " | <config/folds> folds | <rows> rows | <_quick>"),
+]
 TRAINING_MODEL: Specs = [
     ("{K} CV, scan + vmap",
         "<{k}/scan_vmap_cv_s> s | Python loop <{k}/python_loop_cv_s> s | <{k}/speedup>x"),

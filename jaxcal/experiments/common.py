@@ -48,6 +48,7 @@ from jaxcal.experiments.metrics import (
     screen_error_mm,
     table1,
 )
+from jaxcal.kinematics.reach import IK_METHODS
 from jaxcal.models.io import load_model
 from jaxcal.models.m1 import M1
 from jaxcal.models.train import TrainConfig, cross_validate, fold_of
@@ -335,6 +336,13 @@ def main(kind: str, argv: list[str] | None = None) -> int:
     small.add_argument("--eval-random", type=int, default=200, help="new random targets")
     small.add_argument("--eval-edge", type=int, default=50, help="new targets near the edge")
     ap.add_argument(
+        "--ik",
+        choices=IK_METHODS,
+        default=IK_METHODS[0],
+        help="the procedure's IK, for the collection and the evaluation (default: %(default)s, "
+        "whose posture follows the target continuously; starts: the earlier solver)",
+    )
+    ap.add_argument(
         "--config",
         metavar="TOML",
         help="settings file (keys: the long options, e.g. experiments/smoke.toml); "
@@ -364,6 +372,7 @@ def main(kind: str, argv: list[str] | None = None) -> int:
             grid_shape=None if args.grid is None else tuple(args.grid),
             line_counts=tuple(args.lines),
             random_per_quadrant=args.random_per_quadrant,
+            ik=args.ik,
         )
         r = run_twin(
             kind,

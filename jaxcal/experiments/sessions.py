@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     use_compilation_cache()
-    return run_command(lambda: run(Path(args.out), args.seed, tuple(args.models)) and 0)
+    return run_command(ap.prog, lambda: run(Path(args.out), args.seed, tuple(args.models)) and 0)
 
 
 if __name__ == "__main__":

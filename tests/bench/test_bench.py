@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 
 def test_unknown_benchmark_lists_choices(capsys):
@@ -28,6 +29,7 @@ def _run(*args):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_training_benchmark_times_scan_and_loop_in_one_run(nico_dataset_path):
     from jaxcal.data.dataset import from_nico
     from jaxcal.models.train import TrainConfig, fold_of

@@ -13,6 +13,7 @@ from jaxcal.bench.suite import SUITE
 from jaxcal.errors import InvalidValueError
 
 
+@pytest.mark.slow
 def test_the_suite_runs_benchmarks_into_one_json_file_each_and_a_summary(tmp_path):
     """The kinematics benchmark's smoke form through the suite: its record, its log, the
     summary file and the table with its headline figures."""

@@ -293,6 +293,7 @@ def test_recording_holds_the_steps_and_values(reference):
     np.testing.assert_allclose(elbow, goal_minus_read[:, col], rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_cli_calibrate_killed_with_sigkill_resumes(reference, tmp_path):
     _, ref = reference
     out = tmp_path / "cli"

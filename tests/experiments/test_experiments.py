@@ -184,6 +184,7 @@ PAPER_SMALL = {
 }
 
 
+@pytest.mark.slow
 def test_paper_experiment_in_worker_processes_equals_one_process(tmp_path, nico_dataset_path):
     """The paper experiment's six twin runs in two worker processes (as its command line runs
     them): every figure and table written, and the 2-s collection a worker made is the one an

@@ -11,6 +11,7 @@ import pytest
 from jaxcal.experiments import m4 as experiment
 
 
+@pytest.mark.slow
 def test_m4_experiment_on_the_twin_with_repeat(tmp_path):
     out = tmp_path / "m4"
     rc = experiment.main(

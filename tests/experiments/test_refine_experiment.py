@@ -3,10 +3,13 @@ touches, refinement, closed-loop evaluation through the refined model, results.j
 
 import json
 
+import pytest
+
 from jaxcal.cli import main as cli
 from jaxcal.experiments.refine import main
 
 
+@pytest.mark.slow
 def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
     profile = tmp_path / "p.toml"
     assert cli(["twin", "profile", "--seed", "3", "--severity", "1", "-o", str(profile)]) == 0

@@ -122,6 +122,7 @@ def test_profile_truth_reproduces_the_twins_screen(nico):
     np.testing.assert_allclose(nominal["screen_position"], 0.0, atol=3e-5)
 
 
+@pytest.mark.slow
 def test_eight_devices_under_a_global_mesh_give_the_answers_of_one(fleet, tmp_path):
     """A fresh process with 8 CPU devices (the XLA flag set before JAX starts) and
     ``jax.distributed.initialize`` for one process: the global mesh over all 8, the batch

@@ -60,6 +60,7 @@ def test_the_description_holds_the_chain_limits_tip_screen_and_todos(described, 
     assert "exists" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_procedure_and_a_refinement_run_on_its_twin(described, tmp_path):
     _, path = described
     desc = load_robot(path)

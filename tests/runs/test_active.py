@@ -310,6 +310,7 @@ def test_bad_settings_are_refused_with_the_valid_choices(tmp_path, capsys):
         assert msg in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_active_experiment_writes_one_recording_of_every_strategy_phase(tmp_path):
     """``python -m jaxcal.experiments.active --record`` in small: one strategy, one touch
     count. One recording holds its collection and its evaluation under the strategy's names,
