@@ -36,11 +36,18 @@ def test_the_clearance_in_jax_equals_mujocos_geometry(nico):
     desc, robot, reach = nico
     ik = reach.posture_ik
     q = np.clip(robot.sample_configurations(20, seed=3), ik.lower, ik.upper)
-    zp = jax.vmap(lambda x: ik._pad.z(x, ik._params))(jnp.asarray(q))
-    ours = np.min(
-        [np.asarray(jax.vmap(lambda x, g=g: g.z(x, ik._params))(q) - zp) for g in ik._clear], axis=0
-    )
-    np.testing.assert_allclose(ours, hand_clearance(robot, q, *reach.hand), atol=2e-6)
+    want = hand_clearance(robot, q, *reach.hand)
+    assert ik._one_pass  # NICO's hand geoms all lie on the fingertip's chain
+    chain = reach.fk.chain
+    for one_pass in (False, True):  # each geom's own FK, and one pass of the tool's chain
+
+        def clearance(x, one_pass=one_pass):
+            poses = chain.body_poses(x, ik._params) if one_pass else None
+            zp = ik._pad.z(x, ik._params, poses)
+            return jnp.min(jnp.stack([g.z(x, ik._params, poses) - zp for g in ik._clear]))
+
+        got = np.asarray(jax.vmap(clearance)(jnp.asarray(q)))
+        np.testing.assert_allclose(got, want, atol=2e-6)
 
 
 def test_solutions_reach_finger_down_and_are_stationary_on_the_self_motion_manifold(nico):
