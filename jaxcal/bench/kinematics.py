@@ -34,7 +34,7 @@ import jaxcal
 from jaxcal.bench._common import emit, timeit
 from jaxcal.cli.options import add_robot
 from jaxcal.kinematics.posture import JUMP_DEG, posture_jumps, screen_grid
-from jaxcal.kinematics.reach import IK_METHODS, WORKSPACE_TOL_M, reach_for
+from jaxcal.kinematics.reach import IK_METHODS, reach_for
 from jaxcal.paths import SharedDataMissing
 from jaxcal.robot.description import load_robot
 from jaxcal.robot.nominal_scene import nominal_screen_frame
@@ -226,7 +226,7 @@ def bench_posture(robot, desc, spacing_mm: float, heights_mm, ik: str = IK_METHO
     t = time.perf_counter()
     q, res = reach.solve_glass(flat)
     elapsed = time.perf_counter() - t
-    ok = (res < WORKSPACE_TOL_M) & reach.finger_lowest(q)
+    ok = reach.reached(q, res)
     jumps = posture_jumps(q.reshape(*pts.shape[:-1], -1), ok.reshape(pts.shape[:-1]), spacing_mm)
     return {
         "solver": f"FingerReach.solve_glass, ik={ik!r}",

@@ -26,7 +26,7 @@ import optax
 
 from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emit
 from jaxcal.data.dataset import from_nico
-from jaxcal.experiments.sessions import leave_one_run_out
+from jaxcal.experiments.sessions import leave_one_run_out, session_summary
 from jaxcal.models.m2_m3 import network
 from jaxcal.models.train import TrainConfig, assemble, cross_validate, fold_of, normalisation
 from jaxcal.runs.training import nico_grid
@@ -112,12 +112,11 @@ def main(argv: list[str] | None = None) -> int:
         loop_cv = time.perf_counter() - t
         # each of the 12 runs held out in turn (the headline: sessions the model never saw)
         by_run = cross_validate(kind, ds.c_r, Y, cfg, grid=grid, groups=ds.set)
-        runs_err = by_run.heldout_err_m[0] * 1e3
-        per_run = {s: float(runs_err[ds.set == s].mean()) for s in dict.fromkeys(ds.set)}
-        figures[f"cross_session_{kind}_mm"] = float(np.mean(list(per_run.values())))
+        held = session_summary(by_run.heldout_err_m[0] * 1e3, np.asarray(ds.set))
+        figures[f"cross_session_{kind}_mm"] = held["mean_mm"]
         figures[kind] = {
-            "cross_session_mm": figures[f"cross_session_{kind}_mm"],
-            "cross_session_per_run_mm": per_run,
+            "cross_session_mm": held["mean_mm"],
+            "cross_session_per_run_mm": held["per_session_mm"],
             "cv_heldout_err_mm": res.mean_err_m * 1e3,
             "scan_vmap_first_call_s": compile_s,
             "scan_vmap_cv_s": float(np.median(runs)),

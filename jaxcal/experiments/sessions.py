@@ -54,7 +54,11 @@ def _xy_mm(pred, c_s) -> np.ndarray:
     return np.linalg.norm(np.asarray(pred)[:, :2] - np.asarray(c_s)[:, :2], axis=1) * 1e3
 
 
-def _summary(err: np.ndarray, session: np.ndarray, names) -> dict:
+def session_summary(err: np.ndarray, session: np.ndarray, names=None) -> dict:
+    """Per-row errors ``err`` [mm] grouped by ``session`` (a label per row; ``names``: the
+    sessions to report, default every label in order of appearance): the mean of the sessions'
+    means (``mean_mm``), the mean over rows and each session's mean."""
+    names = list(dict.fromkeys(session)) if names is None else names
     per = {s: float(np.mean(err[session == s])) for s in names if np.any(session == s)}
     return {
         "mean_mm": float(np.mean(list(per.values()))),
@@ -124,7 +128,7 @@ def leave_one_run_out(
                 else:
                     groups = parse_groups(refine_groups)
                     err[held] = _refine_errors(robot, guess, train, ds.select(held), groups)
-        out[kind] = _summary(err, session, names)
+        out[kind] = session_summary(err, session, names)
         took = time.perf_counter() - t
         log(f"{kind}: {out[kind]['mean_mm']:.2f} mm over the held-out runs ({took:.0f} s)")
     return out
@@ -150,7 +154,7 @@ def moved_screen_sessions(
             Y = ds.c_s[:, :2] if kind == "m2" else ds.c_s
             model, _ = fit_final(kind, ds.c_r, Y, cfg, seed=seed, grid=nico_grid(ds))
             pred = np.asarray(model(jnp.asarray(px)))
-        out[kind] = _summary(_xy_mm(pred, c_s), label, names)
+        out[kind] = session_summary(_xy_mm(pred, c_s), label, names)
         log(f"{kind} on the moved-screen sessions: {out[kind]['mean_mm']:.2f} mm")
     return out
 

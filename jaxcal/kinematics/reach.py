@@ -213,13 +213,13 @@ class FingerReach:
         if self.ik == "starts":
             return self._solve_starts(points)
         q, res = self.posture_ik.solve(points)
-        bad = np.flatnonzero(~self._reached(q, res))
+        bad = np.flatnonzero(~self.reached(q, res))
         if (
             len(bad) and self.ik == "posture+starts"
         ):  # again from the other solver's solution, which may lie in another basin
             q_s, r_s = self._solve_starts(points[bad])
             q2, r2 = self.posture_ik.solve(points[bad], q_start=q_s)
-            ok2, ok_s = self._reached(q2, r2), self._reached(q_s, r_s)
+            ok2, ok_s = self.reached(q2, r2), self.reached(q_s, r_s)
             for j, i in enumerate(bad):
                 if ok2[j]:
                     q[i], res[i] = q2[j], r2[j]
@@ -227,7 +227,9 @@ class FingerReach:
                     q[i], res[i] = q_s[j], r_s[j]
         return q, res
 
-    def _reached(self, q, res) -> np.ndarray:
+    def reached(self, q, res) -> np.ndarray:
+        """Whether solutions ``q`` (n, n_joints) with IK residuals ``res`` (n,) [m] reach their
+        targets (within ``WORKSPACE_TOL_M``) finger-down."""
         return (res < WORKSPACE_TOL_M) & self.finger_lowest(q)
 
     def _solve_starts(self, points) -> tuple[np.ndarray, np.ndarray]:

@@ -76,14 +76,14 @@ def test_the_posture_moves_continuously_along_a_line_where_the_earlier_solver_ju
     pts = _line(desc, 240, height=0.01)  # 240 targets 1.8 mm apart
     step_mm = 1e3 * np.linalg.norm(pts[1] - pts[0])
     q, res = reach.solve_glass(pts)
-    ok = (res < WORKSPACE_TOL_M) & reach.finger_lowest(q)
+    ok = reach.reached(q, res)
     assert ok.all()
     both = ok[1:] & ok[:-1]
     jump = np.degrees(np.abs(np.diff(q, axis=0))).max(axis=1)[both]
     assert jump.max() / step_mm < 2.0  # degrees per mm
     old = reach_for(robot, desc, ik="starts")
     q_s, res_s = old.solve_glass(pts)
-    ok_s = (res_s < WORKSPACE_TOL_M) & old.finger_lowest(q_s)
+    ok_s = old.reached(q_s, res_s)
     both_s = ok_s[1:] & ok_s[:-1]
     assert np.degrees(np.abs(np.diff(q_s, axis=0))).max(axis=1)[both_s].max() > 5.0
 
