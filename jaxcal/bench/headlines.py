@@ -125,11 +125,15 @@ REFINE: Specs = [
     ("px -> C_S, 3-D / x-y", "<real_inverse_mm> / <real_inverse_xy_mm> mm | M1"
         " <m1_same_split_inverse_mm> / <m1_same_split_inverse_xy_mm> mm"),
 ]
-RELOCATE = {  # figure (its "_mean_mm" per model) -> label
+RELOCATE = {  # figure (its "_mean_mm" per model) -> label (the rest: the record's JSON)
     "relocated": "re-located from 3 touches", "no_relocation": "no re-location",
-    "rigid3": "rigid 2-D from 3 touches", "session_affine": "session affine (floor)",
-    "relocated_all_rows": "rigid, all rows (in sample)",
-    "rigid3_best_triple": "best triple (hindsight)",
+    "session_affine": "session affine (floor)",
+}
+CURVE_KS = (3, 6, 10, 20)  # the relocation curve's touch counts shown
+CURVE_TRANSFORMS = {
+    "rigid": "rigid",
+    "affine": "affine (prior)",
+    "session_affine": "session's own affine",
 }
 FAULTS: Specs = [
     ("fault rows", "<_rows> | <_groups>"), ("survived", "<_survived>/<_trials> trials"),
@@ -284,6 +288,26 @@ def _relocate(r: dict):
     }
     rows = [(label, f"<_{key}>") for key, label in RELOCATE.items()]
     rows[0] = (rows[0][0], "<_relocated> | goal <= <goal_mm> mm: <goal_met:met>")
+    ks = [k for k in CURVE_KS if g(f"curve/curve/rigid/{k}") is not None]
+    for t, label in CURVE_TRANSFORMS.items():
+        body = _join(
+            fill(f"{name}: " + " / ".join(f"<{p}curve/curve/{t}/{k}/mean_mm>" for k in ks))
+            for name, p in models
+        )
+        side[f"_curve_{t}"] = f"{body} mm" if ks and body else None
+        rows.append((f"{label}, {' / '.join(map(str, ks))} touches", f"<_curve_{t}>"))
+    reach = []
+    for name, p in models:
+        got = {t: k for t, k in (g(f"{p}curve/touches_for_goal") or {}).items() if k is not None}
+        if g(f"{p}curve/touches_for_goal") is not None:
+            best = min(got.items(), key=lambda tk: tk[1]) if got else None
+            reach.append(f"{name}: {best[1]} ({best[0]})" if best else f"{name}: none")
+    side["_reach"] = _join(reach)
+    counts = g("curve/touches")
+    side["_counts"] = (
+        f"of {counts[0]}-{counts[-1]}" if isinstance(counts, list) and counts else None
+    )
+    rows.append(("touches for the goal", "<_reach> | <_counts>"))
     return {**r, **side}, [*rows, ("sessions", "<n_sessions> | wall <wall_s> s")]
 
 

@@ -4,8 +4,8 @@ onto each 1-s and 3-s session (the screen stood elsewhere there) from three of i
 Procedure: train ``--model`` (default m3; ``--compare`` m1 beside it) on all 245 rows of the 2-s
 sessions; for each of the nine 1-s and 3-s sessions (1 s: grid, random ne / nw / se / sw; 3 s:
 random ne / nw / se / sw) choose three touches by the rule of
-:func:`jaxcal.models.relocate.spanning_touches` (the largest triangle), fit the relocation
-through the model (:func:`jaxcal.models.relocate.fit_relocation`) and score the x, y error
+:func:`jaxcal.models.relocate_fit.spanning_touches` (the largest triangle), fit the relocation
+through the model (:func:`jaxcal.models.relocate_fit.fit_relocation`) and score the x, y error
 |prediction - commanded target| [mm] on the session's other rows. Baselines on the same rows:
 
 - ``no_relocation``: the 2-s model as it is.
@@ -43,7 +43,7 @@ from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emi
 from jaxcal.data.nico2d import load_xy_runs
 from jaxcal.errors import check_choice
 from jaxcal.models.io import KINDS, load_predictor, save_model
-from jaxcal.models.relocate import fit_relocation, spanning_touches
+from jaxcal.models.relocate_fit import TRANSFORMS, fit_relocation, spanning_touches
 from jaxcal.paths import nico_dataset
 from jaxcal.runs.relocation import Session
 from jaxcal.runs.training import train_model, training_data
@@ -155,6 +155,69 @@ def score_session(predict, session: Session, *, pitch_mm, investigate: bool = Tr
     return fig
 
 
+CURVE_TOUCHES = (3, 4, 6, 8, 10, 12, 15, 18, 20)
+OWN_AFFINE = "session_affine"  # the session's own affine px -> x, y from the same touches
+PRIOR_SDS = (0.15, 0.6)  # the affine prior's sensitivity, beside the default
+
+
+def _fit_and_score(predict, px, xy, used, transform, **prior) -> float:
+    """Fit on the rows ``used`` (n,) bool, score on the others. The fit sees every row, the
+    unused ones with weight 0 (the same least squares, and one compilation per session size
+    instead of one per touch count); ``OWN_AFFINE``: the session's own affine map."""
+    if transform == OWN_AFFINE:
+        return _mm(_affine(px[used], xy[used])(px[~used]), xy[~used])
+    rl, _ = fit_relocation(predict, px, xy, transform=transform, weights=used * 1.0, **prior)
+    return _mm(np.asarray(_moved(predict, rl, px))[~used], xy[~used])
+
+
+def relocation_curve(predict, sessions: list[Session], ks=CURVE_TOUCHES, loo: bool = True) -> dict:
+    """The error [mm] on a session's other rows of the model re-located from its k spread
+    touches (:func:`spanning_touches`), for each k of ``ks`` and each transform (and the
+    session's own affine map from the same touches, no model), per session and their mean;
+    ``loo`` (with ``loo``): each row predicted from all the others (the curve's end; a fit
+    per row, the benchmark's longest part); ``touches_for_goal``:
+    per transform the smallest k of ``ks`` whose mean meets :data:`GOAL_MM` (None: none does);
+    ``prior``: the affine curve at other prior widths (``stretch_sd``); ``stretch_all_rows``:
+    the root mean square of the entries of S - I of each session's all-row affine fit without
+    a prior (what the default prior width rests on)."""
+    kinds = (*TRANSFORMS, OWN_AFFINE)
+    curve: dict = {t: {} for t in kinds}
+    prior: dict = {str(sd): {} for sd in PRIOR_SDS}
+    for k in ks:
+        split = []
+        for s in sessions:
+            used = np.isin(np.arange(len(s.px)), spanning_touches(s.px, k))
+            split.append((s.px, s.target_m[:, :2], used))
+        for t in kinds:
+            per = [_fit_and_score(predict, *a, t) for a in split]
+            curve[t][str(k)] = {"mean_mm": float(np.mean(per)), "sessions_mm": per}
+        for sd in PRIOR_SDS:
+            per = [_fit_and_score(predict, *a, "affine", stretch_sd=sd) for a in split]
+            prior[str(sd)][str(k)] = float(np.mean(per))
+    held = {}
+    for t in kinds if loo else ():
+        per = []
+        for s in sessions:
+            px, xy, eye = s.px, s.target_m[:, :2], np.eye(len(s.px), dtype=bool)
+            per.append(float(np.mean([_fit_and_score(predict, px, xy, ~e, t) for e in eye])))
+        held[t] = {"mean_mm": float(np.mean(per)), "sessions_mm": per}
+    goal = {t: next((k for k in ks if curve[t][str(k)]["mean_mm"] <= GOAL_MM), None) for t in kinds}
+    entries = []
+    for s in sessions:
+        free, _ = fit_relocation(
+            predict, s.px, s.target_m[:, :2], transform="affine", stretch_sd=None
+        )
+        entries += (free.stretch - np.eye(2)).ravel().tolist()
+    return {
+        "touches": list(ks),
+        "curve": curve,
+        **({"loo": held} if loo else {}),
+        "touches_for_goal": goal,
+        "prior": prior,
+        "stretch_all_rows_rms": float(np.sqrt(np.mean(np.square(entries)))),
+    }
+
+
 FIGURES = ("relocated", "no_relocation", "rigid3", "rigid3_touch", "session_affine")
 MORE = (
     "relocated_k4",
@@ -180,7 +243,9 @@ def summarise(sessions: list[dict]) -> dict:
     return out
 
 
-def run_kind(kind: str, sessions: list[Session], tmp: Path, seed: int = 0, investigate=True):
+def run_kind(
+    kind: str, sessions: list[Session], tmp: Path, seed: int = 0, investigate=True, loo=True
+):
     """Train ``kind`` on the 2-s sessions, save and load it, score every session."""
     data = training_data(nico_dataset() / "model1" / "2seconds")
     model, report = train_model(kind, data, seed=seed, cv=False)
@@ -189,13 +254,16 @@ def run_kind(kind: str, sessions: list[Session], tmp: Path, seed: int = 0, inves
     pitch = default_profile().get("screen", "pixel_pitch_mm")
     per = [score_session(predict, s, pitch_mm=pitch, investigate=investigate) for s in sessions]
     training = {k: v for k, v in report.items() if k != "hyper"}
-    return {"training": training, **summarise(per), "sessions": per}
+    out = {"training": training, **summarise(per), "sessions": per}
+    if investigate:
+        out["curve"] = relocation_curve(predict, sessions, loo=loo)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxcal.bench relocate")
     ap.add_argument("--model", default="m3", help=f"headline model kind {KINDS} (default m3)")
-    ap.add_argument("--compare", default="m1", help="further kinds, comma-separated ('' none)")
+    ap.add_argument("--compare", default="m4,m1", help="further kinds, comma-separated ('' none)")
     ap.add_argument("--seed", type=int, default=0, help="training seed")
     add_real_data_robot(ap)
     args = ap.parse_args(argv)
@@ -209,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for kind in kinds:
-            results[kind] = run_kind(kind, sessions, Path(tmp), args.seed)
+            results[kind] = run_kind(kind, sessions, Path(tmp), args.seed, loo=kind == args.model)
             r = results[kind]
             print(f"# {kind}: session, n, rows, relocated / none / rigid3 / affine [mm]")
             for s in r["sessions"]:
@@ -225,7 +293,18 @@ def main(argv: list[str] | None = None) -> int:
                 f"rigid floor (all rows) {r['relocated_all_rows_mean_mm']:.1f}",
                 flush=True,
             )
+            c = r["curve"]
+            names = [*c["curve"]]
+            print(f"# {kind} re-located from k spread touches, mean of the sessions' other rows")
+            print("#   k   " + " ".join(f"{t:>14s}" for t in names))
+            for k in c["touches"]:
+                row = " ".join(f"{c['curve'][t][str(k)]['mean_mm']:14.2f}" for t in names)
+                print(f"#   {k:<3d} {row}")
+            if "loo" in c:
+                print("#   loo " + " ".join(f"{c['loo'][t]['mean_mm']:14.2f}" for t in names))
+            print(f"# {kind} touches for {GOAL_MM:g} mm: {c['touches_for_goal']}", flush=True)
     head = results[args.model]
+    reach = [k for k in head["curve"]["touches_for_goal"].values() if k is not None]
     figures = {
         "model": args.model,
         "n_sessions": len(sessions),
@@ -233,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         **{k: v for k, v in head.items() if k != "sessions"},
         "goal_mm": GOAL_MM,
         "goal_met": bool(head["relocated_mean_mm"] <= GOAL_MM),
+        "touches_for_goal": min(reach) if reach else None,
         "height": "not fitted: the 1-s and 3-s sessions record no target z",
         "sessions": head["sessions"],
         "kinds": {k: v for k, v in results.items() if k != args.model},

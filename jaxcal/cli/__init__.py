@@ -214,11 +214,24 @@ def build_parser() -> argparse.ArgumentParser:
     add_robot(tr, ROBOT_OF_DATA)
     tr.set_defaults(func="commands:cmd_train")
 
-    rel = _command(sub, "relocate", "a model for a moved screen, from three touches")
+    rel = _command(sub, "relocate", "a model for a moved screen, from a few of its touches")
     rel.add_argument("--model", required=True, help="model file (NAME.eqx) to re-locate")
     rel.add_argument("--data", required=True, help="one session: .parquet or a NICO folder")
     rel.add_argument("--out", required=True, help="relocated model file to write (NAME.eqx)")
-    rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: largest triangle)")
+    rel.add_argument("--touches", metavar="I,J,K", help="rows to fit (default: spread, --count)")
+    rel.add_argument(
+        "--count",
+        type=int,
+        default=3,
+        metavar="K",
+        help="without --touches: the K touches spanning the screen (3: the largest triangle)",
+    )
+    rel.add_argument(
+        "--transform",
+        default="rigid",
+        help="rigid (turn and shift; default), similarity (and a scale) or affine (and a "
+        "stretch, with a prior)",
+    )
     rel.add_argument("--height", action="store_true", help="fit the height (needs targets' z)")
     add_robot(rel, ROBOT_OF_DATA)
     rel.set_defaults(func="commands:cmd_relocate")

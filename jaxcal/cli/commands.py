@@ -9,6 +9,8 @@ import json
 import signal
 from pathlib import Path
 
+import numpy as np
+
 from jaxcal.backends.open import BackendSpec, check_spec
 from jaxcal.backends.twin import default_profile, random_profile
 from jaxcal.backends.twin.profile import TwinProfile
@@ -156,12 +158,27 @@ def cmd_relocate(args: argparse.Namespace) -> int:
     model_robot = {"robot_ref": header.get("robot_ref"), "robot_name": header.get("robot")}
     robot = expect_robot(args.robot, model_robot, f"the model {args.model}")
     expect_robot(robot, s.meta, f"the session {args.data}")
-    r = relocate_model(args.model, s.px, s.target_m, args.out, height=args.height, touches=touches)
-    how = "as given" if touches else "the three spanning the largest triangle"
+    r = relocate_model(
+        args.model,
+        s.px,
+        s.target_m,
+        args.out,
+        height=args.height,
+        touches=touches,
+        transform=args.transform,
+        n_touches=args.count,
+    )
+    how = "as given" if touches else f"the {len(r['rows'])} spanning the screen"
     print(f"session {s.name}: {len(s.px)} rows; touches rows {r['rows']} ({how})")
     (sx, sy), (mx, my), dz = r["shift_px"], r["shift_mm"], r["dz_mm"]
-    print(f"shift {sx:+.1f}, {sy:+.1f} px (the centre pixel moves {mx:+.1f}, {my:+.1f} mm in x, y)")
+    print(
+        f"{r['transform']}: shift {sx:+.1f}, {sy:+.1f} px (the centre pixel moves {mx:+.1f}, "
+        f"{my:+.1f} mm in x, y)"
+    )
     print(f"angle {r['angle_deg']:+.2f} deg" + (f"; dz {dz:+.1f} mm" if args.height else ""))
+    if r["transform"] != "rigid":
+        sv = np.linalg.eigvalsh(np.asarray(r["stretch"]))
+        print(f"stretch {sv[1]:.3f} and {sv[0]:.3f} along its axes (scale {r['scale']:.3f})")
     pairs = zip(r["rows"], r["residual_mm"], r["before_mm"], strict=True)
     print("x, y residuals [mm]:", ", ".join(f"row {i} {e:.1f} (was {b:.1f})" for i, e, b in pairs))
     print(f"wrote {r['out']}")

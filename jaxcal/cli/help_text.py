@@ -67,8 +67,13 @@ COMMANDS: dict[str, tuple[str, tuple[str, ...]]] = {
     ),
     "relocate": (
         "Move a trained model to a screen that was moved, from a few touches of the new session "
-        "(by default the three that span the largest triangle).",
-        ("jaxcal relocate --model m3.eqx --data runs/moved --out m3_moved.eqx",),
+        "(by default the three that span the largest triangle; --count K for K spread ones), as "
+        "a rigid move, a similarity or an affine map with a prior on its stretch.",
+        (
+            "jaxcal relocate --model m3.eqx --data runs/moved --out m3_moved.eqx",
+            "jaxcal relocate --model m3.eqx --data runs/moved --out m3_moved.eqx "
+            "--transform affine --count 18",
+        ),
     ),
     "refine": (
         "Identify the arm and the screen from the touches through the differentiable kinematics: "

@@ -44,6 +44,7 @@ from jaxcal.experiments.metrics import (
     table1,
 )
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics.reach import IK_METHODS
 from jaxcal.models.m4_fit import fit_m4, m4_groups
 from jaxcal.recording.refine_views import record_fit, refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
@@ -69,12 +70,14 @@ def run_twin(
     log=print,
     progress: bool = True,
     robot: str | None = None,
+    ik: str = IK_METHODS[0],
 ) -> dict:
     """M4 on the twin of ``robot`` (a description's name or path; None: ``nico-right``) with
-    ``profile`` (None: the robot's default). ``move`` = (dx [mm], dy [mm], yaw [deg]): the
-    twin's screen moves by it after the calibration (from session 2, along its pixel axes); the
-    model is evaluated on the moved screen before and after a relocation from three touches
-    (``results['screen_move']``).
+    ``profile`` (None: the robot's default), the procedure aiming through the IK ``ik`` (the
+    collection, M4's inversion and the evaluation alike). ``move`` = (dx [mm], dy [mm],
+    yaw [deg]): the twin's screen moves by it after the calibration (from session 2, along its
+    pixel axes); the model is evaluated on the moved screen before and after a relocation from
+    three touches (``results['screen_move']``).
     ``repeat``: the evaluation again with another twin noise seed, the same targets and
     simulator targets (``results['repeatability']``, :func:`_repeatability`)."""
     jax.config.update("jax_enable_x64", True)
@@ -83,7 +86,7 @@ def run_twin(
     prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = CalibrationConfig(duration_s=duration, seed=seed)
+    cfg = CalibrationConfig(duration_s=duration, seed=seed, ik=ik)
     profile_path = profile
     if move is not None:  # from session 2 on, the screen stands elsewhere
         dx, dy, yaw = move
@@ -238,6 +241,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="evaluate again with another twin noise seed: how far the twin repeats itself",
     )
+    ap.add_argument(
+        "--ik",
+        choices=IK_METHODS,
+        default=IK_METHODS[0],
+        help="the procedure's IK, for the collection, M4's inversion and the evaluation "
+        "(default: %(default)s; starts: the earlier solver)",
+    )
     ap.add_argument("--out", help="run folder (default logs/m4-<timestamp>)")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
@@ -259,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
                 move=args.move_screen,
                 repeat=args.repeat,
                 robot=args.robot,
+                ik=args.ik,
             )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.m4: error: {exc}", file=sys.stderr)

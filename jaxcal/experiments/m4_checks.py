@@ -55,7 +55,7 @@ def repeatability(out, path, collection, how: TwinEvaluation, first) -> dict:
 
 def moved_screen(out, path, collection, how: TwinEvaluation, record, err, log):
     """Session 2 (the screen moved): the model as it is, then re-located from three of those
-    touches (the largest triangle's, :func:`jaxcal.models.relocate.spanning_touches`), both on
+    touches (the largest triangle's, :func:`jaxcal.models.relocate_fit.spanning_touches`), both on
     the same targets as the first evaluation ``how`` (``err``: its errors [mm])."""
 
     def moved(name, model_path):

@@ -38,6 +38,7 @@ from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_t
 from jaxcal.experiments.figures import evaluation_figures
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
 from jaxcal.geometry.screen import ScreenFrame
+from jaxcal.kinematics.reach import IK_METHODS
 from jaxcal.recording.refine_views import refine_series
 from jaxcal.recording.run_recording import Recording, recording_id
 from jaxcal.refine.aim import load_glass_targets, load_refined
@@ -104,17 +105,19 @@ def run(
     active: bool = False,
     progress: bool = True,
     robot: str | None = None,
+    ik: str = IK_METHODS[0],
 ) -> dict:
     """Steps 1-4 (the module docstring) on the twin of ``robot`` (a description's name or
-    path; None: ``nico-right``) with ``profile`` (None: the robot's default); returns the
-    results (also in ``out/results.json``)."""
+    path; None: ``nico-right``) with ``profile`` (None: the robot's default), the procedure
+    aiming through the IK ``ik`` (the collection and the refined model's evaluation alike);
+    returns the results (also in ``out/results.json``)."""
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
     desc = load_robot(robot)  # before any folder: a wrong robot or profile
     prof = TwinProfile.load(profile, desc) if profile else default_profile(desc)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = CalibrationConfig(duration_s=duration, seed=seed)
+    cfg = CalibrationConfig(duration_s=duration, seed=seed, ik=ik)
     how = "active" if active else "spread"
     log(f"collecting {n_touches} {how} touches on the twin (seed {seed}, {duration:g} s) ...")
     rec = None
@@ -167,6 +170,7 @@ def run(
         "profile_path": str(profile) if profile else "default",
         "seed": seed,
         "duration_s": duration,
+        "ik": ik,
         "n_train": int(len(ds)),
         "n_train_touched": int(hit.sum()),
         "reference_points": int(ds.meta.get("reference_touches", 0)),
@@ -219,6 +223,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", default="default", help="groups to fit (see jaxcal refine)")
     ap.add_argument("--eval-random", type=int, default=200)
     ap.add_argument("--eval-edge", type=int, default=50)
+    ap.add_argument(
+        "--ik",
+        choices=IK_METHODS,
+        default=IK_METHODS[0],
+        help="the procedure's IK, for the collection and the evaluation (default: %(default)s; "
+        "starts: the earlier solver)",
+    )
     ap.add_argument("--out", help="run folder (default logs/refine-<timestamp>)")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
@@ -236,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             n_edge=args.eval_edge,
             active=args.active,
             robot=args.robot,
+            ik=args.ik,
         )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)

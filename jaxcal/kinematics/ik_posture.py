@@ -250,6 +250,65 @@ class PostureIK:
         q = jax.lax.fori_loop(0, o.iters, body, q0)
         return q, jnp.linalg.norm(self.fk._position_and_jacobian1(q, params)[0] - target)
 
+    def solve_traced(self, targets, q_start=None):
+        """:meth:`solve` as a pure JAX function, for use inside the caller's jit, vmap and jvp
+        (no padding, no host copy): (q (m, n), residual (m,)) for ``targets`` (m, 3), each from
+        the rest posture or its row of ``q_start`` (m, n). Derivatives flow through the fixed
+        iterations (at convergence, the solution's own)."""
+        targets = jnp.asarray(targets)
+        q0 = jnp.broadcast_to(
+            jnp.asarray(self.rest_q, targets.dtype), (targets.shape[0], self.fk.n_joints)
+        )
+        if q_start is not None:
+            q0 = jnp.asarray(q_start, targets.dtype)
+        params = jax.tree.map(lambda a: jnp.asarray(a, targets.dtype), self._params)
+        return jax.vmap(self._one, in_axes=(0, 0, None))(targets, q0, params)
+
+    def solve_implicit(self, targets):
+        """q (m, n): :meth:`solve_traced`'s answer from the rest posture, whose derivative with
+        respect to ``targets`` (m, 3) is that of the constrained minimum the iteration settles
+        at (the secondary task's least squares on the targets' manifold, the joints at a limit
+        held), by the implicit function theorem on its optimality conditions: one small linear
+        system per target instead of a derivative through every iteration."""
+        dt = jnp.asarray(targets).dtype
+        params = jax.tree.map(lambda a: jnp.asarray(a, dt), self._params)
+
+        @jax.custom_jvp
+        def q_of(C):
+            return self.solve_traced(C)[0]
+
+        @q_of.defjvp
+        def q_jvp(primals, tangents):
+            (C,), (dC,) = primals, tangents
+            q = q_of(C)
+            return q, jax.vmap(self._tangent, in_axes=(0, 0, None))(q, dC, params)
+
+        return q_of(jnp.asarray(targets))
+
+    def _tangent(self, q, dC, params):
+        """dq (n,) at a solution ``q`` for a target change ``dC`` (3,): the derivative of the
+        optimality conditions grad E + J' lam = 0, p(q) = C on the free joints (E the secondary
+        task's half squared norm, lam its multipliers), the others held."""
+        dt = q.dtype
+        n = q.shape[0]
+        lo, hi = jnp.asarray(self.lower, dt), jnp.asarray(self.upper, dt)
+        free = ((q > lo + 1e-9) & (q < hi - 1e-9)).astype(dt)
+
+        def energy(x):
+            return 0.5 * jnp.sum(self._secondary(x, params) ** 2)
+
+        def position(x):
+            return self.fk._position_and_jacobian1(x, params)[0]
+
+        J = jax.jacfwd(position)(q) * free
+        lam = -jnp.linalg.solve(J @ J.T + 1e-12 * jnp.eye(3, dtype=dt), J @ jax.grad(energy)(q))
+        L = jax.hessian(energy)(q) + jnp.einsum("k,kij->ij", lam, jax.hessian(position)(q))
+        both = free[:, None] * free[None, :]
+        L = L * both + jnp.diag(1.0 - free)  # a held joint: dq = 0
+        K = jnp.block([[L, J.T], [J, -1e-12 * jnp.eye(3, dtype=dt)]])
+        rhs = jnp.concatenate([jnp.zeros(n, dt), dC])
+        return jnp.linalg.solve(K, rhs)[:n] * free
+
     def solve(self, targets, q_start=None) -> tuple[np.ndarray, np.ndarray]:
         """(q (m, n) [rad], residual (m,) [m]) for ``targets`` (m, 3) [m], each from the rest
         posture or from its row of ``q_start`` (m, n). A host batch, padded to its shape class

@@ -200,6 +200,18 @@ def _edge_distance(area_px, px):
     return jnp.sum((px[..., None, :] - a) * n, axis=-1)
 
 
+def outside_distance(area_px, px):
+    """Distance (...,) [px] of ``px`` (..., 2) from the counter-clockwise convex polygon
+    ``area_px`` (k, 2): 0 inside it, else to its nearest edge. Pure JAX."""
+    a = jnp.asarray(area_px, px.dtype)
+    e = jnp.roll(a, -1, axis=0) - a  # (k, 2) edges
+    d = px[..., None, :] - a  # (..., k, 2)
+    t = jnp.clip(jnp.sum(d * e, axis=-1) / jnp.sum(e * e, axis=-1), 0.0, 1.0)
+    gap = jnp.linalg.norm(d - t[..., None] * e, axis=-1).min(axis=-1)
+    inside = jnp.all(_edge_distance(a, px) >= 0.0, axis=-1)
+    return jnp.where(inside, 0.0, gap)
+
+
 def _on_screen(resolution_px, px):
     w, h = resolution_px
     x, y = px[..., 0], px[..., 1]

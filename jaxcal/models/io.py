@@ -86,7 +86,10 @@ def save_model(
     }
     if kind == "m4":
         header["m4"] = physics_header(
-            model.physics, int(model.touch_px.shape[0]), model.mlp.width_size
+            model.physics,
+            int(model.touch_px.shape[0]),
+            model.mlp.width_size,
+            0 if model.data is None else int(model.hull_px.shape[0]),
         )
     with atomic_write(path, "model file") as f:  # a failed write keeps the old file
         f.write(json.dumps(header).encode() + b"\n")

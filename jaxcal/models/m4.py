@@ -13,7 +13,9 @@ user already runs) turns into joints that land the real finger there:
    for nearby targets; where it does, the equation may have no exact root, and the best
    iterate's remaining miss (``miss_m``) counts in the predicted error;
 3. a residual ``r(px)`` (an MLP 2-32-3, tanh, trained with Optax on what the physics leaves on the
-   calibration touches, weight decay toward zero), blended by the physics' own uncertainty.
+   calibration touches, weight decay toward zero), blended by the physics' own uncertainty;
+4. the data-driven part ``D(px)``: an M3 (px -> C_S, no physics) trained on the same touches,
+   averaged with the physics' answer as the touches' held-out errors say.
 
 The blend follows the two error estimates. The physics alone errs with per-axis variance
 ``V_p = G C G' / 2 + s^2`` (``C`` the parameters' posterior covariance, ``G`` how the touch
@@ -26,9 +28,24 @@ knows less than the physics; the predicted variance ``w e^2 + (1 - w) V_p`` runs
 network's cross-validated error near the touches to the physics' own far from them, plus the
 squared miss of the inversion.
 
-``M4.__call__`` is pure JAX: jit, vmap and grad compose with it (the IK inside is the jitted
-:class:`jaxcal.kinematics.IKSolver` of the procedure's finger-down reach, without its host-side
-palm check; see :class:`Physics`).
+The mix: the physics' answer gets the weight ``b = V_x / (V_x + V)`` (``V`` the variance
+above), the data-driven part ``D`` the rest, with ``V_x = m^2 exp(h^2 / 2 l^2)``: ``h`` the
+distance outside the convex hull of the touches, 0 inside it, where a network interpolates
+between its touches as well as it does at them (it is outside, where it extrapolates, that it
+fails). ``m`` is set by the touches' own evidence:
+the weight ``b_0`` at the touches is the one of least held-out squared error of the mix over the
+5-fold cross-validation of both parts (closed form; in [0.001, 0.999]), and ``m`` the value that
+gives ``b_0`` at a touch. So what decides is the two parts' held-out errors on the calibration
+touches (and how they correlate) and the refinement's posterior: over the calibrated area
+their evidence sets the mix, beyond it the physics, which extrapolates, takes over. Where the
+physics is wrong in a way the touches show, its held-out errors grow and the mix moves to the
+data, never beyond it (``b >= 0``); where the data part adds nothing, ``b_0`` goes to 1.
+Averaging cannot err by more than the worse part at a point (the error's norm is convex). On
+the real NICO 2-s runs, each held out in turn, physics and residual alone scored 4.40 mm, M3
+4.49 and an even mix 4.23 (:mod:`jaxcal.experiments.sessions`). The predicted error
+``b sqrt(V) + (1 - b) e_d exp(h^2 / 4 l^2)`` (``e_d`` the data part's cross-validated
+per-axis error) bounds the mix's rms (Minkowski's inequality: the two parts' errors are not
+independent, both learnt from the same touches).
 """
 
 from __future__ import annotations
@@ -42,11 +59,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcal.errors import InvalidValueError
+from jaxcal.errors import InvalidValueError, check_choice
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.kinematics import IKSolver
-from jaxcal.kinematics.reach import PRESS_M, reach_for
-from jaxcal.models.inputs import check_px_shape
+from jaxcal.kinematics.reach import IK_METHODS, PRESS_M, reach_for
+from jaxcal.models.inputs import check_px_shape, outside_distance
+from jaxcal.models.m2_m3 import M3
+from jaxcal.models.m2_m3 import skeleton as net_skeleton
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel
 from jaxcal.robot.description import load_recorded
 
@@ -66,11 +85,13 @@ class Physics:
     and the press depth. Its methods are pure JAX functions of ``theta`` (the refined
     parameters, leaves of :class:`M4`).
 
-    The nominal IK is the solver the procedure's :class:`~jaxcal.kinematics.reach.FingerReach` runs
-    first; the procedure then checks on the host that the palm stays above the finger and, for
-    the few targets where it does not, solves again from other finger-down starts. That check
-    cannot run inside a jitted function, so for those targets M4's posture (and its target) can
-    differ from the procedure's; ``Physics.check_postures`` counts them on the host."""
+    The nominal IK is the solver ``ik`` of the procedure's
+    :class:`~jaxcal.kinematics.reach.FingerReach` (:data:`~jaxcal.kinematics.reach.IK_METHODS`,
+    the procedure's default first), the one whose targets the model's answers will be given
+    to: :meth:`nominal_q`. The procedure also checks on the host that the palm stays above the
+    finger and, for the few targets where it does not, solves again; that check cannot run
+    inside a jitted function, so for those targets M4's posture (and its target) can differ
+    from the procedure's."""
 
     def __init__(
         self,
@@ -78,7 +99,9 @@ class Physics:
         guess: ScreenFrame,
         press_m: float = PRESS_M,
         iterations: int = ITERATIONS,
+        ik: str = IK_METHODS[0],
     ):
+        check_choice("IK solver (ik)", ik, IK_METHODS)
         bad = [g for g in model.groups if g in HOST_GROUPS]
         if bad:
             raise InvalidValueError(
@@ -87,7 +110,8 @@ class Physics:
             )
         self.model, self.guess = model, guess
         self.press_m, self.iterations = float(press_m), int(iterations)
-        self.reach = reach_for(model.robot)
+        self.ik = ik
+        self.reach = reach_for(model.robot, ik=ik)
         s = self.reach.solver
         # the same solver without compaction: the same answer wherever the procedure's batched
         # solve converges, no answer depending on the rest of the batch, a third of the compile
@@ -98,6 +122,17 @@ class Physics:
             limits=(s.lower, s.upper),
             start_table=self.reach.start_table,
         )
+        self._posture = None if ik == "starts" else self.reach.posture_ik
+
+    def nominal_q(self, C):
+        """The joints (n, n_joints) the nominal IK gives for targets ``C`` (n, 3), pure JAX: the
+        ``"starts"`` solver, or the ``"posture"`` one (also for ``"posture+starts"``, whose
+        second try from the other solver's answer is a host step the jitted model cannot take:
+        there the two may differ, on the few targets where posture alone keeps no finger
+        down)."""
+        if self._posture is None:
+            return self.solver.solve(C).q
+        return self._posture.solve_implicit(C)
 
     def points(self, theta: dict, px):
         """Where the refined fingertip must be for touches at ``px`` (n, 2): (n, 3) [m]."""
@@ -112,7 +147,7 @@ class Physics:
 
     def tip(self, theta: dict, C):
         """(refined fingertip (n, 3), joints (n, n_joints)) when the nominal IK aims at ``C``."""
-        q = self.solver.solve(C).q
+        q = self.nominal_q(C)
         return self.model.fingertip(theta, q), q
 
     def invert(self, theta: dict, P, offset):
@@ -197,8 +232,11 @@ class M4(eqx.Module):
     over the fitted groups, in the refinement's flatten order), ``physics_mm`` (the per-axis rms
     of what the physics leaves on the calibration touches), the residual network with its input
     normalisation and output scale, ``touch_px`` (the calibration touches), ``offset_m`` (the
-    second Newton start), ``length_px`` and ``cv_mm``. Static: the :class:`Physics` (rebuilt
-    from the file's header on loading)."""
+    second Newton start), ``length_px``, ``cv_mm``, the data-driven part ``data`` (an M3; None
+    in files written before it: the physics' answer alone), its per-axis cross-validated error
+    ``data_mm``, the mix's ``mix_mm`` (the module docstring's ``m``) and ``hull_px`` (the
+    touches' convex hull, counter-clockwise). Static: the
+    :class:`Physics` (rebuilt from the file's header on loading)."""
 
     theta: dict
     cov: Float[Array, "p p"]
@@ -212,6 +250,10 @@ class M4(eqx.Module):
     length_px: Float[Array, ""]
     cv_mm: Float[Array, ""]
     physics: Physics = eqx.field(static=True)
+    data: M3 | None = None
+    data_mm: Float[Array, ""] | None = None
+    mix_mm: Float[Array, ""] | None = None
+    hull_px: Float[Array, "k 2"] | None = None
 
     def residual(self, px):
         """The residual network's correction (n, 3) [m] at pixels (n, 2)."""
@@ -239,17 +281,37 @@ class M4(eqx.Module):
         px = check_px_shape(px)
         lead = px.shape[:-1]
         flat = px.reshape(-1, 2).astype(self.in_mean.dtype)
+        out, var_mm2, w, _ = self._parts(flat)
+        if not return_std:
+            return out.reshape(*lead, 3)
+        std_m = jnp.sqrt(var_mm2) * 1e-3
+        return out.reshape(*lead, 3), std_m.reshape(lead), w.reshape(lead)
+
+    def physics_weight(self, px):
+        """The weight ``b`` (..., ) of the physics' answer against the data-driven part (1 where
+        the model has none)."""
+        px = check_px_shape(px)
+        return self._parts(px.reshape(-1, 2).astype(self.in_mean.dtype))[3].reshape(px.shape[:-1])
+
+    def _parts(self, flat):
+        """(C_S (n, 3), variance [mm^2] (n,), residual weight w (n,), physics weight b (n,))."""
         C, q, miss = self.physics.target(self.theta, flat, self.offset_m)
         Vp = self.physics_variance(jax.lax.stop_gradient(q))
         d2 = jnp.min(jnp.sum((flat[:, None, :] - self.touch_px[None]) ** 2, axis=-1), axis=1)
-        Vm = self.cv_mm**2 * jnp.expm1(jnp.minimum(d2 / (2.0 * self.length_px**2), 50.0))
+        spread = jnp.minimum(d2 / (2.0 * self.length_px**2), 50.0)
+        Vm = self.cv_mm**2 * jnp.expm1(spread)
         w = Vp / (Vp + Vm)
         out = C + w[:, None] * self.residual(flat)
-        if not return_std:
-            return out.reshape(*lead, 3)
-        var_mm2 = w * self.cv_mm**2 + (1 - w) * Vp + (jax.lax.stop_gradient(miss) * 1e3) ** 2 / 2
-        std_m = jnp.sqrt(var_mm2) * 1e-3
-        return out.reshape(*lead, 3), std_m.reshape(lead), w.reshape(lead)
+        var = w * self.cv_mm**2 + (1 - w) * Vp + (jax.lax.stop_gradient(miss) * 1e3) ** 2 / 2
+        if self.data is None:
+            return out, var, w, jnp.ones_like(w)
+        h = outside_distance(self.hull_px, flat)
+        beyond = jnp.minimum(h**2 / (2.0 * self.length_px**2), 50.0)
+        Vx = self.mix_mm**2 * jnp.exp(beyond)
+        b = Vx / (Vx + var)
+        mixed = b[:, None] * out + (1 - b[:, None]) * self.data.raw(flat)
+        bound = b * jnp.sqrt(var) + (1 - b) * self.data_mm * jnp.exp(beyond / 2)
+        return mixed, bound**2, w, b
 
     def __call__(self, px):
         return self.predict(px)
@@ -260,14 +322,18 @@ class M4(eqx.Module):
         return self.physics.model.screen_frame(self.theta)
 
 
-def physics_header(physics: Physics, n_touches: int, hidden: int) -> dict:
-    """What a model file records to rebuild the :class:`Physics` (``header['m4']``)."""
+def physics_header(physics: Physics, n_touches: int, hidden: int, n_hull: int = 0) -> dict:
+    """What a model file records to rebuild the :class:`Physics` (``header['m4']``) and whether
+    the model holds a data-driven part (``n_hull`` > 0: the vertices of its touches' hull)."""
     m = physics.model
     return {
+        "data_model": n_hull > 0,
+        "n_hull": int(n_hull),
         "groups": list(m.groups),
         "screen_guess": physics.guess.to_dict(),
         "settings": {k: getattr(m.settings, k) for k in ("noise_mm", "plane_weight", "robust")},
         "press_m": physics.press_m,
+        "ik": physics.ik,
         "iterations": physics.iterations,
         "n_touches": int(n_touches),
         "hidden": int(hidden),
@@ -280,7 +346,9 @@ def skeleton(header: dict, dtype) -> M4:
     guess = ScreenFrame.from_dict(h["screen_guess"])
     robot = load_recorded(header).model()
     model = TouchModel(robot, guess, groups=h["groups"], settings=ResidualSettings(**h["settings"]))
-    physics = Physics(model, guess, press_m=h["press_m"], iterations=h["iterations"])
+    # files written before the choice of IK inverted through the earlier solver
+    ik = h.get("ik", "starts")
+    physics = Physics(model, guess, press_m=h["press_m"], iterations=h["iterations"], ik=ik)
     theta = {g: jnp.zeros(s, dtype) for g, s in model.shapes.items()}
     p = sum(int(np.prod(model.shapes[g])) for g in model.groups)
     z = jnp.zeros((), dtype)
@@ -297,6 +365,10 @@ def skeleton(header: dict, dtype) -> M4:
         length_px=z,
         cv_mm=z,
         physics=physics,
+        data=net_skeleton("m3", dtype) if h.get("data_model") else None,
+        data_mm=z if h.get("data_model") else None,
+        mix_mm=z if h.get("data_model") else None,
+        hull_px=jnp.zeros((h["n_hull"], 2), dtype) if h.get("data_model") else None,
     )
 
 

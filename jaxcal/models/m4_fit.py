@@ -4,11 +4,20 @@
    as functions of the joint *goals* by default (M4 aims from goals: what a controller knows
    before the move), with its posterior covariance (:func:`jaxcal.refine.observe.observe`) and
    the scatter it leaves (:func:`jaxcal.refine.errormap.fit_scatter_mm`).
-2. The physics' target ``C_phys(px)`` at every touch (:meth:`M4Physics.invert`), and the residual
-   ``r = C_S - C_phys`` against the target that produced the touch.
+2. The physics' target ``C_phys(px)`` at every touch (:meth:`Physics.invert`, through the
+   nominal IK the targets will be given to), and the residual ``r = C_S - C_phys`` against the
+   target that produced the touch.
 3. The residual network: MLP 2-32-3 (tanh), full-batch Adam with decoupled weight decay toward
    zero (Optax ``adamw``), outputs in units of the residual's rms per axis; its error ``e`` from a
-   5-fold cross-validation (every fold in one vmapped, jitted run).
+   5-fold cross-validation (every fold in one vmapped, jitted run; :mod:`jaxcal.models.m4_parts`).
+4. The data-driven part: an M3 on the same touches, its error from its own 5-fold
+   cross-validation; the two parts' held-out errors on the touches set their mix there
+   (:mod:`jaxcal.models.m4`).
+
+Where the dataset does not record the IK its collection aimed with (the real NICO data: its
+targets went to PyBullet's IK), steps 2-4 run for each of jaxcal's two jitted IK solvers and the
+one of least held-out error of the whole model on the touches is kept (the refinement and the
+data-driven part do not depend on it and run once).
 """
 
 from __future__ import annotations
@@ -17,19 +26,18 @@ import dataclasses
 import functools
 import json
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from scipy.spatial import cKDTree
 
 from jaxcal.data.dataset import CalibrationDataset
-from jaxcal.errors import InvalidValueError, require_float64
+from jaxcal.errors import InvalidValueError, check_choice, require_float64
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.kinematics.reach import PRESS_M
-from jaxcal.models.m4 import HIDDEN, M4, Physics, residual_mlp
-from jaxcal.models.train import fold_of
+from jaxcal.kinematics.reach import IK_METHODS, PRESS_M
+from jaxcal.models.inputs import InputDomain
+from jaxcal.models.m4 import M4, Physics
+from jaxcal.models.m4_parts import ResidualConfig, data_part, fit_residual, mix_of
 from jaxcal.refine.data import screen_guess_of, touches_of, usable_rows
 from jaxcal.refine.errormap import fit_scatter_mm
 from jaxcal.refine.groups import DEFAULT_GROUPS
@@ -39,64 +47,11 @@ from jaxcal.refine.observe import observe
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel
 from jaxcal.robot.description import RobotDescription, load_recorded
 
+__all__ = ["M4_GROUPS", "ResidualConfig", "fit_m4", "m4_groups"]
 
-@dataclasses.dataclass(frozen=True)
-class ResidualConfig:
-    """The residual network (2 -> ``hidden`` -> 3, tanh) and its training: ``steps`` full-batch
-    Adam steps at ``lr`` with
-    decoupled weight decay (toward zero), the decay chosen among ``weight_decays`` by a
-    ``folds``-fold cross-validation (all of it one vmapped run)."""
-
-    steps: int = 1000
-    lr: float = 3e-3
-    weight_decays: tuple[float, ...] = (0.01, 0.1, 1.0, 10.0)
-    folds: int = 5
-    hidden: int = HIDDEN
-
-    def __post_init__(self):
-        bad_wd = not self.weight_decays or min(self.weight_decays) < 0
-        if self.steps < 1 or self.folds < 2 or self.lr <= 0 or bad_wd:
-            raise InvalidValueError(
-                f"ResidualConfig: steps >= 1, folds >= 2, lr > 0, weight_decay >= 0; got {self}"
-            )
-
-
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def _train(cfg: ResidualConfig, keys, Xn, Yn, masks, decays):
-    """One residual network per task: keys (T, 2), inputs Xn (n, 2), outputs Yn (n, 3) (both
-    normalised), masks (T, n) of the rows each task trains on, decays (T,) its weight decay.
-    Returns the stacked networks' parameters and each task's loss per step (T, steps): a
-    full-batch step is one epoch over its rows."""
-    dtype = Xn.dtype
-    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), dtype, cfg.hidden), eqx.is_array)[1]
-
-    def task(key, mask, decay):
-        opt = optax.adamw(cfg.lr, weight_decay=decay)
-        params = eqx.partition(residual_mlp(key, dtype, cfg.hidden), eqx.is_array)[0]
-        # start from zero output: the last layer's weights and bias at zero (the physics alone)
-        params = eqx.tree_at(
-            lambda p: (p.layers[-1].weight, p.layers[-1].bias),
-            params,
-            replace_fn=jnp.zeros_like,
-        )
-
-        def loss(p):
-            pred = jax.vmap(eqx.combine(p, static))(Xn)
-            return jnp.sum(mask[:, None] * (pred - Yn) ** 2) / jnp.maximum(mask.sum(), 1.0)
-
-        def step(carry, _):
-            p, s = carry
-            value, g = eqx.filter_value_and_grad(loss)(p)
-            u, s = opt.update(g, s, p)
-            return (eqx.apply_updates(p, u), s), value
-
-        (params, _), history = jax.lax.scan(
-            step, (params, opt.init(params)), None, length=cfg.steps
-        )
-        return params, history
-
-    return jax.vmap(task)(keys, masks, decays)
-
+#: the IK solvers tried where the dataset does not say which one its targets went to (the third,
+#: posture+starts, is posture inside a jitted model)
+TRIED_IKS = ("posture", "starts")
 
 #: the physics (and its compiled inversion) per model structure in this process: refits of the
 #: same structure (cross-validation folds, repeated collections) reuse them
@@ -126,14 +81,15 @@ def _robot(description: RobotDescription):
     return description.model()
 
 
-def _physics(model: TouchModel, guess: ScreenFrame, press_m: float):
+def _physics(model: TouchModel, guess: ScreenFrame, press_m: float, ik: str):
     key = (
         model.groups,
         json.dumps(guess.to_dict(), sort_keys=True),
         float(press_m),
+        ik,
     )  # the residual settings (touch noise) do not change the physics
     if key not in _PHYSICS:
-        physics = Physics(model, guess, press_m=press_m)
+        physics = Physics(model, guess, press_m=press_m, ik=ik)
         _PHYSICS[key] = (physics, jax.jit(physics.invert))
     return _PHYSICS[key]
 
@@ -154,11 +110,12 @@ def fit_m4(
     joints: str = "goal",
     seed: int = 0,
     press_m: float = PRESS_M,
-    cfg: ResidualConfig = ResidualConfig(),
+    cfg: ResidualConfig | None = None,
     print_fn=None,
     curves: dict | None = None,
     progress=None,
     iterations: IterationLog | None = None,
+    ik: str | None = None,
 ) -> tuple[M4, dict]:
     """(the M4 model, a report) from a calibration dataset with read-back joints (a jaxcal
     collection, or the real NICO 2-s runs through :func:`jaxcal.data.dataset.from_nico`).
@@ -170,14 +127,21 @@ def fit_m4(
     :class:`~jaxcal.runs.refine_job.IterationLog` that gets every refinement iteration (to record
     them). With either, the refinement's second fit is driven step by step
     (:meth:`~jaxcal.refine.solve.Refinement.iterate`, the same fit: its parameters agree with
-    the one-call fit's to 1e-6, tests/refine/test_refine_job.py)."""
+    the one-call fit's to 1e-6, tests/refine/test_refine_job.py). ``ik``: the nominal IK the
+    model's targets will be given to (:data:`~jaxcal.kinematics.reach.IK_METHODS`; default the
+    one the dataset's collection aimed with; where it records none, the better of
+    :data:`TRIED_IKS` on the touches, see the module docstring)."""
     require_float64("fitting m4 (its refinement)")
+    cfg = cfg or ResidualConfig()
     rows = _rows(ds) & usable_rows(ds)
     if rows.sum() < 10:
         raise InvalidValueError(
             f"m4 needs >= 10 touches with pixels, targets and read-back joints; these data have "
             f"{int(rows.sum())}"
         )
+    ik = ik or ds.meta.get("config", {}).get("ik")
+    if ik is not None:
+        check_choice("IK solver (ik)", ik, IK_METHODS)
     robot = _robot(load_recorded(ds.meta))
     guess = screen_guess_of(ds)
     groups = m4_groups(joints, groups)
@@ -187,108 +151,105 @@ def fit_m4(
     ref, fit = fit_with_noise(robot, guess, groups, data, ResidualSettings(), iterations)
     theta = {g: jnp.asarray(v) for g, v in fit.theta.items()}
     obs = observe(ref, theta, data)
-    scatter = fit_scatter_mm(ref, theta, data)
-    physics, invert = _physics(ref.model, guess, press_m)
-
-    px = jnp.asarray(ds.c_r[rows], jnp.float64)
+    px = np.asarray(ds.c_r[rows], np.float64)
     target = np.asarray(ds.c_s[rows], float)
-    P = physics.points(theta, px)
-    C0, _, miss0, _ = invert(theta, P, jnp.zeros(3))
-    settled = np.asarray(miss0) < 1e-4
-    offset = np.median(np.asarray(C0 - P)[settled], axis=0) if settled.any() else np.zeros(3)
-    C, _, miss, _ = invert(theta, P, jnp.asarray(offset))
-    r = target - np.asarray(C)
-
-    n = len(r)
-    in_mean, in_std = np.asarray(px).mean(0), np.maximum(np.asarray(px).std(0), 1.0)
-    out_scale = np.maximum(np.sqrt((r**2).mean(0)), 1e-4)
-    Xn = (np.asarray(px) - in_mean) / in_std
-    Yn = r / out_scale
-    folds = fold_of(n, cfg.folds, seed)
-    wds = np.asarray(cfg.weight_decays, float)
-    one = [folds != f for f in range(cfg.folds)] + [np.ones(n, bool)]  # the folds, then all
-    masks = np.array([m for _ in wds for m in one], float)
-    decays = np.repeat(wds, len(one))
-    keys = jax.random.split(jax.random.PRNGKey(seed), len(masks))
-    tasks = f"residual network ({len(wds)} decays x {len(one)})"
-    if progress is not None:
-        progress(tasks, 0, 1)
-    params, history = _train(
-        cfg, keys, jnp.asarray(Xn), jnp.asarray(Yn), jnp.asarray(masks), decays
-    )
-    if progress is not None:
-        jax.block_until_ready(params)  # JAX dispatches ahead: done once it has run
-        progress(tasks, 1, 1)
-    static = eqx.partition(residual_mlp(jax.random.PRNGKey(0), px.dtype, cfg.hidden), eqx.is_array)[
-        1
-    ]
-
-    def net(k):
-        return eqx.combine(jax.tree.map(lambda a: a[k], params), static)
-
-    cv_err = []
-    for i in range(len(wds)):
-        held = np.zeros_like(r)
-        for f in range(cfg.folds):
-            sel = folds == f
-            k = i * len(one) + f
-            held[sel] = np.asarray(jax.vmap(net(k))(jnp.asarray(Xn[sel]))) * out_scale
-        cv_err.append(r[:, :2] - held[:, :2])
-    scores = [float(np.linalg.norm(e, axis=1).mean()) for e in cv_err]
-    best = int(np.argmin(scores))
-    cv_xy = cv_err[best]
-    final = net(best * len(one) + cfg.folds)
+    tree = cKDTree(px)
+    length_px = float(np.median(tree.query(px, k=2)[0][:, 1]))
+    shared = {
+        "theta": theta,
+        "cov": jnp.asarray(obs.covariance),
+        "touch_px": jnp.asarray(px),
+        "length_px": jnp.asarray(length_px),
+    }
+    if cfg.data_model:
+        dpart = data_part(px, target, seed)
+        shared.update(
+            data=dpart["model"],
+            data_mm=jnp.asarray(dpart["cv_mm"]),
+            hull_px=jnp.asarray(InputDomain.from_touches(px, (1, 1)).area_px),
+        )
+    tried = {}
+    for k in [ik] if ik is not None else TRIED_IKS:
+        physics, invert = _physics(ref.model, guess, press_m, k)
+        curve = {} if curves is not None else None
+        one = _aimed(physics, invert, shared, px, target, cfg, seed, progress, curve)
+        if cfg.data_model:
+            one[1].update(mix_of(dpart, one[2]["cv_xy"], one[2]["cv_mm"]))
+        tried[k] = (*one, curve)
+    score = "mixed_cv_xy_error_mm" if cfg.data_model else "residual_cv_xy_error_mm"
+    chosen = min(tried, key=lambda k: tried[k][1][score])
+    parts, report, res, curve = tried[chosen]
     if curves is not None:
-        chosen = np.asarray(history)[best * len(one) : (best + 1) * len(one)]
-        curves.update({f"fold {f + 1}": h for f, h in enumerate(chosen[:-1])})
-        curves["all rows"] = chosen[-1]
-    cv_mm = float(np.sqrt((cv_xy**2).mean()) * 1e3)  # per-axis rms
-    tree = cKDTree(np.asarray(px))
-    d, _ = tree.query(np.asarray(px), k=2)
-    length_px = float(np.median(d[:, 1]))
-
+        curves.update(curve)
     model = M4(
-        theta=theta,
-        cov=jnp.asarray(obs.covariance),
-        physics_mm=jnp.asarray(float(np.sqrt((r[:, :2] ** 2).mean())) * 1e3),
-        mlp=final,
-        in_mean=jnp.asarray(in_mean),
-        in_std=jnp.asarray(in_std),
-        out_scale=jnp.asarray(out_scale),
-        touch_px=px,
-        offset_m=jnp.asarray(offset),
-        length_px=jnp.asarray(length_px),
-        cv_mm=jnp.asarray(cv_mm),
-        physics=physics,
+        **shared,
+        **parts,
+        mix_mm=jnp.asarray(report["mix_mm"]) if cfg.data_model else None,
     )
-    phys_xy = np.linalg.norm(r[:, :2], axis=1) * 1e3
     report = {
         "kind": "m4",
-        "n_train": int(n),
+        "n_train": int(len(px)),
+        "ik": chosen,
+        "ik_tried": {k: t[1][score] for k, t in tried.items()} if ik is None else None,
         "refinement": {
             "groups": list(ref.model.groups),
             "joints": joints,
             "converged": bool(fit.converged),
             "steps": int(fit.steps),
             "noise_mm": ref.model.settings.noise_mm,
-            "scatter_mm": scatter,
+            "scatter_mm": fit_scatter_mm(ref, theta, data),
             "condition_number": obs.condition_number,
         },
-        "physics_xy_error_mm": float(phys_xy.mean()),
-        "physics_unsettled": int((np.asarray(miss) > 1e-3).sum()),
-        "residual_cv_xy_error_mm": float(np.linalg.norm(cv_xy, axis=1).mean() * 1e3),
-        "residual_cv_mm_per_axis": cv_mm,
+        **report,
         "length_px": length_px,
-        "offset_mm": (np.asarray(offset) * 1e3).tolist(),
-        "weight_decay": float(wds[best]),
+        "weight_decay": res["decay"],
         "residual_cv_xy_error_mm_per_decay": dict(
-            zip([f"{w:g}" for w in wds], [x * 1e3 for x in scores], strict=True)
+            zip(
+                [f"{w:g}" for w in cfg.weight_decays], [x * 1e3 for x in res["scores"]], strict=True
+            )
         ),
         "hyper": {**dataclasses.asdict(cfg), "activation": "tanh"},
     }
     if print_fn:
         print_fn(
-            f"m4: physics {report['physics_xy_error_mm']:.2f} mm on its touches, residual "
-            f"cross-validated {report['residual_cv_xy_error_mm']:.2f} mm"
+            f"m4 (through the {chosen} IK): physics {report['physics_xy_error_mm']:.2f} mm on "
+            f"its touches, residual cross-validated {report['residual_cv_xy_error_mm']:.2f} mm"
+            + (
+                f", data-driven part {report['data_cv_xy_error_mm']:.2f} mm, mixed "
+                f"{report['mixed_cv_xy_error_mm']:.2f} mm"
+                if cfg.data_model
+                else ""
+            )
         )
     return model, report
+
+
+def _aimed(physics, invert, shared, px, target, cfg, seed, progress, curves):
+    """(M4's IK-dependent leaves, their report, the residual's fit): the physics' targets at the
+    touches through ``physics``'s nominal IK, and the residual network on what they leave."""
+    theta = shared["theta"]
+    P = physics.points(theta, jnp.asarray(px))
+    C0, _, miss0, _ = invert(theta, P, jnp.zeros(3))
+    settled = np.asarray(miss0) < 1e-4
+    offset = np.median(np.asarray(C0 - P)[settled], axis=0) if settled.any() else np.zeros(3)
+    C, _, miss, _ = invert(theta, P, jnp.asarray(offset))
+    r = target - np.asarray(C)
+    res = fit_residual(cfg, px, r, seed, progress, curves)
+    parts = {
+        "physics_mm": jnp.asarray(float(np.sqrt((r[:, :2] ** 2).mean())) * 1e3),
+        "mlp": res["net"],
+        "in_mean": jnp.asarray(res["in_mean"]),
+        "in_std": jnp.asarray(res["in_std"]),
+        "out_scale": jnp.asarray(res["out_scale"]),
+        "offset_m": jnp.asarray(offset),
+        "cv_mm": jnp.asarray(res["cv_mm"]),
+        "physics": physics,
+    }
+    report = {
+        "physics_xy_error_mm": float((np.linalg.norm(r[:, :2], axis=1) * 1e3).mean()),
+        "physics_unsettled": int((np.asarray(miss) > 1e-3).sum()),
+        "residual_cv_xy_error_mm": float(np.linalg.norm(res["cv_xy"], axis=1).mean() * 1e3),
+        "residual_cv_mm_per_axis": res["cv_mm"],
+        "offset_mm": (np.asarray(offset) * 1e3).tolist(),
+    }
+    return parts, report, res

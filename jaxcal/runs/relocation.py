@@ -15,7 +15,13 @@ from jaxcal.data.dataset import CalibrationDataset
 from jaxcal.data.nico2d import load_2s_runs, load_xy_runs
 from jaxcal.errors import InvalidValueError, JaxcalError, ShapeError
 from jaxcal.models.io import load_predictor
-from jaxcal.models.relocate import MIN_TOUCHES, WHY_THREE, fit_relocation, spanning_touches
+from jaxcal.models.relocate_fit import (
+    MIN_TOUCHES,
+    STRETCH_SD,
+    WHY_THREE,
+    fit_relocation,
+    spanning_touches,
+)
 from jaxcal.runs.folder import RunFolder
 
 
@@ -96,12 +102,24 @@ def _rows(touches, px) -> np.ndarray:
     return rows
 
 
-def relocate_model(model_path, px, targets, out_path, *, height=False, touches=None) -> dict:
+def relocate_model(
+    model_path,
+    px,
+    targets,
+    out_path,
+    *,
+    height=False,
+    touches=None,
+    transform: str = "rigid",
+    n_touches: int = MIN_TOUCHES,
+    stretch_sd: float | None = STRETCH_SD,
+) -> dict:
     """Fit the relocation of the model in ``model_path`` to touches ``px`` (n, 2) [px] of the
     moved screen and their ``targets`` (n, 2|3) [m], and write ``out_path``: a copy of the model
-    file whose header records it. ``touches``: the rows to fit (default :func:`spanning_touches`,
-    three). A file already relocated is relocated again from its relocated predictor, and the
-    copy records the composition (``new.then(old)``). Returns the fit's report (see
+    file whose header records it. ``touches``: the rows to fit (default the ``n_touches`` of
+    :func:`spanning_touches`); ``transform`` and ``stretch_sd`` as :func:`fit_relocation`'s.
+    A file already relocated is relocated again from its relocated predictor, and the copy
+    records the composition (``new.then(old)``). Returns the fit's report (see
     :func:`fit_relocation`) with ``rows``, ``relocation`` (this fit) and ``composed`` (the
     file's); refuses to write a fit that did not converge."""
     model_path, out_path = Path(model_path), Path(out_path)
@@ -111,8 +129,10 @@ def relocate_model(model_path, px, targets, out_path, *, height=False, touches=N
     px, t = np.asarray(px, dtype=float), np.asarray(targets, dtype=float)
     if px.ndim != 2 or px.shape[1] != 2 or t.ndim != 2 or len(t) != len(px):
         raise ShapeError(f"px (n, 2) and targets (n, 2|3) expected; got {px.shape}, {t.shape}")
-    rows = spanning_touches(px) if touches is None else _rows(touches, px)
-    reloc, report = fit_relocation(predict, px[rows], t[rows], height=height)
+    rows = spanning_touches(px, n_touches) if touches is None else _rows(touches, px)
+    reloc, report = fit_relocation(
+        predict, px[rows], t[rows], transform=transform, height=height, stretch_sd=stretch_sd
+    )
     if not report["converged"]:
         raise InvalidValueError(
             f"the relocation fit did not converge in {report['steps']} steps on rows "
@@ -121,7 +141,8 @@ def relocate_model(model_path, px, targets, out_path, *, height=False, touches=N
     old = predict.relocation
     composed = reloc if old is None else reloc.then(old)
     report.update(rows=rows.tolist(), relocation=reloc.to_dict(), composed=composed.to_dict())
-    keep = ("rows", "n_touches", "height", "angle_deg", "shift_px", "dz_mm", "residual_mm")
+    keep = ("rows", "n_touches", "transform", "height", "angle_deg", "shift_px", "stretch")
+    keep += ("dz_mm", "residual_mm")
     fits = [*predict.header.get("relocation_fits", []), {k: report[k] for k in keep}]
     header = {**predict.header, "relocation": composed.to_dict(), "relocation_fits": fits}
     raw = model_path.read_bytes()

@@ -397,6 +397,17 @@ REFINE_ROWS = [
 ]
 
 
+def relocate_curve(start: float, goal: dict) -> dict:
+    """``relocation_curve``: each transform's mean falling by 0.2 mm per touch count."""
+    ks = [3, 4, 6, 10, 15, 20]
+    kinds = ("rigid", "similarity", "affine", "session_affine")
+    curve = {
+        t: {str(k): {"mean_mm": start + i - 0.2 * j, "sessions_mm": []} for j, k in enumerate(ks)}
+        for i, t in enumerate(kinds)
+    }
+    return {"touches": ks, "curve": curve, "touches_for_goal": goal}
+
+
 def relocate_means(relocated, none, rigid3, affine, all_rows, best) -> dict:
     """``summarise`` of ``relocate``: the session means of every figure."""
     means = {
@@ -427,16 +438,30 @@ RELOCATE = record(
     goal_met=False,
     height="not fitted: the 1-s and 3-s sessions record no target z",
     sessions=[{"name": s, "n": 24, "relocated_mm": 12.0} for s in SESSIONS],
-    kinds={"m3": {**relocate_means(12.2, 30.7, 12.4, 7.4, 10.6, 10.4), "sessions": []}},
+    kinds={
+        "m3": {
+            **relocate_means(12.2, 30.7, 12.4, 7.4, 10.6, 10.4),
+            "sessions": [],
+            "curve": relocate_curve(10.2, {"affine": 18, "session_affine": None}),
+        }
+    },
+    curve=relocate_curve(10.0, {"rigid": None, "affine": 15, "session_affine": 18}),
     wall_s=439.0,
 )
 RELOCATE_ROWS = [
     ("re-located from 3 touches", "M4: 12.5, M3: 12.2 mm (goal <= 8 mm: not met)"),
     ("no re-location", "M4: 31.9, M3: 30.7 mm"),
-    ("rigid 2-D from 3 touches", "M4: 11.9, M3: 12.4 mm"),
     ("session affine (floor)", "M4: 7.4, M3: 7.4 mm"),
-    ("rigid, all rows (in sample)", "M4: 10.5, M3: 10.6 mm"),
-    ("best triple (hindsight)", "M4: 10.3, M3: 10.4 mm"),
+    ("rigid, 3 / 6 / 10 / 20 touches", "M4: 10 / 9.6 / 9.4 / 9, M3: 10.2 / 9.8 / 9.6 / 9.2 mm"),
+    (
+        "affine (prior), 3 / 6 / 10 / 20 touches",
+        "M4: 12 / 11.6 / 11.4 / 11, M3: 12.2 / 11.8 / 11.6 / 11.2 mm",
+    ),
+    (
+        "session's own affine, 3 / 6 / 10 / 20 touches",
+        "M4: 13 / 12.6 / 12.4 / 12, M3: 13.2 / 12.8 / 12.6 / 12.2 mm",
+    ),
+    ("touches for the goal", "M4: 15 (affine), M3: 18 (affine) (of 3-20)"),
     ("sessions", "9 (wall 439 s)"),
 ]
 
@@ -757,10 +782,11 @@ PARTIAL = {
         [
             ("re-located from 3 touches", "M4: 12.5 mm (goal <= 8 mm: not met)"),
             ("no re-location", "M4: 31.9 mm"),
-            ("rigid 2-D from 3 touches", "M4: 11.9 mm"),
             ("session affine (floor)", "M4: 7.4 mm"),
-            ("rigid, all rows (in sample)", "M4: 10.5 mm"),
-            ("best triple (hindsight)", "M4: 10.3 mm"),
+            ("rigid, 3 / 6 / 10 / 20 touches", "M4: 10 / 9.6 / 9.4 / 9 mm"),
+            ("affine (prior), 3 / 6 / 10 / 20 touches", "M4: 12 / 11.6 / 11.4 / 11 mm"),
+            ("session's own affine, 3 / 6 / 10 / 20 touches", "M4: 13 / 12.6 / 12.4 / 12 mm"),
+            ("touches for the goal", "M4: 15 (affine) (of 3-20)"),
             ("sessions", "9 (wall 439 s)"),
         ],
     ),

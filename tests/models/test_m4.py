@@ -2,6 +2,8 @@
 whole model from synthetic touches (where its targets land on the true robot, its predicted
 error, its file round trip, inside the user's jit/vmap/grad), and bad input."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -45,8 +47,10 @@ def test_physics_targets_land_the_refined_finger_on_the_point(elbow):
     glass = GlassTargets(physics.model.screen_frame(theta), physics.model.pad_radius_m, 0.006)
     np.testing.assert_allclose(P, glass(PX), atol=1e-12)
     C, q, miss = jax.jit(physics.target)(theta, jnp.asarray(PX), jnp.zeros(3))
-    # the nominal IK the user runs, on the returned targets, puts the refined fingertip on P
-    q_user = physics.solver.solve(C).q
+    # the nominal IK the user runs (the procedure's, on the host), on the returned targets,
+    # puts the refined fingertip on P
+    assert physics.ik == "posture"
+    q_user, _ = physics.reach.solve_glass(np.asarray(C))
     np.testing.assert_allclose(q_user, q, atol=1e-9)
     tip = np.asarray(physics.model.fingertip(theta, q_user))
     np.testing.assert_allclose(tip, P, atol=2e-5)
@@ -121,13 +125,15 @@ def fitted(robot):
     truth = truth_theta(model, seed=4)
     ds = _procedure_touches(model, guess, truth, 30, 5)
     # the refinement's groups (what the truth draws) rather than M4's default, which adds the
-    # gains and links (tests/experiments/test_m4_experiment.py runs that on the twin): a smaller
-    # compile
+    # gains and links, and the earlier IK (whose inversion compiles in a third of the time): the
+    # default posture IK's inversion is tested above (its targets, its derivative) and end to
+    # end on the twin (tests/experiments/test_m4_experiment.py)
     m4, report = fit_m4(
         ds,
         groups=DEFAULT_GROUPS,
         press_m=0.0,
         cfg=ResidualConfig(steps=300, weight_decays=(1.0, 10.0)),
+        ik="starts",
     )
     return model, truth, ds, m4, report
 
@@ -140,28 +146,41 @@ def test_m4_targets_land_on_the_true_robot(fitted):
     assert report["physics_xy_error_mm"] < 1.0
     px = np.asarray(ds.c_r[:3]) + 40.0  # new pixels amid the touches
     c = jax.jit(lambda p: m4(p))(jnp.asarray(px))
-    q = m4.physics.solver.solve(c).q
+    q = m4.physics.nominal_q(c)
     frame = model.screen_frame(truth)
     landed, _ = model.predict(truth, q)
     err_mm = np.linalg.norm((np.asarray(landed) - px) * frame.pitch_mm, axis=1)
     assert err_mm.max() < 1.0, err_mm
     # without correction (the wanted point handed to the nominal IK) it misses by much more
-    q0 = m4.physics.solver.solve(jnp.asarray(frame.to_sim(px))).q
+    q0 = m4.physics.nominal_q(jnp.asarray(frame.to_sim(px)))
     raw, _ = model.predict(truth, q0)
     assert np.linalg.norm((np.asarray(raw) - px) * frame.pitch_mm, axis=1).min() > 3.0
 
 
 def test_m4_predicted_error_and_blend(fitted):
-    _, _, ds, m4, _ = fitted
+    _, _, ds, m4, report = fitted
     near = jnp.asarray(ds.c_r[:3])
     far = jnp.asarray([[40.0, 40.0], [1880.0, 1040.0]])  # corners, far from every touch
-    _, std_near, w_near = jax.jit(lambda p: m4.predict(p, return_std=True))(near)
+    out_near, std_near, w_near = jax.jit(lambda p: m4.predict(p, return_std=True))(near)
     _, std_far, w_far = jax.jit(lambda p: m4.predict(p, return_std=True))(far)
     assert np.all(np.asarray(std_near) > 0) and np.all(np.asarray(std_far) > np.max(std_near))
-    # at a calibration touch the residual counts fully and the error is its cross-validated one
+    # at a calibration touch the residual counts fully; the physics' answer and the data-driven
+    # part mix as their held-out errors there say, and the predicted error bounds the mix's
     np.testing.assert_allclose(w_near, 1.0, atol=1e-9)
-    np.testing.assert_allclose(std_near, float(m4.cv_mm) * 1e-3, rtol=0.05)
-    assert np.all(np.asarray(w_far) < 0.01)  # far from them, the physics alone
+    b = np.asarray(m4.physics_weight(near))
+    np.testing.assert_allclose(b, report["physics_weight_at_touches"], rtol=0.02)
+    bound = b * float(m4.cv_mm) + (1 - b) * float(m4.data_mm)
+    np.testing.assert_allclose(std_near, bound * 1e-3, rtol=0.05)
+    alone = dataclasses.replace(m4, data=None, data_mm=None)
+    want = b[:, None] * np.asarray(alone(near)) + (1 - b[:, None]) * np.asarray(m4.data(near))
+    np.testing.assert_allclose(np.asarray(out_near), want, atol=1e-12)
+    # far from them, the physics alone: no residual, no data-driven part
+    assert np.all(np.asarray(w_far) < 0.01)
+    assert np.all(np.asarray(m4.physics_weight(far)) > 0.99)
+    # the physics is near exact on these synthetic touches: the mix leans on it, and the mix's
+    # weight at the touches leans on the better part
+    assert report["physics_weight_at_touches"] > 0.5
+    assert report["residual_cv_xy_error_mm"] < report["data_cv_xy_error_mm"]
 
 
 def test_m4_file_round_trip_composes_in_user_jit_vmap_grad(fitted, tmp_path):

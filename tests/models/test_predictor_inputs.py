@@ -135,3 +135,27 @@ def test_domain_mask_equals_an_independent_point_in_hull_test():
     np.testing.assert_array_equal(np.asarray(back.contains(query)), ours)
     with pytest.raises(jaxcal.InvalidValueError, match="span no area"):
         InputDomain.from_touches(np.c_[np.arange(5.0), np.arange(5.0)], RES)
+
+
+def test_the_distance_outside_the_area_equals_an_independent_one():
+    """Against an independent computation: the distance to the hull as a polygon (scipy's
+    Delaunay for inside, every edge's segment distance by hand in numpy) on random points."""
+    from jaxcal.models.inputs import outside_distance
+
+    rng = np.random.default_rng(4)
+    area = InputDomain.from_touches(rng.normal([960, 540], [300, 150], (80, 2)), RES).area_px
+    query = rng.uniform([-300, -300], [2200, 1400], (3000, 2))
+    a, b = area, np.roll(area, -1, axis=0)
+    d = query[:, None] - a[None]
+    e = b - a
+    t = np.clip(np.einsum("qki,ki->qk", d, e) / np.einsum("ki,ki->k", e, e), 0, 1)
+    seg = np.linalg.norm(d - t[..., None] * e[None], axis=-1).min(axis=1)
+    inside = Delaunay(area).find_simplex(query) >= 0
+    want = np.where(inside, 0.0, seg)
+    got = np.asarray(jax.jit(outside_distance)(jnp.asarray(area), jnp.asarray(query)))
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    assert 0.1 < inside.mean() < 0.8 and want.max() > 300
+    # a known answer: 10 px straight out of an axis-aligned square's edge, 0 at its centre
+    square = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]])
+    pts = jnp.array([[50.0, 50.0], [110.0, 50.0], [103.0, 104.0]])
+    np.testing.assert_allclose(np.asarray(outside_distance(square, pts)), [0.0, 10.0, 5.0])

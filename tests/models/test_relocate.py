@@ -16,7 +16,8 @@ from jaxcal.geometry.heights import HeightGrid
 from jaxcal.models import M1
 from jaxcal.models.inputs import InputDomain
 from jaxcal.models.io import load_predictor, save_model
-from jaxcal.models.relocate import Relocation, fit_relocation, relocated, spanning_touches
+from jaxcal.models.relocate import Relocation, relocated
+from jaxcal.models.relocate_fit import fit_relocation, spanning_touches
 from jaxcal.runs.relocation import read_session, relocate_model
 
 RES = (1920, 1080)
@@ -132,6 +133,95 @@ def test_too_few_or_bad_touches_are_clear_errors():
     bad[1, 0] = np.nan
     with pytest.raises(InvalidValueError, match=r"touches \[1\]"):
         fit_relocation(curved, bad, t)
+
+
+# an affine move: turned, stretched 12 % along one direction and shrunk 5 % across it
+STRETCH = np.array([[1.09, 0.06], [0.06, 0.98]])
+AFFINE = Relocation(0.12, np.array([140.0, -85.0]), np.array([960.0, 540.0]), 0.0, STRETCH)
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_an_affine_move_is_recovered_exactly_without_a_prior(n):
+    px = _touches(n, 21)
+    targets = np.asarray(curved(AFFINE.apply_px(px)))
+    fit, report = fit_relocation(curved, px, targets, transform="affine", stretch_sd=None)
+    assert report["converged"] and max(report["residual_mm"]) < 1e-6
+    _same_map(fit, AFFINE, atol=1e-5)
+    np.testing.assert_allclose(fit.stretch, STRETCH, atol=1e-8)
+    assert abs(report["scale"] - np.sqrt(np.linalg.det(STRETCH))) < 1e-9
+    # a similarity takes a uniform scale exactly, and only that
+    similar = Relocation(0.12, [140.0, -85.0], [960.0, 540.0], 0.0, 1.07 * np.eye(2))
+    fit, report = fit_relocation(
+        curved,
+        px,
+        np.asarray(curved(similar.apply_px(px))),
+        transform="similarity",
+        stretch_sd=None,
+    )
+    assert max(report["residual_mm"]) < 1e-6 and abs(fit.scale - 1.07) < 1e-8
+
+
+def test_the_stretch_prior_is_the_map_estimate_of_an_independent_least_squares():
+    """The fit with a prior against scipy's least squares of the same objective written here
+    from its definition (misses in mm, each entry of S - I weighed by miss_sd / stretch_sd);
+    a very tight prior gives the rigid fit, none gives the exact one."""
+    from scipy.optimize import least_squares
+
+    px = _touches(4, 22)
+    targets = np.asarray(curved(AFFINE.apply_px(px)))
+    centre = px.mean(0)
+
+    def objective(y, sd, miss):
+        c, s = np.cos(y[0]), np.sin(y[0])
+        L = np.array([[c, -s], [s, c]]) @ (np.eye(2) + [[y[3], y[4]], [y[4], y[5]]])
+        out = np.asarray(curved((px - centre) @ L.T + centre + y[1:3]))
+        misses = ((out[:, :2] - targets[:, :2]) * 1e3).ravel()
+        return np.r_[misses, np.array([y[3], y[4], y[4], y[5]]) * miss / sd]
+
+    for sd, miss in ((0.05, 5.0), (0.3, 2.0)):
+        want = least_squares(objective, np.zeros(6), args=(sd, miss), xtol=1e-14, ftol=1e-14).x
+        fit, _ = fit_relocation(
+            curved, px, targets, transform="affine", stretch_sd=sd, miss_sd_mm=miss
+        )
+        np.testing.assert_allclose(
+            fit.stretch, np.eye(2) + [[want[3], want[4]], [want[4], want[5]]], atol=1e-6
+        )
+        assert abs(fit.angle_rad - want[0]) < 1e-7
+    tight, _ = fit_relocation(curved, px, targets, transform="affine", stretch_sd=1e-9)
+    rigid, _ = fit_relocation(curved, px, targets)
+    _same_map(tight, rigid, atol=1e-4)
+
+
+def test_an_affine_fit_that_would_mirror_the_screen_is_a_clear_error():
+    px = _touches(3, 23)
+    mirrored = np.asarray(curved(px * np.array([-1.0, 1.0]) + [1900.0, 0.0]))
+    with pytest.raises(InvalidValueError, match="folds or mirrors the screen.*rigid"):
+        fit_relocation(curved, px, mirrored, transform="affine", stretch_sd=None)
+    with pytest.raises(
+        InvalidValueError, match="transform 'projective'.*'rigid', 'similarity', 'affine'"
+    ):
+        fit_relocation(curved, px, mirrored, transform="projective")
+    with pytest.raises(InvalidValueError, match="stretch_sd must be a positive"):
+        fit_relocation(curved, px, mirrored, transform="affine", stretch_sd=-1.0)
+
+
+def test_affine_relocations_compose_invert_and_split_into_turn_and_stretch():
+    a = Relocation(0.3, [10.0, -4.0], [100.0, 50.0], 0.002, [[1.2, 0.1], [0.1, 0.9]])
+    b = Relocation(-0.7, [-30.0, 8.0], [900.0, 600.0], -0.005, 1.1 * np.eye(2))
+    q = jnp.asarray(_touches(5, 24))
+    np.testing.assert_allclose(
+        np.asarray(a.then(b).apply_px(q)), np.asarray(b.apply_px(a.apply_px(q))), atol=1e-9
+    )
+    np.testing.assert_allclose(np.asarray(a.inverse_px(a.apply_px(q))), np.asarray(q), atol=1e-9)
+    split = Relocation.from_linear(a.linear, a.shift_px, a.centre_px)
+    assert abs(split.angle_rad - 0.3) < 1e-12 and np.allclose(split.stretch, a.stretch)
+    _same_map(Relocation.from_dict(a.to_dict()), a, atol=0)
+    old_file = {k: v for k, v in a.to_dict().items() if k != "stretch"}  # written before it
+    assert np.array_equal(Relocation.from_dict(old_file).stretch, np.eye(2))
+    with pytest.raises(InvalidValueError, match="positive definite"):
+        Relocation(0.0, [0, 0], [0, 0], 0.0, [[1.0, 0.0], [0.0, -1.0]])
+    with pytest.raises(InvalidValueError, match="positive determinant"):
+        Relocation.from_linear([[-1.0, 0.0], [0.0, 1.0]], [0, 0], [0, 0])
 
 
 def test_composition_is_the_maps_applied_in_turn_and_inverse_undoes():
@@ -254,6 +344,14 @@ def test_cli_relocates_a_session_folder(m1_file, tmp_path, capsys):
     assert f"touches rows {rows}" in text and "angle +6.88 deg" in text and "wrote" in text
     assert read_session(session).name == "random_ne"
     _same_map(load_predictor(out).relocation, TRUE, atol=1e-5)
+    # an affine move from six spread touches: the default prior barely pulls (0.1 mm misses)
+    xy = np.asarray(base(AFFINE.apply_px(px)))[:, :2]
+    session = _nico_1s_session(tmp_path / "se", px, xy)
+    args = ["relocate", "--model", str(m1_file), "--data", str(session), "--out", str(out)]
+    assert main([*args, "--transform", "affine", "--count", "6"]) == 0
+    text = capsys.readouterr().out
+    assert f"touches rows {spanning_touches(px, 6).tolist()}" in text and "affine:" in text
+    assert "stretch 1.116 and 0.954" in text, text  # eigenvalues 1.1164, 0.9536
 
 
 def test_cli_wrong_inputs_exit_2_with_a_message(m1_file, tmp_path, capsys):
@@ -276,6 +374,11 @@ def test_cli_wrong_inputs_exit_2_with_a_message(m1_file, tmp_path, capsys):
         (["--model", m, "--data", s, "--touches", "0,1,1"], "repeat"),
         (["--model", m, "--data", s, "--touches", "0,x,2"], "row numbers like 0,8,30"),
         (["--model", m, "--data", s, "--height"], "z"),
+        (
+            ["--model", m, "--data", s, "--transform", "shear"],
+            "valid choices: ['rigid', 'similarity', 'affine']",
+        ),
+        (["--model", m, "--data", s, "--count", "9"], "6 touched rows, 9 needed"),
         (["--model", m, "--data", str(not_model)], "dataset (.parquet) or a folder"),
     ]
     for args, message in cases:
@@ -329,3 +432,29 @@ def test_a_run_folder_is_read_as_its_dataset(tmp_path):
     by_folder, by_file = read_session(folder.path), read_session(folder.dataset)
     np.testing.assert_array_equal(by_folder.px, by_file.px)
     np.testing.assert_array_equal(by_folder.target_m, [r["c_s"] for r in rows])
+
+
+def test_the_relocation_curve_knows_the_answer_on_sessions_of_a_known_affine_move():
+    """Sessions whose screen moved by a known affine map (a curved predictor, small target
+    noise): the affine relocation's error falls to the noise as touches are added and stays
+    below the rigid one's; every row is scored, the goal's touch count is the first that meets
+    it, and leave-one-out ends the curve."""
+    from jaxcal.bench.relocate import GOAL_MM, relocation_curve
+    from jaxcal.runs.relocation import Session
+
+    rng = np.random.default_rng(25)
+    sessions = []
+    for i in range(2):
+        px = _touches(14, 26 + i)
+        xy = np.asarray(curved(AFFINE.apply_px(px)))[:, :2] + rng.normal(0, 2e-4, (14, 2))
+        sessions.append(Session(f"s{i}", "", px, np.c_[xy, np.full(14, np.nan)]))
+    c = relocation_curve(curved, sessions, ks=(3, 8))
+    rigid, affine = c["curve"]["rigid"], c["curve"]["affine"]
+    assert affine["8"]["mean_mm"] < 0.6 < 3.0 < rigid["8"]["mean_mm"]  # noise 0.25 mm per row
+    assert affine["8"]["mean_mm"] < affine["3"]["mean_mm"]
+    assert c["loo"]["affine"]["mean_mm"] < 0.6 and len(c["loo"]["rigid"]["sessions_mm"]) == 2
+    for t, k in c["touches_for_goal"].items():
+        means = [c["curve"][t][str(j)]["mean_mm"] for j in (3, 8)]
+        first = next((j for j, m in zip((3, 8), means) if m <= GOAL_MM), None)
+        assert k == first, (t, k, means)
+    assert 0.05 < c["stretch_all_rows_rms"] < 0.1  # STRETCH - I: 0.09, 0.06, 0.06, -0.02
