@@ -16,9 +16,9 @@ map that does not mirror the screen has this form. A rotation of pixel coordinat
 of the panel only where its pixels are square: the NICO panel's pitch fitted on the real touches
 is 0.2479 x 0.2477 mm (``jaxcal/backends/twin/profiles/nico_default.toml``), equal within 0.1 %,
 which distorts a turn of 10 deg by under 0.1 mm across the panel. A stretch away from the
-identity is therefore not the panel's: it is what else changed between sessions (on the real
-NICO's moved sessions the arm reached 5-60 % farther along one direction than the trained model
-says, :mod:`jaxcal.bench.relocate`), taken up by the same map.
+identity is therefore not the panel's: it is what else changed between sessions, taken up by
+the same map (on the real NICO's moved sessions the best affine map of each session's touches
+stretches the trained model's pixels by 7-82 % along one direction; :mod:`jaxcal.bench.relocate`).
 
 :func:`jaxcal.models.relocate_fit.fit_relocation` fits ``T`` through any jitted, differentiable
 predictor; :func:`jaxcal.runs.relocation.relocate_model` writes a copy of a model file whose

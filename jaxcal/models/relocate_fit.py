@@ -8,9 +8,10 @@ Gaussian prior: each entry of ``S - I`` has standard deviation ``stretch_sd``, w
 touches that miss by ``miss_sd_mm``; that keeps an affine map from three touches (six equations,
 six unknowns, every touch's error taken up) close to a rigid one until more touches say
 otherwise. The defaults come from the real NICO's nine moved sessions (each session's all-row
-affine relocation of the trained M3: the entries of ``S - I`` are 0.29 in root mean square, and
-the touches it leaves miss by 4-9 mm; :mod:`jaxcal.bench.relocate`, which also shows the curve
-hardly changes between ``stretch_sd`` 0.2 and 0.4)."""
+affine relocation of the trained M3 without a prior: the entries of ``S - I`` are 0.29 in root
+mean square, and it leaves the touches 2.5-9 mm off on eight of them, 14 mm on the grid session;
+:mod:`jaxcal.bench.relocate`, whose curve moves by at most 0.23 mm between ``stretch_sd`` 0.15,
+0.3 and 0.6)."""
 
 from __future__ import annotations
 

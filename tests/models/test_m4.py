@@ -31,26 +31,34 @@ def robot():
     return jaxcal.load_nico()
 
 
-@pytest.fixture(scope="module")
-def elbow(robot):
-    """A robot whose elbow is 2 deg off, its screen where the guess says."""
+def _elbow(robot, ik):
+    """A robot whose elbow is 2 deg off, its screen where the guess says; its physics inverted
+    through the IK ``ik``."""
     guess = nominal_screen_frame()
     model = TouchModel(robot, guess)
     theta = {g: jnp.zeros(s) for g, s in model.shapes.items()}
     theta["joint_offset"] = jnp.zeros(6).at[3].set(2 * DEG)
-    return Physics(model, guess), theta
+    return Physics(model, guess, ik=ik), theta
 
 
-def test_physics_targets_land_the_refined_finger_on_the_point(elbow):
-    physics, theta = elbow
+@pytest.fixture(scope="module")
+def elbow(robot):
+    # the earlier IK here, whose inversion compiles several times faster; the default
+    # (posture) IK's runs in test_posture_physics_lands_and_differentiates (CI's slow step)
+    return _elbow(robot, "starts")
+
+
+def _lands(physics, theta):
     P = np.asarray(physics.points(theta, jnp.asarray(PX)))
     glass = GlassTargets(physics.model.screen_frame(theta), physics.model.pad_radius_m, 0.006)
     np.testing.assert_allclose(P, glass(PX), atol=1e-12)
     C, q, miss = jax.jit(physics.target)(theta, jnp.asarray(PX), jnp.zeros(3))
-    # the nominal IK the user runs (the procedure's, on the host), on the returned targets,
-    # puts the refined fingertip on P
-    assert physics.ik == "posture"
-    q_user, _ = physics.reach.solve_glass(np.asarray(C))
+    # the nominal IK the user runs on the returned targets (the posture IK: the procedure's own
+    # host call) puts the refined fingertip on P
+    if physics.ik == "starts":
+        q_user = physics.solver.solve(C).q
+    else:
+        q_user, _ = physics.reach.solve_glass(np.asarray(C))
     np.testing.assert_allclose(q_user, q, atol=1e-9)
     tip = np.asarray(physics.model.fingertip(theta, q_user))
     np.testing.assert_allclose(tip, P, atol=2e-5)
@@ -58,8 +66,7 @@ def test_physics_targets_land_the_refined_finger_on_the_point(elbow):
     assert np.linalg.norm(np.asarray(C) - P, axis=1).min() > 3e-3  # it did correct
 
 
-def test_physics_target_derivative_matches_finite_differences(elbow):
-    physics, theta = elbow
+def _differentiates(physics, theta):
     px = jnp.asarray(PX[:1])
 
     def c_of(p, off):
@@ -81,9 +88,28 @@ def test_physics_target_derivative_matches_finite_differences(elbow):
     # the IK converges to 1e-5 m: finite differences are good to about 1e-3 of the column
     np.testing.assert_allclose(d_px, fd, atol=2e-3 * float(jnp.abs(fd).max()))
     h = 1e-4
-    fd = (rows(px, h) - rows(px, -h))[0] / (2 * h)
+    same = jnp.broadcast_to(px, (4, 2))  # the shape compiled above
+    fd = (rows(same, h) - rows(same, -h))[0] / (2 * h)
     np.testing.assert_allclose(d_off, fd, atol=2e-3 * float(jnp.abs(fd).max()))
     assert np.abs(np.asarray(d_off)).max() > 1e-2  # the elbow offset moves the target
+
+
+def test_physics_targets_land_the_refined_finger_on_the_point(elbow):
+    _lands(*elbow)
+
+
+def test_physics_target_derivative_matches_finite_differences(elbow):
+    _differentiates(*elbow)
+
+
+@pytest.mark.slow
+def test_posture_physics_lands_and_differentiates(robot):
+    """The default IK's inversion: its targets land the refined finger through the procedure's
+    own host IK, and their derivative (the posture IK's implicit one) matches differences."""
+    physics, theta = _elbow(robot, "posture")
+    assert physics.ik == "posture"
+    _lands(physics, theta)
+    _differentiates(physics, theta)
 
 
 def test_physics_refuses_host_only_groups(robot):
@@ -125,7 +151,7 @@ def fitted(robot):
     truth = truth_theta(model, seed=4)
     ds = _procedure_touches(model, guess, truth, 30, 5)
     # the refinement's groups (what the truth draws) rather than M4's default, which adds the
-    # gains and links, and the earlier IK (whose inversion compiles in a third of the time): the
+    # gains and links, and the earlier IK (whose inversion compiles several times faster): the
     # default posture IK's inversion is tested above (its targets, its derivative) and end to
     # end on the twin (tests/experiments/test_m4_experiment.py)
     m4, report = fit_m4(
