@@ -134,7 +134,8 @@ def _solve(fn, transform, height, tol, params, px, target, sw, centre, r_ref, pr
     linear = _linear(y, transform, r_ref)
     ends = fn(params, jnp.stack([centre, centre + y[1:3]]))
     ok = sol.result == optx.RESULTS.successful
-    return y, linear, ok, sol.stats["num_steps"], moved(y), ends
+    before = fn(params, px)  # here, not eagerly: an eager model may compile per call (M4's IK)
+    return y, linear, ok, sol.stats["num_steps"], moved(y), ends, before
 
 
 def _check(px, t, height, weights, transform, stretch_sd, miss_sd_mm):
@@ -210,7 +211,7 @@ def fit_relocation(
             f"{linear.round(3).tolist()}): give more touches spread over the screen, a prior "
             "(stretch_sd) or a simpler transform (rigid)"
         ) from None
-    before = np.asarray(fn(params, f(px)), float)
+    before = np.asarray(out[6], float)
     report = {
         "n_touches": len(px),
         "transform": transform,
