@@ -10,7 +10,7 @@ six unknowns, every touch's error taken up) close to a rigid one until more touc
 otherwise. The defaults come from the real NICO's nine moved sessions (each session's all-row
 affine relocation of the trained M3 without a prior: the entries of ``S - I`` are 0.29 in root
 mean square, and it leaves the touches 2.5-9 mm off on eight of them, 14 mm on the grid session;
-:mod:`jaxcal.bench.relocate`, whose curve moves by at most 0.23 mm between ``stretch_sd`` 0.15,
+:mod:`jaxcal.bench.relocate`, whose curve moves by at most 0.26 mm between ``stretch_sd`` 0.15,
 0.3 and 0.6)."""
 
 from __future__ import annotations
