@@ -244,7 +244,13 @@ def summarise(sessions: list[dict]) -> dict:
 
 
 def run_kind(
-    kind: str, sessions: list[Session], tmp: Path, seed: int = 0, investigate=True, loo=True
+    kind: str,
+    sessions: list[Session],
+    tmp: Path,
+    seed: int = 0,
+    investigate=True,
+    loo=True,
+    ks=CURVE_TOUCHES,
 ):
     """Train ``kind`` on the 2-s sessions, save and load it, score every session."""
     data = training_data(nico_dataset() / "model1" / "2seconds")
@@ -256,7 +262,7 @@ def run_kind(
     training = {k: v for k, v in report.items() if k != "hyper"}
     out = {"training": training, **summarise(per), "sessions": per}
     if investigate:
-        out["curve"] = relocation_curve(predict, sessions, loo=loo)
+        out["curve"] = relocation_curve(predict, sessions, ks=ks, loo=loo)
     return out
 
 
@@ -265,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="m3", help=f"headline model kind {KINDS} (default m3)")
     ap.add_argument("--compare", default="m4,m1", help="further kinds, comma-separated ('' none)")
     ap.add_argument("--seed", type=int, default=0, help="training seed")
+    ap.add_argument(
+        "--quick", action="store_true", help="smoke form: the curve at 3 and 6 touches, no LOO"
+    )
     add_real_data_robot(ap)
     args = ap.parse_args(argv)
     check_real_data_robot(ap, args.robot)
@@ -277,7 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for kind in kinds:
-            results[kind] = run_kind(kind, sessions, Path(tmp), args.seed, loo=kind == args.model)
+            ks, loo = ((3, 6), False) if args.quick else (CURVE_TOUCHES, kind == args.model)
+            results[kind] = run_kind(kind, sessions, Path(tmp), args.seed, loo=loo, ks=ks)
             r = results[kind]
             print(f"# {kind}: session, n, rows, relocated / none / rigid3 / affine [mm]")
             for s in r["sessions"]:

@@ -39,7 +39,7 @@ SUITE: dict[str, tuple[list[str], list[str] | None]] = {
     "twin_fidelity": ([], []),
     "calibration": ([], ["--durations", "2"]),
     "refine": ([], ["--touches", "24"]),
-    "relocate": ([], ["--compare", ""]),
+    "relocate": ([], ["--compare", "", "--quick"]),
     "fleet": ([], "--robots 16 --physics 0 --touches 24 --held-out 8 --repeats 1".split()),
     "paper": ([], None),
     "faults": ([], ["--only", "disk/model", "--trials", "2"]),
