@@ -199,6 +199,9 @@ def relocation_curve(predict, sessions: list[Session], ks=CURVE_TOUCHES, loo: bo
         per = []
         for s in sessions:
             px, xy, eye = s.px, s.target_m[:, :2], np.eye(len(s.px), dtype=bool)
+            if t == OWN_AFFINE:  # least squares' leave-one-out residuals in closed form
+                per.append(float(_loo_affine_mm(px, xy).mean()))
+                continue
             per.append(float(np.mean([_fit_and_score(predict, px, xy, ~e, t) for e in eye])))
         held[t] = {"mean_mm": float(np.mean(per)), "sessions_mm": per}
     goal = {t: next((k for k in ks if curve[t][str(k)]["mean_mm"] <= GOAL_MM), None) for t in kinds}

@@ -41,8 +41,10 @@ their evidence sets the mix, beyond it the physics, which extrapolates, takes ov
 physics is wrong in a way the touches show, its held-out errors grow and the mix moves to the
 data, never beyond it (``b >= 0``); where the data part adds nothing, ``b_0`` goes to 1.
 Averaging cannot err by more than the worse part at a point (the error's norm is convex). On
-the real NICO 2-s runs, each held out in turn, physics and residual alone scored 4.40 mm, M3
-4.49 and an even mix 4.23 (:mod:`jaxcal.experiments.sessions`). The predicted error
+the real NICO 2-s runs, each held out in turn (:mod:`jaxcal.experiments.sessions`), this M4
+scored 4.40 mm against M3's 4.49 (the physics and residual alone, through the earlier IK:
+4.40 as well, worse than M3 by 0.61 mm on its worst run against 0.31 with the mix through the
+same IK; BENCHMARKS.md). The predicted error
 ``b sqrt(V) + (1 - b) e_d exp(h^2 / 4 l^2)`` (``e_d`` the data part's cross-validated
 per-axis error) bounds the mix's rms (Minkowski's inequality: the two parts' errors are not
 independent, both learnt from the same touches).
