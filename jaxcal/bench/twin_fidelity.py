@@ -38,7 +38,6 @@ import argparse
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.stats import ks_2samp
 
 from jaxcal.backends.twin import default_profile
@@ -47,7 +46,14 @@ from jaxcal.bench._common import add_real_data_robot, check_real_data_robot, emi
 from jaxcal.cli.options import add_profile
 from jaxcal.data.nico2d import ROBOT, load_2s_runs, load_xy_runs, rad_to_nico_deg
 from jaxcal.experiments.twin_fit import profile_kinematics_mm
-from jaxcal.experiments.twin_replay import driver_replay, replay, replay_goals, train_mask
+from jaxcal.experiments.twin_replay import (
+    driver_replay,
+    near_pairs,
+    readback_spread_deg,
+    replay,
+    replay_goals,
+    train_mask,
+)
 from jaxcal.geometry.heights import HeightGrid
 from jaxcal.geometry.screen import locate_screen
 from jaxcal.geometry.workspace import largest_triangle_of
@@ -78,11 +84,16 @@ def _targets(duration: str, z_from: str, runs_2s) -> np.ndarray:
     return np.c_[xy, np.asarray(grid(xy))]
 
 
-def _repeatability(runs, pitch) -> dict:
+def _repeatability(runs, pitch, twin_read) -> dict:
     """The real NICO against itself: pairs of 2-s rows whose joint goals agree within 0.5 deg on
-    every joint, and how far apart their real touches are [mm] (a floor for any twin)."""
-    pairs = sorted(cKDTree(np.degrees(runs.q_goal)).query_pairs(0.5, p=np.inf))
+    every joint, and how far apart their real touches are [mm] (a floor for any twin); how far
+    their read-backs lie apart, the real ones and the twin's (``twin_read``, its replay)."""
+    pairs = near_pairs(runs.q_goal)
     d = np.array([np.linalg.norm((runs.touch_px[i] - runs.touch_px[j]) * pitch) for i, j in pairs])
+
+    def spread(q_read):
+        return _per_joint(np.median(readback_spread_deg(runs.q_goal, q_read, pairs), 0))
+
     return {
         "pairs": len(pairs),
         "mean_mm": float(d.mean()) if len(d) else None,
@@ -90,17 +101,10 @@ def _repeatability(runs, pitch) -> dict:
         "max_mm": float(d.max()) if len(d) else None,
         "pairs_within_one_session": int(sum(runs.session[i] == runs.session[j] for i, j in pairs)),
         # how differently the encoders read at (nearly) the same goals, their goals' difference
-        # taken out: what the servo loop really sees of read-back noise and play
-        "readback_spread_median_deg": _per_joint(np.median(_readback_spread_deg(runs, pairs), 0))
-        if pairs
-        else None,
+        # taken out: what the driver, which plans each move from a read-back, really sees
+        "readback_spread_median_deg": spread(runs.q_read) if pairs else None,
+        "twin_readback_spread_median_deg": spread(twin_read) if pairs else None,
     }
-
-
-def _readback_spread_deg(runs, pairs) -> np.ndarray:
-    """|read-back difference - goal difference| per pair and joint [deg]."""
-    i, j = np.array(pairs).T
-    return np.degrees(np.abs((runs.q_read[i] - runs.q_read[j]) - (runs.q_goal[i] - runs.q_goal[j])))
 
 
 def _driver_repeat(profile, runs, pitch, n: int) -> dict:
@@ -238,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
             "misses_heldout": int(np.isnan(dist[~train]).sum()),
             "band_heldout_mean_mm": 4.0,
         },
-        "real_repeatability_2s": _repeatability(runs, pitch),
+        "real_repeatability_2s": _repeatability(runs, pitch, q_read),
         "heldout_mean_mm_screen_relocated_per_session": _per_session_screen(
             runs, touches, pitch, ~train
         ),

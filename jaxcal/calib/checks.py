@@ -16,12 +16,13 @@ not checked.
 
 Why a descent, not the first target's touch again: a touch move is aimed by joint speeds that
 the driver derives from the joints read back (as NICO's software does), so the read-back noise
-(the default twin's shoulder_z: 0.31 deg) changes which joint arrives when, and where the moving
-finger meets the glass: on the default twin identical touch moves land within 0.6 mm or 5-7.5
-mm apart (two outcomes; without read-back noise all within 0.6 mm), as 6 of 9 pairs of
-identical real joint goals touched within 0.6 mm and 3 pairs 5-9 mm apart (docs/twin_profile.md).
-A descent meets the glass on a 1-mm step of an arm that has arrived: the default twin repeats it
-to within 1.7 mm, but after a far move up to 5.9 mm (``CHECK_MM`` below).
+changes which joint arrives when, and where the moving finger meets the glass: with the
+default twin's earlier shoulder_z noise (0.31 deg; 0.14 deg now, what the real encoders show at
+the same goals) identical touch moves landed within 0.6 mm or 5-7.5 mm apart (two outcomes;
+without read-back noise all within 0.6 mm), and 6 of 9 pairs of identical real joint goals
+touched within 0.6 mm, 3 pairs 5-9 mm apart (docs/twin_profile.md). A descent meets the glass on
+a 1-mm step of an arm that has arrived: that twin repeated it to within 1.7 mm, but after a far
+move up to 5.9 mm (``CHECK_MM`` below).
 
 Nothing is lost. Every check descent is a ``check`` record of the journal (``record``: ``role``
 ``reference`` | ``check`` | ``rebase``, ``after_touch`` = targets touched before it,

@@ -23,6 +23,13 @@ Three stages, reproducible with ``python -m jaxcal.experiments.twin_fit -o PROFI
    the twin's finger meets the glass during the replayed descents, alternated with stage 2
    (after stage 2's four rounds: 3 contact rounds, then 3 servo and 2 contact rounds, then 2
    and 1): the real touch is the first contact, not the pushed-on read-back.
+4. **Read-back noise** (:func:`jaxcal.experiments.twin_replay.match_readback_spread`): each
+   encoder's noise lowered until the twin's read-backs at nearly the same goals (24 pairs of
+   2-s rows within 0.5 deg) lie no further apart than the real ones. Stages 2 and 3 run with
+   :data:`~jaxcal.experiments.twin_replay.NOISE_BASE`'s stand-in noise on shoulder_z, which
+   keeps its |goal - read-back| off the link; the driver plans every move from the read-back,
+   so the twin keeps only the noise the real encoders show. ``--stage noise --base P`` runs
+   this stage alone on the profile ``P``.
 
 Only the grid and line sessions (125 rows) are fitted; the random-quadrant sessions (120 rows) are
 held out for ``python -m jaxcal.bench twin_fidelity``. In every stage the screen prior is centred
@@ -45,7 +52,13 @@ from jaxcal._cache import use_compilation_cache
 from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.data.nico2d import Nico2sRuns, load_2s_runs
 from jaxcal.errors import InvalidValueError, run_command
-from jaxcal.experiments.twin_replay import NOISE_BASE, replay_goals, train_mask, tune_servos
+from jaxcal.experiments.twin_replay import (
+    NOISE_BASE,
+    match_readback_spread,
+    replay_goals,
+    train_mask,
+    tune_servos,
+)
 from jaxcal.geometry.screen import ScreenFrame
 from jaxcal.refine import (
     GROUPS,
@@ -303,8 +316,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("-o", "--output", required=True, help="profile TOML to write")
     ap.add_argument("--base", help="profile to start from (default: nominal)")
+    ap.add_argument(
+        "--stage",
+        choices=("all", "noise"),
+        default="all",
+        help="all: stages 1-4 (default); noise: stage 4 alone on --base",
+    )
     args = ap.parse_args(argv)
+    if args.stage == "noise" and not args.base:
+        ap.error("--stage noise needs --base PROFILE (the fitted profile whose noise to set)")
     runs = load_2s_runs()
+    if args.stage == "noise":
+        profile, report = match_readback_spread(TwinProfile.load(args.base), runs)
+        print("read-back noise from the real repeats:", report, flush=True)
+        profile.save(args.output)
+        print(f"wrote {Path(args.output)}")
+        return 0
     base = TwinProfile.load(args.base) if args.base else NOISE_BASE
     base = base.replace(
         profile={
@@ -326,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(contact_rounds):
             profile, report = refine_on_contacts(profile, runs, prior=base)
             print("geometry fit on twin contacts:", report, flush=True)
+    profile, report = match_readback_spread(profile, runs)
+    print("read-back noise from the real repeats:", report, flush=True)
     profile.save(args.output)
     print(f"wrote {Path(args.output)}")
     return 0

@@ -9,6 +9,9 @@ servos until the twin's read-backs err like the real ones (stage 2 of the defaul
   encoder) set until the twin's per-joint median |goal - read-back| over the 245 two-second
   goals matches the real one; a joint that errs more than the real one even without margin gets
   stiffer (never softer than the MJCF's stiffness); gear play and noise stay as set;
+- :func:`match_readback_spread`: each encoder's noise lowered until the twin's read-backs at
+  nearly the same goals lie no further apart than the real ones (:func:`near_pairs`,
+  :func:`readback_spread_deg`): the noise enters every move the driver plans from a read-back;
 - :data:`NOISE_BASE`: what the fit does not estimate; :func:`train_mask`: the rows it is fitted
   on (grid and line sessions, 125 rows; the random-quadrant sessions, 120 rows, are held out for
   ``python -m jaxcal.bench twin_fidelity``).
@@ -19,6 +22,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from jaxcal.backends.twin import make_twin
 from jaxcal.backends.twin.profile import TwinProfile
@@ -27,6 +31,9 @@ from jaxcal.data.nico2d import Nico2sRuns, rad_to_nico_deg
 from jaxcal.kinematics import ForwardKinematics, IKSolver
 from jaxcal.robot import load_nico
 
+#: two 2-s rows are "the same goal" when their joint goals agree within this on every joint [deg]
+PAIR_DEG = 0.5
+
 #: What the fit does not estimate (our estimates, see docs/twin_profile.md): read-back noise
 #: 0.03 deg (below one encoder tick; shoulder_z: see below), touch noise 1 px, gear play 0.17 deg on
 #: the arm joints and 0.06 deg on the wrists, set-point overshoot 0.02 s x speed, a finger that
@@ -34,9 +41,11 @@ from jaxcal.robot import load_nico
 #: arm cannot come as close to its goals as the real read-backs show while the finger presses on
 #: the glass). shoulder_z: the real touches follow its *goal* better than its read-back (a
 #: kinematic fit with the goal in its place: 3.8 mm held out against 4.4 mm), so most of its
-#: 0.21 NICO deg median |goal - read-back| goes on the encoder as noise (std 0.31 deg, whose
-#: median magnitude is 0.21; stage 2 leaves a 0.12-deg margin on the link). A stand-in: the real
-#: deviation is 0.7-3 deg where the finger presses hard and about 0 elsewhere.
+#: 0.21 NICO deg median |goal - read-back| goes on the encoder as noise during the fit (std 0.31
+#: deg, whose median magnitude is 0.21; stage 2 leaves a 0.12-deg margin on the link). A
+#: stand-in: the real deviation is 0.7-3 deg where the finger presses hard and about 0
+#: elsewhere. The last stage (:func:`match_readback_spread`) then lowers it to what the real
+#: encoders show at nearly the same goals (0.0022 rad for the default profile).
 NOISE_BASE = TwinProfile.nominal().replace(
     joints={"readback_noise_rad": [0.0054] + [0.0005] * 5},
     geometry={"finger_stiffness_n_per_m": 1000.0},
@@ -148,3 +157,59 @@ def tune_servos(profile: TwinProfile, runs: Nico2sRuns, rounds: int = 4) -> Twin
             }
         )
     return profile
+
+
+def near_pairs(q_goal: np.ndarray, within_deg: float = PAIR_DEG) -> list[tuple[int, int]]:
+    """Pairs of rows whose joint goals [rad] (n, k) agree within ``within_deg`` on every joint."""
+    return sorted(cKDTree(np.degrees(q_goal)).query_pairs(within_deg, p=np.inf))
+
+
+def readback_spread_deg(q_goal, q_read, pairs) -> np.ndarray:
+    """|read-back difference - goal difference| [deg] per pair (rows of ``pairs``) and joint:
+    how differently the encoders read at (nearly) the same goals."""
+    i, j = np.array(pairs).T
+    return np.degrees(np.abs((q_read[i] - q_read[j]) - (q_goal[i] - q_goal[j])))
+
+
+def match_readback_spread(
+    profile: TwinProfile, runs: Nico2sRuns, rounds: int = 8
+) -> tuple[TwinProfile, dict]:
+    """Last stage: each joint's read-back noise lowered (never raised) until the twin's median
+    read-back spread over the real data's near pairs (:func:`near_pairs`) is at most the real
+    one. A Dynamixel driver plans every move's speeds from the read-back, so an encoder noisier
+    than the real one makes the twin land where the real arm would not: what the real encoders
+    show at the same goals bounds the noise. Bisection per joint on the noise in
+    ``[0, profile's]``: the replay's speeds come from its set-points and its noise draws are
+    fixed per time step, so the spread grows with the noise and nothing else moves.
+
+    Returns:
+        (profile, report): report has the real and the twin's spreads [deg] before and after
+        and the noise [rad] per joint."""
+    pairs = near_pairs(runs.q_goal)
+    real = np.median(readback_spread_deg(runs.q_goal, runs.q_read, pairs), 0)
+
+    def spread(noise):
+        p = profile.replace(joints={"readback_noise_rad": [float(x) for x in noise]})
+        return np.median(readback_spread_deg(runs.q_goal, replay(p, runs).q_read, pairs), 0)
+
+    hi = np.asarray(profile.get("joints", "readback_noise_rad"), float)
+    before = spread(hi)
+    lower = before > real  # only these joints' noise comes down
+    lo = np.zeros_like(hi)
+    for _ in range(rounds if lower.any() else 0):
+        mid = np.where(lower, 0.5 * (lo + hi), hi)
+        over = spread(mid) > real
+        hi = np.where(lower & over, mid, hi)
+        lo = np.where(lower & ~over, mid, lo)
+    noise = np.where(lower, lo, hi)  # the largest noise tried whose spread stays at the real's
+    out = profile.replace(
+        joints={"readback_noise_rad": [float(np.floor(x * 1e5) / 1e5) for x in noise]}
+    )
+    report = {
+        "pairs": len(pairs),
+        "real_spread_deg": real.round(3).tolist(),
+        "twin_spread_before_deg": before.round(3).tolist(),
+        "twin_spread_after_deg": spread(out.get("joints", "readback_noise_rad")).round(3).tolist(),
+        "readback_noise_rad": out.get("joints", "readback_noise_rad").tolist(),
+    }
+    return out, report

@@ -20,17 +20,18 @@ from jaxcal.runs.collect import collect_spread
 from jaxcal.runs.folder import RunFolder
 
 #: the default profile's id (models/README.md): a profile without moves keeps it
-DEFAULT_PROFILE_ID = "9bef03c51984"
+DEFAULT_PROFILE_ID = "04cf3346c1a7"
 N_TOUCHES = 4
 #: the reference pixels auto mode picks on the default twin, given: no guessed workspace to compute
 REFERENCE_PX = ((180.0, 900.0), (1060.0, 220.0), (1740.0, 900.0))
 CHECKED = CalibrationConfig(check_every=2, reference_px=REFERENCE_PX)
 #: no touch noise: two twins given the same commands then differ by the move alone (and rounding)
 QUIET = default_profile().replace(screen={"touch_noise_px": 0.0})
-#: no read-back noise: the check's descents repeat within 2.4 mm. With the default profile's
-#: noise (shoulder_z 0.31 deg) a descent after touching a far target lands up to 7.6 mm from the
-#: reference in about a quarter of the checks of a 4-target spread, at 2-ms and 4-ms steps alike
-#: (docs/twin_profile.md, "The time step"): whether this test's seed falls there is luck
+#: no read-back noise: the check's descents repeat within 2.4 mm. With the earlier default
+#: profile's noise (shoulder_z 0.31 deg) a descent after touching a far target landed up to 7.6 mm
+#: from the reference in about a quarter of the checks of a 4-target spread, at 2-ms and 4-ms
+#: steps alike (docs/twin_profile.md, "The time step"): whether this test's seed falls there is
+#: luck
 STEADY = default_profile().replace(joints={"readback_noise_rad": [0.0] * 6})
 SHIFT_M = (0.005, -0.004)
 YAW_RAD = 0.04

@@ -11,7 +11,13 @@ from jaxcal.backends.twin import default_profile
 from jaxcal.backends.twin.reality import TwinReality
 from jaxcal.data.nico2d import load_2s_runs
 from jaxcal.errors import InvalidValueError
-from jaxcal.experiments.twin_replay import NOISE_BASE, train_mask
+from jaxcal.experiments.twin_replay import (
+    NOISE_BASE,
+    match_readback_spread,
+    near_pairs,
+    readback_spread_deg,
+    train_mask,
+)
 from jaxcal.refine import GROUPS
 
 
@@ -159,3 +165,37 @@ def test_the_driver_path_parts_the_same_goals_by_the_read_back_noise_alone(nico_
         driver_replay(fitted, goals, 1) - driver_replay(fitted, goals, 2), axis=1
     )
     assert d_fitted.mean() > d_touch.mean()
+
+
+def test_readback_spread_takes_the_goals_difference_out():
+    q_goal = np.zeros((3, 6))
+    q_goal[1, 0] = np.radians(0.4)  # a near goal: 0.4 deg further on shoulder_z
+    q_read = q_goal.copy()
+    q_read[1, 0] += np.radians(0.1)  # and read 0.1 deg beyond it
+    q_read[2, 2] = np.radians(-0.3)
+    pairs = near_pairs(q_goal)
+    assert pairs == [(0, 1), (0, 2), (1, 2)]
+    spread = readback_spread_deg(q_goal, q_read, pairs)
+    np.testing.assert_allclose(spread[0], [0.1, 0, 0, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(spread[1], [0, 0, 0.3, 0, 0, 0], atol=1e-12)
+    assert near_pairs(q_goal, within_deg=0.3) == [(0, 2)]
+
+
+def test_readback_noise_comes_down_to_the_real_repeats(nico_dataset_path):
+    """Stage 4 on the real rows that have a near twin (41 rows, 24 pairs): the stand-in noise on
+    shoulder_z reads apart twice as far as the real encoder and is lowered until it does not;
+    the arm joints, whose twin reads repeat better than the real ones, keep theirs."""
+    runs = load_2s_runs()
+    rows = np.unique(np.ravel(near_pairs(runs.q_goal)))
+    sub = runs.select(np.isin(np.arange(len(runs)), rows))
+    start = default_profile().replace(joints={"readback_noise_rad": [0.0054] + [0.0005] * 5})
+    out, report = match_readback_spread(start, sub, rounds=4)
+    real = np.array(report["real_spread_deg"])
+    assert report["pairs"] == 24
+    assert report["twin_spread_before_deg"][0] > 1.5 * real[0]  # what the stage is for
+    noise = out.get("joints", "readback_noise_rad")
+    assert 0.0 < noise[0] < 0.0054
+    assert report["twin_spread_after_deg"][0] <= real[0]
+    np.testing.assert_array_equal(noise[1:5], 0.0005)
+    # only the read-back noise changed
+    assert out.replace(joints={"readback_noise_rad": [0.0054] + [0.0005] * 5}).id == start.id
