@@ -7,9 +7,14 @@
 2. Refine: :func:`jaxcal.runs.refine_job.run_refinement` on those touches (``refinement/``).
 3. Evaluate closed loop on the same 250 targets as the M1-M3 experiments (200 random, 50 near
    the edge, the same seed and located screen): each target is the refined screen's point,
-   and the joint goals come from the procedure's finger-down IK on the refined model
-   (``refinement/refined.xml``); errors on the screen in the located screen's metric, as in
-   ``results.json`` of m1-m3.
+   and, as the paper's pipeline aims, the joint goals come from the procedure's IK on the nominal
+   model at the simulator target that puts the refined model's fingertip there
+   (:class:`jaxcal.refine.aim.RefinedTargets`; ``--aim mjcf``: the procedure's IK on the refined
+   model itself, ``refinement/refined.xml``, where the refined model has one); errors on the
+   screen in the located screen's metric, as in ``results.json`` of m1-m3. On the default twin
+   the nominal IK's targets land closer (2.2 against 3.1 mm, 40 touches): they keep the
+   postures of the touches the refinement was fitted on, where the servo errors it absorbed
+   are the same (the refined MJCF's IK differs from them by 2-5 deg per joint on average).
 4. Report, after the calibration is over: the recovered parameters against the twin's hidden
    profile (the calibration never sees it).
 """
@@ -21,6 +26,7 @@ import contextlib
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -33,7 +39,7 @@ from jaxcal.backends.twin.profile import TwinProfile
 from jaxcal.calib.procedure import CalibrationConfig, CalibrationResult
 from jaxcal.cli.options import add_profile, add_robot, add_seed
 from jaxcal.cli.progress import progress_bars
-from jaxcal.errors import JaxcalError, run_command
+from jaxcal.errors import InvalidValueError, JaxcalError, run_command
 from jaxcal.experiments.common import TwinEvaluation, default_out, evaluate_on_twin
 from jaxcal.experiments.figures import evaluation_figures
 from jaxcal.experiments.metrics import error_stats, quadrants_of, screen_error_mm, table1
@@ -74,21 +80,48 @@ def hidden_comparison(profile: TwinProfile, params: dict, frame: ScreenFrame) ->
     }
 
 
-def evaluate_refined(out, refinement, ds, how: TwinEvaluation, record, progress=None):
+def evaluate_refined(
+    out, refinement, ds, how: TwinEvaluation, record, progress=None, aim: str = "targets"
+):
     """Step 3: the closed-loop evaluation ``how`` through a refinement folder (its
     ``refined.json`` and ``refined.xml``) on the screen the collection ``ds`` located; returns
-    its dataset."""
-    refinement = Path(refinement)
+    its dataset. ``aim`` (:data:`AIMS`): ``targets``, the procedure's IK on the nominal model
+    at the simulator targets that put the refined model's fingertip on each target
+    (:class:`~jaxcal.refine.aim.RefinedTargets`); ``mjcf``, the procedure's IK on
+    ``refined.xml`` (a refined model no MJCF can hold has none: an error)."""
+    xml = Path(refinement) / "refined.xml"
+    check_aim(aim, refinement)
+    if aim == "mjcf":
+        loader = partial(load_glass_targets, press_m=how.cfg.press_m)
+    else:
+        loader = partial(load_refined, press_m=how.cfg.press_m, ik=how.cfg.ik)
     return evaluate_on_twin(
         out,
-        refinement / "refined.json",
+        Path(refinement) / "refined.json",
         CalibrationResult(ScreenFrame.from_dict(ds.meta["screen"]), None, None, 0, ds),
-        lambda p: load_glass_targets(p, press_m=how.cfg.press_m),
+        loader,
         how,
         record,
-        aim_robot_xml=str(refinement / "refined.xml"),
+        aim_robot_xml=str(xml) if aim == "mjcf" else None,
         progress=progress,
     )
+
+
+#: how the evaluation aims through a refinement (:func:`evaluate_refined`), the default first
+AIMS = ("targets", "mjcf")
+
+
+def check_aim(aim: str, refinement=None) -> None:
+    """Refuse an ``aim`` not in :data:`AIMS`, or ``mjcf`` for a refinement folder without
+    ``refined.xml``, saying why."""
+    if aim not in AIMS:
+        raise InvalidValueError(f"aim {aim!r}: valid choices are {', '.join(AIMS)}")
+    if aim == "mjcf" and refinement is not None and not (Path(refinement) / "refined.xml").exists():
+        raise InvalidValueError(
+            f"aim 'mjcf': {refinement} has no refined.xml (see its report.json's mjcf_refused: "
+            "joint gains or a gravity compliance have no MJCF); aim 'targets' goes through the "
+            "nominal IK instead"
+        )
 
 
 def run(
@@ -106,11 +139,14 @@ def run(
     progress: bool = True,
     robot: str | None = None,
     ik: str = IK_METHODS[0],
+    aim: str = AIMS[0],
 ) -> dict:
     """Steps 1-4 (the module docstring) on the twin of ``robot`` (a description's name or
     path; None: ``nico-right``) with ``profile`` (None: the robot's default), the procedure
-    aiming through the IK ``ik`` (the collection and the refined model's evaluation alike);
-    returns the results (also in ``out/results.json``)."""
+    aiming through the IK ``ik`` (the collection and the refined model's evaluation alike),
+    the evaluation through the refinement as ``aim`` says (:func:`evaluate_refined`); returns
+    the results (also in ``out/results.json``)."""
+    check_aim(aim)
     jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
     desc = load_robot(robot)  # before any folder: a wrong robot or profile
@@ -153,6 +189,7 @@ def run(
             TwinEvaluation.of(profile, seed, cfg, n_random, n_edge, robot),
             rec or False,
             bars.prefixed("evaluation"),
+            aim,
         )
     frame = ScreenFrame.from_dict(ds.meta["screen"])
     err = screen_error_mm(ev, frame)
@@ -171,6 +208,7 @@ def run(
         "seed": seed,
         "duration_s": duration,
         "ik": ik,
+        "aim": aim,
         "n_train": int(len(ds)),
         "n_train_touched": int(hit.sum()),
         "reference_points": int(ds.meta.get("reference_touches", 0)),
@@ -230,6 +268,15 @@ def main(argv: list[str] | None = None) -> int:
         help="the procedure's IK, for the collection and the evaluation (default: %(default)s; "
         "starts: the earlier solver)",
     )
+    ap.add_argument(
+        "--aim",
+        choices=AIMS,
+        default=AIMS[0],
+        help="how the evaluation aims: targets (default), the procedure's IK on the nominal "
+        "model at the refined model's simulator targets, as the paper's pipeline aims; mjcf, "
+        "its IK on the refined MJCF (none where the fit has joint gains or a gravity "
+        "compliance)",
+    )
     ap.add_argument("--out", help="run folder (default logs/refine-<timestamp>)")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     args = ap.parse_args(argv)
@@ -248,6 +295,7 @@ def main(argv: list[str] | None = None) -> int:
             active=args.active,
             robot=args.robot,
             ik=args.ik,
+            aim=args.aim,
         )
     except JaxcalError as exc:
         print(f"python -m jaxcal.experiments.refine: error: {exc}", file=sys.stderr)

@@ -11,9 +11,14 @@ refined and nominal arms differ by millimetres, so a few rounds reach micrometre
 :class:`RefinedTargets` is such a map (pixels -> ``C_S``), a target map for
 :func:`jaxcal.runs.collect.evaluate`; :func:`save_refined` / :func:`load_refined` store it. Where
 the refined model can be written as an MJCF, aiming with IK on that MJCF itself
-(:class:`GlassTargets`, ``evaluate(..., aim_robot_xml=...)``) needs no fixed point: the nominal
-IK's posture can jump between nearby targets, and there the fixed point may not settle (on the
-default twin, 35 of 250 targets stayed more than 0.1 mm off).
+(:class:`GlassTargets`, ``evaluate(..., aim_robot_xml=...)``) needs no fixed point. With the
+posture IK (the procedure's default, whose posture follows the target continuously) the fixed
+point settles everywhere: on the default twin's 250 evaluation targets within 0.005 mm. With the
+earlier ``starts`` IK, whose posture can jump between nearby targets, it may not: 49 of the same
+250 stayed more than 0.1 mm off (up to 15 mm). Aiming through these targets keeps the nominal
+IK's postures, those of the touches a refinement is fitted on; on the default twin that lands
+closer than the refined MJCF's own IK (2.2 against 3.1 mm, ``python -m
+jaxcal.experiments.refine --aim targets|mjcf``).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import numpy as np
 
 from jaxcal.errors import InvalidValueError
 from jaxcal.geometry.screen import ScreenFrame
-from jaxcal.kinematics.reach import PRESS_M, FingerReach, reach_for
+from jaxcal.kinematics.reach import IK_METHODS, PRESS_M, FingerReach, reach_for
 from jaxcal.refine.touch_model import ResidualSettings, TouchModel, gravity_torques
 from jaxcal.robot.description import load_recorded, robot_ref
 
@@ -126,9 +131,12 @@ def save_refined(path, model: TouchModel, theta: dict, guess: ScreenFrame, extra
     return out
 
 
-def load_refined(path, press_m: float = PRESS_M) -> tuple[RefinedTargets, dict]:
+def load_refined(
+    path, press_m: float = PRESS_M, ik: str = IK_METHODS[0]
+) -> tuple[RefinedTargets, dict]:
     """(the target map, the file's contents) of a file :func:`save_refined` wrote; refused with
-    the reason if it is not one."""
+    the reason if it is not one. ``ik``: the procedure's IK the targets go to (one of
+    :data:`~jaxcal.kinematics.reach.IK_METHODS`)."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -148,7 +156,7 @@ def load_refined(path, press_m: float = PRESS_M) -> tuple[RefinedTargets, dict]:
         settings=ResidualSettings(**doc["settings"]),
     )
     theta = {g: jnp.asarray(v, jnp.float64) for g, v in doc["theta"].items()}
-    return RefinedTargets(model, theta, press_m=press_m), doc
+    return RefinedTargets(model, theta, reach_for(robot, ik=ik), press_m=press_m), doc
 
 
 def load_glass_targets(path, press_m: float = PRESS_M) -> tuple[GlassTargets, dict]:

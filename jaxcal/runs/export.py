@@ -5,7 +5,9 @@ intervals as JSON, and the joint offsets as motor-config offsets and ticks.
   its fitted offset (MuJoCo turns a hinge by ``qpos - ref``, so the commanded angle ``q`` turns
   it by ``q + offset``); the fitted bodies' ``pos`` and the fingertip site (and the finger pad
   geom at it) move by their offsets. Joint gains cannot be written into MJCF kinematics: a fit
-  with gains other than 1 refuses the MJCF (they are in the JSON and the motor table).
+  with gains other than 1 refuses the MJCF (they are in the JSON and the motor table), and so
+  does a fitted gravity compliance (a deflection that follows the pose: aim with
+  ``refined.json``'s targets, :func:`jaxcal.refine.aim.load_refined`).
 - JSON: every fitted parameter with its value, sd, 95 % interval and prior (see
   :meth:`jaxcal.refine.observe.Observability.to_dict`).
 - Motor offsets: a read-back that jaxcal turns into ``q`` is really ``q + offset``; NICO's
@@ -66,6 +68,13 @@ def calibrated_xml(model: TouchModel, theta: dict, xml_path) -> str:
             f"joint gains {(1 + gains).round(6).tolist()} differ from 1: MJCF kinematics has no "
             "joint gain; they are in params.json and the motor table (or fit without "
             "joint_gain_error)"
+        )
+    compliance = np.asarray(theta.get("gravity_compliance", 0.0), float)
+    if np.any(compliance != 0.0):
+        raise ExportRefused(
+            f"gravity compliance {compliance.round(6).tolist()} rad/(N m): MJCF kinematics has no "
+            "deflection that follows the pose's gravity torque; aim with refined.json's targets "
+            "(jaxcal.refine.aim.load_refined), or fit without gravity_compliance"
         )
     tree = ElementTree.parse(xml_path)
     root = tree.getroot()

@@ -6,7 +6,8 @@ import json
 import pytest
 
 from jaxcal.cli import main as cli
-from jaxcal.experiments.refine import main
+from jaxcal.errors import InvalidValueError
+from jaxcal.experiments.refine import AIMS, check_aim, main
 
 
 @pytest.mark.slow
@@ -36,6 +37,7 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
     r = json.loads((out / "results.json").read_text())
     assert r["model"] == "refine" and r["n_train"] == 14 and r["n_eval"] == 8
     assert r["reference_points"] == 3
+    assert r["aim"] == "targets"  # the default: the nominal IK at the refined model's targets
     ref = r["refinement"]
     assert ref["converged"] and ref["forward_mm"] < 0.6 * ref["forward_mm_before"]
     # closed loop through the refined model: well under the centimetres of the nominal model
@@ -52,8 +54,12 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
     assert got["id"].startswith("refine-")
     found = got["entities"]
     assert not list(out.rglob("*/*.rrd"))
-    for e in ("/errors/collection", "/errors/evaluation", "/refinement/cost",
-              "/px/refinement/after/residual"):  # fmt: skip
+    for e in (
+        "/errors/collection",
+        "/errors/evaluation",
+        "/refinement/cost",
+        "/px/refinement/after/residual",
+    ):
         assert e in found, (e, sorted(found))
     for kind in ("nominal", "refined"):  # the arm's meshes (its shapes) posed by both models
         root = f"/world/refinement/arm/{kind}/"
@@ -61,3 +67,17 @@ def test_refine_experiment_on_a_generated_twin(tmp_path, capsys):
         assert any(e.startswith(root) and "Transform3D:translation" in c for e, c in found.items())
     assert len(found["/refinement/cost"]["Scalars:scalars"]) > 1
     assert ("TimeSeries", "/refinement/cost") in got["views"], got["views"]
+
+
+def test_an_aim_the_refinement_cannot_serve_is_refused_with_the_choices(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--aim", "sideways", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert "--aim" in err and all(a in err for a in AIMS)
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(InvalidValueError, match="valid choices are targets, mjcf"):
+        check_aim("sideways")
+    (tmp_path / "refinement").mkdir()  # a refinement whose fit no MJCF can hold
+    with pytest.raises(InvalidValueError, match="no refined.xml.*aim 'targets'"):
+        check_aim("mjcf", tmp_path / "refinement")
+    check_aim("targets", tmp_path / "refinement")

@@ -63,14 +63,12 @@ def test_the_calibrated_mjcf_has_the_fitted_kinematics_and_lints_clean(tmp_path)
         np.asarray(fk.position(q)), np.asarray(model.fingertip(theta, q)), rtol=0, atol=1e-9
     )
     assert not [f for f in lint_model(out) if f.severity == "error"]
-    # gains cannot go into MJCF kinematics: refused, with the reason
-    with pytest.raises(ExportRefused, match="joint gains"):
-        write_mjcf(
-            model,
-            {**theta, "joint_gain_error": jnp.full(6, 0.01)},
-            NICO_ARM_XML,
-            tmp_path / "g.xml",
-        )
+    # gains cannot go into MJCF kinematics, nor a deflection that follows the pose's gravity
+    # torque (an MJCF without it aims elsewhere): refused, with the reason, and nothing written
+    for group, reason in (("joint_gain_error", "joint gains"), ("gravity_compliance", "gravity")):
+        with pytest.raises(ExportRefused, match=reason):
+            write_mjcf(model, {**theta, group: jnp.full(6, 0.01)}, NICO_ARM_XML, tmp_path / "x.xml")
+        assert not (tmp_path / "x.xml").exists()
 
 
 @pytest.mark.filterwarnings("ignore::jaxcal.robot.assembly.MissingMeshWarning")
