@@ -203,8 +203,14 @@ def test_shipped_predictors_load_and_agree_with_their_header():
         centre = area.mean(0)
         checked = jaxcal.load_predictor(path, kind, checked=True)
         checked(centre + 0.95 * (area - centre))
-        for vertex in centre + 1.05 * (area - centre):
+        pushed = centre + 1.05 * (area - centre)
+        on_screen = np.all((pushed >= 0) & (pushed < np.array([1920, 1080])), axis=1)
+        assert on_screen.sum() >= 3  # most of the hull's corners lie inside the panel
+        for vertex in pushed[on_screen]:
             with pytest.raises(jaxcal.InvalidValueError, match="outside the calibrated area"):
+                checked(vertex)
+        for vertex in pushed[~on_screen]:  # a corner at the panel's edge: off the screen
+            with pytest.raises(jaxcal.InvalidValueError, match="off the 1920 x 1080 screen"):
                 checked(vertex)
     headers = [read_header(jaxcal.shipped_model(f"nico_twin_{k}")) for k in ("m1", "m2", "m3")]
     with pytest.raises(
@@ -218,7 +224,8 @@ def test_shipped_predictors_load_and_agree_with_their_header():
     for k in ("xs", "ys", "z"):
         np.testing.assert_array_equal(np.asarray(getattr(m2, k)), getattr(m1, k))
     np.testing.assert_array_equal(m2.in_mean, m3.in_mean)  # the same touches
-    np.testing.assert_array_equal(m2.out_mean, m3.out_mean[:2])  # the same targets
+    # the same targets (a mean over x, y alone and over x, y, z may round apart by an ulp)
+    np.testing.assert_allclose(m2.out_mean, m3.out_mean[:2], rtol=1e-12, atol=0)
     # M1's x, y is affine in the pixels, so M1 of the mean touch is the mean of M1's answers;
     # its distance from the mean target is at most the mean distance, M1's training error
     # (measured: 1.8 mm against 4.3 mm)
