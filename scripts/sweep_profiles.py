@@ -4,10 +4,11 @@
     python scripts/sweep_profiles.py --seeds 1-50 --severity 1.5 --step1   # step 1 only (locate)
     python scripts/sweep_profiles.py --seeds 1-8 --severity 1.5 2 --workers 2 --out logs/sweep
     python scripts/sweep_profiles.py --robot wx250s --seeds 1-20 --severity 2  # another arm
+    python scripts/sweep_profiles.py --seeds 1-30 --step1 --ik posture+starts  # another IK
 
 Each profile is ``jaxcal twin profile --robot R --seed S --severity V`` (drawn around the
 robot's default profile) and runs as ``jaxcal calibrate --backend twin --robot R --profile p.toml
---out DIR`` does (without
+--ik IK --out DIR`` does (without
 the Rerun recording unless ``--record``), in a fresh twin. One row per profile: seed, severity,
 the step-1 search's attempts (descents and skipped pixels, from the journal), passed or failed,
 where it failed and the error, touches, misses and M1's mean error. Exit status 1 if any failed.
@@ -60,7 +61,7 @@ def _where(last) -> str:
 
 
 def run_one(job: tuple) -> dict:
-    """One profile: ``(seed, severity, out_dir, step1, record, robot)`` -> a row of the
+    """One profile: ``(seed, severity, out_dir, step1, record, robot, ik)`` -> a row of the
     table."""
     import jax
 
@@ -69,7 +70,9 @@ def run_one(job: tuple) -> dict:
     jax.config.update("jax_enable_x64", True)  # as `jaxcal calibrate` runs
     from jaxcal.backends.twin import default_profile, random_profile
 
-    seed, severity, out_dir, step1, record, robot = job
+    seed, severity, out_dir, step1, record, robot, ik = job
+    from jaxcal.calib.procedure import CalibrationConfig
+
     out = Path(out_dir) / f"s{severity:g}-seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
     base = default_profile(robot)
@@ -85,7 +88,7 @@ def run_one(job: tuple) -> dict:
     run = out / "run"
     try:
         if step1:
-            _locate_only(profile_path, run, progress, robot)
+            _locate_only(profile_path, run, progress, robot, CalibrationConfig(ik=ik))
         else:
             from jaxcal.models.m1 import M1
             from jaxcal.runs.collect import calibrate
@@ -93,6 +96,7 @@ def run_one(job: tuple) -> dict:
             result = calibrate(
                 run,
                 BackendSpec("twin", profile=str(profile_path), robot=robot),
+                CalibrationConfig(ik=ik),
                 target_map=M1.from_calibration,
                 record=record,
                 progress=progress,
@@ -114,11 +118,12 @@ def run_one(job: tuple) -> dict:
     return row
 
 
-def _locate_only(profile_path: Path, run: Path, progress, robot: str) -> None:
-    """Step 1 as the procedure runs it, on a fresh twin of ``robot``, journaled into ``run``."""
+def _locate_only(profile_path: Path, run: Path, progress, robot: str, cfg) -> None:
+    """Step 1 as the procedure runs it with the settings ``cfg``, on a fresh twin of ``robot``,
+    journaled into ``run``."""
     from jaxcal.backends.twin import make_twin
     from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO
-    from jaxcal.calib.procedure import Calibration, CalibrationConfig
+    from jaxcal.calib.procedure import Calibration
     from jaxcal.robot.description import load_robot
     from jaxcal.robot.nominal_scene import nominal_screen_frame
 
@@ -131,7 +136,7 @@ def _locate_only(profile_path: Path, run: Path, progress, robot: str) -> None:
         cal = Calibration(
             io,
             desc.model(),
-            CalibrationConfig(),
+            cfg,
             {},
             nominal_screen_frame(desc),
             progress=progress,
@@ -161,6 +166,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1-8", help="e.g. 1-50 or 1,3,5-8")
     ap.add_argument("--severity", type=float, nargs="+", default=[2.0])
     ap.add_argument("--step1", action="store_true", help="step 1 (locate) only")
+    ap.add_argument("--ik", default="posture", help="the procedure's IK (as jaxcal calibrate --ik)")
     ap.add_argument("--record", action="store_true", help="write the Rerun recordings too")
     ap.add_argument("--workers", type=int, default=1, help="processes (spawned)")
     ap.add_argument("--out", default=None, help="run folders here (default: a temp folder)")
@@ -168,11 +174,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="sweep-"))
     jobs = [
-        (s, v, str(out), args.step1, args.record, args.robot or "nico-right")
+        (s, v, str(out), args.step1, args.record, args.robot or "nico-right", args.ik)
         for v in args.severity
         for s in _seeds(args.seeds)
     ]
-    what = "step 1 only" if args.step1 else "whole procedure"
+    what = ("step 1 only" if args.step1 else "whole procedure") + f", the {args.ik} IK"
     robot = args.robot or "nico-right"
     print(f"{len(jobs)} profiles of {robot}, {what}, run folders in {out}", flush=True)
     head = "seed  sev attempts  result wall_s"

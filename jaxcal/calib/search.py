@@ -329,6 +329,13 @@ class ReferenceSearch:
             if blocked
             else ""
         )
+        if self.cal.reach.ik == "posture":
+            hint += (
+                " The procedure aims with the posture IK, whose one family of postures may not "
+                "reach the glass at a corner of a screen that stands far from the guess; the "
+                "earlier solver's postures may (ik 'posture+starts', jaxcal calibrate --ik "
+                "posture+starts)."
+            )
         return (
             f"no touch at reference point {i + 1} (pixel ({ref[0]:.0f}, {ref[1]:.0f})) after "
             f"{descents} descents; heights in mm above the guessed screen plane: "

@@ -183,6 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--check-every", type=int, default=0, help="touches per screen check (0: off)")
     cal.add_argument("--check-mm", type=float, default=5.0, help="stop: check %(default)s+ mm off")
     cal.add_argument(
+        "--ik",
+        default="posture",
+        help="the IK the touches are aimed with: posture (default: its posture follows the "
+        "target continuously), starts (the earlier solver), or posture+starts (posture, and "
+        "the earlier solver's answer where posture does not reach: try it where the search "
+        "for a reference point finds no touch)",
+    )
+    cal.add_argument(
         "--strategy",
         choices=("paper", "spread", "active"),
         default="paper",

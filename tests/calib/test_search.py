@@ -197,6 +197,7 @@ def test_no_glass_answering_gives_up_with_what_was_tried_in_plain_numbers(tmp_pa
         assert int(top) == round(a["top_mm"]) and int(at) == round(a["at_mm"])
     assert {a["stage"] for a in attempts} == {"plain", "inward", "wide"}
     assert "a screen that is off" in msg and "60 mm above and below" in msg
+    assert "jaxcal calibrate --ik posture+starts" in msg  # the default IK: what else to try
     # the glass holds the finger up: each descent stops within a few mm of where it met it
     assert _commanded_heights(journal.path, cal.fk).min() > -cfg.search_max_m - 5e-4
     assert max(a["top_mm"] - a["at_mm"] for a in attempts) < 80

@@ -72,6 +72,10 @@ def test_user_errors_are_one_line_and_nothing_is_left_behind(tmp_path, capsys):
         main(["train", "--model", "m3", "--data", str(tmp_path / "no.parquet"), "--out", "m"]) == 2
     )
     assert "no such file" in capsys.readouterr().err
+    assert main(["calibrate", "--out", str(out), "--ik", "sideways"]) == 2
+    err = capsys.readouterr().err
+    assert "'sideways'" in err and all(k in err for k in ("posture", "starts", "posture+starts"))
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and capsys.readouterr().out.startswith("jaxcal ")
