@@ -122,15 +122,16 @@ def _locate_only(profile_path: Path, run: Path, progress, robot: str, cfg) -> No
     """Step 1 as the procedure runs it with the settings ``cfg``, on a fresh twin of ``robot``,
     journaled into ``run``."""
     from jaxcal.backends.twin import make_twin
-    from jaxcal.calib.journal import JOURNAL_NAME, Journal, JournaledIO
+    from jaxcal.calib.journal import Journal, JournaledIO
     from jaxcal.calib.procedure import Calibration
     from jaxcal.robot.description import load_robot
     from jaxcal.robot.nominal_scene import nominal_screen_frame
+    from jaxcal.runs.folder import RunFolder
 
     run.mkdir(parents=True, exist_ok=True)
     desc = load_robot(robot)
     arm, screen = make_twin(profile_path, robot=desc)
-    journal = Journal(run / JOURNAL_NAME)
+    journal = Journal(RunFolder(run).journal)
     try:
         io = JournaledIO(arm, screen, journal, reenact=True)
         cal = Calibration(
