@@ -69,10 +69,9 @@ def run_one(job: tuple) -> dict:
 
     jax.config.update("jax_enable_x64", True)  # as `jaxcal calibrate` runs
     from jaxcal.backends.twin import default_profile, random_profile
-
-    seed, severity, out_dir, step1, record, robot, ik = job
     from jaxcal.calib.procedure import CalibrationConfig
 
+    seed, severity, out_dir, step1, record, robot, ik = job
     out = Path(out_dir) / f"s{severity:g}-seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
     base = default_profile(robot)

@@ -184,7 +184,6 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--check-mm", type=float, default=5.0, help="stop: check %(default)s+ mm off")
     cal.add_argument(
         "--ik",
-        default="posture",
         help="the IK the touches are aimed with: posture (default: its posture follows the "
         "target continuously), starts (the earlier solver), or posture+starts (posture, and "
         "the earlier solver's answer where posture does not reach: try it where the search "

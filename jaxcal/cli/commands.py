@@ -107,7 +107,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         n_edge=args.edge,
         check_every=args.check_every,
         check_mm=args.check_mm,
-        ik=args.ik,
+        **({} if args.ik is None else {"ik": args.ik}),  # None: CalibrationConfig's default
     )
     if not args.resume:  # a missing option or file: said before the progress display starts
         check_spec(_backend_spec(args))

@@ -1,6 +1,6 @@
 """Fit the twin's default profile to the real NICO measurements (nico-2d-calibration, 2-s runs).
 
-Three stages, reproducible with ``python -m jaxcal.experiments.twin_fit -o PROFILE.toml``:
+Four stages, reproducible with ``python -m jaxcal.experiments.twin_fit -o PROFILE.toml``:
 
 1. **Geometry** (:func:`fit_geometry`): the kinematic identification of :mod:`jaxcal.refine`
    (:class:`~jaxcal.refine.TouchModel`, Levenberg-Marquardt through the chain FK in float64).
@@ -327,12 +327,20 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--stage noise needs --base PROFILE (the fitted profile whose noise to set)")
     runs = load_2s_runs()
     if args.stage == "noise":
-        profile, report = match_readback_spread(TwinProfile.load(args.base), runs)
-        print("read-back noise from the real repeats:", report, flush=True)
-        profile.save(args.output)
-        print(f"wrote {Path(args.output)}")
-        return 0
-    base = TwinProfile.load(args.base) if args.base else NOISE_BASE
+        profile = TwinProfile.load(args.base)
+    else:
+        profile = _stages_1_to_3(runs, args.base)
+    profile, report = match_readback_spread(profile, runs)
+    print("read-back noise from the real repeats:", report, flush=True)
+    profile.save(args.output)
+    print(f"wrote {Path(args.output)}")
+    return 0
+
+
+def _stages_1_to_3(runs: Nico2sRuns, base_path: str | None) -> TwinProfile:
+    """Geometry, servos and the contact rounds (the module docstring) from the profile at
+    ``base_path`` (None: :data:`NOISE_BASE`)."""
+    base = TwinProfile.load(base_path) if base_path else NOISE_BASE
     base = base.replace(
         profile={
             "name": "nico-default",
@@ -353,11 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(contact_rounds):
             profile, report = refine_on_contacts(profile, runs, prior=base)
             print("geometry fit on twin contacts:", report, flush=True)
-    profile, report = match_readback_spread(profile, runs)
-    print("read-back noise from the real repeats:", report, flush=True)
-    profile.save(args.output)
-    print(f"wrote {Path(args.output)}")
-    return 0
+    return profile
 
 
 if __name__ == "__main__":

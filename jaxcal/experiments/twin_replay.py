@@ -45,7 +45,7 @@ PAIR_DEG = 0.5
 #: deg, whose median magnitude is 0.21; stage 2 leaves a 0.12-deg margin on the link). A
 #: stand-in: the real deviation is 0.7-3 deg where the finger presses hard and about 0
 #: elsewhere. The last stage (:func:`match_readback_spread`) then lowers it to what the real
-#: encoders show at nearly the same goals (0.0022 rad for the default profile).
+#: encoders show at nearly the same goals (0.00242 rad for the default profile).
 NOISE_BASE = TwinProfile.nominal().replace(
     joints={"readback_noise_rad": [0.0054] + [0.0005] * 5},
     geometry={"finger_stiffness_n_per_m": 1000.0},
